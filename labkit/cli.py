@@ -1,0 +1,102 @@
+"""The ``labkit`` command.
+
+``labkit lab NAME`` opens one interactive lab in the browser (no Jupyter),
+``labkit course`` opens JupyterLab on the course notebooks, ``labkit replay``
+and ``labkit report`` turn an episode log into a replay or a report, and
+``labkit grade`` grades exercise notebooks. Each subcommand lives in the
+module that owns its concept; this file only parses arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from labkit import __version__
+from labkit.errors import LabkitError
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Return the argument parser of the ``labkit`` command."""
+    parser = argparse.ArgumentParser(
+        prog="labkit", description="S02 MuJoCo interactive control: the course and its labs."
+    )
+    parser.add_argument("--version", action="version", version=f"labkit {__version__}")
+    sub = parser.add_subparsers(dest="command")
+
+    lab = sub.add_parser("lab", help="open an interactive lab in the browser")
+    lab.add_argument("name", nargs="?", help="the lab to open (see --list)")
+    lab.add_argument("--list", action="store_true", help="name every lab and exit")
+    lab.add_argument("--headless", action="store_true", help="run without a server and exit")
+    lab.add_argument("--duration", type=float, default=None, help="sim seconds (headless)")
+    lab.add_argument("--log", default=None, help="write the episode log (.npz) here")
+    lab.add_argument("--seed", type=int, default=0, help="random seed")
+    lab.add_argument("--host", default=None, help="address to bind (default 127.0.0.1)")
+    lab.add_argument("--port", type=int, default=None, help="port (default: a free one)")
+    lab.add_argument("--task", default=None, help="MPC lab: the task name")
+    lab.add_argument("--planner", default=None, help="MPC lab: the planner name")
+    lab.add_argument("--native", action="store_true", help="MuJoCo's own desktop viewer")
+
+    course = sub.add_parser("course", help="open JupyterLab on the course notebooks")
+    course.add_argument("--host", default=None, help="address to bind (default 127.0.0.1)")
+    course.add_argument("--port", type=int, default=None, help="port (default: a free one)")
+    course.add_argument("--no-browser", action="store_true", help="do not open a browser tab")
+    course.add_argument("--dir", default=None, help="where to copy the notebooks")
+
+    replay = sub.add_parser("replay", help="replay an episode log")
+    replay.add_argument("log", help="the episode log (.npz)")
+    replay.add_argument("--control", action="store_true", help="re-simulate from the controls")
+    replay.add_argument("--headless", action="store_true", help="no viewer, print the check")
+    replay.add_argument(
+        "--allow-model-mismatch", action="store_true", help="replay on a changed model anyway"
+    )
+    replay.add_argument("--host", default=None)
+    replay.add_argument("--port", type=int, default=None)
+
+    report = sub.add_parser("report", help="metrics table and figure of an episode log")
+    report.add_argument("log", help="the episode log (.npz)")
+    report.add_argument("--out", default=None, help="figure path (default: LOG with .png)")
+
+    grade = sub.add_parser("grade", help="grade exercise notebooks")
+    grade.add_argument("path", help="a notebook or a folder of notebooks")
+    grade.add_argument("--csv", default=None, help="also write the grades as CSV")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the ``labkit`` command; return its exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "lab":
+            from labkit.labs import lab_main
+
+            return lab_main(args)
+        if args.command == "course":
+            from labkit.course import course_main
+
+            return course_main(args)
+        if args.command == "replay":
+            from labkit.log.cli import replay_main
+
+            return replay_main(args)
+        if args.command == "report":
+            from labkit.log.cli import report_main
+
+            return report_main(args)
+        if args.command == "grade":
+            from labkit.grading import grade_main
+
+            return grade_main(args)
+    except LabkitError as exc:
+        print(f"labkit: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    parser.print_help()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

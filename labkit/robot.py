@@ -1,0 +1,387 @@
+"""The robot layer: actuator semantics, arm joints, frames, errors, Jacobians.
+
+Controllers never index ``qpos[-nu:]``: they go actuator -> joint ->
+``jnt_qposadr`` / ``jnt_dofadr`` through an :class:`Arm`, which also maps a
+controller's output (joint torque, joint position target or joint velocity)
+onto ``data.ctrl`` according to each actuator's real semantics.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from labkit.checks import finite_array
+from labkit.errors import ActuatorError, UnknownNameError
+
+
+class ActuatorKind(str, enum.Enum):
+    """What an actuator does with its control signal."""
+
+    TORQUE = "torque"  # force = gain * ctrl, no bias: a motor
+    POSITION = "position"  # force = kp * (ctrl - q) - kv * qdot: a position servo
+    VELOCITY = "velocity"  # force = kv * (ctrl - qdot): a velocity servo
+    OTHER = "other"  # anything else (muscles, general affine maps, dynamics)
+
+
+class Command(str, enum.Enum):
+    """What a controller outputs, one value per arm joint."""
+
+    TORQUE = "torque"
+    POSITION = "position"
+    VELOCITY = "velocity"
+
+
+_FITS = {
+    Command.TORQUE: ActuatorKind.TORQUE,
+    Command.POSITION: ActuatorKind.POSITION,
+    Command.VELOCITY: ActuatorKind.VELOCITY,
+}
+
+_SCALAR_JOINTS = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
+
+_TRN_NAMES = {
+    mujoco.mjtTrn.mjTRN_JOINT: "joint",
+    mujoco.mjtTrn.mjTRN_JOINTINPARENT: "joint",
+    mujoco.mjtTrn.mjTRN_TENDON: "tendon",
+    mujoco.mjtTrn.mjTRN_SITE: "site",
+    mujoco.mjtTrn.mjTRN_SLIDERCRANK: "slider-crank",
+    mujoco.mjtTrn.mjTRN_BODY: "body",
+}
+
+
+@dataclass(frozen=True)
+class ActuatorInfo:
+    """One actuator as the controllers see it."""
+
+    id: int
+    name: str
+    transmission: str  # "joint", "tendon", "site", "body", "slider-crank"
+    joint: str | None  # the driven joint's name, for joint transmissions
+    joint_id: int  # -1 when not a joint transmission
+    qpos_adr: int  # -1 when not a joint transmission
+    dof_adr: int  # -1 when not a joint transmission
+    kind: ActuatorKind
+    gear: float
+    kp: float  # position gain (position servos), else 0
+    kv: float  # velocity gain (servos), else 0
+    ctrl_range: tuple[float, float] | None  # None when unlimited
+    force_range: tuple[float, float] | None
+
+    @property
+    def joint_space(self) -> bool:
+        """True when the actuator drives one scalar (hinge or slide) joint."""
+        return self.joint_id >= 0
+
+
+def _classify(model: mujoco.MjModel, i: int) -> tuple[ActuatorKind, float, float]:
+    gain_t = int(model.actuator_gaintype[i])
+    bias_t = int(model.actuator_biastype[i])
+    dyn_t = int(model.actuator_dyntype[i])
+    gain = model.actuator_gainprm[i]
+    bias = model.actuator_biasprm[i]
+    if dyn_t != int(mujoco.mjtDyn.mjDYN_NONE) or gain_t != int(mujoco.mjtGain.mjGAIN_FIXED):
+        return ActuatorKind.OTHER, 0.0, 0.0
+    if bias_t == int(mujoco.mjtBias.mjBIAS_NONE):
+        return ActuatorKind.TORQUE, 0.0, 0.0
+    if bias_t == int(mujoco.mjtBias.mjBIAS_AFFINE) and bias[0] == 0:
+        g = gain[0]
+        # Position servo: gain kp, bias (0, -kp, -kv).
+        if g > 0 and np.isclose(bias[1], -g) and bias[2] <= 0:
+            return ActuatorKind.POSITION, float(g), float(-bias[2])
+        # Velocity servo: gain kv, bias (0, 0, -kv).
+        if g > 0 and bias[1] == 0 and np.isclose(bias[2], -g):
+            return ActuatorKind.VELOCITY, 0.0, float(g)
+    return ActuatorKind.OTHER, 0.0, 0.0
+
+
+def actuator_map(model: mujoco.MjModel) -> list[ActuatorInfo]:
+    """Describe every actuator of ``model`` (transmission, joint, semantics, ranges)."""
+    out = []
+    for i in range(model.nu):
+        trn = mujoco.mjtTrn(model.actuator_trntype[i])
+        kind, kp, kv = _classify(model, i)
+        joint_id = qadr = dadr = -1
+        joint_name = None
+        if _TRN_NAMES.get(trn) == "joint":
+            j = int(model.actuator_trnid[i, 0])
+            jtype = int(model.jnt_type[j])
+            joint_name = model.joint(j).name
+            if jtype in _SCALAR_JOINTS:
+                joint_id, qadr, dadr = j, int(model.jnt_qposadr[j]), int(model.jnt_dofadr[j])
+        ctrl = tuple(map(float, model.actuator_ctrlrange[i])) if model.actuator_ctrllimited[i] else None
+        force = (
+            tuple(map(float, model.actuator_forcerange[i]))
+            if model.actuator_forcelimited[i]
+            else None
+        )
+        out.append(
+            ActuatorInfo(
+                id=i,
+                name=model.actuator(i).name or f"actuator{i}",
+                transmission=_TRN_NAMES.get(trn, str(trn)),
+                joint=joint_name,
+                joint_id=joint_id,
+                qpos_adr=qadr,
+                dof_adr=dadr,
+                kind=kind,
+                gear=float(model.actuator_gear[i, 0]),
+                kp=kp,
+                kv=kv,
+                ctrl_range=ctrl,  # type: ignore[arg-type]
+                force_range=force,  # type: ignore[arg-type]
+            )
+        )
+    return out
+
+
+def _name2id(model: mujoco.MjModel, objtype: mujoco.mjtObj, name: str, what: str) -> int:
+    i = mujoco.mj_name2id(model, objtype, name)
+    if i < 0:
+        count = {
+            mujoco.mjtObj.mjOBJ_SITE: model.nsite,
+            mujoco.mjtObj.mjOBJ_BODY: model.nbody,
+            mujoco.mjtObj.mjOBJ_JOINT: model.njnt,
+            mujoco.mjtObj.mjOBJ_ACTUATOR: model.nu,
+        }[objtype]
+        valid = [mujoco.mj_id2name(model, objtype, k) for k in range(count)]
+        valid = [v for v in valid if v]
+        raise UnknownNameError(f"no {what} named {name!r}; the model has: {', '.join(valid)}")
+    return i
+
+
+def site_id(model: mujoco.MjModel, name: str) -> int:
+    """Return a site's id, or raise :class:`UnknownNameError` listing the sites."""
+    return _name2id(model, mujoco.mjtObj.mjOBJ_SITE, name, "site")
+
+
+def body_id(model: mujoco.MjModel, name: str) -> int:
+    """Return a body's id, or raise :class:`UnknownNameError` listing the bodies."""
+    return _name2id(model, mujoco.mjtObj.mjOBJ_BODY, name, "body")
+
+
+def joint_id(model: mujoco.MjModel, name: str) -> int:
+    """Return a joint's id, or raise :class:`UnknownNameError` listing the joints."""
+    return _name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name, "joint")
+
+
+def mocap_id(model: mujoco.MjModel, body: str) -> int:
+    """Return the mocap index of a mocap body (for ``data.mocap_pos``)."""
+    b = body_id(model, body)
+    m = int(model.body_mocapid[b])
+    if m < 0:
+        raise UnknownNameError(f"body {body!r} is not a mocap body; mark it mocap='true'")
+    return m
+
+
+class Arm:
+    """The actuated scalar joints a joint-space controller drives.
+
+    Parameters
+    ----------
+    model
+        The compiled model.
+    joints
+        Joint names, in the order the controller's vectors use. ``None`` takes
+        every joint driven by a joint-transmission actuator, in actuator order
+        (so the Menagerie Panda's tendon gripper is left out).
+    site
+        The tool site for task-space controllers (may be ``None``).
+
+    Attributes
+    ----------
+    joint_names, qpos_adr, dof_adr, actuator_ids
+        One entry per arm joint.
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        joints: Sequence[str] | None = None,
+        site: str | None = "attachment_site",
+    ) -> None:
+        self.model = model
+        self.actuators = actuator_map(model)
+        by_joint = {a.joint_id: a for a in self.actuators if a.joint_space}
+        if joints is None:
+            joints = [a.joint for a in self.actuators if a.joint_space]  # type: ignore[misc]
+            if not joints:
+                others = ", ".join(f"{a.name} ({a.transmission})" for a in self.actuators)
+                raise ActuatorError(
+                    f"the model has no actuator on a hinge or slide joint (actuators: "
+                    f"{others or 'none'}); joint-space controllers need joint actuators"
+                )
+        ids = [joint_id(model, j) for j in joints]
+        for name, j in zip(joints, ids, strict=True):
+            if int(model.jnt_type[j]) not in _SCALAR_JOINTS:
+                raise ActuatorError(
+                    f"joint {name!r} is not a hinge or slide joint; an Arm holds scalar joints only"
+                )
+            if j not in by_joint:
+                tendon_like = [a.name for a in self.actuators if not a.joint_space]
+                raise ActuatorError(
+                    f"joint {name!r} has no joint-space actuator"
+                    + (f" (not joint-space: {', '.join(tendon_like)})" if tendon_like else "")
+                )
+        self.joint_names: list[str] = list(joints)
+        self.joint_ids = np.array(ids, dtype=int)
+        self.qpos_adr = model.jnt_qposadr[self.joint_ids].astype(int)
+        self.dof_adr = model.jnt_dofadr[self.joint_ids].astype(int)
+        self.actuator_ids = np.array([by_joint[j].id for j in ids], dtype=int)
+        self.kinds = [by_joint[j].kind for j in ids]
+        self.site = site
+        self.site_id = site_id(model, site) if site is not None else -1
+        limited = model.jnt_limited[self.joint_ids].astype(bool)
+        rng = model.jnt_range[self.joint_ids].copy()
+        rng[~limited] = (-np.inf, np.inf)
+        self.joint_range = rng
+        self.q_home = model.qpos0[self.qpos_adr].copy()
+
+    @property
+    def n(self) -> int:
+        """Number of arm joints."""
+        return len(self.joint_names)
+
+    def q(self, data: mujoco.MjData) -> np.ndarray:
+        """Arm joint positions (a copy)."""
+        return data.qpos[self.qpos_adr].copy()
+
+    def qdot(self, data: mujoco.MjData) -> np.ndarray:
+        """Arm joint velocities (a copy)."""
+        return data.qvel[self.dof_adr].copy()
+
+    def keyframe_q(self, key: str) -> np.ndarray:
+        """Arm joint positions stored in a named keyframe."""
+        k = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_KEY, key)
+        if k < 0:
+            names = [self.model.key(i).name for i in range(self.model.nkey)]
+            raise UnknownNameError(f"no keyframe named {key!r}; the model has: {', '.join(names)}")
+        return self.model.key_qpos[k][self.qpos_adr].copy()
+
+    def jacobian(self, data: mujoco.MjData, site: str | None = None) -> np.ndarray:
+        """World-aligned 6 x n site Jacobian (linear rows first) over the arm's dofs."""
+        sid = self.site_id if site is None else site_id(self.model, site)
+        return site_jacobian(self.model, data, sid)[:, self.dof_adr]
+
+    def bias(self, data: mujoco.MjData) -> np.ndarray:
+        """Bias forces (gravity, Coriolis, centrifugal) at the arm dofs."""
+        return data.qfrc_bias[self.dof_adr].copy()
+
+    def mass_matrix(self, data: mujoco.MjData) -> np.ndarray:
+        """The arm's block of the joint-space inertia matrix."""
+        full = np.zeros((self.model.nv, self.model.nv))
+        mujoco.mj_fullM(self.model, full, data.qM)
+        return full[np.ix_(self.dof_adr, self.dof_adr)]
+
+    def ctrl_for(self, command, kind: Command | str, ctrl: np.ndarray) -> np.ndarray:
+        """Return a new ``ctrl`` vector with the arm's actuators set from ``command``.
+
+        Parameters
+        ----------
+        command
+            One value per arm joint: torque (N m or N), position target or
+            velocity target.
+        kind
+            What ``command`` is (:class:`Command`).
+        ctrl
+            The current ``data.ctrl``; actuators outside the arm keep their value.
+
+        Raises
+        ------
+        ActuatorError
+            When an arm actuator's semantics do not fit ``kind`` (for example
+            torques sent to position servos).
+        InvalidInputError
+            When ``command`` has the wrong length or holds NaN.
+        """
+        kind = Command(kind)
+        cmd = finite_array(f"{kind.value} command", command, self.n)
+        want = _FITS[kind]
+        wrong = [
+            f"{self.actuators[a].name} ({k.value})"
+            for a, k in zip(self.actuator_ids, self.kinds, strict=True)
+            if k != want
+        ]
+        if wrong:
+            raise ActuatorError(
+                f"a {kind.value} command needs {want.value} actuators, but these arm actuators "
+                f"are not: {', '.join(wrong)}; load the model variant with {want.value} "
+                f"actuators or use a controller that outputs what they take"
+            )
+        out = np.array(ctrl, dtype=float, copy=True)
+        for a, value in zip(self.actuator_ids, cmd, strict=True):
+            info = self.actuators[a]
+            u = value / info.gear if kind is Command.TORQUE else value
+            if info.ctrl_range is not None:
+                u = min(max(u, info.ctrl_range[0]), info.ctrl_range[1])
+            out[a] = u
+        return out
+
+    def apply(self, data: mujoco.MjData, command, kind: Command | str) -> None:
+        """Write ``command`` into ``data.ctrl`` (the session's thread calls this)."""
+        data.ctrl[:] = self.ctrl_for(command, kind, data.ctrl)
+
+
+def site_pose(model: mujoco.MjModel, data: mujoco.MjData, site: int | str):
+    """Return a site's world position (3,) and quaternion (4, w x y z), as copies."""
+    sid = site_id(model, site) if isinstance(site, str) else site
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, data.site_xmat[sid])
+    return data.site_xpos[sid].copy(), quat
+
+
+def body_pose(model: mujoco.MjModel, data: mujoco.MjData, body: int | str):
+    """Return a body's world position (3,) and quaternion (4, w x y z), as copies."""
+    bid = body_id(model, body) if isinstance(body, str) else body
+    return data.xpos[bid].copy(), data.xquat[bid].copy()
+
+
+def orientation_error(quat, target_quat) -> np.ndarray:
+    """Rotation vector (world frame) that turns ``quat`` into ``target_quat``.
+
+    It is ``quat2vel(target * conj(quat))``, the world-frame angular error, so
+    it pairs with the world-aligned rotational Jacobian of ``mj_jacSite``.
+    """
+    q = np.asarray(quat, dtype=float) / np.linalg.norm(quat)
+    t = np.asarray(target_quat, dtype=float) / np.linalg.norm(target_quat)
+    conj = np.empty(4)
+    mujoco.mju_negQuat(conj, q)
+    diff = np.empty(4)
+    mujoco.mju_mulQuat(diff, t, conj)
+    if diff[0] < 0:  # take the short way round
+        diff = -diff
+    err = np.empty(3)
+    mujoco.mju_quat2Vel(err, diff, 1.0)
+    return err
+
+
+def pose_error(pos, quat, target_pos, target_quat) -> np.ndarray:
+    """6-D pose error [target_pos - pos, orientation_error(quat, target_quat)].
+
+    Raises
+    ------
+    InvalidInputError
+        If the target holds NaN or infinity or has the wrong shape.
+    """
+    tp = finite_array("target position", target_pos, 3)
+    tq = finite_array("target quaternion", target_quat, 4)
+    if np.linalg.norm(tq) < 1e-9:
+        from labkit.errors import InvalidInputError
+
+        raise InvalidInputError("target quaternion has zero norm; pass a unit quaternion")
+    err = np.empty(6)
+    err[:3] = tp - np.asarray(pos, dtype=float)
+    err[3:] = orientation_error(quat, tq)
+    return err
+
+
+def site_jacobian(model: mujoco.MjModel, data: mujoco.MjData, site: int | str) -> np.ndarray:
+    """World-aligned 6 x nv Jacobian of a site: linear rows, then angular rows."""
+    sid = site_id(model, site) if isinstance(site, str) else site
+    jac = np.zeros((6, model.nv))
+    mujoco.mj_jacSite(model, data, jac[:3], jac[3:], sid)
+    return jac
