@@ -2,8 +2,7 @@
 
 ``labkit lab NAME`` opens one interactive lab in the browser (no Jupyter),
 ``labkit course`` opens JupyterLab on the course notebooks, ``labkit replay``
-and ``labkit report`` turn an episode log into a replay or a report, and
-``labkit grade`` grades exercise notebooks. Each subcommand lives in the
+and ``labkit report`` turn an episode log into a replay or a report.``labkit grade`` grades exercise notebooks. Each subcommand lives in the
 module that owns its concept; this file only parses arguments.
 """
 
@@ -58,9 +57,6 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("log", help="the episode log (.npz)")
     report.add_argument("--out", default=None, help="figure path (default: LOG with .png)")
 
-    grade = sub.add_parser("grade", help="grade exercise notebooks")
-    grade.add_argument("path", help="a notebook or a folder of notebooks")
-    grade.add_argument("--csv", default=None, help="also write the grades as CSV")
     return parser
 
 
@@ -85,10 +81,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             from labkit.log.cli import report_main
 
             return report_main(args)
-        if args.command == "grade":
-            from labkit.grading import grade_main
-
-            return grade_main(args)
     except LabkitError as exc:
         print(f"labkit: error: {exc}", file=sys.stderr)
         return 2
