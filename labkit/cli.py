@@ -2,7 +2,8 @@
 
 ``labkit lab NAME`` opens one interactive lab in the browser (no Jupyter),
 ``labkit course`` opens JupyterLab on the course notebooks, ``labkit replay``
-and ``labkit report`` turn an episode log into a replay or a report. Each subcommand lives in the module that owns its concept; this file only parses arguments.
+and ``labkit report`` turn an episode log into a replay or a report. Each subcommand lives in the
+module that owns its concept; this file only parses arguments.
 """
 
 from __future__ import annotations

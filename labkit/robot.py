@@ -113,7 +113,11 @@ def actuator_map(model: mujoco.MjModel) -> list[ActuatorInfo]:
             joint_name = model.joint(j).name
             if jtype in _SCALAR_JOINTS:
                 joint_id, qadr, dadr = j, int(model.jnt_qposadr[j]), int(model.jnt_dofadr[j])
-        ctrl = tuple(map(float, model.actuator_ctrlrange[i])) if model.actuator_ctrllimited[i] else None
+        ctrl = (
+            tuple(map(float, model.actuator_ctrlrange[i]))
+            if model.actuator_ctrllimited[i]
+            else None
+        )
         force = (
             tuple(map(float, model.actuator_forcerange[i]))
             if model.actuator_forcelimited[i]
