@@ -56,6 +56,21 @@ BUILTIN: dict[str, BuiltinModel] = {
     "cartpole": BuiltinModel("cartpole.xml", "cart-pole, MJPC conventions (theta = 0 upright)"),
     "acrobot": BuiltinModel("acrobot.xml", "two-link acrobot, elbow driven"),
     "particle": BuiltinModel("particle.xml", "planar point mass with a mocap goal"),
+    # Torque Panda: no gravcomp, its controllers add qfrc_bias themselves (mjctrl's
+    # opspace does); compensating twice would push the arm up.
+    "panda": BuiltinModel("panda.xml", "Franka Panda (primitive geoms), 7 torque motors"),
+    "panda_scene": BuiltinModel(
+        "panda_scene.xml", "torque Panda on a floor with mocap `target` and `obstacle`"
+    ),
+    # Position servos sag under gravity (steady error q = g(q) / kp); compensate it.
+    "panda_position": BuiltinModel(
+        "panda_position.xml", "Franka Panda, 7 position servos (Menagerie gains)", gravcomp=True
+    ),
+    "panda_position_scene": BuiltinModel(
+        "panda_position_scene.xml",
+        "position-servo Panda on a floor with mocap `target` and `obstacle`",
+        gravcomp=True,
+    ),
 }
 
 
