@@ -272,8 +272,14 @@ class Arm:
         return site_jacobian(self.model, data, sid)[:, self.dof_adr]
 
     def bias(self, data: mujoco.MjData) -> np.ndarray:
-        """Bias forces (gravity, Coriolis, centrifugal) at the arm dofs."""
-        return data.qfrc_bias[self.dof_adr].copy()
+        """Bias forces the arm's actuators must supply, at the arm dofs.
+
+        This is ``qfrc_bias`` (gravity, Coriolis, centrifugal) less the gravity
+        compensation the model already applies itself (``qfrc_gravcomp``,
+        non-zero only for bodies compiled with ``gravcomp``). Adding raw
+        ``qfrc_bias`` on such a model would compensate gravity twice.
+        """
+        return (data.qfrc_bias - data.qfrc_gravcomp)[self.dof_adr]
 
     def mass_matrix(self, data: mujoco.MjData) -> np.ndarray:
         """The arm's block of the joint-space inertia matrix."""
