@@ -1,0 +1,144 @@
+"""The viser scene bridge mirrors every geom type and follows the data."""
+
+from __future__ import annotations
+
+import socket
+
+import mujoco
+import numpy as np
+import pytest
+
+viser = pytest.importorskip("viser")
+
+from labkit.viewer.scene import SceneBridge, geom_rgba, moving_bodies  # noqa: E402
+
+ALL_GEOMS = """
+<mujoco>
+  <asset>
+    <hfield name="hf" nrow="4" ncol="5" size="0.5 0.5 0.1 0.05"/>
+    <mesh name="tet" vertex="0 0 0  0.1 0 0  0 0.1 0  0 0 0.1"/>
+    <material name="red" rgba="1 0 0 1"/>
+  </asset>
+  <worldbody>
+    <geom name="floor" type="plane" size="2 2 0.1" rgba="0.8 0.8 0.8 1"/>
+    <geom name="terrain" type="hfield" hfield="hf" pos="1 1 0"/>
+    <geom name="post" type="box" size="0.05 0.05 0.3" pos="-1 0 0.3"/>
+    <body name="a" pos="0 0 1">
+      <freejoint/>
+      <geom type="sphere" size="0.1"/>
+      <geom type="capsule" size="0.05 0.2" pos="0.2 0 0" material="red"/>
+      <geom type="ellipsoid" size="0.1 0.2 0.05" pos="0 0.3 0" rgba="0 1 0 0.5"/>
+      <body name="b" pos="0 0 0.5">
+        <joint type="hinge" axis="0 1 0"/>
+        <geom type="cylinder" size="0.05 0.1"/>
+        <geom type="mesh" mesh="tet" pos="0.1 0 0" quat="0.7071 0 0.7071 0"/>
+        <geom type="box" size="0.1 0.1 0.1" group="3"/>
+      </body>
+    </body>
+    <body name="twin1" pos="1 0 1"><freejoint/><geom type="box" size="0.1 0.2 0.3"/></body>
+    <body name="twin2" pos="1 1 1"><freejoint/><geom type="box" size="0.1 0.2 0.3"/></body>
+    <body name="target" mocap="true" pos="0.5 0.5 0.5">
+      <geom type="sphere" size="0.03" rgba="1 0 0 0.5" contype="0" conaffinity="0"/>
+    </body>
+    <body name="ghost" pos="0 0 2">
+      <freejoint/><geom type="sphere" size="0.1" rgba="1 1 1 0"/>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+
+
+@pytest.fixture(scope="module")
+def model() -> mujoco.MjModel:
+    return mujoco.MjModel.from_xml_string(ALL_GEOMS)
+
+
+@pytest.fixture()
+def server():
+    srv = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    yield srv
+    srv.stop()
+
+
+def test_every_geom_type_is_mirrored(model, server):
+    bridge = SceneBridge(server, model)
+    # Every geom type in the model except the invisible one is rendered.
+    types = {int(model.geom_type[g]) for g in range(model.ngeom) if geom_rgba(model, g)[3] > 0}
+    assert len(types) == 8
+    assert bridge.skipped_geoms == [model.ngeom - 1]  # the transparent ghost
+    # Moving shapes: a, b (group 0), b (group 3), twins share one handle, target.
+    assert len(bridge.shapes) == 5
+    twins = [s for s in bridge.shapes if s.bodies.size == 2]
+    assert len(twins) == 1
+    assert sorted(twins[0].bodies) == [model.body("twin1").id, model.body("twin2").id]
+    # Static: floor grid, hfield+post merged per (world, group 0).
+    assert len(bridge.statics) == 2
+    assert bridge.n_handles == 7
+    assert bridge.n_instances == 6
+    names = {s.handle.name for s in bridge.shapes} | {s.handle.name for s in bridge.statics}
+    assert len(names) == bridge.n_handles  # one node per handle, no duplicates
+
+
+def test_poses_equal_data_after_update(model, server):
+    bridge = SceneBridge(server, model, groups_visible=[True] * 6)
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        data.qpos[:] = rng.normal(size=model.nq)
+        mujoco.mj_normalizeQuat(model, data.qpos)
+        data.mocap_pos[0] = rng.normal(size=3)
+        mujoco.mj_kinematics(model, data)
+        sent = bridge.update(data.xpos.copy(), data.xquat.copy())
+        assert sent == len(bridge.shapes)
+        pos, quat = bridge.instance_poses()
+        ids = bridge.body_ids
+        np.testing.assert_allclose(pos, data.xpos[ids], atol=1e-6)
+        np.testing.assert_allclose(quat, data.xquat[ids], atol=1e-6)
+    # Unchanged poses send nothing (a paused simulation costs no messages).
+    assert bridge.update(data.xpos.copy(), data.xquat.copy()) == 0
+
+
+def test_mocap_override_and_static_pose(model, server):
+    bridge = SceneBridge(server, model)
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    mocap = np.array([[0.1, 0.2, 0.3]])
+    bridge.update(data.xpos.copy(), data.xquat.copy(), mocap_pos=mocap)
+    pos, _ = bridge.instance_poses()
+    row = list(bridge.body_ids).index(model.body("target").id)
+    np.testing.assert_allclose(pos[row], mocap[0], atol=1e-6)
+    assert moving_bodies(model)[model.body("target").id]
+    assert not moving_bodies(model)[0]
+
+
+def test_group_visibility(model, server):
+    bridge = SceneBridge(server, model)
+    hidden = [s for s in bridge.shapes if s.group == 3]
+    assert hidden and not hidden[0].handle.visible
+    bridge.set_group_visible(3, True)
+    assert hidden[0].handle.visible
+    bridge.set_group_visible(0, False)
+    assert all(not s.handle.visible for s in bridge.shapes + bridge.statics if s.group == 0)
+    from labkit.errors import InvalidInputError
+
+    with pytest.raises(InvalidInputError):
+        bridge.set_group_visible(7, True)
+
+
+def test_builtin_panda_scene(server):
+    from labkit import models
+
+    m = models.load("panda_scene")
+    bridge = SceneBridge(server, m)
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)
+    assert bridge.update(d.xpos.copy(), d.xquat.copy()) > 0
+
+
+def test_server_binds_loopback_and_frees_port(model):
+    srv = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    port = srv.get_port()
+    SceneBridge(srv, model)
+    srv.stop()
+    with socket.socket() as s:  # the port is free again
+        s.bind(("127.0.0.1", port))
