@@ -1,0 +1,81 @@
+"""Controllers: pure functions of (arm, data, target, params) -> command + diagnostics.
+
+Every controller reads ``data`` (after ``mj_forward`` / ``mj_step``), never
+calls ``mj_step`` and never writes ``data`` (DESIGN rule 1). Each returns a
+result dataclass whose ``command`` (one value per arm joint) and ``kind``
+(:class:`labkit.robot.Command`) go straight into
+``arm.apply(data, res.command, res.kind)`` on the simulation thread.
+
+API summary
+-----------
+Joint PD (``pd``)
+    ``joint_pd(arm, data, q_des, params=PDParams(), *, qd_des=None, tau_ff=None) -> PDResult``
+Cartesian impedance (``impedance``)
+    ``cartesian_impedance(arm, data, target_pos, target_quat=None,
+    params=ImpedanceParams(), *, target_vel=None) -> ImpedanceResult``
+Differential IK (``diffik``)
+    ``diffik(arm, data, target_pos, target_quat=None, params=DiffIKParams()) -> DiffIKResult``
+    (position targets by default; ``DiffIKParams(output="velocity")`` for q̇);
+    ``DiffIKParams.mjctrl_diffik()`` / ``.mjctrl_nullspace()`` presets;
+    linear algebra: ``damped_pinv``, ``damped_pinv_left``, ``damped_pinv_right``,
+    ``nullspace_projector``, ``adaptive_damping``, ``dls_velocity(J, twist, ...)``;
+    ``velocity_to_position_targets(arm, data, qdot, dt)``.
+Iterative IK (``iterative_ik``)
+    ``solve_ik(arm, data, target_pos, target_quat=None, method="lm",
+    params=IKParams()) -> IKResult`` with ``method`` in ``"gradient"``,
+    ``"gauss_newton"``, ``"lm"``; ``IKResult.history`` holds per-iteration
+    error norm, step norm, λ, largest step and acceptance.
+Operational-space control (``opspace``)
+    ``opspace(arm, data, target_pos, target_quat=None, params=OSCParams(), *,
+    target_vel=None, target_acc=None, null_torque=None) -> OSCResult``
+    (``form="bias"`` mjctrl, ``form="full"`` with task-space bias and J̇q̇);
+    ``task_space_inertia``, ``dynamic_nullspace``, ``jac_dot_qdot``.
+"""
+
+from labkit.controllers.diffik import (
+    MJCTRL_KN,
+    DiffIKParams,
+    DiffIKResult,
+    DLSInfo,
+    adaptive_damping,
+    damped_pinv,
+    damped_pinv_left,
+    damped_pinv_right,
+    diffik,
+    dls_velocity,
+    nullspace_projector,
+    velocity_to_position_targets,
+)
+from labkit.controllers.opspace import (
+    MJCTRL_KP_NULL,
+    OSCParams,
+    OSCResult,
+    TaskInertia,
+    dynamic_nullspace,
+    jac_dot_qdot,
+    opspace,
+    task_space_inertia,
+)
+
+__all__ = [
+    "MJCTRL_KN",
+    "MJCTRL_KP_NULL",
+    "DLSInfo",
+    "DiffIKParams",
+    "DiffIKResult",
+    "OSCParams",
+    "OSCResult",
+    "TaskInertia",
+    "adaptive_damping",
+    "damped_pinv",
+    "damped_pinv_left",
+    "damped_pinv_right",
+    "diffik",
+    "dls_velocity",
+    "dynamic_nullspace",
+    "jac_dot_qdot",
+    "nullspace_projector",
+    "opspace",
+    "task_space_inertia",
+    "velocity_to_position_targets",
+]

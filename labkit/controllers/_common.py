@@ -1,0 +1,154 @@
+"""Helpers shared by the controllers: parameter checks, task errors, limits.
+
+Private to :mod:`labkit.controllers`; the public names are re-exported from
+the package.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from labkit.checks import finite_array
+from labkit.errors import InvalidInputError
+from labkit.robot import Arm, pose_error
+
+EPS_SINGULAR = 1e-12
+
+
+def gains(name: str, value, n: int, *, allow_zero: bool = True) -> np.ndarray:
+    """Return a gain (scalar or length-``n`` vector) as a finite ``(n,)`` array.
+
+    Raises
+    ------
+    InvalidInputError
+        If it holds NaN/inf, has the wrong length, or is negative (or zero
+        when ``allow_zero`` is False).
+    """
+    arr = finite_array(name, value)
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise InvalidInputError(
+            f"{name} must be a scalar or have {n} entries, got shape {arr.shape}"
+        )
+    bad = arr < 0 if allow_zero else arr <= 0
+    if np.any(bad):
+        bound = ">= 0" if allow_zero else "> 0"
+        raise InvalidInputError(f"{name} must be {bound}, got {arr}")
+    return arr
+
+
+def optional_gains(name: str, value, n: int) -> np.ndarray | None:
+    """Like :func:`gains` but passes ``None`` through (meaning "use the default")."""
+    return None if value is None else gains(name, value, n)
+
+
+def task_error(arm: Arm, data: mujoco.MjData, target_pos, target_quat) -> np.ndarray:
+    """Task error of the arm's site: 3-D position error, or 6-D pose error.
+
+    ``target_quat=None`` makes the task position-only (3 rows); otherwise the
+    error is ``[target_pos - pos, quat2vel(target * conj(quat))]`` as in
+    :func:`labkit.robot.pose_error`, which pairs with the world-aligned
+    Jacobian of ``mj_jacSite``.
+    """
+    if arm.site_id < 0:
+        raise InvalidInputError("this controller needs a tool site: build the Arm with site=...")
+    sid = arm.site_id
+    pos = data.site_xpos[sid]
+    if target_quat is None:
+        tp = finite_array("target position", target_pos, 3)
+        return tp - pos
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, data.site_xmat[sid])
+    return pose_error(pos, quat, target_pos, target_quat)
+
+
+def task_jacobian(arm: Arm, data: mujoco.MjData, rows: int, full: bool = False) -> np.ndarray:
+    """The site Jacobian, 3 (position) or 6 rows, over the arm dofs or all ``nv`` dofs."""
+    jac = np.zeros((6, arm.model.nv))
+    mujoco.mj_jacSite(arm.model, data, jac[:3], jac[3:], arm.site_id)
+    jac = jac[:rows]
+    return jac if full else jac[:, arm.dof_adr]
+
+
+def torque_limits(arm: Arm) -> tuple[np.ndarray, np.ndarray]:
+    """Joint torque bounds of the arm's actuators, ``(lo, hi)``, one entry per joint.
+
+    The bound is the intersection of the actuator's force range (when
+    ``forcelimited``) and its control range times gear (for motors, where the
+    force is ``gear * ctrl``); ``-inf``/``inf`` where nothing limits it.
+    """
+    lo = np.full(arm.n, -np.inf)
+    hi = np.full(arm.n, np.inf)
+    for k, a in enumerate(arm.actuator_ids):
+        info = arm.actuators[a]
+        bounds = []
+        if info.force_range is not None:
+            bounds.append(info.force_range)
+        if info.ctrl_range is not None and info.gear != 0:
+            c = sorted((info.ctrl_range[0] * info.gear, info.ctrl_range[1] * info.gear))
+            bounds.append(tuple(c))
+        for b_lo, b_hi in bounds:
+            lo[k] = max(lo[k], b_lo)
+            hi[k] = min(hi[k], b_hi)
+    return lo, hi
+
+
+def posture(arm: Arm, value) -> np.ndarray:
+    """A nullspace posture target: ``None`` means the model's ``home`` key, else ``qpos0``."""
+    if value is not None:
+        return finite_array("posture", value, arm.n)
+    if mujoco.mj_name2id(arm.model, mujoco.mjtObj.mjOBJ_KEY, "home") >= 0:
+        return arm.keyframe_q("home")
+    return arm.q_home.copy()
+
+
+def mass_matrix(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+    """Dense nv x nv joint-space inertia ``M(q)`` (``mj_fullM``, mujoco 4 signature)."""
+    full = np.zeros((model.nv, model.nv))
+    try:
+        mujoco.mj_fullM(model, data, full)  # mujoco >= 4: reads the factor from data
+    except TypeError:  # mujoco 3: mj_fullM(model, dst, qM)
+        mujoco.mj_fullM(model, full, data.qM)
+    return full
+
+
+def solve_m(model: mujoco.MjModel, data: mujoco.MjData, rhs: np.ndarray) -> np.ndarray:
+    """``M^-1 rhs`` for ``rhs`` of shape (nv, k) via ``mj_solveM`` (no explicit inverse).
+
+    ``mj_solveM`` reuses the sparse L^T D L factor that ``mj_forward`` /
+    ``mj_step`` already computed; it works on rows, hence the transposes.
+    """
+    y = np.ascontiguousarray(np.asarray(rhs, dtype=float).T)
+    x = np.empty_like(y)
+    mujoco.mj_solveM(model, data, x, y)
+    return x.T
+
+
+def joint_bias(
+    model: mujoco.MjModel, data: mujoco.MjData, *, springs: bool = True, damping: bool = False
+) -> np.ndarray:
+    """The forces a controller must cancel, ``h`` (nv,), so that ``M q̈ ≈ τ`` at rest.
+
+    ``qfrc_bias`` (gravity, Coriolis, centrifugal), minus the passive forces
+    MuJoCo already applies or that the controller should cancel:
+
+    * always the gravity-compensation force ``qfrc_gravcomp`` (a model compiled
+      with gravcomp already cancels gravity, so adding all of ``qfrc_bias``
+      would compensate it twice);
+    * with ``springs=True`` the joint and tendon spring forces
+      ``qfrc_spring`` (potential forces, like gravity: the Menagerie iiwa14
+      copy used in the course has two spring tendons that pull the arm off a
+      static target otherwise);
+    * with ``damping=True`` the passive damping ``qfrc_damper`` (usually left
+      alone: it only helps, and the integrator treats it implicitly).
+    """
+    h = data.qfrc_bias.copy()
+    if model.ngravcomp:
+        h -= data.qfrc_gravcomp
+    if springs:
+        h -= data.qfrc_spring
+    if damping:
+        h -= data.qfrc_damper
+    return h

@@ -1,0 +1,437 @@
+"""Differential IK: damped least squares, adaptive damping, nullspace posture.
+
+The velocity-level IK of the chapter's S2.2 / S2.10 and of mjctrl's
+``diffik.py`` and ``diffik_nullspace.py``. One step solves
+
+.. math::
+
+    \\min_{\\dot q} \\tfrac12 \\|J \\dot q - v\\|^2 + \\tfrac{\\lambda^2}{2} \\|\\dot q\\|^2
+    \\quad\\Rightarrow\\quad
+    \\dot q = J^T (J J^T + \\lambda^2 I)^{-1} v = (J^T J + \\lambda^2 I)^{-1} J^T v
+
+(the two forms are equal by the push-through identity; the one with the
+smaller matrix to factor is used), where ``v`` is the commanded task twist
+``K e / integration_dt``. Optionally it adds a posture term projected into the
+Jacobian's nullspace, ``(I - J^+ J) K_n (q_0 - q)``, and rescales the whole
+joint velocity uniformly so no joint exceeds a speed limit (as mjctrl does).
+
+Defaults follow mjctrl's ``diffik_nullspace.py`` (Panda, position servos):
+
+============================  ===========  =====================================
+parameter                     default      mjctrl
+============================  ===========  =====================================
+``damping`` (:math:`\\lambda^2`)  ``1e-4``     ``diag = damping * eye(6)``, added to J J^T
+``integration_dt``            ``0.1`` s    ``integration_dt = 0.1``
+``pos_gain`` / ``ori_gain``   ``0.95``     ``Kpos = Kori = 0.95`` (twist = K e / dt)
+``max_joint_speed``           ``0.785``    ``max_angvel = 0.785`` rad/s, uniform rescale
+``nullspace_gain``            off          ``Kn = [10,10,10,10,5,5,5]`` (preset)
+============================  ===========  =====================================
+
+:meth:`DiffIKParams.mjctrl_diffik` gives mjctrl's plain ``diffik.py`` (UR5e:
+``integration_dt = 1``, unit gains, no speed limit) and
+:meth:`DiffIKParams.mjctrl_nullspace` adds the nullspace posture gains.
+
+The controller is pure: it reads ``data`` (after ``mj_forward`` or
+``mj_step``) and returns joint position targets for position servos, or the
+joint velocity itself; it never writes ``data``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+
+import mujoco
+import numpy as np
+
+from labkit.checks import finite_array, positive
+from labkit.controllers._common import gains, posture, task_error, task_jacobian
+from labkit.errors import InvalidInputError
+from labkit.robot import Arm, Command
+
+#: mjctrl's nullspace posture gains for the 7-joint Panda (``diffik_nullspace.py``).
+MJCTRL_KN = (10.0, 10.0, 10.0, 10.0, 5.0, 5.0, 5.0)
+
+
+# ---------------------------------------------------------------- linear algebra
+
+
+def _check_jac(jac) -> np.ndarray:
+    j = finite_array("Jacobian", jac)
+    if j.ndim != 2:
+        raise InvalidInputError(f"Jacobian must be a 2-D (m, n) array, got shape {j.shape}")
+    return j
+
+
+def damped_pinv_right(jac, damping: float) -> np.ndarray:
+    """Damped right inverse ``J^T (J J^T + damping I)^-1`` (factors an m x m matrix).
+
+    ``damping`` is :math:`\\lambda^2`. With ``damping = 0`` this is the
+    Moore-Penrose right inverse, which needs ``J`` to have full row rank.
+    """
+    j = _check_jac(jac)
+    lam2 = positive("damping", damping, allow_zero=True)
+    a = j @ j.T + lam2 * np.eye(j.shape[0])
+    # Solve instead of inverting: A is symmetric, so (J^T A^-1) = (A^-1 J)^T.
+    return np.linalg.solve(a, j).T
+
+
+def damped_pinv_left(jac, damping: float) -> np.ndarray:
+    """Damped left inverse ``(J^T J + damping I)^-1 J^T`` (factors an n x n matrix).
+
+    ``damping`` is :math:`\\lambda^2`. Equal to :func:`damped_pinv_right` for
+    ``damping > 0`` (push-through identity).
+    """
+    j = _check_jac(jac)
+    lam2 = positive("damping", damping, allow_zero=True)
+    a = j.T @ j + lam2 * np.eye(j.shape[1])
+    return np.linalg.solve(a, j.T)
+
+
+def damped_pinv(jac, damping: float) -> np.ndarray:
+    """Damped least-squares inverse of ``J`` (m x n), by the cheaper of the two forms.
+
+    For a 6 x 7 arm Jacobian this factors the 6 x 6 ``J J^T + λ² I`` (what
+    mjctrl does); for a tall Jacobian (n < m) it factors ``J^T J + λ² I``.
+    Its SVD form is ``V diag(σ_i / (σ_i² + λ²)) U^T``: directions with
+    ``σ_i >> λ`` are inverted (``1/σ_i``), directions with ``σ_i << λ`` are
+    suppressed (``σ_i/λ² -> 0``) instead of blowing up.
+    """
+    j = _check_jac(jac)
+    m, n = j.shape
+    return damped_pinv_right(j, damping) if m <= n else damped_pinv_left(j, damping)
+
+
+def nullspace_projector(jac, rcond: float = 1e-10) -> np.ndarray:
+    """Kinematic nullspace projector ``I - J^+ J`` with the exact pseudoinverse.
+
+    The exact (undamped) pseudoinverse makes ``J (I - J^+ J) = 0`` hold to
+    rounding, so a posture velocity projected with it never disturbs the task;
+    a damped inverse here would leak a little into the task. mjctrl uses
+    ``np.linalg.pinv`` for the same reason.
+    """
+    j = _check_jac(jac)
+    return np.eye(j.shape[1]) - np.linalg.pinv(j, rcond=rcond) @ j
+
+
+def adaptive_damping(
+    sigma_min: float, damping: float, damping_max: float, sigma_threshold: float
+) -> float:
+    """Damping (λ²) that grows as the smallest singular value falls below a threshold.
+
+    ``λ² = damping + damping_max * (1 - (σ/ε)²)`` for ``σ < ε`` and
+    ``damping`` otherwise: far from singularities the solution stays accurate,
+    and at ``σ = 0`` the damping reaches ``damping + damping_max``.
+    """
+    if damping_max <= 0 or sigma_min >= sigma_threshold:
+        return float(damping)
+    return float(damping + damping_max * (1.0 - (sigma_min / sigma_threshold) ** 2))
+
+
+@dataclass(frozen=True)
+class DLSInfo:
+    """Diagnostics of one damped-least-squares solve.
+
+    Attributes
+    ----------
+    sigma_min, sigma_max
+        Smallest and largest singular value of ``J`` (the smallest of the
+        ``min(m, n)`` values, so it is 0 at a singularity).
+    condition
+        ``sigma_max / sigma_min`` (``inf`` at an exact singularity).
+    damping
+        The λ² actually used (adaptive damping included).
+    max_joint_speed
+        ``max |q̇_i|`` of the returned velocity (after the speed limit).
+    max_joint_speed_raw
+        The same before the speed limit.
+    scaled
+        True when the speed limit rescaled the velocity.
+    near_singular
+        True when ``sigma_min`` is below the adaptive-damping threshold.
+    """
+
+    sigma_min: float
+    sigma_max: float
+    condition: float
+    damping: float
+    max_joint_speed: float
+    max_joint_speed_raw: float
+    scaled: bool
+    near_singular: bool
+
+
+def dls_velocity(
+    jac,
+    twist,
+    *,
+    damping: float = 1e-4,
+    damping_max: float = 0.0,
+    sigma_threshold: float = 0.05,
+    max_joint_speed: float | None = None,
+    nullspace_velocity=None,
+) -> tuple[np.ndarray, DLSInfo]:
+    """Joint velocity for a task twist by damped least squares (the core of :func:`diffik`).
+
+    Parameters
+    ----------
+    jac
+        Task Jacobian, m x n.
+    twist
+        Commanded task velocity, (m,).
+    damping
+        λ² (>= 0 here so the undamped case can be studied; the controller's
+        params require > 0).
+    damping_max, sigma_threshold
+        Adaptive damping, see :func:`adaptive_damping` (off when ``damping_max = 0``).
+    max_joint_speed
+        Uniformly rescale the result so that ``max |q̇_i| <= max_joint_speed``
+        (direction kept, as mjctrl); ``None`` for no limit.
+    nullspace_velocity
+        Joint velocity (n,) projected with :func:`nullspace_projector` and added.
+
+    Returns
+    -------
+    qdot, info
+        The joint velocity and its :class:`DLSInfo`.
+    """
+    j = _check_jac(jac)
+    v = finite_array("task twist", twist, j.shape[0])
+    lam2 = positive("damping", damping, allow_zero=True)
+    sv = np.linalg.svd(j, compute_uv=False)
+    smin = float(sv[-1])  # the min(m, n)-th value: 0 at a singularity
+    smax = float(sv[0])
+    lam2 = adaptive_damping(smin, lam2, damping_max, sigma_threshold)
+    dq = damped_pinv(j, lam2) @ v
+    if nullspace_velocity is not None:
+        vn = finite_array("nullspace velocity", nullspace_velocity, j.shape[1])
+        dq = dq + nullspace_projector(j) @ vn
+    raw = float(np.max(np.abs(dq))) if dq.size else 0.0
+    scaled = False
+    if max_joint_speed is not None and raw > max_joint_speed:
+        dq = dq * (max_joint_speed / raw)
+        scaled = True
+    info = DLSInfo(
+        sigma_min=smin,
+        sigma_max=smax,
+        condition=smax / smin if smin > 0 else float("inf"),
+        damping=lam2,
+        max_joint_speed=float(np.max(np.abs(dq))) if dq.size else 0.0,
+        max_joint_speed_raw=raw,
+        scaled=scaled,
+        near_singular=smin < sigma_threshold,
+    )
+    return dq, info
+
+
+# ---------------------------------------------------------------- the controller
+
+
+@dataclass(frozen=True)
+class DiffIKParams:
+    """Parameters of :func:`diffik` (defaults: mjctrl's ``diffik_nullspace.py``).
+
+    Attributes
+    ----------
+    damping
+        λ², added to ``J J^T`` (mjctrl: ``1e-4``). Must be > 0.
+    integration_dt
+        Seconds the joint velocity is integrated over to get position targets;
+        the twist is ``gain * error / integration_dt`` (mjctrl: 0.1).
+    pos_gain, ori_gain
+        Fraction of the error removed per ``integration_dt`` (mjctrl: 0.95).
+    max_joint_speed
+        Uniform rescale limit in rad/s (mjctrl: 0.785); ``None`` for none.
+    nullspace_gain
+        ``K_n`` of the posture term ``(I - J^+ J) K_n (q_0 - q)``, a scalar or
+        one gain per joint; ``None`` switches the term off.
+    posture
+        ``q_0``; ``None`` uses the model's ``home`` keyframe (else ``qpos0``).
+    damping_max, sigma_threshold
+        Adaptive damping λ² += damping_max (1 - (σ_min/ε)²) for σ_min < ε
+        (off when ``damping_max = 0``).
+    output
+        :attr:`Command.POSITION` (targets for position servos, integrated with
+        ``mj_integratePos``) or :attr:`Command.VELOCITY` (the joint velocity).
+    """
+
+    damping: float = 1e-4
+    integration_dt: float = 0.1
+    pos_gain: float = 0.95
+    ori_gain: float = 0.95
+    max_joint_speed: float | None = 0.785
+    nullspace_gain: float | Sequence[float] | None = None
+    posture: Sequence[float] | None = field(default=None)
+    damping_max: float = 0.0
+    sigma_threshold: float = 0.05
+    output: Command | str = Command.POSITION
+
+    def __post_init__(self) -> None:
+        positive("damping", self.damping)
+        positive("integration_dt", self.integration_dt)
+        positive("pos_gain", self.pos_gain, allow_zero=True)
+        positive("ori_gain", self.ori_gain, allow_zero=True)
+        if self.max_joint_speed is not None:
+            positive("max_joint_speed", self.max_joint_speed)
+        positive("damping_max", self.damping_max, allow_zero=True)
+        positive("sigma_threshold", self.sigma_threshold)
+        if self.nullspace_gain is not None:
+            g = finite_array("nullspace_gain", self.nullspace_gain)
+            if np.any(g < 0):
+                raise InvalidInputError(f"nullspace_gain must be >= 0, got {g}")
+        if self.posture is not None:
+            finite_array("posture", self.posture)
+        out = Command(self.output)
+        if out is Command.TORQUE:
+            raise InvalidInputError(
+                "differential IK outputs joint positions or velocities, not torques; "
+                "use labkit.controllers.opspace for torque-controlled arms"
+            )
+        object.__setattr__(self, "output", out)
+
+    @classmethod
+    def mjctrl_diffik(cls, **overrides) -> DiffIKParams:
+        """mjctrl's plain ``diffik.py``: ``integration_dt = 1``, unit gains, no limit."""
+        base = cls(integration_dt=1.0, pos_gain=1.0, ori_gain=1.0, max_joint_speed=None)
+        return replace(base, **overrides)
+
+    @classmethod
+    def mjctrl_nullspace(cls, **overrides) -> DiffIKParams:
+        """mjctrl's ``diffik_nullspace.py``: the defaults plus ``Kn = [10]*4 + [5]*3``."""
+        return replace(cls(nullspace_gain=MJCTRL_KN), **overrides)
+
+
+@dataclass(frozen=True)
+class DiffIKResult:
+    """One differential-IK step.
+
+    Attributes
+    ----------
+    command, kind
+        What to send (position targets or joint velocity) and its kind; pass
+        both to :meth:`labkit.robot.Arm.apply`.
+    qdot
+        The joint velocity (rad/s), after the speed limit.
+    q_target
+        ``q`` integrated over ``integration_dt`` and clipped to joint ranges.
+    error
+        Task error (3 or 6 entries) before the step.
+    twist
+        The commanded task velocity.
+    info
+        :class:`DLSInfo`: smallest singular value, condition number, damping
+        used, largest joint speed, whether it was rescaled.
+    """
+
+    command: np.ndarray
+    kind: Command
+    qdot: np.ndarray
+    q_target: np.ndarray
+    error: np.ndarray
+    twist: np.ndarray
+    info: DLSInfo
+
+    @property
+    def sigma_min(self) -> float:
+        """Smallest singular value of the task Jacobian."""
+        return self.info.sigma_min
+
+    @property
+    def condition(self) -> float:
+        """Condition number of the task Jacobian."""
+        return self.info.condition
+
+    @property
+    def max_joint_speed(self) -> float:
+        """Largest joint speed of ``qdot``."""
+        return self.info.max_joint_speed
+
+
+def velocity_to_position_targets(
+    arm: Arm, data: mujoco.MjData, qdot, dt: float, *, clip: bool = True
+) -> np.ndarray:
+    """Position-servo targets ``q ⊕ qdot·dt`` for the arm joints.
+
+    Integrates with ``mujoco.mj_integratePos`` on a copy of the *full*
+    ``qpos`` (with ``qdot`` placed at the arm's dofs, zeros elsewhere), so it
+    is correct when ``nq != nv`` (free or ball joints elsewhere in the model),
+    then reads the arm joints back through ``jnt_qposadr`` and clips them to
+    the joint ranges. ``data`` is not modified.
+    """
+    v = finite_array("joint velocity", qdot, arm.n)
+    step = positive("dt", dt)
+    qpos = data.qpos.copy()
+    qvel = np.zeros(arm.model.nv)
+    qvel[arm.dof_adr] = v
+    mujoco.mj_integratePos(arm.model, qpos, qvel, step)
+    q = qpos[arm.qpos_adr]
+    if clip:
+        q = np.clip(q, arm.joint_range[:, 0], arm.joint_range[:, 1])
+    return q
+
+
+def diffik(
+    arm: Arm,
+    data: mujoco.MjData,
+    target_pos,
+    target_quat=None,
+    params: DiffIKParams | None = None,
+) -> DiffIKResult:
+    """One differential-IK step towards a target pose (pure; never writes ``data``).
+
+    Parameters
+    ----------
+    arm
+        The arm (joints and tool site).
+    data
+        Current state; kinematics must be up to date (after ``mj_forward`` or
+        ``mj_step``).
+    target_pos
+        Target site position (3,).
+    target_quat
+        Target orientation (w, x, y, z); ``None`` makes the task position-only.
+    params
+        :class:`DiffIKParams` (mjctrl defaults when omitted).
+
+    Returns
+    -------
+    DiffIKResult
+
+    Raises
+    ------
+    InvalidInputError
+        NaN/inf target or a nullspace gain / posture of the wrong length;
+        ``data`` is untouched.
+    """
+    p = params or DiffIKParams()
+    err = task_error(arm, data, target_pos, target_quat)
+    rows = err.shape[0]
+    twist = np.empty(rows)
+    twist[:3] = p.pos_gain * err[:3] / p.integration_dt
+    if rows == 6:
+        twist[3:] = p.ori_gain * err[3:] / p.integration_dt
+    jac = task_jacobian(arm, data, rows)
+    null = None
+    if p.nullspace_gain is not None:
+        kn = gains("nullspace_gain", p.nullspace_gain, arm.n)
+        null = kn * (posture(arm, p.posture) - arm.q(data))
+    qdot, info = dls_velocity(
+        jac,
+        twist,
+        damping=p.damping,
+        damping_max=p.damping_max,
+        sigma_threshold=p.sigma_threshold,
+        max_joint_speed=p.max_joint_speed,
+        nullspace_velocity=null,
+    )
+    q_target = velocity_to_position_targets(arm, data, qdot, p.integration_dt)
+    cmd = q_target if p.output is Command.POSITION else qdot
+    return DiffIKResult(
+        command=cmd.copy(),
+        kind=Command(p.output),
+        qdot=qdot,
+        q_target=q_target,
+        error=err,
+        twist=twist,
+        info=info,
+    )

@@ -1,0 +1,449 @@
+"""Operational-space control (Khatib 1987), as in the chapter's S2.11 and mjctrl.
+
+The task-space inertia ``Λ = (J M⁻¹ Jᵀ)⁻¹`` turns a desired task acceleration
+``a = Kp e + Kd (ẋ_d - ẋ) + ẍ_d`` into a task force ``F = Λ a``; the torque is
+``τ = Jᵀ F + N τ₀ + (bias terms)``, where the dynamically consistent
+nullspace projector ``N = I - Jᵀ J̄ᵀ`` with ``J̄ = M⁻¹ Jᵀ Λ`` keeps the posture
+torque ``τ₀`` from producing any task acceleration (``J M⁻¹ N = 0``).
+
+Two forms (DESIGN section 9: say which terms are included):
+
+``form="bias"`` (default, mjctrl's ``opspace.py``)
+    ``τ = Jᵀ Λ a + N τ₀ + h``. Includes Λ, the dynamically consistent
+    nullspace and joint-space bias compensation ``h`` (``qfrc_bias``:
+    gravity + Coriolis/centrifugal). Leaves out the ``-Λ J̇ q̇`` term, so the
+    closed loop is ``ẍ = a + J̇ q̇``: configuration independent only while the
+    arm moves slowly.
+``form="full"``
+    ``τ = Jᵀ (Λ a + μ + p) + N (τ₀ + h)`` with the task-space bias
+    ``μ + p = Λ J M⁻¹ h - Λ J̇ q̇`` (Coriolis/centrifugal and gravity seen at
+    the task, plus the ``J̇ q̇`` term, from ``mj_jacDot`` or finite
+    differences) and the nullspace share of ``h`` through ``N``. Algebraically
+    ``τ = Jᵀ Λ (a - J̇ q̇) + h + N τ₀``, which gives exactly ``ẍ = a`` (away
+    from singularities, without torque saturation or contacts). Never add
+    ``qfrc_bias`` again on top of ``μ + p``: that compensates it twice.
+
+``h = qfrc_bias - qfrc_gravcomp - qfrc_spring`` (a model compiled with
+gravity compensation already cancels gravity; spring forces are potential
+forces like gravity), optionally minus the passive damping ``qfrc_damper``.
+
+Near a singularity ``Λ⁻¹`` loses rank and ``Λ`` blows up. Λ is computed from
+the eigen-decomposition ``Λ⁻¹ = V diag(μ_i) Vᵀ`` as
+``V diag(μ_i / (μ_i² + ε²)) Vᵀ``: the damped-least-squares filter of the
+diffik module applied to ``Λ⁻¹``. For ``μ_i >> ε`` this is the exact inverse
+(relative error ``(ε/μ_i)²``); in a singular direction (``μ_i -> 0``) the
+task force goes to zero instead of infinity, and it is never larger than
+``1 / (2ε)``. ``ε = 0`` gives the exact inverse (used by the tests). mjctrl
+instead switches to ``pinv(Λ⁻¹, rcond=1e-2)`` when ``det(Λ⁻¹) < 1e-2``.
+
+``M⁻¹ Jᵀ`` comes from ``mj_solveM`` (the sparse factor MuJoCo already has),
+never from an explicit inverse. Defaults are mjctrl's: stiffness 100 N/m and
+50 N m/rad, damping ``2 ζ sqrt(Kp)`` with ζ = 1 (critical for unit task
+inertia, which Λ makes true), error scaled by ``Kpos = Kori = 0.95``,
+nullspace stiffness ``Kp_null = [75, 75, 50, 50, 40, 25, 25]`` with critical
+damping, gravity compensation on. The controller is pure: it reads ``data``
+(after ``mj_forward`` / ``mj_step``) and returns joint torques.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from labkit.checks import finite_array, positive
+from labkit.controllers._common import (
+    gains,
+    joint_bias,
+    optional_gains,
+    posture,
+    solve_m,
+    task_error,
+    torque_limits,
+)
+from labkit.errors import InvalidInputError
+from labkit.robot import Arm, Command
+
+#: mjctrl's nullspace stiffness for the 7-joint iiwa14 (``opspace.py``).
+MJCTRL_KP_NULL = (75.0, 75.0, 50.0, 50.0, 40.0, 25.0, 25.0)
+
+
+@dataclass(frozen=True)
+class OSCParams:
+    """Parameters of :func:`opspace` (defaults: mjctrl's ``opspace.py``).
+
+    Attributes
+    ----------
+    pos_stiffness, ori_stiffness
+        Task stiffness, N/m and N m/rad (scalar or 3 values); mjctrl 100, 50.
+    pos_damping, ori_damping
+        Task damping; ``None`` means ``damping_ratio * 2 sqrt(stiffness)``.
+    damping_ratio
+        ζ used for every ``None`` damping (mjctrl: 1, critical).
+    error_gain
+        Scale on the pose error before the stiffness (mjctrl's
+        ``Kpos = Kori = 0.95`` with ``integration_dt = 1``); 1 for the textbook law.
+    null_stiffness
+        Posture stiffness ``Kp_null`` (scalar or one per joint), ``None`` for no
+        posture task. The default is mjctrl's 7-joint vector.
+    null_damping
+        ``None`` means ``damping_ratio * 2 sqrt(null_stiffness)``.
+    posture
+        ``q₀``; ``None`` uses the model's ``home`` keyframe (else ``qpos0``).
+    form
+        ``"bias"`` (mjctrl) or ``"full"`` (adds the task-space bias and J̇q̇);
+        see the module docstring.
+    singular_damping
+        ε of the damped inverse of ``Λ⁻¹`` (>= 0; 0 is the exact inverse).
+    gravity_compensation
+        Add the bias ``h`` (both forms); False drops it.
+    compensate_springs
+        Also cancel joint/tendon spring forces ``qfrc_spring`` (a no-op on
+        models without springs, such as mjctrl's iiwa).
+    compensate_damping
+        Also cancel passive damping ``qfrc_damper`` (off: it only helps).
+    jdot
+        ``"jacdot"`` (``mj_jacDot``) or ``"fd"`` (central finite difference)
+        for ``J̇ q̇`` in the full form.
+    clip
+        Clip torques to the actuators' force / control ranges.
+    """
+
+    pos_stiffness: float | Sequence[float] = 100.0
+    ori_stiffness: float | Sequence[float] = 50.0
+    pos_damping: float | Sequence[float] | None = None
+    ori_damping: float | Sequence[float] | None = None
+    damping_ratio: float = 1.0
+    error_gain: float = 0.95
+    null_stiffness: float | Sequence[float] | None = MJCTRL_KP_NULL
+    null_damping: float | Sequence[float] | None = None
+    posture: Sequence[float] | None = None
+    form: str = "bias"
+    singular_damping: float = 1e-3
+    gravity_compensation: bool = True
+    compensate_springs: bool = True
+    compensate_damping: bool = False
+    jdot: str = "jacdot"
+    clip: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("pos_stiffness", "ori_stiffness", "pos_damping", "ori_damping"):
+            value = getattr(self, name)
+            if value is not None:
+                gains(name, value, 3)  # scalar or 3 values, finite, >= 0
+        positive("damping_ratio", self.damping_ratio, allow_zero=True)
+        positive("error_gain", self.error_gain, allow_zero=True)
+        positive("singular_damping", self.singular_damping, allow_zero=True)
+        for name in ("null_stiffness", "null_damping"):
+            value = getattr(self, name)
+            if value is not None:
+                arr = finite_array(name, value)
+                if np.any(arr < 0):
+                    raise InvalidInputError(f"{name} must be >= 0, got {arr}")
+        if self.posture is not None:
+            finite_array("posture", self.posture)
+        if self.form not in ("bias", "full"):
+            raise InvalidInputError(f"form must be 'bias' or 'full', got {self.form!r}")
+        if self.jdot not in ("jacdot", "fd"):
+            raise InvalidInputError(f"jdot must be 'jacdot' or 'fd', got {self.jdot!r}")
+
+    def task_gains(self, rows: int) -> tuple[np.ndarray, np.ndarray]:
+        """Stiffness and damping vectors for a 3- or 6-row task."""
+        kp = gains("pos_stiffness", self.pos_stiffness, 3)
+        kd = optional_gains("pos_damping", self.pos_damping, 3)
+        kd = self.damping_ratio * 2.0 * np.sqrt(kp) if kd is None else kd
+        if rows == 3:
+            return kp, kd
+        kr = gains("ori_stiffness", self.ori_stiffness, 3)
+        dr = optional_gains("ori_damping", self.ori_damping, 3)
+        dr = self.damping_ratio * 2.0 * np.sqrt(kr) if dr is None else dr
+        return np.concatenate([kp, kr]), np.concatenate([kd, dr])
+
+
+@dataclass(frozen=True)
+class TaskInertia:
+    """``Λ`` and what it took to compute it.
+
+    Attributes
+    ----------
+    inertia
+        Λ (rows x rows), damped near singularities.
+    inverse
+        ``Λ⁻¹ = J M⁻¹ Jᵀ``.
+    minv_jt
+        ``M⁻¹ Jᵀ`` (nv x rows), from ``mj_solveM``.
+    eig_min
+        Smallest eigenvalue of ``Λ⁻¹`` (0 at a singularity).
+    damped
+        True when ε changed some direction by more than 1 %.
+    """
+
+    inertia: np.ndarray
+    inverse: np.ndarray
+    minv_jt: np.ndarray
+    eig_min: float
+    damped: bool
+
+
+def task_space_inertia(
+    model: mujoco.MjModel, data: mujoco.MjData, jac, singular_damping: float = 0.0
+) -> TaskInertia:
+    """``Λ = (J M⁻¹ Jᵀ)⁻¹`` for a task Jacobian over all ``nv`` dofs (rows x nv).
+
+    ``M⁻¹ Jᵀ`` via ``mj_solveM``; the inverse is damped as described in the
+    module docstring (``singular_damping`` = ε, 0 for the exact inverse).
+    """
+    j = finite_array("Jacobian", jac)
+    if j.ndim != 2 or j.shape[1] != model.nv:
+        raise InvalidInputError(f"Jacobian must have shape (m, nv={model.nv}), got {j.shape}")
+    eps = positive("singular_damping", singular_damping, allow_zero=True)
+    minv_jt = solve_m(model, data, j.T)
+    inv = j @ minv_jt
+    inv = 0.5 * (inv + inv.T)  # symmetric up to rounding; make eigh see it exactly
+    mu, vecs = np.linalg.eigh(inv)
+    mu = np.clip(mu, 0.0, None)  # PSD in exact arithmetic
+    if eps > 0:
+        filt = mu / (mu**2 + eps**2)
+        damped = bool(np.any(mu < 10.0 * eps))  # (ε/μ)² > 1 %
+    else:
+        if mu[0] <= 1e-12 * max(mu[-1], 1e-300):
+            raise InvalidInputError(
+                "the task Jacobian is singular here, so Λ = (J M⁻¹ Jᵀ)⁻¹ does not exist; "
+                "use singular_damping > 0"
+            )
+        filt = 1.0 / mu
+        damped = False
+    lam = (vecs * filt) @ vecs.T
+    return TaskInertia(lam, inv, minv_jt, float(mu[0]), damped)
+
+
+def dynamic_nullspace(jac, minv_jt, inertia) -> np.ndarray:
+    """Dynamically consistent nullspace projector ``N = I - Jᵀ J̄ᵀ``, ``J̄ = M⁻¹ Jᵀ Λ``.
+
+    Torques ``N τ₀`` produce no task acceleration: ``J M⁻¹ N = 0`` (with the
+    exact Λ). Contrast the kinematic ``I - J⁺ J``, which ignores the inertia.
+    """
+    j = np.asarray(jac, dtype=float)
+    jbar = np.asarray(minv_jt) @ np.asarray(inertia)
+    return np.eye(j.shape[1]) - j.T @ jbar.T
+
+
+def _site_jacobian_full(arm: Arm, data: mujoco.MjData, rows: int) -> np.ndarray:
+    """Site Jacobian over all nv dofs with the non-arm columns zeroed.
+
+    Only the arm's joints are commanded, so the task is driven through them
+    alone; the other dofs still enter through the full ``M⁻¹``.
+    """
+    jac = np.zeros((6, arm.model.nv))
+    mujoco.mj_jacSite(arm.model, data, jac[:3], jac[3:], arm.site_id)
+    out = np.zeros((rows, arm.model.nv))
+    out[:, arm.dof_adr] = jac[:rows, arm.dof_adr]
+    return out
+
+
+def jac_dot_qdot(arm: Arm, data: mujoco.MjData, rows: int = 6, method: str = "jacdot"):
+    """``J̇ q̇`` of the arm's site (rows,), over the arm's dofs.
+
+    ``method="jacdot"`` uses ``mj_jacDot`` (needs ``cvel``, i.e. data after
+    ``mj_forward``); ``"fd"`` differentiates ``J(q)`` along ``q̇`` by a central
+    difference on a scratch ``MjData`` (the caller's data is not touched).
+    """
+    m = arm.model
+    qvel = np.zeros(m.nv)
+    qvel[arm.dof_adr] = data.qvel[arm.dof_adr]
+    if method == "jacdot":
+        jd = np.zeros((6, m.nv))
+        sid = arm.site_id
+        mujoco.mj_jacDot(
+            m, data, jd[:3], jd[3:], data.site_xpos[sid].reshape(3, 1), int(m.site_bodyid[sid])
+        )
+        # mj_jacDot differentiates along the full qvel; restrict J̇ to the arm columns.
+        return jd[:rows, arm.dof_adr] @ data.qvel[arm.dof_adr]
+    if method != "fd":
+        raise InvalidInputError(f"method must be 'jacdot' or 'fd', got {method!r}")
+    speed = np.linalg.norm(qvel)
+    if speed == 0:
+        return np.zeros(rows)
+    h = 1e-6 / speed
+    scratch = mujoco.MjData(m)
+    jacs = []
+    for sign in (1.0, -1.0):
+        scratch.qpos[:] = data.qpos
+        mujoco.mj_integratePos(m, scratch.qpos, qvel, sign * h)
+        mujoco.mj_kinematics(m, scratch)
+        mujoco.mj_comPos(m, scratch)
+        jacs.append(_site_jacobian_full(arm, scratch, rows))
+    return ((jacs[0] - jacs[1]) / (2 * h)) @ qvel
+
+
+@dataclass(frozen=True)
+class OSCResult:
+    """One operational-space control step.
+
+    Attributes
+    ----------
+    command, kind
+        Joint torques (one per arm joint) and :attr:`Command.TORQUE`.
+    error
+        Task error (3 or 6 entries, before ``error_gain``).
+    task_accel
+        Desired task acceleration ``a``.
+    task_force
+        ``Λ a`` (plus ``μ + p`` in the full form).
+    task_bias
+        ``μ + p`` (zeros in the bias form).
+    jdot_qdot
+        ``J̇ q̇`` (zeros in the bias form).
+    nullspace_torque
+        ``N τ₀`` at the arm joints.
+    inertia
+        Λ.
+    eig_min
+        Smallest eigenvalue of ``Λ⁻¹`` (0 at a singularity).
+    near_singular
+        True when the singularity damping of Λ was active.
+    unclipped
+        The torque before clipping; ``clipped`` says whether clipping acted.
+    form
+        ``"bias"`` or ``"full"``.
+    """
+
+    command: np.ndarray
+    kind: Command
+    error: np.ndarray
+    task_accel: np.ndarray
+    task_force: np.ndarray
+    task_bias: np.ndarray
+    jdot_qdot: np.ndarray
+    nullspace_torque: np.ndarray
+    inertia: np.ndarray
+    eig_min: float
+    near_singular: bool
+    unclipped: np.ndarray
+    clipped: bool
+    form: str
+
+
+def opspace(
+    arm: Arm,
+    data: mujoco.MjData,
+    target_pos,
+    target_quat=None,
+    params: OSCParams | None = None,
+    *,
+    target_vel=None,
+    target_acc=None,
+    null_torque=None,
+) -> OSCResult:
+    """Operational-space control torque for a target pose (pure; never writes ``data``).
+
+    Parameters
+    ----------
+    arm
+        The arm (torque actuators, tool site).
+    data
+        Current state after ``mj_forward`` / ``mj_step`` (needs ``qM``, ``qfrc_bias``).
+    target_pos, target_quat
+        Target site position and orientation (w, x, y, z); ``target_quat=None``
+        makes the task position-only (3 rows).
+    params
+        :class:`OSCParams` (mjctrl defaults when omitted).
+    target_vel, target_acc
+        Optional task velocity / acceleration feed-forward (3 or 6 entries).
+    null_torque
+        Extra joint torque (one per arm joint) added to the posture torque
+        ``τ₀`` *before* the nullspace projection, e.g. an elbow repulsion
+        ``J_elbowᵀ f`` (exercise 7); it cannot disturb the task.
+
+    Returns
+    -------
+    OSCResult
+
+    Raises
+    ------
+    InvalidInputError
+        NaN/inf target or inputs of the wrong length; ``data`` is untouched.
+    """
+    p = params or OSCParams()
+    m = arm.model
+    err = task_error(arm, data, target_pos, target_quat)
+    rows = err.shape[0]
+    kp, kd = p.task_gains(rows)
+    xd = np.zeros(rows) if target_vel is None else finite_array("target velocity", target_vel, rows)
+    xdd = (
+        np.zeros(rows)
+        if target_acc is None
+        else finite_array("target acceleration", target_acc, rows)
+    )
+    tau_extra = None if null_torque is None else finite_array("null torque", null_torque, arm.n)
+
+    jac = _site_jacobian_full(arm, data, rows)
+    qvel = np.zeros(m.nv)
+    qvel[arm.dof_adr] = data.qvel[arm.dof_adr]
+    xdot = jac @ qvel
+    accel = kp * (p.error_gain * err) + kd * (xd - xdot) + xdd
+    ti = task_space_inertia(m, data, jac, p.singular_damping)
+    force = ti.inertia @ accel
+
+    # Posture torque τ₀ (a joint-space PD, treated as a torque as in mjctrl).
+    tau0 = np.zeros(m.nv)
+    if p.null_stiffness is not None:
+        if np.ndim(p.null_stiffness) and len(p.null_stiffness) != arm.n:
+            raise InvalidInputError(
+                f"null_stiffness has {len(p.null_stiffness)} entries but the arm has {arm.n} "
+                f"joints (the default is mjctrl's 7-joint iiwa vector); pass a scalar or "
+                f"{arm.n} values, or None for no posture task"
+            )
+        knp = gains("null_stiffness", p.null_stiffness, arm.n)
+        knd = optional_gains("null_damping", p.null_damping, arm.n)
+        knd = p.damping_ratio * 2.0 * np.sqrt(knp) if knd is None else knd
+        q0 = posture(arm, p.posture)
+        tau0[arm.dof_adr] = knp * (q0 - arm.q(data)) - knd * arm.qdot(data)
+    if tau_extra is not None:
+        tau0[arm.dof_adr] += tau_extra
+
+    n_proj = dynamic_nullspace(jac, ti.minv_jt, ti.inertia)
+    h = (
+        joint_bias(m, data, springs=p.compensate_springs, damping=p.compensate_damping)
+        if p.gravity_compensation
+        else None
+    )
+    bias_task = np.zeros(rows)
+    jdq = np.zeros(rows)
+    if p.form == "bias":
+        tau = jac.T @ force + n_proj @ tau0
+        if h is not None:
+            tau = tau + h
+    else:
+        jdq = jac_dot_qdot(arm, data, rows, p.jdot)
+        bias_task = -ti.inertia @ jdq
+        if h is not None:
+            # μ + p: the task-space share of h, plus -Λ J̇ q̇.
+            bias_task = bias_task + ti.inertia @ (ti.minv_jt.T @ h)
+        force = force + bias_task
+        tau = jac.T @ force + n_proj @ (tau0 if h is None else tau0 + h)
+    tau_arm = tau[arm.dof_adr]
+    out = tau_arm
+    clipped = False
+    if p.clip:
+        lo, hi = torque_limits(arm)
+        out = np.clip(tau_arm, lo, hi)
+        clipped = bool(np.any(out != tau_arm))
+    return OSCResult(
+        command=out.copy(),
+        kind=Command.TORQUE,
+        error=err,
+        task_accel=accel,
+        task_force=force,
+        task_bias=bias_task,
+        jdot_qdot=jdq,
+        nullspace_torque=(n_proj @ tau0)[arm.dof_adr],
+        inertia=ti.inertia,
+        eig_min=ti.eig_min,
+        near_singular=ti.damped,
+        unclipped=tau_arm.copy(),
+        clipped=clipped,
+        form=p.form,
+    )
