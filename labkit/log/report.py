@@ -1,0 +1,148 @@
+"""Reports: a metrics table, a figure with events on the time axis, comparisons."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from labkit.log.format import EpisodeLog, load_log
+from labkit.log.metrics import episode_metrics
+
+_ROWS = [
+    ("steps", "steps", "{:d}"),
+    ("duration", "duration [s]", "{:.3f}"),
+    ("error_key", "error signal", "{}"),
+    ("rms_error", "RMS error", "{:.4g}"),
+    ("peak_error", "peak error", "{:.4g}"),
+    ("saturation_rate", "saturation rate", "{:.2%}"),
+    ("hf_energy", "HF energy (RMS du)", "{:.4g}"),
+    ("pushes", "pushes", "{:d}"),
+    ("recovery_time", "mean recovery [s]", "{:.3f}"),
+    ("contact_anomalies", "contact anomalies", "{:d}"),
+    ("max_penetration", "max penetration [m]", "{:.4g}"),
+]
+
+
+def _fmt(fmt: str, v: Any) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float) and not math.isfinite(v):
+        return "n/a" if math.isnan(v) else "never"
+    try:
+        return fmt.format(v)
+    except (ValueError, TypeError):
+        return str(v)
+
+
+def _as_log(log: EpisodeLog | str | Path) -> EpisodeLog:
+    return log if isinstance(log, EpisodeLog) else load_log(log)
+
+
+def metrics_table(metrics: dict[str, Any], title: str = "") -> str:
+    """A two-column text table of :func:`episode_metrics` output."""
+    lines = [title] if title else []
+    width = max(len(label) for _, label, _ in _ROWS)
+    for key, label, fmt in _ROWS:
+        if key in metrics:
+            lines.append(f"{label:<{width}}  {_fmt(fmt, metrics[key])}")
+    return "\n".join(lines)
+
+
+def compare(
+    a: EpisodeLog | str | Path,
+    b: EpisodeLog | str | Path,
+    *,
+    names: tuple[str, str] = ("A", "B"),
+    **kw: Any,
+) -> str:
+    """Side-by-side metrics of two episodes (for before/after a tuning change)."""
+    ma, mb = episode_metrics(_as_log(a), **kw), episode_metrics(_as_log(b), **kw)
+    width = max(len(label) for _, label, _ in _ROWS)
+    lines = [f"{'metric':<{width}}  {names[0]:>14}  {names[1]:>14}"]
+    for key, label, fmt in _ROWS:
+        if key in ma or key in mb:
+            va, vb = _fmt(fmt, ma.get(key)), _fmt(fmt, mb.get(key))
+            lines.append(f"{label:<{width}}  {va:>14}  {vb:>14}")
+    return "\n".join(lines)
+
+
+def plot_episode(
+    log: EpisodeLog | str | Path,
+    path: str | Path | None = None,
+    *,
+    error: str | None = None,
+) -> Any:
+    """Figure: tracking error, controls with their limits, events marked on the time axis.
+
+    Returns the matplotlib figure; saves it when ``path`` is given.
+    """
+    import matplotlib
+
+    if path is not None:
+        matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    lg = _as_log(log)
+    m = episode_metrics(lg, error=error)
+    t = lg.time
+    fig, axes = plt.subplots(2, 1, sharex=True, figsize=(9, 6))
+    ax_e, ax_u = axes
+    key = m["error_key"]
+    if key is not None:
+        e = lg.quantities()[key]
+        n = np.abs(e) if e.ndim == 1 else np.linalg.norm(e.reshape(len(e), -1), axis=1)
+        ax_e.plot(t, n, lw=1.2, label=f"||{key}||")
+        ax_e.set_ylabel("error")
+        ax_e.legend(loc="upper right")
+    else:
+        ax_e.text(0.5, 0.5, "no error signal logged", ha="center", transform=ax_e.transAxes)
+    names = lg.meta.get("actuator_names") or [f"u{i}" for i in range(lg.ctrl.shape[1])]
+    rng = lg.meta.get("ctrl_range") or []
+    for i in range(lg.ctrl.shape[1]):
+        (line,) = ax_u.plot(t, lg.ctrl[:, i], lw=1.0, label=names[i] or f"u{i}")
+        if i < len(rng) and rng[i] is not None:
+            for lim in rng[i]:
+                ax_u.axhline(lim, color=line.get_color(), ls="--", lw=0.8, alpha=0.7)
+    ax_u.set_ylabel("ctrl")
+    ax_u.set_xlabel("sim time [s]")
+    if lg.ctrl.shape[1] <= 8:
+        ax_u.legend(loc="upper right", fontsize="small")
+    colors = {
+        "push": "red",
+        "push_joint": "red",
+        "param": "green",
+        "mocap": "purple",
+        "reset": "black",
+        "pause": "gray",
+        "error": "orange",
+    }
+    for ev in lg.events:
+        kind = ev.get("kind")
+        if kind in ("resume", "step"):
+            continue
+        c = colors.get(kind, "gray")
+        for ax in axes:
+            ax.axvline(float(ev["time"]), color=c, lw=0.8, alpha=0.6)
+        label = kind if ev.get("name") is None else f"{kind}:{ev['name']}"
+        ax_e.annotate(
+            label,
+            (float(ev["time"]), 1.0),
+            xycoords=("data", "axes fraction"),
+            rotation=90,
+            va="top",
+            fontsize=7,
+            color=c,
+        )
+    title = lg.meta.get("lab") or lg.meta.get("model") or "episode"
+    fig.suptitle(
+        f"{title}: RMS error {_fmt('{:.4g}', m['rms_error'])}, "
+        f"saturation {_fmt('{:.1%}', m['saturation_rate'])}"
+    )
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+    return fig

@@ -1,0 +1,967 @@
+"""The simulation session: one owner of ``MjData``, a multi-rate loop on sim time.
+
+API summary
+-----------
+``Session(model, *, policy=None, control_dt=None, slow=None, slow_dt=None,
+render_dt=1/30, params=None, quantities=None, control_quantities=None,
+speed=1.0, log=False, lab="", model_name=None, seed=0)``
+    ``model`` is an ``MjModel`` or a model name for :func:`labkit.models.load`.
+    ``policy(model, data) -> ctrl (nu,) | None`` runs every control period
+    (zero-order hold in between; ``None`` keeps ``data.ctrl``). ``slow(model,
+    data)`` runs every slow period (planner, target generator; it may move
+    mocap bodies). ``quantities(model, data) -> dict`` runs every step (task
+    errors, cost terms: logged per step as ``q_<name>`` and put in snapshots);
+    ``control_quantities`` runs after each policy call (logged as
+    ``c_<name>``).
+Lifecycle
+    ``start()`` (background thread, paced to wall time), ``stop()`` (joins it),
+    ``with session.background(): ...``; ``with Session(...) as s`` stops on exit.
+    ``run_for(seconds)`` / ``step_once(n)`` run headless and deterministic in
+    the caller's thread when the session is not started.
+Commands (any thread; applied by the simulation thread between steps, each
+logged as an event with its sim time)
+    ``pause()``, ``resume()``, ``step_once(n=1)``, ``reset(keyframe=None)``,
+    ``push(body, force=None, *, magnitude=None, direction=None, torque=None,
+    duration=0.1)``, ``push_joint(joint, torque, duration=0.1)``,
+    ``set_param(name, value)``, ``set_mocap(body, pos=None, quat=None)``,
+    ``call(fn, name="call")`` (``fn(model, data)`` in the simulation thread).
+    Inputs are validated in the caller's thread: a bad name or a NaN raises
+    there and nothing is posted.
+Pacing
+    ``speed`` (slow motion < 1), ``set_speed(f)``, ``rtf`` (live real-time
+    factor: sim seconds per wall second), ``paused``.
+Viewer side (never touch live ``MjData`` from another thread)
+    ``snapshot()`` (latest :class:`Snapshot`), ``wait_snapshot(after_version,
+    timeout)``, ``subscribe(fn) -> unsubscribe`` (``fn(snapshot)`` runs in the
+    simulation thread: keep it short).
+Logging
+    ``log=True`` (or ``attach_logger(EpisodeLogger(...))``) taps an
+    :class:`labkit.log.EpisodeLogger`; ``save_log(path)`` writes the episode.
+    ``events`` lists every applied command.
+
+Step order (what the log and a control replay rely on)::
+
+    apply queued commands (between steps)
+    slow(model, data)                       if a slow period starts
+    clear xfrc_applied / qfrc_applied, add active pushes
+    mj_step1                                kinematics at the current state
+    ctrl = policy(model, data)              if a control period starts
+    quantities(model, data); log the row    state before the step + inputs
+    mj_step2                                integrate
+
+For the RK4 integrator ``mj_step1/2`` do not apply, so the session calls
+``mj_step`` and the policy sees the derived quantities of the previous step.
+
+Rates: a period that is an integer multiple of the timestep becomes a step
+divider (``step % k == 0``); any other period uses an accumulator on sim
+time (a call at the first step that starts at or after each multiple of the
+period), so the average rate is exact with no drift.
+"""
+
+from __future__ import annotations
+
+import atexit
+import contextlib
+import itertools
+import math
+import threading
+import time
+import weakref
+from collections import deque
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from labkit.checks import finite_array
+from labkit.errors import InvalidInputError, LabkitError, UnknownNameError
+from labkit.params import ParamSet
+
+Policy = Callable[[mujoco.MjModel, mujoco.MjData], Any]
+Hook = Callable[[mujoco.MjModel, mujoco.MjData], Any]
+
+_SESSIONS: weakref.WeakSet[Session] = weakref.WeakSet()
+
+
+def stop_all() -> None:
+    """Stop every running session (a notebook's "clean up" cell, and atexit)."""
+    for s in list(_SESSIONS):
+        with contextlib.suppress(Exception):
+            s.stop()
+
+
+atexit.register(stop_all)
+
+
+class Rate:
+    """When a periodic task runs, counted on simulation steps.
+
+    Parameters
+    ----------
+    period
+        Task period in seconds of sim time; ``None`` or ``<= timestep`` means
+        every step.
+    timestep
+        Physics step.
+
+    Attributes
+    ----------
+    divider
+        Steps per call when the period is an integer multiple of the
+        timestep, else ``None`` (accumulator mode).
+    """
+
+    def __init__(self, period: float | None, timestep: float) -> None:
+        self.timestep = float(timestep)
+        if period is None or period <= self.timestep * (1 + 1e-9):
+            self.period = self.timestep
+            self.divider: int | None = 1
+        else:
+            self.period = float(period)
+            ratio = self.period / self.timestep
+            k = round(ratio)
+            self.divider = k if abs(ratio - k) < 1e-9 * max(1.0, ratio) else None
+        self._next_k = 0
+
+    def reset(self) -> None:
+        """Restart the schedule (after a reset of the simulation)."""
+        self._next_k = 0
+
+    def due(self, step: int) -> bool:
+        """True when the task runs at ``step`` (steps since the last reset).
+
+        Call it once per step, in order.
+        """
+        if self.divider is not None:
+            return step % self.divider == 0
+        # Accumulator: fire at the first step starting at or after k * period.
+        t = step * self.timestep
+        if t + 1e-9 * self.timestep >= self._next_k * self.period:
+            while self._next_k * self.period <= t + 1e-9 * self.timestep:
+                self._next_k += 1
+            return True
+        return False
+
+
+@dataclass
+class Snapshot:
+    """A copy of what a viewer or plot needs, taken by the simulation thread.
+
+    Geometry (``xpos`` ... ``site_xmat``) is recomputed with ``mj_kinematics``
+    on a private ``MjData`` so it matches ``qpos`` exactly.
+    """
+
+    version: int
+    time: float
+    step: int
+    qpos: np.ndarray
+    qvel: np.ndarray
+    ctrl: np.ndarray
+    xpos: np.ndarray
+    xquat: np.ndarray
+    geom_xpos: np.ndarray
+    geom_xmat: np.ndarray
+    site_xpos: np.ndarray
+    site_xmat: np.ndarray
+    mocap_pos: np.ndarray
+    mocap_quat: np.ndarray
+    xfrc_applied: np.ndarray
+    ncon: int
+    contact_pos: np.ndarray  # (ncon, 3)
+    contact_normal: np.ndarray  # (ncon, 3), first axis of the contact frame
+    contact_dist: np.ndarray  # (ncon,), negative = penetration
+    quantities: dict[str, Any]
+    params: dict[str, Any]
+    paused: bool
+    rtf: float
+    speed: float
+    wall_time: float
+    error: str | None = None
+
+
+@dataclass
+class _Command:
+    id: int
+    kind: str
+    name: str | None = None
+    value: Any = None
+    fn: Callable | None = None
+    steps: int = 1
+
+
+@dataclass
+class _Pulse:
+    """An applied-force pulse active for ``steps_left`` more steps."""
+
+    kind: str  # "body" (xfrc_applied) or "joint" (qfrc_applied)
+    index: int  # body id or dof address
+    wrench: np.ndarray
+    steps_left: int
+    id: int = 0
+
+
+@dataclass
+class _Timing:
+    wall0: float = 0.0
+    sim0: float = 0.0
+    window: deque = field(default_factory=lambda: deque(maxlen=64))
+
+
+class Session:
+    """Own an ``MjModel``/``MjData`` pair and run it (see the module docstring).
+
+    Parameters
+    ----------
+    model
+        An ``MjModel`` or a model name for :func:`labkit.models.load`.
+    policy
+        ``policy(model, data) -> ctrl`` (shape ``(nu,)``) or ``None``.
+    control_dt, slow_dt, render_dt
+        Periods in seconds: control and slow in sim time, render (snapshot
+        publishing) in wall time while running, in sim time in
+        :meth:`run_for`.
+    slow
+        ``slow(model, data)`` every ``slow_dt``.
+    params
+        The lab's :class:`labkit.params.ParamSet` (an empty one by default).
+    quantities, control_quantities
+        Hooks returning ``{name: float | array}``.
+    speed
+        Wall-time pacing factor (0.25: quarter speed).
+    log
+        Attach an :class:`labkit.log.EpisodeLogger`.
+    lab, model_name, seed
+        Recorded in the log's metadata. ``seed`` also seeds :attr:`rng`.
+    data
+        Use this ``MjData`` instead of a fresh one (the session then owns it).
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel | str,
+        *,
+        policy: Policy | None = None,
+        control_dt: float | None = None,
+        slow: Hook | None = None,
+        slow_dt: float | None = None,
+        render_dt: float = 1.0 / 30.0,
+        params: ParamSet | None = None,
+        quantities: Hook | None = None,
+        control_quantities: Hook | None = None,
+        speed: float = 1.0,
+        log: bool = False,
+        lab: str = "",
+        model_name: str | None = None,
+        seed: int = 0,
+        data: mujoco.MjData | None = None,
+    ) -> None:
+        if isinstance(model, str):
+            from labkit.models import load
+
+            model_name = model_name or model
+            model = load(model)
+        self.model: mujoco.MjModel = model
+        self.data: mujoco.MjData = data if data is not None else mujoco.MjData(model)
+        self.model_name = model_name or (mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_MODEL, 0))
+        self.lab = lab
+        self.seed = int(seed)
+        self.rng = np.random.default_rng(self.seed)
+        self.policy = policy
+        self.slow = slow
+        self.quantities = quantities
+        self.control_quantities = control_quantities
+        self.params = params if params is not None else ParamSet()
+        dt = float(model.opt.timestep)
+        self.timestep = dt
+        self.control_rate = Rate(control_dt, dt)
+        self.slow_rate = Rate(slow_dt, dt)
+        self.render_dt = float(render_dt)
+        self._render_rate = Rate(render_dt, dt)
+        self.speed = self._check_speed(speed)
+        # RK4 cannot be split into mj_step1/mj_step2 (mj_step2 would use Euler).
+        self.split_step = int(model.opt.integrator) != int(mujoco.mjtIntegrator.mjINT_RK4)
+
+        self.step_count = 0  # steps since the last reset
+        self.total_steps = 0  # steps since construction
+        self.events: list[dict[str, Any]] = []
+        self.error: str | None = None
+        self.logger = None
+        self.last_quantities: dict[str, Any] = {}
+
+        self._ids = itertools.count(1)
+        self._cmd_lock = threading.Lock()
+        self._cmds: deque[_Command] = deque()
+        self._wake = threading.Event()
+        self._run_lock = threading.RLock()  # held by whoever is stepping
+        self._pulses: list[_Pulse] = []
+        self._paused = False
+        self._pending_steps = 0
+        self._thread: threading.Thread | None = None
+        self._stop_flag = threading.Event()
+        self._timing = _Timing()
+        self._rtf = 0.0
+        self._snap_cond = threading.Condition()
+        self._snapshot: Snapshot | None = None
+        self._snap_version = 0
+        self._subscribers: list[Callable[[Snapshot], None]] = []
+        self._render_data = mujoco.MjData(model)
+        self._last_publish_wall = -math.inf
+        self._warn_counts = self._warnings()
+
+        mujoco.mj_forward(self.model, self.data)
+        if log:
+            from labkit.log import EpisodeLogger
+
+            self.attach_logger(EpisodeLogger())
+        _SESSIONS.add(self)
+        self._publish()
+
+    # ------------------------------------------------------------------
+    # properties
+    @property
+    def paused(self) -> bool:
+        """True while the loop holds still (commands are still applied)."""
+        return self._paused
+
+    @property
+    def running(self) -> bool:
+        """True while the background thread is alive."""
+        return self._thread is not None and self._thread.is_alive()
+
+    @property
+    def rtf(self) -> float:
+        """Live real-time factor: sim seconds per wall second (about ``speed``)."""
+        return self._rtf
+
+    @property
+    def time(self) -> float:
+        """Sim time of the latest snapshot (safe from any thread)."""
+        snap = self._snapshot
+        return snap.time if snap is not None else 0.0
+
+    # ------------------------------------------------------------------
+    # lifecycle
+    def start(self) -> Session:
+        """Run the loop in a background thread, paced to wall time. Idempotent."""
+        if self.running:
+            return self
+        self._stop_flag.clear()
+        self._thread = threading.Thread(target=self._loop, name="labkit-session", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """Stop the loop and join its thread (safe to call twice)."""
+        t = self._thread
+        if t is None:
+            return
+        self._stop_flag.set()
+        self._wake.set()
+        if t is not threading.current_thread():
+            t.join(timeout)
+            if t.is_alive():
+                raise LabkitError(
+                    f"the session thread did not stop within {timeout} s; a policy or "
+                    f"callback is probably blocked"
+                )
+        self._thread = None
+
+    close = stop
+
+    @contextlib.contextmanager
+    def background(self) -> Iterator[Session]:
+        """``with session.background():`` start, then stop on exit."""
+        self.start()
+        try:
+            yield self
+        finally:
+            self.stop()
+
+    def __enter__(self) -> Session:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.stop()
+
+    def __del__(self) -> None:  # a dropped running session must not keep its thread
+        with contextlib.suppress(Exception):
+            self._stop_flag.set()
+            self._wake.set()
+
+    # ------------------------------------------------------------------
+    # logging
+    def attach_logger(self, logger: Any) -> Any:
+        """Tap ``logger`` (an :class:`labkit.log.EpisodeLogger`) into the loop.
+
+        It starts recording from the current state.
+        """
+        with self._run_lock:
+            self.logger = logger
+            logger.begin(self)
+        return logger
+
+    def save_log(self, path: Any) -> Any:
+        """Write the attached logger's episode to ``path`` (.npz); return the path."""
+        if self.logger is None:
+            raise LabkitError("this session has no logger; create it with log=True")
+        with self._run_lock:
+            return self.logger.save(path, self)
+
+    # ------------------------------------------------------------------
+    # commands (any thread)
+    def _post(self, cmd: _Command) -> int:
+        with self._cmd_lock:
+            self._cmds.append(cmd)
+        self._wake.set()
+        if not self.running and self._run_lock.acquire(blocking=False):
+            # No loop is stepping: the caller's thread acts as the sim thread.
+            try:
+                self._apply_commands()
+                self._publish()
+            finally:
+                self._run_lock.release()
+        return cmd.id
+
+    def pause(self) -> int:
+        """Hold the simulation still (commands are still applied)."""
+        return self._post(_Command(next(self._ids), "pause"))
+
+    def resume(self) -> int:
+        """Continue after :meth:`pause`."""
+        return self._post(_Command(next(self._ids), "resume"))
+
+    def toggle_pause(self) -> int:
+        """Pause when running, resume when paused."""
+        return self.resume() if self._paused else self.pause()
+
+    def step_once(self, n: int = 1) -> int:
+        """Advance ``n`` steps: queued while running (the loop pauses), now otherwise."""
+        n = int(n)
+        if n < 1:
+            raise InvalidInputError(f"step_once needs n >= 1, got {n}")
+        if self.running:
+            return self._post(_Command(next(self._ids), "step", value=n, steps=n))
+        with self._run_lock:
+            self._apply_commands()
+            for _ in range(n):
+                self._step()
+            self._publish()
+        return 0
+
+    def reset(self, keyframe: str | int | None = None) -> int:
+        """Reset the simulation (to a keyframe by name or index)."""
+        if keyframe is not None:
+            self._keyframe_id(keyframe)  # validate now
+        return self._post(_Command(next(self._ids), "reset", value=keyframe))
+
+    def push(
+        self,
+        body: str,
+        force: Any = None,
+        *,
+        magnitude: float | None = None,
+        direction: Any = None,
+        torque: Any = None,
+        duration: float = 0.1,
+    ) -> int:
+        """Push a body: a force (and torque) at its centre of mass for ``duration``.
+
+        Give ``force`` (world frame, N) or ``magnitude`` and ``direction``.
+        The pulse lasts ``max(1, round(duration / timestep))`` steps, starting
+        with the first step after the command is applied; ``xfrc_applied`` is
+        cleared every step, so nothing lingers.
+
+        Raises
+        ------
+        UnknownNameError
+            No body of that name (the message lists the bodies).
+        InvalidInputError
+            NaN, infinite or ambiguous force, non-positive duration.
+        """
+        from labkit.robot import body_id
+
+        bid = body_id(self.model, body)
+        if bid == 0:
+            raise InvalidInputError("cannot push the world body; name a moving body")
+        if force is not None and magnitude is not None:
+            raise InvalidInputError("give either force or magnitude+direction, not both")
+        if force is None:
+            if magnitude is None:
+                raise InvalidInputError("push needs force=(fx, fy, fz) or magnitude+direction")
+            d = finite_array("push direction", direction if direction is not None else (1, 0, 0), 3)
+            norm = float(np.linalg.norm(d))
+            if norm < 1e-12:
+                raise InvalidInputError("push direction has zero length")
+            f = float(finite_array("push magnitude", magnitude)) * d / norm
+        else:
+            f = finite_array("push force", force, 3)
+        t = np.zeros(3) if torque is None else finite_array("push torque", torque, 3)
+        steps = self._duration_steps(duration)
+        wrench = np.concatenate([f, t])
+        return self._post(
+            _Command(
+                next(self._ids),
+                "push",
+                name=body,
+                value={"force": f.tolist(), "torque": t.tolist(), "duration": float(duration)},
+                fn=lambda: _Pulse("body", bid, wrench, steps),
+            )
+        )
+
+    def push_joint(self, joint: str, torque: float, duration: float = 0.1) -> int:
+        """Apply a generalized force to a hinge/slide joint through ``qfrc_applied``."""
+        from labkit.robot import joint_id
+
+        j = joint_id(self.model, joint)
+        if int(self.model.jnt_type[j]) not in (
+            int(mujoco.mjtJoint.mjJNT_HINGE),
+            int(mujoco.mjtJoint.mjJNT_SLIDE),
+        ):
+            raise InvalidInputError(f"joint {joint!r} is not a hinge or slide joint")
+        tau = float(finite_array("joint torque", torque))
+        dof = int(self.model.jnt_dofadr[j])
+        steps = self._duration_steps(duration)
+        return self._post(
+            _Command(
+                next(self._ids),
+                "push_joint",
+                name=joint,
+                value={"torque": tau, "duration": float(duration)},
+                fn=lambda: _Pulse("joint", dof, np.array([tau]), steps),
+            )
+        )
+
+    def set_param(self, name: str, value: Any) -> int:
+        """Change a parameter between steps (validated now; logged when applied)."""
+        v = self.params.validate(name, value)
+        return self._post(_Command(next(self._ids), "param", name=name, value=v))
+
+    def set_mocap(self, body: str, pos: Any = None, quat: Any = None) -> int:
+        """Move a mocap body (a target); the quaternion is normalised."""
+        from labkit.robot import mocap_id
+
+        mid = mocap_id(self.model, body)
+        p = None if pos is None else finite_array("mocap position", pos, 3)
+        q = None
+        if quat is not None:
+            q = finite_array("mocap quaternion", quat, 4)
+            n = float(np.linalg.norm(q))
+            if n < 1e-9:
+                raise InvalidInputError("mocap quaternion has zero norm; pass a unit quaternion")
+            q = q / n
+        value = {
+            "pos": None if p is None else p.tolist(),
+            "quat": None if q is None else q.tolist(),
+        }
+        return self._post(
+            _Command(next(self._ids), "mocap", name=body, value=value, fn=lambda: (mid, p, q))
+        )
+
+    def call(self, fn: Callable[[mujoco.MjModel, mujoco.MjData], Any], name: str = "call") -> int:
+        """Run ``fn(model, data)`` in the simulation thread between steps.
+
+        The state after it is logged as a jump, so a control replay stays
+        exact even when ``fn`` writes ``qpos``. Changes to the *model* are not
+        replayable.
+        """
+        if not callable(fn):
+            raise InvalidInputError(f"call needs a callable, got {fn!r}")
+        return self._post(_Command(next(self._ids), "call", name=name, fn=fn))
+
+    def set_speed(self, speed: float) -> None:
+        """Change the pacing factor (wall time only; physics is unaffected)."""
+        self.speed = self._check_speed(speed)
+        self._timing.wall0 = 0.0  # re-anchor pacing at the next loop turn
+
+    # ------------------------------------------------------------------
+    # viewer side
+    def snapshot(self) -> Snapshot:
+        """The latest published snapshot (a consistent copy; never live data)."""
+        with self._snap_cond:
+            assert self._snapshot is not None
+            return self._snapshot
+
+    def wait_snapshot(self, after_version: int = -1, timeout: float | None = None) -> Snapshot:
+        """Block until a snapshot newer than ``after_version`` exists; return it.
+
+        Returns the latest snapshot (possibly not newer) on timeout.
+        """
+        with self._snap_cond:
+            self._snap_cond.wait_for(
+                lambda: self._snapshot is not None and self._snapshot.version > after_version,
+                timeout,
+            )
+            assert self._snapshot is not None
+            return self._snapshot
+
+    def subscribe(self, fn: Callable[[Snapshot], None]) -> Callable[[], None]:
+        """Call ``fn(snapshot)`` (in the sim thread) at each publish; return unsubscribe."""
+        with self._snap_cond:
+            self._subscribers.append(fn)
+
+        def unsubscribe() -> None:
+            with self._snap_cond:
+                if fn in self._subscribers:
+                    self._subscribers.remove(fn)
+
+        return unsubscribe
+
+    # ------------------------------------------------------------------
+    # headless running (caller's thread)
+    def run_for(self, seconds: float, *, progress: bool = False) -> Session:
+        """Run ``round(seconds / timestep)`` steps now, unpaced and deterministic.
+
+        Ignores :attr:`paused`. Only while the session is not started.
+
+        Raises
+        ------
+        LabkitError
+            When the background thread is running.
+        """
+        n = int(round(float(finite_array("seconds", seconds)) / self.timestep))
+        if self.running:
+            raise LabkitError("the session runs in the background; stop() it before run_for()")
+        bar = None
+        if progress:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=n, desc="simulating", unit="step")
+        with self._run_lock:
+            self._apply_commands()
+            for i in range(n):
+                self._apply_commands()
+                self._step()
+                if self._render_rate.due(self.step_count):
+                    self._publish()
+                if bar is not None and i % 100 == 99:
+                    bar.update(100)
+            self._publish()
+        if bar is not None:
+            bar.update(n - bar.n)
+            bar.close()
+        return self
+
+    # ------------------------------------------------------------------
+    # internals (simulation thread)
+    def _check_speed(self, speed: float) -> float:
+        s = float(finite_array("speed", speed))
+        if not 0 < s <= 1000:
+            raise InvalidInputError(f"speed must be in (0, 1000], got {s}")
+        return s
+
+    def _duration_steps(self, duration: float) -> int:
+        d = float(finite_array("duration", duration))
+        if d <= 0:
+            raise InvalidInputError(f"push duration must be > 0 s, got {d}")
+        return max(1, int(round(d / self.timestep)))
+
+    def _keyframe_id(self, keyframe: str | int) -> int:
+        if isinstance(keyframe, int | np.integer):
+            if not 0 <= int(keyframe) < self.model.nkey:
+                raise UnknownNameError(
+                    f"keyframe index {keyframe} out of range; the model has {self.model.nkey}"
+                )
+            return int(keyframe)
+        k = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_KEY, keyframe)
+        if k < 0:
+            names = [self.model.key(i).name for i in range(self.model.nkey)]
+            raise UnknownNameError(
+                f"no keyframe named {keyframe!r}; the model has: {', '.join(names) or 'none'}"
+            )
+        return k
+
+    def _warnings(self) -> np.ndarray:
+        return np.array([w.number for w in self.data.warning])
+
+    def _event(self, kind: str, name: Any = None, value: Any = None, cid: int = 0) -> None:
+        ev = {
+            "time": float(self.data.time),
+            "step": int(self.total_steps),
+            "kind": kind,
+            "name": name,
+            "value": value,
+            "id": int(cid),
+        }
+        self.events.append(ev)
+        if self.logger is not None:
+            self.logger.event(ev)
+
+    def _jump(self) -> None:
+        if self.logger is not None:
+            self.logger.jump(self)
+
+    def _apply_commands(self) -> None:
+        if not self._cmds:  # cheap check without the lock (deque len is atomic)
+            return
+        with self._cmd_lock:
+            cmds = list(self._cmds)
+            self._cmds.clear()
+        for cmd in cmds:
+            try:
+                self._apply(cmd)
+            except Exception as exc:  # a bad custom callable must not kill the loop
+                self.error = f"{cmd.kind} command failed: {exc!r}"
+                self._event("error", cmd.kind, repr(exc), cmd.id)
+
+    def _apply(self, cmd: _Command) -> None:
+        m, d = self.model, self.data
+        k = cmd.kind
+        if k == "pause":
+            self._paused = True
+            self._event("pause", cid=cmd.id)
+        elif k == "resume":
+            self._paused = False
+            self._pending_steps = 0
+            self.error = None
+            self._timing.wall0 = 0.0
+            self._event("resume", cid=cmd.id)
+        elif k == "step":
+            self._paused = True
+            self._pending_steps += cmd.steps
+            self._event("step", value=cmd.steps, cid=cmd.id)
+        elif k == "reset":
+            if cmd.value is None:
+                mujoco.mj_resetData(m, d)
+            else:
+                mujoco.mj_resetDataKeyframe(m, d, self._keyframe_id(cmd.value))
+            mujoco.mj_forward(m, d)
+            self.step_count = 0
+            for r in (self.control_rate, self.slow_rate, self._render_rate):
+                r.reset()
+            self._pulses.clear()
+            reset_hook = getattr(self.policy, "reset", None)
+            if callable(reset_hook):
+                reset_hook()
+            self._warn_counts = self._warnings()
+            self._event("reset", value=cmd.value, cid=cmd.id)
+            self._jump()
+        elif k in ("push", "push_joint"):
+            pulse = cmd.fn()  # type: ignore[misc]
+            pulse.id = cmd.id
+            self._pulses.append(pulse)
+            self._event(k, cmd.name, cmd.value, cmd.id)
+        elif k == "param":
+            self.params.set(cmd.name, cmd.value)  # type: ignore[arg-type]
+            self._event("param", cmd.name, cmd.value, cmd.id)
+        elif k == "mocap":
+            mid, p, q = cmd.fn()  # type: ignore[misc]
+            if p is not None:
+                d.mocap_pos[mid] = p
+            if q is not None:
+                d.mocap_quat[mid] = q
+            self._event("mocap", cmd.name, cmd.value, cmd.id)
+        elif k == "call":
+            cmd.fn(m, d)  # type: ignore[misc]
+            self._event("call", cmd.name, None, cmd.id)
+            self._jump()
+        else:  # pragma: no cover - internal
+            raise LabkitError(f"unknown command {k!r}")
+
+    def _apply_disturbances(self) -> None:
+        d = self.data
+        d.xfrc_applied[:] = 0.0
+        d.qfrc_applied[:] = 0.0
+        for p in self._pulses:
+            if p.kind == "body":
+                d.xfrc_applied[p.index] += p.wrench
+            else:
+                d.qfrc_applied[p.index] += p.wrench[0]
+
+    def _consume_pulses(self) -> None:
+        # Called once the step is committed, so a failed step does not shorten a push.
+        if self._pulses:
+            for p in self._pulses:
+                p.steps_left -= 1
+            self._pulses = [p for p in self._pulses if p.steps_left > 0]
+
+    def _control(self) -> None:
+        m, d = self.model, self.data
+        out = self.policy(m, d)  # type: ignore[misc]
+        if out is not None:
+            u = np.asarray(out, dtype=float)
+            if u.shape != (m.nu,):
+                raise InvalidInputError(
+                    f"policy returned shape {u.shape}; it must return ctrl of shape ({m.nu},)"
+                )
+            if not np.all(np.isfinite(u)):
+                raise InvalidInputError(
+                    f"policy returned NaN or infinite ctrl {u}; the step was not taken"
+                )
+            d.ctrl[:] = u
+        if self.control_quantities is not None and self.logger is not None:
+            self.logger.record_control(self, self.control_quantities(m, d) or {})
+
+    def _step(self) -> None:
+        """One physics step with everything scheduled on it."""
+        m, d = self.model, self.data
+        if self.slow is not None and self.slow_rate.due(self.step_count):
+            self.slow(m, d)
+        self._apply_disturbances()
+        control_due = self.policy is not None and self.control_rate.due(self.step_count)
+        if self.split_step:
+            mujoco.mj_step1(m, d)
+        if control_due:
+            try:
+                self._control()
+            except Exception:
+                # Leave the schedule as if this step never started.
+                self.control_rate._next_k = max(0, self.control_rate._next_k - 1)
+                raise
+        if self.quantities is not None:
+            q = self.quantities(m, d) or {}
+            self.last_quantities = q
+        else:
+            q = None
+        if self.logger is not None:
+            self.logger.record(self, q)
+        if self.split_step:
+            mujoco.mj_step2(m, d)
+        else:
+            mujoco.mj_step(m, d)
+        self._consume_pulses()
+        self.step_count += 1
+        self.total_steps += 1
+        w = self._warnings()
+        if np.any(w != self._warn_counts):
+            names = [mujoco.mjtWarning(i).name for i in np.flatnonzero(w != self._warn_counts)]
+            self._warn_counts = w
+            self._event("warning", ",".join(names), None)
+            if not np.all(np.isfinite(d.qpos)) or not np.all(np.isfinite(d.qvel)):
+                self.error = f"simulation became unstable ({', '.join(names)})"
+
+    def _loop(self) -> None:
+        tm = self._timing
+        tm.wall0 = 0.0
+        while not self._stop_flag.is_set():
+            with self._run_lock:
+                self._apply_commands()
+                stepped = 0
+                if self._pending_steps > 0:
+                    stepped = self._guarded_steps(self._pending_steps, honour_pause=False)
+                    self._pending_steps = 0
+                    self._publish()
+                elif not self._paused:
+                    now = time.perf_counter()
+                    if tm.wall0 == 0.0:
+                        tm.wall0, tm.sim0 = now, self.data.time
+                        tm.window.clear()
+                    # Steps owed to wall time; cap the catch-up so a slow policy
+                    # lowers the RTF instead of freezing the GUI.
+                    owed = (now - tm.wall0) * self.speed - (self.data.time - tm.sim0)
+                    n = int(owed / self.timestep) + (1 if owed > 0 else 0)
+                    max_batch = max(1, int(0.05 * self.speed / self.timestep))
+                    if n > max_batch:
+                        n = max_batch
+                        tm.wall0, tm.sim0 = now, self.data.time  # give up on lost time
+                    if n > 0:
+                        stepped = self._guarded_steps(n)
+                    now = time.perf_counter()
+                    tm.window.append((now, self.data.time))
+                    if len(tm.window) > 1:
+                        (w0, s0), (w1, s1) = tm.window[0], tm.window[-1]
+                        if w1 - w0 > 0.2:
+                            self._rtf = (s1 - s0) / (w1 - w0)
+                    if now - self._last_publish_wall >= self.render_dt:
+                        self._publish()
+            if self._stop_flag.is_set():
+                break
+            if self._paused and self._pending_steps == 0:
+                self._rtf = 0.0
+                tm.wall0 = 0.0
+                self._wake.wait(self.render_dt)
+                self._wake.clear()
+            elif stepped >= 0:
+                # Sleep to the next step's wall time (or a command's arrival).
+                ahead = (self.data.time - tm.sim0) / self.speed - (time.perf_counter() - tm.wall0)
+                if ahead > 0:
+                    self._wake.wait(min(ahead, self.render_dt))
+                    self._wake.clear()
+        self._rtf = 0.0
+        with self._run_lock:
+            self._apply_commands()
+            self._publish()
+
+    def _guarded_steps(self, n: int, *, honour_pause: bool = True) -> int:
+        """Step ``n`` times, applying commands between steps; pause on an error."""
+        done = 0
+        for _ in range(n):
+            if done:
+                self._apply_commands()
+                if self._stop_flag.is_set() or (honour_pause and self._paused):
+                    break  # a pause posted mid-batch takes effect at once
+            try:
+                self._step()
+            except Exception as exc:
+                self.error = f"{type(exc).__name__}: {exc}"
+                self._paused = True
+                self._event("error", type(exc).__name__, str(exc))
+                self._publish()
+                return done
+            done += 1
+            if self.error is not None:
+                self._paused = True
+                self._publish()
+                return done
+        return done
+
+    def _publish(self) -> None:
+        m, d, r = self.model, self.data, self._render_data
+        r.qpos[:] = d.qpos
+        r.mocap_pos[:] = d.mocap_pos
+        r.mocap_quat[:] = d.mocap_quat
+        mujoco.mj_kinematics(m, r)
+        ncon = int(d.ncon)
+        con = d.contact
+        if ncon:
+            cpos = np.array(con.pos[:ncon])
+            cnorm = np.array(con.frame[:ncon, :3])
+            cdist = np.array(con.dist[:ncon])
+        else:
+            cpos = np.zeros((0, 3))
+            cnorm = np.zeros((0, 3))
+            cdist = np.zeros(0)
+        q = {
+            k: (np.array(v, copy=True) if isinstance(v, np.ndarray) else v)
+            for k, v in self.last_quantities.items()
+        }
+        with self._snap_cond:
+            self._snap_version += 1
+            snap = Snapshot(
+                version=self._snap_version,
+                time=float(d.time),
+                step=int(self.step_count),
+                qpos=d.qpos.copy(),
+                qvel=d.qvel.copy(),
+                ctrl=d.ctrl.copy(),
+                xpos=r.xpos.copy(),
+                xquat=r.xquat.copy(),
+                geom_xpos=r.geom_xpos.copy(),
+                geom_xmat=r.geom_xmat.copy(),
+                site_xpos=r.site_xpos.copy(),
+                site_xmat=r.site_xmat.copy(),
+                mocap_pos=d.mocap_pos.copy(),
+                mocap_quat=d.mocap_quat.copy(),
+                xfrc_applied=d.xfrc_applied.copy(),
+                ncon=ncon,
+                contact_pos=cpos,
+                contact_normal=cnorm,
+                contact_dist=cdist,
+                quantities=q,
+                params=self.params.as_dict(),
+                paused=self._paused,
+                rtf=self._rtf,
+                speed=self.speed,
+                wall_time=time.time(),
+                error=self.error,
+            )
+            self._snapshot = snap
+            subs = list(self._subscribers)
+            self._snap_cond.notify_all()
+        self._last_publish_wall = time.perf_counter()
+        for fn in subs:
+            try:
+                fn(snap)
+            except Exception as exc:  # a broken subscriber must not stop physics
+                self.error = f"snapshot subscriber failed: {exc!r}"
