@@ -282,9 +282,12 @@ class Arm:
         return (data.qfrc_bias - data.qfrc_gravcomp)[self.dof_adr]
 
     def mass_matrix(self, data: mujoco.MjData) -> np.ndarray:
-        """The arm's block of the joint-space inertia matrix."""
+        """The arm's block of the joint-space inertia matrix (after ``mj_forward``)."""
         full = np.zeros((self.model.nv, self.model.nv))
-        mujoco.mj_fullM(self.model, full, data.qM)
+        try:
+            mujoco.mj_fullM(self.model, data, full)  # mujoco >= 4 reads the inertia from data
+        except TypeError:  # mujoco 3: mj_fullM(model, dst, qM)
+            mujoco.mj_fullM(self.model, full, data.qM)
         return full[np.ix_(self.dof_adr, self.dof_adr)]
 
     def ctrl_for(self, command, kind: Command | str, ctrl: np.ndarray) -> np.ndarray:

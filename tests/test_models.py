@@ -170,6 +170,34 @@ def test_panda_forward_kinematics_matches_menagerie() -> None:
     assert max(rot_err) < 1e-2, f"attachment_site orientation off by {max(rot_err):.2e} rad"
 
 
+@needs_menagerie_panda
+def test_panda_dynamics_close_to_menagerie() -> None:
+    # Both carry Gaz et al.'s link inertials; only the hand differs (ours is a
+    # box estimate, the Menagerie's adds two fingers), so gravity torques and
+    # the inertia matrix agree to a few percent and a typo in a link would not.
+    ours = models.load("panda")
+    ref = models.load("menagerie:franka_emika_panda/panda")
+    d_ours, d_ref = mujoco.MjData(ours), mujoco.MjData(ref)
+    a_ours, a_ref = _joint_qpos_adr(ours), _joint_qpos_adr(ref)
+    dof_ref = np.array([ref.joint(j).dofadr[0] for j in JOINTS])
+    np.testing.assert_allclose(ours.body_mass.sum(), ref.body_mass.sum(), atol=0.05)
+    rng = np.random.default_rng(2019)
+    lo, hi = ours.jnt_range[[ours.joint(j).id for j in JOINTS]].T
+    for _ in range(10):
+        q = rng.uniform(lo, hi)
+        d_ours.qpos[a_ours] = q
+        d_ref.qpos[a_ref] = q
+        mujoco.mj_forward(ours, d_ours)
+        mujoco.mj_forward(ref, d_ref)
+        g_ours, g_ref = d_ours.qfrc_bias, d_ref.qfrc_bias[dof_ref]
+        assert np.linalg.norm(g_ours - g_ref) < 0.05 * np.linalg.norm(g_ref)
+        m_ours, m_ref = np.zeros((ours.nv, ours.nv)), np.zeros((ref.nv, ref.nv))
+        mujoco.mj_fullM(ours, d_ours, m_ours)
+        mujoco.mj_fullM(ref, d_ref, m_ref)
+        m_ref = m_ref[np.ix_(dof_ref, dof_ref)]
+        assert np.abs(m_ours - m_ref).max() < 0.03 * np.abs(m_ref).max()
+
+
 # --- gravity compensation ----------------------------------------------------------
 
 

@@ -215,6 +215,25 @@ def test_arm_without_joint_actuators_raises() -> None:
         Arm(model, site=None)
 
 
+def test_arm_mass_matrix_is_the_arm_block(mixed: mujoco.MjModel) -> None:
+    arm = Arm(mixed, joints=["s1", "h1", "h2"], site=None)
+    data = mujoco.MjData(mixed)
+    data.qpos[:] = mixed.qpos0
+    data.qpos[arm.qpos_adr] = [0.05, 0.4, -1.0]
+    mujoco.mj_forward(mixed, data)
+    m = arm.mass_matrix(data)
+    # Reference: M times unit vectors through mj_mulM, a separate code path.
+    ref = np.zeros((arm.n, arm.n))
+    for col, dof in enumerate(arm.dof_adr):
+        unit, res = np.zeros(mixed.nv), np.zeros(mixed.nv)
+        unit[dof] = 1.0
+        mujoco.mj_mulM(mixed, data, res, unit)
+        ref[:, col] = res[arm.dof_adr]
+    np.testing.assert_allclose(m, ref, atol=1e-12)
+    np.testing.assert_allclose(m, m.T, atol=1e-12)
+    assert np.all(np.linalg.eigvalsh(m) > 0)
+
+
 # --- commands ----------------------------------------------------------------------
 
 
