@@ -30,6 +30,12 @@ Operational-space control (``opspace``)
     target_vel=None, target_acc=None, null_torque=None) -> OSCResult``
     (``form="bias"`` mjctrl, ``form="full"`` with task-space bias and J̇q̇);
     ``task_space_inertia``, ``dynamic_nullspace``, ``jac_dot_qdot``.
+QP IK (``qp_ik``: labkit's own QP, mink's formulation; ``mink_ik``: through mink)
+    ``QPIK(model, frame=FrameTask(...), posture=PostureTask(...), velocity_limits=...,
+    joint_ranges=..., collision_pairs=[CollisionPair(...)], solver="daqp")``,
+    ``MinkIK(...)`` with the same arguments; ``.solve(data, target_pos,
+    target_quat, dt) -> QPIKResult`` (velocity, active constraints by name,
+    QP sizes); one-shot ``qp_ik(...)`` / ``mink_ik(...)``; ``installed_solvers()``.
 """
 
 from labkit.controllers.diffik import (
@@ -46,6 +52,7 @@ from labkit.controllers.diffik import (
     nullspace_projector,
     velocity_to_position_targets,
 )
+from labkit.controllers.mink_ik import MinkIK, mink_ik
 from labkit.controllers.opspace import (
     MJCTRL_KP_NULL,
     OSCParams,
@@ -56,8 +63,26 @@ from labkit.controllers.opspace import (
     opspace,
     task_space_inertia,
 )
+from labkit.controllers.qp_ik import (
+    QPIK,
+    CollisionPair,
+    FrameTask,
+    PostureTask,
+    QPIKResult,
+    installed_solvers,
+    qp_ik,
+)
 
 __all__ = [
+    "QPIK",
+    "CollisionPair",
+    "FrameTask",
+    "MinkIK",
+    "PostureTask",
+    "QPIKResult",
+    "installed_solvers",
+    "mink_ik",
+    "qp_ik",
     "MJCTRL_KN",
     "MJCTRL_KP_NULL",
     "DLSInfo",

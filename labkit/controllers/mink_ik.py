@@ -1,0 +1,258 @@
+"""QP IK through mink: the same settings and result as :mod:`labkit.controllers.qp_ik`.
+
+A thin layer over mink 1.3 (``Configuration``, ``FrameTask``, ``PostureTask``,
+``ConfigurationLimit``, ``VelocityLimit``, ``CollisionAvoidanceLimit``,
+``solve_ik``) so a notebook can switch between labkit's own QP and mink by
+changing one class name.
+
+API summary
+-----------
+``MinkIK(model, *, joints, frame, posture, joint_limits, limit_gain, joint_ranges,
+velocity_limits, collision_pairs, damping, solver)``
+    Same keyword arguments as :class:`~labkit.controllers.qp_ik.QPIK`.
+    ``MinkIK.solve(data, target_pos, target_quat, dt) -> QPIKResult``.
+``mink_ik(model, data, target_pos, target_quat, dt, **settings) -> QPIKResult``
+    One-shot convenience.
+
+Notes
+-----
+* mink's decision variable spans every dof of the model; dofs outside the arm
+  (e.g. the Panda's fingers) are frozen here with a zero velocity limit, so
+  both back ends solve over the arm joints only.
+* mink keeps its own ``MjData`` (inside ``Configuration``): ``solve`` copies
+  ``data.qpos`` into it and never writes the caller's ``data``.
+* mink's collision rows bound the displacement by ``gain (d - d_min) / dt``;
+  labkit's own QP uses ``gain (d - d_min)`` (see :mod:`~labkit.controllers.qp_ik`),
+  so the two back ends differ when a collision row is active.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+
+import mink
+import mujoco
+import numpy as np
+
+from labkit.checks import finite_array, positive
+from labkit.controllers.qp_ik import (
+    CollisionPair,
+    FrameTask,
+    PostureTask,
+    QPIKResult,
+    _check_solver,
+    _vector,
+)
+from labkit.errors import InfeasibleError, InvalidInputError, UnknownNameError
+from labkit.robot import Arm
+
+__all__ = ["MinkIK", "mink_ik"]
+
+
+class MinkIK:
+    """QP IK solved by ``mink.solve_ik``; see :class:`~labkit.controllers.qp_ik.QPIK`.
+
+    Parameters
+    ----------
+    model
+        The compiled model.
+    joints, frame, posture, joint_limits, limit_gain, joint_ranges,
+    velocity_limits, collision_pairs, damping, solver
+        As for :class:`~labkit.controllers.qp_ik.QPIK`.
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        *,
+        joints: Sequence[str] | None = None,
+        frame: FrameTask | None = None,
+        posture: PostureTask | None = None,
+        joint_limits: bool = True,
+        limit_gain: float = 0.95,
+        joint_ranges: Mapping[str, tuple[float, float]] | None = None,
+        velocity_limits: float | Mapping[str, float] | None = None,
+        collision_pairs: Sequence[CollisionPair | tuple[str, str]] = (),
+        damping: float = 1e-12,
+        solver: str = "daqp",
+    ) -> None:
+        self.model = model
+        self.frame = frame if frame is not None else FrameTask()
+        self.arm = arm = Arm(model, joints, site=self.frame.site)
+        self.joint_names = tuple(arm.joint_names)
+        self.solver = _check_solver(solver)
+        self.damping = positive("damping", damping, allow_zero=True)
+        self.configuration = mink.Configuration(model)
+        self._dofs = arm.dof_adr
+        f = self.frame
+        self.frame_task = mink.FrameTask(
+            f.site,
+            "site",
+            position_cost=_vector("position_cost", f.position_cost, 3),
+            orientation_cost=_vector("orientation_cost", f.orientation_cost, 3),
+            gain=f.gain,
+            lm_damping=f.lm_damping,
+        )
+        self.tasks: list = [self.frame_task]
+        # A posture task is always there: arm dofs get the posture cost (0 when
+        # posture is None), the frozen dofs outside the arm a unit cost towards
+        # their current value, which keeps mink's Hessian well conditioned (with
+        # only the 1e-12 damping there, DAQP loses ~1e-6 of accuracy).
+        cost = np.ones(model.nv)
+        cost[self._dofs] = 0.0 if posture is None else _vector("posture cost", posture.cost, arm.n)
+        self.posture_task = mink.PostureTask(
+            model, cost=cost, gain=1.0 if posture is None else posture.gain
+        )
+        self._posture_target = (
+            arm.q_home.copy()
+            if posture is None or posture.target is None
+            else finite_array("posture target", posture.target, arm.n)
+        )
+        if posture is not None or arm.n < model.nv:
+            self.tasks.append(self.posture_task)
+
+        # Limits, with a row-name table for the active-constraint report.
+        self.limits: list = []
+        self._names: list[tuple[object, list[str | None]]] = []
+        jname = [model.joint(int(model.dof_jntid[d])).name for d in range(model.nv)]
+        if joint_limits:
+            lim = mink.ConfigurationLimit(model, gain=limit_gain)
+            for name, (lo, hi) in (joint_ranges or {}).items():
+                if name not in self.joint_names:
+                    raise UnknownNameError(
+                        f"joint_ranges names {name!r}, not an arm joint; arm joints: "
+                        f"{', '.join(self.joint_names)}"
+                    )
+                adr = int(model.jnt_qposadr[model.joint(name).id])
+                lim.lower[adr], lim.upper[adr] = float(lo), float(hi)
+            idx = lim.indices.tolist()
+            self.limits.append(lim)
+            self._names.append(
+                (lim, [f"{jname[d]}:upper" for d in idx] + [f"{jname[d]}:lower" for d in idx])
+            )
+        vel: dict[str, float] = {}
+        if velocity_limits is not None:
+            if isinstance(velocity_limits, Mapping):
+                for name, v in velocity_limits.items():
+                    if name not in self.joint_names:
+                        raise UnknownNameError(
+                            f"velocity_limits names {name!r}, not an arm joint; arm joints: "
+                            f"{', '.join(self.joint_names)}"
+                        )
+                    vel[name] = positive(f"velocity limit of {name}", v)
+            else:
+                vel = {j: positive("velocity limit", velocity_limits) for j in self.joint_names}
+        if vel:
+            vlim = mink.VelocityLimit(model, vel)
+            idx = vlim.indices.tolist()
+            self.limits.append(vlim)
+            self._names.append(
+                (
+                    vlim,
+                    [f"{jname[d]}:velocity+" for d in idx] + [f"{jname[d]}:velocity-" for d in idx],
+                )
+            )
+        # Freeze scalar dofs outside the arm (fingers): a zero velocity limit.
+        others = [
+            model.joint(j).name
+            for j in range(model.njnt)
+            if model.joint(j).name not in self.joint_names
+            and int(model.jnt_type[j])
+            in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
+        ]
+        if others:
+            freeze = mink.VelocityLimit(model, {j: 0.0 for j in others})
+            self.limits.append(freeze)
+            self._names.append((freeze, [None] * (2 * len(others))))
+        for p in collision_pairs:
+            p = p if isinstance(p, CollisionPair) else CollisionPair(*p)
+            col = mink.CollisionAvoidanceLimit(
+                model,
+                [([p.geom1], [p.geom2])],
+                gain=p.gain,
+                minimum_distance_from_collisions=p.d_min,
+                collision_detection_distance=p.detection_distance,
+            )
+            self.limits.append(col)
+            self._names.append((col, [p.name] * col.max_num_contacts))
+
+    def solve(
+        self,
+        data: mujoco.MjData,
+        target_pos,
+        target_quat=None,
+        dt: float = 0.002,
+    ) -> QPIKResult:
+        """One mink QP IK step; same contract as :meth:`QPIK.solve`.
+
+        Raises
+        ------
+        InvalidInputError
+            A target or dt holds NaN/inf or has the wrong shape.
+        InfeasibleError
+            mink's QP has no solution (``mink.NoSolutionFound``).
+        """
+        tp = finite_array("target position", target_pos, 3)
+        cfg = self.configuration
+        cfg.update(q=data.qpos)  # mink's own MjData; the caller's is only read
+        if target_quat is None:
+            pose = cfg.get_transform_frame_to_world(self.frame.site, "site")
+            tq = pose.wxyz_xyz[:4]
+        else:
+            tq = finite_array("target quaternion", target_quat, 4)
+            nrm = math.sqrt(float(tq @ tq))
+            if nrm < 1e-9:
+                raise InvalidInputError("target quaternion has zero norm; pass a unit quaternion")
+            tq = tq / nrm
+        dt = positive("dt", dt)
+        self.frame_task.set_target(mink.SE3(np.concatenate([tq, tp])))
+        if len(self.tasks) > 1:
+            target = data.qpos.copy()
+            target[self.arm.qpos_adr] = self._posture_target
+            self.posture_task.set_target(target)
+        try:
+            v = mink.solve_ik(
+                cfg, self.tasks, dt, self.solver, damping=self.damping, limits=self.limits
+            )
+        except mink.NoSolutionFound as exc:
+            raise InfeasibleError(
+                f"mink found no QP IK solution ({exc}); the limits leave no admissible "
+                f"step: start inside the joint ranges, raise the velocity limits or dt, "
+                f"or relax the collision pairs"
+            ) from exc
+        dq = v * dt
+        active: list[str] = []
+        n_rows = 0
+        for limit, names in self._names:
+            con = limit.compute_qp_inequalities(cfg, dt)
+            if con.inactive:
+                continue
+            n_rows += len(con.h)
+            slack = con.h - con.G @ dq
+            tight = np.isfinite(con.h) & (slack <= 1e-7 * (1.0 + np.abs(con.h)))
+            active += [names[i] for i in np.flatnonzero(tight) if names[i] is not None]
+        return QPIKResult(
+            velocity=v[self._dofs],
+            dq=dq[self._dofs],
+            active=tuple(dict.fromkeys(active)),
+            solver=self.solver,
+            n_variables=self.model.nv,
+            n_inequalities=n_rows,
+            n_bounds=0,
+            n_rows=n_rows,
+            task_error=self.frame_task.compute_error(cfg),
+            joint_names=self.joint_names,
+        )
+
+
+def mink_ik(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    target_pos,
+    target_quat=None,
+    dt: float = 0.002,
+    **settings,
+) -> QPIKResult:
+    """One-shot mink QP IK step; ``settings`` are :class:`MinkIK`'s keyword arguments."""
+    return MinkIK(model, **settings).solve(data, target_pos, target_quat, dt)
