@@ -1,0 +1,78 @@
+"""Model-predictive control in the style of MJPC: tasks, planners, agent.
+
+API summary (names are stable)
+------------------------------
+Tasks (:mod:`labkit.mpc.task`, :mod:`labkit.mpc.tasks`)
+
+* ``tasks.make(name) -> Task``; ``tasks.names()``: ``cartpole-balance``,
+  ``cartpole-swingup``, ``acrobot-swingup``, ``particle``, ``panda-reach``.
+* ``Task``: ``.model`` (simulate this MjModel), ``.terms`` (``ResidualTerm``:
+  name, residual, norm, weight, p, dim), ``.term_names``,
+  ``.set_weight(term, w)``, ``.parameters``, ``.parameter(name)``,
+  ``.set_parameter(name, value)`` (unknown name -> ``UnknownNameError``),
+  ``.mocap`` (parameters that follow a mocap body, read by ``observe``),
+  ``.reset(data)``, ``.make_data()``, ``.cost(model, data) -> {term: c, "total": c}``,
+  ``.trajectory_cost(states) -> CostBreakdown`` (mean of per-step costs).
+* Norms (:mod:`labkit.mpc.norms`): ``quadratic`` 0.5 r^2, ``smooth_abs``
+  sqrt(r^2 + p^2) - p, ``cosh``.
+
+Planners (:mod:`labkit.mpc.planners`)
+
+* ``planners.make(name, task, nthread=None, seed=0, dynamics=None, **settings)``;
+  ``planners.names()``: ``sampling``, ``mppi``, ``cem``, ``ilqg``, ``gradient``.
+* ``planner.iterate(x0, t0=None) -> Iteration(policy, stats, traces, best_trace)``;
+  ``x0`` is the full-physics state (``mj_getState``, ``mjSTATE_FULLPHYSICS``).
+* ``planner.set(**settings)``, ``planner.settings``, ``planner.reset()``,
+  ``planner.warm_start(policy)``, ``planner.close()``.
+* ``Stats``: ``planner, iteration, cost, nominal_cost, improvement, terms
+  (per term), times (rollout, derivatives, backward, cost, update, total),
+  extra`` (iLQG: ``mu, step, expected, ratio, accepted``; MPPI:
+  ``temperature, ess``); ``stats.as_dict()``.
+
+Agent (:mod:`labkit.mpc.agent`)
+
+* ``Agent(task_or_name, planner="sampling", nthread=None, seed=0,
+  plan_period=0.02, iterations=1, **settings)``.
+* ``agent.plan(model, data) -> Stats`` (slow period; copies the state, never
+  writes ``data``), ``agent.action(model, data) -> ctrl (nu,)`` (control
+  period; iLQG adds feedback), ``agent.due(data)``.
+* ``agent.set(horizon=..., n_samples=..., exploration=..., temperature=...,
+  planner="ilqg")``, ``agent.set_planner(name)`` (keeps the nominal plan),
+  ``agent.settings``, ``agent.planner_name``, ``agent.reset()``, ``agent.close()``.
+* ``agent.stats``, ``agent.history`` (deque of ``Stats``), ``agent.traces``
+  ``(B, H, 3)`` candidate trace points, ``agent.best_trace`` ``(H, 3)``,
+  ``agent.policy``, ``agent.model``, ``agent.task``.
+* ``simulate(agent, duration) -> ClosedLoop`` (headless closed loop with
+  ``time, qpos, qvel, ctrl, cost, plan_stats, realtime_factor``).
+
+Analytic dynamics (:mod:`labkit.mpc.dynamics`): any object with ``nx, nu,
+dt, nq, ctrl_range, step(x, u), derivatives(x, u)`` (the ``Dynamics``
+protocol) can replace MuJoCo: ``planners.make("ilqg", task, dynamics=dyn)``.
+"""
+
+from labkit.mpc import norms, planners, tasks
+from labkit.mpc.agent import Agent, ClosedLoop, simulate
+from labkit.mpc.dynamics import AnalyticSimulator, Dynamics, MujocoSimulator
+from labkit.mpc.planners import Iteration, Planner, Stats
+from labkit.mpc.task import CostBreakdown, ResidualTerm, States, Task
+from labkit.mpc.trajectory import Policy
+
+__all__ = [
+    "Agent",
+    "AnalyticSimulator",
+    "ClosedLoop",
+    "CostBreakdown",
+    "Dynamics",
+    "Iteration",
+    "MujocoSimulator",
+    "Planner",
+    "Policy",
+    "ResidualTerm",
+    "States",
+    "Stats",
+    "Task",
+    "norms",
+    "planners",
+    "simulate",
+    "tasks",
+]

@@ -1,0 +1,322 @@
+"""What planners simulate: MuJoCo through ``mujoco.rollout``, or analytic dynamics.
+
+Planners talk to a *simulator* with four operations:
+
+* ``rollout(x0, U)``: batched open-loop rollouts, ``U`` of shape ``(B, H, nu)``,
+  returning states ``(B, H + 1, nstate)`` (the first row is ``x0``) and sensor
+  values ``(B, H, nsensordata)`` (``S[:, t]`` is measured at state ``t``);
+* ``states(X, U, S)``: the :class:`~labkit.mpc.task.States` a task scores;
+* ``derivatives(X, U)``: ``A, B`` (and sensor Jacobians ``C, D``) per step, in
+  the tangent space of the state (``ndx`` = 2 nv + na for MuJoCo);
+* ``difference(x, x_ref)``: the tangent-space state error iLQG's feedback uses.
+
+:class:`MujocoSimulator` implements them with a persistent multithreaded
+``mujoco.rollout.Rollout`` pool and ``mujoco.mjd_transitionFD``.
+:class:`AnalyticSimulator` adapts any object that follows the small
+:class:`Dynamics` protocol (``step`` and ``derivatives``), such as the
+chapter's analytic cart-pole of exercise 5.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Protocol, runtime_checkable
+
+import mujoco
+import numpy as np
+from mujoco import rollout as mj_rollout
+
+from labkit.errors import InvalidInputError
+from labkit.mpc.task import States
+
+FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
+
+
+def default_threads() -> int:
+    """Planning threads: leave one core for the simulation and the GUI."""
+    return max(1, (os.cpu_count() or 1) - 1)
+
+
+@runtime_checkable
+class Dynamics(Protocol):
+    """Discrete-time dynamics ``x' = step(x, u)`` that iLQG can plan with.
+
+    Attributes
+    ----------
+    nx, nu
+        State and control dimensions.
+    dt
+        Time step in seconds.
+    nq
+        How many leading state entries are positions (the rest are velocities);
+        tasks see them as ``States.qpos`` and ``States.qvel``.
+    ctrl_range
+        ``(nu, 2)`` control bounds, or ``None`` for unbounded controls.
+    """
+
+    nx: int
+    nu: int
+    dt: float
+    nq: int
+    ctrl_range: np.ndarray | None
+
+    def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Next state; ``x (..., nx)``, ``u (..., nu)`` -> ``(..., nx)``."""
+        ...
+
+    def derivatives(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Jacobians ``A = dstep/dx (nx, nx)`` and ``B = dstep/du (nx, nu)`` at one point."""
+        ...
+
+
+def check_ctrl_range(ctrl_range: np.ndarray | None) -> np.ndarray | None:
+    """Validate control bounds; planners start from u = 0, so 0 must be inside."""
+    if ctrl_range is None:
+        return None
+    r = np.asarray(ctrl_range, dtype=float)
+    if r.ndim != 2 or r.shape[1] != 2 or np.any(np.isnan(r)) or np.any(r[:, 0] > r[:, 1]):
+        raise InvalidInputError(f"control range must be (nu, 2) with low <= high, got {r}")
+    if np.any(r[:, 0] > 0) or np.any(r[:, 1] < 0):
+        raise InvalidInputError(
+            f"control range {r.tolist()} excludes u = 0, where every planner starts; "
+            "shift the actuator (e.g. use a bias) so that 0 is an admissible control"
+        )
+    return r
+
+
+class MujocoSimulator:
+    """Batched rollouts and derivatives of an ``MjModel``.
+
+    Parameters
+    ----------
+    model
+        The planning model (the planner never touches the caller's ``MjData``).
+    nthread
+        Threads of the persistent rollout pool (``None``: :func:`default_threads`).
+    eps
+        Finite-difference step of ``mjd_transitionFD`` (MJPC uses 1e-6).
+    """
+
+    def __init__(self, model: mujoco.MjModel, nthread: int | None = None, eps: float = 1e-6):
+        self.model = model
+        self.nthread = default_threads() if nthread is None else max(1, int(nthread))
+        # nthread=0 runs on the calling thread: no pool hand-off when there is one thread.
+        self._pool = mj_rollout.Rollout(nthread=self.nthread if self.nthread > 1 else 0)
+        self._datas = [mujoco.MjData(model) for _ in range(self.nthread)]
+        self._scratch = mujoco.MjData(model)
+        self.eps = float(eps)
+        self.nstate = mujoco.mj_stateSize(model, FULL)
+        self.nq, self.nv, self.na, self.nu = model.nq, model.nv, model.na, model.nu
+        self.ns = model.nsensordata
+        self.ndx = 2 * model.nv + model.na
+        self.dt = float(model.opt.timestep)
+        self.q0 = 1
+        self.v0 = 1 + self.nq
+        self.a0 = self.v0 + self.nv
+        limited = model.actuator_ctrllimited.astype(bool)
+        if model.nu and np.all(limited):
+            self.ctrl_range = check_ctrl_range(model.actuator_ctrlrange.copy())
+        elif model.nu and np.any(limited):
+            r = model.actuator_ctrlrange.copy()
+            r[~limited] = [-np.inf, np.inf]
+            self.ctrl_range = check_ctrl_range(r)
+        else:
+            self.ctrl_range = None
+        # qpos is a plain vector when no ball/free joints exist: tangent = difference.
+        self._euclidean = self.nq == self.nv
+        self._out: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+
+    # ---- state conversion ---------------------------------------------------------
+    def state_of(self, model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+        """Copy the full physics state of ``data`` (``mj_getState``; reads only)."""
+        if mujoco.mj_stateSize(model, FULL) != self.nstate or model.nu != self.nu:
+            raise InvalidInputError(
+                "the model passed to the agent does not match the task's planning model "
+                f"(state size {mujoco.mj_stateSize(model, FULL)} vs {self.nstate}); "
+                "simulate the task's model (task.model)"
+            )
+        x = np.empty(self.nstate)
+        mujoco.mj_getState(model, data, x, FULL)
+        return x
+
+    def set_mocap(self, pos: np.ndarray, quat: np.ndarray) -> None:
+        """Copy mocap poses into the rollout data (the full-physics state omits them)."""
+        for d in self._datas + [self._scratch]:
+            d.mocap_pos[:] = pos
+            d.mocap_quat[:] = quat
+
+    # ---- rollouts -------------------------------------------------------------------
+    def rollout(self, x0: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Roll out ``U (B, H, nu)`` from ``x0 (nstate,)``; return ``X (B, H+1, .)``, ``S``."""
+        B, H = U.shape[0], U.shape[1]
+        key = (B, H)
+        if key not in self._out:
+            if len(self._out) > 8:
+                self._out.clear()
+            self._out[key] = (np.empty((B, H, self.nstate)), np.empty((B, H, self.ns)))
+        st, sd = self._out[key]  # reused output buffers: no allocation per iteration
+        U = np.ascontiguousarray(U, dtype=float)
+        self._pool.rollout(self.model, self._datas, x0[None], U, state=st, sensordata=sd)
+        X = np.empty((B, H + 1, self.nstate))
+        X[:, 0] = x0
+        X[:, 1:] = st
+        return X, sd.copy()
+
+    def states(self, X: np.ndarray, U: np.ndarray, S: np.ndarray) -> tuple[States, States]:
+        """Running states ``(B, H)`` (state t with control t) and last states ``(B,)``."""
+        H = U.shape[-2]
+        run = X[..., :H, :]
+        last = X[..., H, :]
+        ns = S.shape[-1]
+        return (
+            States(
+                time=run[..., 0],
+                qpos=run[..., self.q0 : self.v0],
+                qvel=run[..., self.v0 : self.a0],
+                act=run[..., self.a0 : self.a0 + self.na],
+                ctrl=U,
+                sensor=S,
+            ),
+            States(
+                time=last[..., 0],
+                qpos=last[..., self.q0 : self.v0],
+                qvel=last[..., self.v0 : self.a0],
+                act=last[..., self.a0 : self.a0 + self.na],
+                ctrl=np.zeros(last.shape[:-1] + (self.nu,)),
+                sensor=np.full(last.shape[:-1] + (ns,), np.nan),
+            ),
+        )
+
+    # ---- derivatives ------------------------------------------------------------------
+    def derivatives(
+        self, X: np.ndarray, U: np.ndarray, sensors: bool = False
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """``A (H, ndx, ndx)``, ``B (H, ndx, nu)`` and, if asked, ``C``, ``D`` along a plan."""
+        H = U.shape[0]
+        A = np.empty((H, self.ndx, self.ndx))
+        Bm = np.empty((H, self.ndx, self.nu))
+        C = np.empty((H, self.ns, self.ndx)) if sensors and self.ns else None
+        D = np.empty((H, self.ns, self.nu)) if sensors and self.ns else None
+        d, m = self._scratch, self.model
+        for t in range(H):
+            mujoco.mj_setState(m, d, X[t], FULL)
+            d.ctrl[:] = U[t]
+            mujoco.mjd_transitionFD(
+                m,
+                d,
+                self.eps,
+                0,
+                A[t],
+                Bm[t],
+                None if C is None else C[t],
+                None if D is None else D[t],
+            )
+        return A, Bm, C, D
+
+    def difference(self, x: np.ndarray, x_ref: np.ndarray) -> np.ndarray:
+        """Tangent-space error ``x - x_ref`` (``(..., nstate)`` -> ``(..., ndx)``)."""
+        dv = x[..., self.v0 : self.a0 + self.na] - x_ref[..., self.v0 : self.a0 + self.na]
+        if self._euclidean:
+            dq = x[..., self.q0 : self.v0] - x_ref[..., self.q0 : self.v0]
+        else:
+            xs = x.reshape(-1, self.nstate)
+            rs = np.broadcast_to(x_ref, x.shape).reshape(-1, self.nstate)
+            dq = np.empty((xs.shape[0], self.nv))
+            for i in range(xs.shape[0]):
+                mujoco.mj_differentiatePos(
+                    self.model, dq[i], 1.0, rs[i, self.q0 : self.v0], xs[i, self.q0 : self.v0]
+                )
+            dq = dq.reshape(x.shape[:-1] + (self.nv,))
+        return np.concatenate([dq, dv], axis=-1)
+
+    def perturb_qpos(self, qpos: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """``qpos (n, nq)`` moved by tangent vectors ``dq (n, nv)``."""
+        if self._euclidean:
+            return qpos + dq
+        out = qpos.copy()
+        for i in range(qpos.shape[0]):
+            mujoco.mj_integratePos(self.model, out[i], dq[i], 1.0)
+        return out
+
+    def close(self) -> None:
+        """Stop the rollout pool's threads."""
+        self._pool.close()
+
+
+class AnalyticSimulator:
+    """Adapt a :class:`Dynamics` object to the simulator interface.
+
+    The state is the dynamics' own vector (``nstate = ndx = nx``); rollouts
+    loop over time but are vectorised over the batch.
+    """
+
+    def __init__(self, dynamics: Dynamics):
+        if not isinstance(dynamics, Dynamics):
+            raise InvalidInputError(
+                "dynamics must provide nx, nu, dt, nq, ctrl_range, step(x, u) and "
+                "derivatives(x, u) (see labkit.mpc.dynamics.Dynamics)"
+            )
+        self.dyn = dynamics
+        self.nstate = self.ndx = self.nx = int(dynamics.nx)
+        self.nu = int(dynamics.nu)
+        self.nq = int(dynamics.nq)
+        self.nv = self.nx - self.nq
+        self.na = 0
+        self.ns = 0
+        self.dt = float(dynamics.dt)
+        self.ctrl_range = check_ctrl_range(dynamics.ctrl_range)
+        self.t0 = 0.0
+        self.nthread = 1
+
+    def rollout(self, x0: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Batched open-loop rollout: ``X (B, H+1, nx)``, empty sensors."""
+        B, H = U.shape[:2]
+        X = np.empty((B, H + 1, self.nx))
+        X[:, 0] = x0
+        for t in range(H):
+            X[:, t + 1] = self.dyn.step(X[:, t], U[:, t])
+        return X, np.empty((B, H, 0))
+
+    def states(self, X: np.ndarray, U: np.ndarray, S: np.ndarray) -> tuple[States, States]:
+        """Positions are the first ``nq`` entries, velocities the rest."""
+        H = U.shape[-2]
+        run, last = X[..., :H, :], X[..., H, :]
+        t = self.t0 + self.dt * np.arange(H)
+
+        def make(x, u, time):
+            return States(
+                time=np.broadcast_to(time, x.shape[:-1]),
+                qpos=x[..., : self.nq],
+                qvel=x[..., self.nq :],
+                act=x[..., :0],
+                ctrl=u,
+                sensor=x[..., :0],
+            )
+
+        return make(run, U, t), make(last, np.zeros(last.shape[:-1] + (self.nu,)), t[-1])
+
+    def derivatives(self, X: np.ndarray, U: np.ndarray, sensors: bool = False):
+        """Stack the dynamics' own ``A, B`` along the plan."""
+        H = U.shape[0]
+        A = np.empty((H, self.nx, self.nx))
+        Bm = np.empty((H, self.nx, self.nu))
+        for t in range(H):
+            A[t], Bm[t] = self.dyn.derivatives(X[t], U[t])
+        return A, Bm, None, None
+
+    def difference(self, x: np.ndarray, x_ref: np.ndarray) -> np.ndarray:
+        """Plain vector difference."""
+        return x - x_ref
+
+    def perturb_qpos(self, qpos: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """Positions are Euclidean."""
+        return qpos + dq
+
+    def state_of(self, model, data):  # pragma: no cover - analytic has no MjData
+        raise InvalidInputError("analytic dynamics have no MjData; pass the state vector")
+
+    def set_mocap(self, pos, quat) -> None:
+        """Analytic dynamics have no mocap bodies."""
+
+    def close(self) -> None:
+        """Nothing to stop."""
