@@ -71,6 +71,7 @@ class ActuatorInfo:
     kv: float  # velocity gain (servos), else 0
     ctrl_range: tuple[float, float] | None  # None when unlimited
     force_range: tuple[float, float] | None
+    gain: float = 1.0  # force per unit ctrl of a torque actuator (1 for <motor>)
 
     @property
     def joint_space(self) -> bool:
@@ -87,7 +88,9 @@ def _classify(model: mujoco.MjModel, i: int) -> tuple[ActuatorKind, float, float
     if dyn_t != int(mujoco.mjtDyn.mjDYN_NONE) or gain_t != int(mujoco.mjtGain.mjGAIN_FIXED):
         return ActuatorKind.OTHER, 0.0, 0.0
     if bias_t == int(mujoco.mjtBias.mjBIAS_NONE):
-        return ActuatorKind.TORQUE, 0.0, 0.0
+        # A zero gain makes no force at all: not something a torque can be sent to.
+        kind = ActuatorKind.TORQUE if gain[0] != 0 else ActuatorKind.OTHER
+        return kind, 0.0, 0.0
     if bias_t == int(mujoco.mjtBias.mjBIAS_AFFINE) and bias[0] == 0:
         g = gain[0]
         # Position servo: gain kp, bias (0, -kp, -kv).
@@ -138,6 +141,7 @@ def actuator_map(model: mujoco.MjModel) -> list[ActuatorInfo]:
                 kv=kv,
                 ctrl_range=ctrl,  # type: ignore[arg-type]
                 force_range=force,  # type: ignore[arg-type]
+                gain=float(model.actuator_gainprm[i, 0]),
             )
         )
     return out
@@ -328,7 +332,13 @@ class Arm:
         out = np.array(ctrl, dtype=float, copy=True)
         for a, value in zip(self.actuator_ids, cmd, strict=True):
             info = self.actuators[a]
-            u = value / info.gear if kind is Command.TORQUE else value
+            if kind is Command.TORQUE:
+                # joint torque = gear * gain * ctrl (gain is 1 for a <motor>)
+                u = value / (info.gear * info.gain)
+            else:
+                # A servo acts on the actuator length gear * q, so its target
+                # (position or velocity) is in those units too.
+                u = value * info.gear
             if info.ctrl_range is not None:
                 u = min(max(u, info.ctrl_range[0]), info.ctrl_range[1])
             out[a] = u

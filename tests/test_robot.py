@@ -254,6 +254,63 @@ def test_torque_command_divides_by_gear_and_clips(mixed: mujoco.MjModel) -> None
     np.testing.assert_allclose(data.qfrc_actuator[arm.dof_adr], [1.5, -3.0])
 
 
+GEARED_XML = """
+<mujoco model="geared">
+  <compiler angle="radian"/>
+  <option gravity="0 0 0"/>
+  <worldbody>
+    <body name="a"><joint name="a" axis="0 0 1"/><geom size="0.1" mass="1"/></body>
+    <body name="b" pos="1 0 0"><joint name="b" axis="0 0 1"/><geom size="0.1" mass="1"/></body>
+    <body name="c" pos="2 0 0"><joint name="c" axis="0 0 1"/><geom size="0.1" mass="1"/></body>
+  </worldbody>
+  <actuator>
+    <general name="act_a" joint="a" gear="2" gainprm="5"/>
+    <position name="act_b" joint="b" gear="2" kp="100" kv="10"/>
+    <velocity name="act_c" joint="c" gear="3" kv="4"/>
+  </actuator>
+</mujoco>
+"""
+
+
+@pytest.mark.parametrize(
+    ("joint", "kind", "value"),
+    [("a", Command.TORQUE, 3.0), ("b", Command.POSITION, 0.3), ("c", Command.VELOCITY, -0.5)],
+)
+def test_commands_respect_gain_and_gear(joint: str, kind: Command, value: float) -> None:
+    # Reference: the generalised force MuJoCo itself makes from the ctrl.
+    model = mujoco.MjModel.from_xml_string(GEARED_XML)
+    arm = Arm(model, joints=[joint], site=None)
+    data = mujoco.MjData(model)
+    data.ctrl[:] = arm.ctrl_for([value], kind, data.ctrl)
+    dof = model.joint(joint).dofadr[0]
+    if kind is Command.TORQUE:
+        assert arm.actuators[0].gain == 5.0
+        mujoco.mj_forward(model, data)
+        np.testing.assert_allclose(data.qfrc_actuator[dof], value)  # 3 = gear 2 * gain 5 * 0.3
+        return
+    # At the commanded position (or velocity) a servo pushes no more, and
+    # off it, it pushes back towards it.
+    if kind is Command.POSITION:
+        data.qpos[model.joint(joint).qposadr[0]] = value
+    else:
+        data.qvel[dof] = value
+    mujoco.mj_forward(model, data)
+    np.testing.assert_allclose(data.qfrc_actuator[dof], 0.0, atol=1e-12)
+    if kind is Command.POSITION:
+        data.qpos[model.joint(joint).qposadr[0]] = value - 0.1
+    else:
+        data.qvel[dof] = value - 0.1
+    mujoco.mj_forward(model, data)
+    assert data.qfrc_actuator[dof] > 0
+
+
+def test_zero_gain_actuator_is_not_a_torque_actuator() -> None:
+    model = mujoco.MjModel.from_xml_string(GEARED_XML.replace('gainprm="5"', 'gainprm="0"'))
+    assert robot.actuator_map(model)[0].kind is ActuatorKind.OTHER
+    with pytest.raises(ActuatorError, match="act_a"):
+        Arm(model, joints=["a"], site=None).ctrl_for([1.0], Command.TORQUE, np.zeros(3))
+
+
 def test_torque_command_on_panda_clips_at_torque_limits(panda: mujoco.MjModel) -> None:
     arm = Arm(panda)
     data = mujoco.MjData(panda)
