@@ -1,0 +1,182 @@
+"""Cartesian impedance control (chapter S2.6).
+
+The tool site behaves like a spring-damper pulled towards the target:
+
+.. math::
+
+    F = K (x_d \\ominus x) + D (\\dot x_d - J \\dot q), \\qquad
+    \\tau = J^T F + h(q, \\dot q)
+
+with position and orientation stiffness/damping (the orientation error is
+the world-frame rotation vector of :func:`labkit.robot.pose_error`, paired
+with the world-aligned Jacobian), ``h`` the bias forces at the arm's dofs
+and a clip to the actuator limits. Unlike operational-space control there is
+no task inertia ``Λ`` in the law, so the closed-loop response varies with
+the configuration.
+
+The default damping is critical *for each task axis's apparent inertia*:
+``D_i = 2 ζ sqrt(K_i Λ_ii)`` with ``Λ = (J M⁻¹ Jᵀ)⁻¹``. The usual
+``2 sqrt(K)`` assumes a unit mass; on the iiwa14 wrist (apparent rotational
+inertia ~1e-3 kg m²) it is so large that the explicit control loop becomes
+unstable at a 2 ms step.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from labkit.checks import finite_array, positive
+from labkit.controllers._common import (
+    gains,
+    joint_bias,
+    optional_gains,
+    task_error,
+    task_jacobian,
+    torque_limits,
+)
+from labkit.controllers.opspace import _site_jacobian_full, task_space_inertia
+from labkit.robot import Arm, Command
+
+
+@dataclass(frozen=True)
+class ImpedanceParams:
+    """Parameters of :func:`cartesian_impedance`.
+
+    Attributes
+    ----------
+    pos_stiffness, ori_stiffness
+        N/m and N m/rad (scalar or 3 values), >= 0.
+    pos_damping, ori_damping
+        N s/m and N m s/rad; ``None`` means ``2 ζ sqrt(K_i Λ_ii)``.
+    damping_ratio
+        ζ of the default damping.
+    bias_compensation
+        Add the bias forces ``h`` (gravity + Coriolis, springs).
+    clip
+        Clip to the actuators' torque limits.
+    """
+
+    pos_stiffness: float | Sequence[float] = 300.0
+    ori_stiffness: float | Sequence[float] = 30.0
+    pos_damping: float | Sequence[float] | None = None
+    ori_damping: float | Sequence[float] | None = None
+    damping_ratio: float = 1.0
+    bias_compensation: bool = True
+    clip: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("pos_stiffness", "ori_stiffness", "pos_damping", "ori_damping"):
+            value = getattr(self, name)
+            if value is not None:
+                gains(name, value, 3)
+        positive("damping_ratio", self.damping_ratio, allow_zero=True)
+
+
+@dataclass(frozen=True)
+class ImpedanceResult:
+    """One Cartesian-impedance step.
+
+    Attributes
+    ----------
+    command, kind
+        Joint torques and :attr:`Command.TORQUE`.
+    error
+        Task error (3 or 6 entries).
+    force
+        The task wrench ``F``.
+    stiffness, damping
+        The gains used (3 or 6 entries).
+    unclipped, clipped
+        The torque before clipping and whether clipping acted.
+    """
+
+    command: np.ndarray
+    kind: Command
+    error: np.ndarray
+    force: np.ndarray
+    stiffness: np.ndarray
+    damping: np.ndarray
+    unclipped: np.ndarray
+    clipped: bool
+
+
+def cartesian_impedance(
+    arm: Arm,
+    data: mujoco.MjData,
+    target_pos,
+    target_quat=None,
+    params: ImpedanceParams | None = None,
+    *,
+    target_vel=None,
+) -> ImpedanceResult:
+    """Cartesian impedance torque (pure; never writes ``data``).
+
+    Parameters
+    ----------
+    arm
+        The arm (torque actuators, tool site).
+    data
+        Current state after ``mj_forward`` / ``mj_step``.
+    target_pos, target_quat
+        Target position and orientation (w, x, y, z); ``target_quat=None``
+        controls the position only (3 rows), as in the chapter's example.
+    params
+        :class:`ImpedanceParams`.
+    target_vel
+        Desired task velocity (3 or 6 entries), default zero.
+
+    Raises
+    ------
+    InvalidInputError
+        NaN/inf target or wrong-length inputs; ``data`` is untouched.
+    """
+    p = params or ImpedanceParams()
+    err = task_error(arm, data, target_pos, target_quat)
+    rows = err.shape[0]
+    vd = np.zeros(rows) if target_vel is None else finite_array("target velocity", target_vel, rows)
+    k = gains("pos_stiffness", p.pos_stiffness, 3)
+    d = optional_gains("pos_damping", p.pos_damping, 3)
+    if rows == 6:
+        k = np.concatenate([k, gains("ori_stiffness", p.ori_stiffness, 3)])
+        dr = optional_gains("ori_damping", p.ori_damping, 3)
+        d = None if d is None or dr is None else np.concatenate([d, dr])
+        if d is None:  # fill only the axes left to the default
+            d = _default_damping(arm, data, rows, k, p.damping_ratio)
+            if p.pos_damping is not None:
+                d[:3] = gains("pos_damping", p.pos_damping, 3)
+            if p.ori_damping is not None:
+                d[3:] = gains("ori_damping", p.ori_damping, 3)
+    elif d is None:
+        d = _default_damping(arm, data, rows, k, p.damping_ratio)
+    jac = task_jacobian(arm, data, rows)
+    force = k * err + d * (vd - jac @ arm.qdot(data))
+    # Map through the arm's own dofs. The chapter's example takes
+    # (J^T F + qfrc_bias)[-nu:], which silently picks the wrong entries as soon
+    # as nv != nu (the Menagerie Panda: 9 dofs, 8 actuators, one a tendon).
+    tau = jac.T @ force
+    if p.bias_compensation:
+        tau = tau + joint_bias(arm.model, data)[arm.dof_adr]
+    out = tau
+    if p.clip:
+        lo, hi = torque_limits(arm)
+        out = np.clip(tau, lo, hi)
+    return ImpedanceResult(
+        command=out.copy(),
+        kind=Command.TORQUE,
+        error=err,
+        force=force,
+        stiffness=k,
+        damping=d,
+        unclipped=tau,
+        clipped=bool(np.any(out != tau)),
+    )
+
+
+def _default_damping(arm: Arm, data, rows: int, k: np.ndarray, zeta: float) -> np.ndarray:
+    """``2 ζ sqrt(K_i Λ_ii)``: critical damping of each task axis alone."""
+    ti = task_space_inertia(arm.model, data, _site_jacobian_full(arm, data, rows), 1e-3)
+    return zeta * 2.0 * np.sqrt(k * np.clip(np.diag(ti.inertia), 0.0, None))

@@ -1,0 +1,157 @@
+"""Joint-space PD with bias compensation and torque limits (chapter S2.6).
+
+.. math::
+
+    \\tau = K_p (q_d - q) + K_d (\\dot q_d - \\dot q) + \\tau_{ff} + h(q, \\dot q)
+
+with ``h`` the bias forces at the arm's dofs (``qfrc_bias``: gravity,
+Coriolis, centrifugal; see :func:`joint_bias` for gravcomp and springs),
+clipped to what the actuators can deliver (force range, control range times
+gear). The bias is read at each arm joint's own dof through
+``jnt_dofadr``, never as the tail of ``qfrc_bias``.
+
+The default damping is ``K_d = 2 ζ sqrt(K_p M_ii(q))``: critical damping of
+each joint treated as a single inertia ``M_ii`` (the diagonal of the
+joint-space inertia, armature included). The chapter's ``K_d = 2 sqrt(K_p)``
+is the special case ``M_ii = 1``, which is far off for a Panda wrist
+(``M_ii`` ~ 0.01-0.1 kg m²) and overdamps it tenfold.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from labkit.checks import finite_array, positive
+from labkit.controllers._common import gains, joint_bias, mass_matrix, torque_limits
+from labkit.robot import Arm, Command
+
+
+@dataclass(frozen=True)
+class PDParams:
+    """Parameters of :func:`joint_pd`.
+
+    Attributes
+    ----------
+    kp
+        Stiffness, N m/rad (scalar or one per joint), >= 0.
+    kd
+        Damping, N m s/rad; ``None`` means ``2 ζ sqrt(kp M_ii)``.
+    damping_ratio
+        ζ for the default damping.
+    bias_compensation
+        Add the bias forces ``h`` (gravity + Coriolis).
+    clip
+        Clip to the actuators' torque limits.
+    """
+
+    kp: float | Sequence[float] = 100.0
+    kd: float | Sequence[float] | None = None
+    damping_ratio: float = 1.0
+    bias_compensation: bool = True
+    clip: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("kp", "kd"):
+            value = getattr(self, name)
+            if value is not None:
+                arr = finite_array(name, value)
+                if np.any(arr < 0):
+                    from labkit.errors import InvalidInputError
+
+                    raise InvalidInputError(f"{name} must be >= 0, got {arr}")
+        positive("damping_ratio", self.damping_ratio, allow_zero=True)
+
+
+@dataclass(frozen=True)
+class PDResult:
+    """One joint-PD step.
+
+    Attributes
+    ----------
+    command, kind
+        Joint torques and :attr:`Command.TORQUE`.
+    error
+        ``q_d - q``.
+    feedback
+        The PD part ``K_p e + K_d ė``.
+    bias
+        The compensated bias (zeros when off).
+    kd
+        The damping actually used.
+    unclipped, clipped
+        The torque before clipping and whether clipping acted.
+    """
+
+    command: np.ndarray
+    kind: Command
+    error: np.ndarray
+    feedback: np.ndarray
+    bias: np.ndarray
+    kd: np.ndarray
+    unclipped: np.ndarray
+    clipped: bool
+
+
+def joint_pd(
+    arm: Arm,
+    data: mujoco.MjData,
+    q_des,
+    params: PDParams | None = None,
+    *,
+    qd_des=None,
+    tau_ff=None,
+) -> PDResult:
+    """Joint PD torque towards ``q_des`` (pure; never writes ``data``).
+
+    Parameters
+    ----------
+    arm
+        The arm (torque actuators).
+    data
+        Current state after ``mj_forward`` / ``mj_step``.
+    q_des
+        Desired joint positions, one per arm joint.
+    params
+        :class:`PDParams`.
+    qd_des
+        Desired joint velocities (default zero).
+    tau_ff
+        Feed-forward torque added before clipping.
+
+    Raises
+    ------
+    InvalidInputError
+        NaN/inf or wrong-length inputs; ``data`` is untouched.
+    """
+    p = params or PDParams()
+    qd = finite_array("desired joint positions", q_des, arm.n)
+    vd = np.zeros(arm.n) if qd_des is None else finite_array("desired velocities", qd_des, arm.n)
+    ff = np.zeros(arm.n) if tau_ff is None else finite_array("feed-forward torque", tau_ff, arm.n)
+    kp = gains("kp", p.kp, arm.n)
+    if p.kd is None:
+        m_ii = np.diag(mass_matrix(arm.model, data))[arm.dof_adr]
+        kd = p.damping_ratio * 2.0 * np.sqrt(kp * m_ii)
+    else:
+        kd = gains("kd", p.kd, arm.n)
+    err = qd - arm.q(data)
+    fb = kp * err + kd * (vd - arm.qdot(data))
+    bias = joint_bias(arm.model, data)[arm.dof_adr] if p.bias_compensation else np.zeros(arm.n)
+    tau = fb + bias + ff
+    out = tau
+    if p.clip:
+        lo, hi = torque_limits(arm)
+        out = np.clip(tau, lo, hi)
+    return PDResult(
+        command=out.copy(),
+        kind=Command.TORQUE,
+        error=err,
+        feedback=fb,
+        bias=bias,
+        kd=kd,
+        unclipped=tau,
+        clipped=bool(np.any(out != tau)),
+    )
