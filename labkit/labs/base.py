@@ -1,0 +1,357 @@
+"""The Lab object and the lab registry.
+
+A lab is a model, a controller or planner wired into a
+:class:`labkit.sim.Session`, a :class:`labkit.params.ParamSet` of what a
+student tunes, and (when shown) a :class:`labkit.viewer.Viewer` with its
+panels and live plots. Labs are declared by a builder function registered
+with :func:`register`; the builder returns a :class:`LabSpec`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import mujoco
+
+from labkit.errors import UnknownNameError
+from labkit.params import ParamSet
+
+
+@dataclass
+class PlotSpec:
+    """A live plot: a title, series names and how to read them from a snapshot."""
+
+    title: str
+    names: Sequence[str]
+    read: Callable[[Any], Sequence[float] | None]
+
+
+@dataclass
+class LabSpec:
+    """What a lab builder returns.
+
+    Attributes
+    ----------
+    model, model_name
+        The compiled model and its name (recorded in logs).
+    params
+        What a student tunes.
+    policy, control_dt, slow, slow_dt, quantities
+        Passed to :class:`labkit.sim.Session`.
+    keyframe
+        Start (and reset) from this keyframe.
+    target, sites, push, gain_param, traces
+        Viewer options (see :class:`labkit.viewer.Viewer`).
+    plots
+        Live plots.
+    frame_hooks
+        ``hook(viewer, snapshot)`` extras run on the render thread.
+    gui
+        ``gui(lab, viewer)`` adds lab-specific GUI (after the standard panels).
+    on_stop
+        Called when the lab stops (free planner threads and the like).
+    """
+
+    model: mujoco.MjModel
+    model_name: str
+    params: ParamSet
+    policy: Callable | None = None
+    control_dt: float | None = None
+    slow: Callable | None = None
+    slow_dt: float | None = None
+    quantities: Callable | None = None
+    keyframe: str | None = None
+    target: str | None = "auto"
+    sites: Sequence[str] | None = None
+    push: dict[str, Any] | None = None
+    gain_param: str | None = None
+    traces: bool = False
+    plots: list[PlotSpec] = field(default_factory=list)
+    frame_hooks: list[Callable] = field(default_factory=list)
+    gui: Callable | None = None
+    on_stop: Callable[[], None] | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class LabEntry:
+    """A registered lab: its name, one-line description and builder."""
+
+    name: str
+    doc: str
+    build: Callable[..., LabSpec]
+    options: tuple[str, ...] = ()
+
+
+LABS: dict[str, LabEntry] = {}
+_OPEN: dict[str, Lab] = {}
+_OPEN_LOCK = threading.Lock()
+
+
+def register(name: str, doc: str, options: Sequence[str] = ()) -> Callable:
+    """Decorator: register ``build(**options) -> LabSpec`` as lab ``name``."""
+
+    def deco(fn: Callable[..., LabSpec]) -> Callable[..., LabSpec]:
+        LABS[name] = LabEntry(name, doc, fn, tuple(options))
+        return fn
+
+    return deco
+
+
+def names() -> list[str]:
+    """Every registered lab name, sorted."""
+    _load_builtin()
+    return sorted(LABS)
+
+
+def entry(name: str) -> LabEntry:
+    """The registry entry of ``name`` (raises with the valid names)."""
+    _load_builtin()
+    if name not in LABS:
+        raise UnknownNameError(f"unknown lab {name!r}; labs are: {', '.join(sorted(LABS))}")
+    return LABS[name]
+
+
+def _load_builtin() -> None:
+    from labkit.labs import builtin  # noqa: F401  (registers the labs)
+
+
+class Lab:
+    """A running lab: session, parameters, viewer and plots.
+
+    Create it with :func:`labkit.labs.open`.
+
+    Attributes
+    ----------
+    name
+        The lab name.
+    spec
+        The builder's :class:`LabSpec`.
+    session
+        The :class:`labkit.sim.Session` (owns ``MjData``).
+    params
+        The lab's :class:`labkit.params.ParamSet`.
+    viewer
+        The :class:`labkit.viewer.Viewer`, or ``None`` when headless.
+    plots
+        ``{title: LivePlot}`` once the viewer exists.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        spec: LabSpec,
+        *,
+        seed: int = 0,
+        log: bool = False,
+        render_dt: float = 1.0 / 60.0,
+        speed: float = 1.0,
+    ) -> None:
+        from labkit.sim import Session
+
+        self.name = name
+        self.spec = spec
+        self.model = spec.model
+        self.params = spec.params
+        data = mujoco.MjData(self.model)
+        if spec.keyframe is not None:
+            kid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_KEY, spec.keyframe)
+            if kid >= 0:
+                mujoco.mj_resetDataKeyframe(self.model, data, kid)
+                # Keep mocap targets where the scene puts them, not the keyframe's.
+        self.session = Session(
+            self.model,
+            policy=spec.policy,
+            control_dt=spec.control_dt,
+            slow=spec.slow,
+            slow_dt=spec.slow_dt,
+            params=spec.params,
+            quantities=spec.quantities,
+            render_dt=render_dt,
+            speed=speed,
+            log=log,
+            lab=name,
+            model_name=spec.model_name,
+            seed=seed,
+            data=data,
+        )
+        self.viewer: Any = None
+        self.plots: dict[str, Any] = {}
+        self._stopped = False
+
+    # -- running ------------------------------------------------------------
+
+    def serve(self, host: str | None = None, port: int | None = None) -> Lab:
+        """Start the viewer server (idempotent) and the simulation."""
+        if self.viewer is None:
+            self.viewer = self._make_viewer(host, port)
+        self.session.start()
+        return self
+
+    start = serve
+
+    def _make_viewer(self, host: str | None, port: int | None) -> Any:
+        from labkit.viewer.app import Viewer
+
+        spec = self.spec
+        viewer = Viewer(
+            self.session,
+            host=host,
+            port=port,
+            title=f"labkit · {self.name}",
+            target=spec.target,
+            sites=spec.sites,
+            push=spec.push,
+            gain_param=spec.gain_param,
+            traces=spec.traces,
+            reset_keyframe=spec.keyframe,
+            start=False,
+        )
+        try:
+            for p in spec.plots:
+                plot = viewer.add_plot(p.title, p.names)
+                self.plots[p.title] = plot
+
+                def hook(_v: Any, snap: Any, plot: Any = plot, read: Callable = p.read) -> None:
+                    values = read(snap)
+                    if values is not None:
+                        plot.append(snap.time, values)
+
+                viewer.on_frame(hook)
+            for h in spec.frame_hooks:
+                viewer.on_frame(h)
+            if spec.gui is not None:
+                spec.gui(self, viewer)
+            viewer.start()
+        except BaseException:
+            viewer.stop()
+            raise
+        return viewer
+
+    def run(self, seconds: float) -> Lab:
+        """Run ``seconds`` of sim time now, headless and deterministic (blocks)."""
+        self.session.run_for(seconds)
+        return self
+
+    def save_log(self, path: Any) -> Any:
+        """Write the episode log (the lab must be opened with ``log=True``)."""
+        return self.session.save_log(path)
+
+    @property
+    def url(self) -> str | None:
+        """The viewer's URL, or ``None`` when no viewer runs."""
+        return None if self.viewer is None else self.viewer.url
+
+    def show(self, height: int = 520, mode: str | None = None) -> Any:
+        """Start the viewer if needed and return a notebook display of it.
+
+        ``mode``: ``"local"`` (IFrame), ``"proxy"`` (JupyterHub/Binder through
+        jupyter-server-proxy) or ``"static"`` (recorded playback); default:
+        guessed from the environment (:func:`labkit.viewer.embed.embed_mode`).
+        """
+        self.serve()
+        return self.viewer.show(height=height, mode=mode)
+
+    def stop(self) -> None:
+        """Stop the simulation, the viewer and its server (safe to call twice)."""
+        if self._stopped:
+            return
+        self._stopped = True
+        if self.viewer is not None:
+            with contextlib.suppress(Exception):
+                self.viewer.stop()
+        with contextlib.suppress(Exception):
+            self.session.stop()
+        if self.spec.on_stop is not None:
+            with contextlib.suppress(Exception):
+                self.spec.on_stop()
+        with _OPEN_LOCK:
+            if _OPEN.get(self.name) is self:
+                del _OPEN[self.name]
+
+    close = stop
+
+    def __enter__(self) -> Lab:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.stop()
+
+    def _repr_html_(self) -> str:  # a bare `lab` at the end of a cell shows the viewer
+        return self.show()._repr_html_()
+
+    def __repr__(self) -> str:
+        state = "stopped" if self._stopped else ("serving " + self.url if self.viewer else "ready")
+        return f"<Lab {self.name!r} {state}>"
+
+
+def open(  # noqa: A001 - the natural name: labkit.labs.open("opspace")
+    name: str,
+    *,
+    serve: bool = True,
+    host: str | None = None,
+    port: int | None = None,
+    seed: int = 0,
+    log: bool = False,
+    speed: float = 1.0,
+    **options: Any,
+) -> Lab:
+    """Build a lab and (by default) start its simulation and viewer server.
+
+    Opening a lab that is already open under the same name stops the old one
+    first, so re-running a notebook cell never leaks threads or ports.
+
+    Parameters
+    ----------
+    name
+        A lab name (see :func:`names`).
+    serve
+        Start the session and the viewer now; ``False`` builds a paused,
+        headless lab (use :meth:`Lab.run` or :meth:`Lab.serve`).
+    host, port
+        Viewer address (default 127.0.0.1 / ``LABKIT_HOST`` and a free port).
+    seed
+        Random seed (recorded in the log).
+    log
+        Record an episode log (:meth:`Lab.save_log`).
+    speed
+        Wall-clock pacing factor (slow motion below 1).
+    options
+        Lab-specific options (e.g. ``task=``, ``planner=`` for ``mpc``).
+    """
+    e = entry(name)
+    unknown = set(options) - set(e.options)
+    if unknown:
+        from labkit.errors import InvalidInputError
+
+        valid = ", ".join(e.options) or "none"
+        raise InvalidInputError(
+            f"lab {name!r} has no option {', '.join(sorted(unknown))}; its options: {valid}"
+        )
+    with _OPEN_LOCK:
+        old = _OPEN.pop(name, None)
+    if old is not None:
+        old.stop()
+    spec = e.build(**{k: v for k, v in options.items() if v is not None})
+    lab = Lab(name, spec, seed=seed, log=log, speed=speed)
+    with _OPEN_LOCK:
+        _OPEN[name] = lab
+    if serve:
+        try:
+            lab.serve(host, port)
+        except BaseException:
+            lab.stop()
+            raise
+    return lab
+
+
+def stop_all() -> None:
+    """Stop every open lab."""
+    with _OPEN_LOCK:
+        labs = list(_OPEN.values())
+    for lab in labs:
+        lab.stop()

@@ -1,0 +1,171 @@
+"""``labkit lab ...``: list, serve, run headless, or open MuJoCo's native viewer."""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from typing import Any
+
+from labkit.errors import InvalidInputError, LabkitError
+
+
+def _say(msg: str) -> None:
+    print(msg, flush=True)
+
+
+def lab_main(args: Any) -> int:
+    """Run ``labkit lab`` with parsed ``args`` (see :func:`labkit.cli.build_parser`).
+
+    Returns
+    -------
+    int
+        0 on success, 2 on bad input (with a one-line reason on stderr).
+    """
+    from labkit.labs import base
+
+    if getattr(args, "list", False):
+        names = base.names()
+        width = max(len(n) for n in names)
+        for n in names:
+            _say(f"{n:<{width}}  {base.LABS[n].doc}")
+        return 0
+    name = getattr(args, "name", None)
+    if not name:
+        raise InvalidInputError(
+            "name a lab, e.g. `labkit lab opspace`; `labkit lab --list` lists them"
+        )
+    entry = base.entry(name)  # unknown name -> UnknownNameError listing the labs
+    options = {k: getattr(args, k, None) for k in ("task", "planner")}
+    options = {k: v for k, v in options.items() if v is not None}
+    bad = set(options) - set(entry.options)
+    if bad:
+        opt = ", ".join(f"--{k}" for k in sorted(bad))
+        raise InvalidInputError(f"lab {name!r} takes no {opt} (only the mpc lab does)")
+    duration = getattr(args, "duration", None)
+    if duration is not None and (not math.isfinite(duration) or duration <= 0):
+        raise InvalidInputError(f"--duration must be a positive number of seconds, got {duration}")
+    seed = int(getattr(args, "seed", 0) or 0)
+    log_path = getattr(args, "log", None)
+    if getattr(args, "native", False):
+        return _native(name, options, seed)
+    if getattr(args, "headless", False):
+        return _headless(name, options, duration, log_path, seed)
+    return _serve(name, options, duration, log_path, seed, args)
+
+
+def _headless(
+    name: str, options: dict[str, Any], duration: float | None, log_path: str | None, seed: int
+) -> int:
+    from labkit.fast import pick
+    from labkit.labs import base
+
+    seconds = duration if duration is not None else pick(full=5.0, fast=0.5)
+    lab = base.open(name, serve=False, seed=seed, log=log_path is not None, **options)
+    try:
+        t0 = time.perf_counter()
+        lab.run(seconds)
+        wall = time.perf_counter() - t0
+        s = lab.session
+        msg = f"{name}: simulated {s.snapshot().time:.3f} s in {wall:.2f} s wall"
+        if s.error:
+            msg += f"; error: {s.error}"
+        if log_path is not None:
+            path = lab.save_log(log_path)
+            msg += f"; log written to {path}"
+        _say(msg)
+        return 1 if s.error else 0
+    finally:
+        lab.stop()
+
+
+def _serve(
+    name: str,
+    options: dict[str, Any],
+    duration: float | None,
+    log_path: str | None,
+    seed: int,
+    args: Any,
+) -> int:
+    from labkit.labs import base
+
+    try:
+        lab = base.open(
+            name,
+            host=getattr(args, "host", None),
+            port=getattr(args, "port", None),
+            seed=seed,
+            log=log_path is not None,
+            **options,
+        )
+    except OSError as exc:
+        raise LabkitError(f"could not start the viewer server: {exc}") from exc
+    _say(f"labkit lab {name}: open {lab.url} in a browser (Ctrl-C to stop)")
+    try:
+        while duration is None or lab.session.time < duration:
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        _say("stopping")
+    finally:
+        lab.stop()
+        if log_path is not None:
+            _say(f"log written to {lab.save_log(log_path)}")
+    return 0
+
+
+def _native(name: str, options: dict[str, Any], seed: int) -> int:
+    """MuJoCo's desktop viewer with the chapter's keys (space r [ ] . p)."""
+    if sys.platform.startswith("linux") and not (
+        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+    ):
+        raise LabkitError(
+            "--native needs a desktop display (DISPLAY is not set); run `labkit lab "
+            f"{name}` and open the printed URL in a browser instead"
+        )
+    import mujoco.viewer
+
+    from labkit.labs import base
+
+    lab = base.open(name, serve=False, seed=seed, **options)
+    s, spec = lab.session, lab.spec
+    ui = {"paused": False, "step": 0}
+
+    def key(keycode: int) -> None:
+        # Only post commands or flip flags: the loop below owns the stepping.
+        try:
+            k = chr(keycode).lower()
+        except ValueError:
+            return
+        if k == " ":
+            ui["paused"] = not ui["paused"]
+        elif k == "r":
+            s.reset(spec.keyframe)
+        elif k == ".":
+            ui["step"] += 1
+        elif k == "p" and spec.push:
+            push = dict(spec.push)
+            s.push(push.pop("body"), **push)
+        elif k in "[]" and spec.gain_param:
+            p = lab.params.spec(spec.gain_param)
+            v = float(lab.params[spec.gain_param]) * (1.1 if k == "]" else 1 / 1.1)
+            v = min(max(v, p.low if p.low is not None else v), p.high if p.high else v)
+            s.set_param(spec.gain_param, v)
+
+    frame = 1.0 / 60.0
+    per_frame = max(1, round(frame / s.timestep))
+    try:
+        with mujoco.viewer.launch_passive(s.model, s.data, key_callback=key) as v:
+            while v.is_running():
+                t0 = time.perf_counter()
+                with v.lock():
+                    if not ui["paused"]:
+                        s.step_once(per_frame)
+                    elif ui["step"]:
+                        s.step_once(ui["step"])
+                        ui["step"] = 0
+                v.sync()
+                time.sleep(max(0.0, frame - (time.perf_counter() - t0)))
+    finally:
+        lab.stop()
+    return 0

@@ -1,0 +1,453 @@
+"""The interactive viewer: a viser server mirroring a running Session.
+
+The viewer is an input/output device of the control loop (chapter S2.4):
+
+* **output** -- a render thread waits for the session's snapshots (copies
+  published by the simulation thread; the viewer never reads live
+  ``MjData``) and pushes them to the browser in one atomic update per frame,
+  throttled to ``render_hz``;
+* **input** -- GUI callbacks (viser runs them on its own threads) only post
+  commands to the session (``pause``, ``step_once``, ``reset``, ``push``,
+  ``set_param``, ``set_mocap``); the simulation thread applies them between
+  steps and logs each one.
+
+Hotkeys (viser's experimental command palette; ``[``, ``]`` and ``.`` are not
+among the keys it can bind, so the arrows stand in for them):
+
+=============  ===========================  ===================
+key            action                       chapter key
+=============  ===========================  ===================
+space          pause / resume               space
+R              reset                        r
+P              push the robot               p
+arrow right    single step (pauses)         .
+arrow up/down  gain scale x1.1 / /1.1       ] / [
+=============  ===========================  ===================
+
+``labkit lab NAME --native`` uses MuJoCo's own viewer with the chapter's
+exact keys.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import threading
+import time
+import weakref
+from collections import deque
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import mujoco
+import numpy as np
+import viser
+
+from labkit.viewer import embed
+from labkit.viewer.overlays import Contacts, SiteFrames, TargetGizmo, Traces
+from labkit.viewer.plots import LivePlot
+from labkit.viewer.scene import DEFAULT_GROUPS_VISIBLE, SceneBridge
+
+FrameHook = Callable[["Viewer", Any], None]
+_VIEWERS: weakref.WeakSet[Viewer] = weakref.WeakSet()
+
+
+def _quiet() -> contextlib.AbstractContextManager:
+    return contextlib.redirect_stdout(io.StringIO())
+
+
+def stop_all() -> None:
+    """Stop every live viewer (frees their ports and threads)."""
+    for v in list(_VIEWERS):
+        with contextlib.suppress(Exception):
+            v.stop()
+
+
+class Viewer:
+    """A viser server showing one :class:`labkit.sim.Session`.
+
+    Parameters
+    ----------
+    session
+        The session to show and command.
+    host, port
+        Address to bind; default ``LABKIT_HOST`` or 127.0.0.1 and a free port.
+    title
+        Shown at the top of the control panel.
+    render_hz
+        Maximum frames per second pushed to browsers (30-60 is plenty).
+    target
+        Name of a mocap body to drag with a gizmo; ``"auto"`` picks a body
+        named ``target`` when the model has one; ``None``: no gizmo.
+    sites
+        Sites to draw frames at (``None``: none; ``"all"``: every site).
+    contacts
+        Draw contact points and arrows.
+    traces
+        Create planner-trace lines (see :attr:`traces`).
+    panels
+        Build the GUI (simulation buttons, parameters, visual toggles).
+    push
+        ``dict(body=..., magnitude=..., direction=..., duration=...)`` for
+        the Push button and the P key; ``None`` hides it.
+    gain_param
+        Parameter scaled by the gain hotkeys (arrow up / down).
+    groups_visible
+        Geom groups shown at start.
+    reset_keyframe
+        Keyframe the Reset button and the R key return to (``None``: qpos0).
+    start
+        Start the render thread now.
+    """
+
+    def __init__(
+        self,
+        session: Any,
+        *,
+        host: str | None = None,
+        port: int | None = None,
+        title: str = "labkit",
+        render_hz: float = 60.0,
+        target: str | None = "auto",
+        sites: Sequence[str] | str | None = None,
+        contacts: bool = True,
+        traces: bool = False,
+        panels: bool = True,
+        push: dict[str, Any] | None = None,
+        gain_param: str | None = None,
+        groups_visible: Sequence[bool] = DEFAULT_GROUPS_VISIBLE,
+        reset_keyframe: str | None = None,
+        start: bool = True,
+    ) -> None:
+        self.session = session
+        self.model: mujoco.MjModel = session.model
+        self.host = embed.default_host(host)
+        self.render_hz = float(render_hz)
+        self.title = title
+        self.push_spec = dict(push) if push else None
+        self.gain_param = gain_param
+        self.reset_keyframe = reset_keyframe
+        self.error: str | None = None
+        self.frames = 0
+        self.frame_times: deque[float] = deque(maxlen=600)
+        self.hooks: list[FrameHook] = []
+        self.plots: list[LivePlot] = []
+        self.controls: dict[str, Any] = {}
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._recorder: Any = None
+        self._rec_last = 0.0
+        self._last_text = 0.0
+        self._unbind: Callable[[], None] | None = None
+        with _quiet():  # viser prints a banner; labkit prints the URL itself
+            self.server = viser.ViserServer(
+                host=self.host, port=0 if port is None else port, verbose=False
+            )
+        try:
+            self.port = int(self.server.get_port())
+            self.server.gui.configure_theme(control_width="medium", show_logo=False)
+            self.bridge = SceneBridge(self.server, self.model, groups_visible=groups_visible)
+            self._init_camera()
+            self.gizmo = self._make_gizmo(target)
+            self.traces = Traces(self.server) if traces else None
+            self.contacts = Contacts(self.server) if contacts else None
+            site_list = None if sites is None else (None if sites == "all" else list(sites))
+            self.site_frames = (
+                SiteFrames(self.server, self.model, site_list) if sites is not None else None
+            )
+            self.readout = None
+            if panels:
+                self._build_panels()
+            self.render(session.snapshot())
+        except BaseException:
+            self.server.stop()
+            raise
+        _VIEWERS.add(self)
+        if start:
+            self.start()
+
+    # -- lifecycle ----------------------------------------------------------
+
+    @property
+    def url(self) -> str:
+        """The URL to open in a browser on this machine."""
+        return embed.browser_url(self.host, self.port)
+
+    @property
+    def running(self) -> bool:
+        """True while the render thread is alive."""
+        return self._thread is not None and self._thread.is_alive()
+
+    def start(self) -> Viewer:
+        """Start the render thread (idempotent)."""
+        if not self.running:
+            self._stop.clear()
+            self._thread = threading.Thread(target=self._loop, name="labkit-viewer", daemon=True)
+            self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop the render thread and the server; the port is free afterwards."""
+        self._stop.set()
+        t = self._thread
+        if t is not None and t is not threading.current_thread():
+            t.join(5.0)
+        self._thread = None
+        if self._unbind is not None:
+            with contextlib.suppress(Exception):
+                self._unbind()
+            self._unbind = None
+        with contextlib.suppress(Exception), _quiet():
+            self.server.stop()
+        _VIEWERS.discard(self)
+
+    def __enter__(self) -> Viewer:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.stop()
+
+    # -- frames -------------------------------------------------------------
+
+    def _loop(self) -> None:
+        version = -1
+        period = 1.0 / self.render_hz
+        next_frame = time.perf_counter()
+        while not self._stop.is_set():
+            snap = self.session.wait_snapshot(version, timeout=0.25)
+            if self._stop.is_set():
+                break
+            if snap.version == version:
+                self._refresh_text(snap)
+                continue
+            version = snap.version
+            t0 = time.perf_counter()
+            try:
+                self.render(snap)
+            except Exception as exc:  # keep drawing; show what went wrong
+                self.error = f"{type(exc).__name__}: {exc}"
+            self.frame_times.append(time.perf_counter() - t0)
+            self.frames += 1
+            next_frame = max(next_frame + period, t0)
+            delay = next_frame - time.perf_counter()
+            if delay > 0:
+                self._stop.wait(delay)
+
+    def render(self, snap: Any) -> None:
+        """Draw one snapshot: scene, overlays, hooks, readouts, plots."""
+        self.bridge.update(snap.xpos, snap.xquat)
+        if self.gizmo is not None:
+            self.gizmo.sync(snap)
+        if self.contacts is not None:
+            self.contacts.update(snap)
+        if self.site_frames is not None:
+            self.site_frames.update(snap.site_xpos, snap.site_xmat)
+        for hook in list(self.hooks):
+            hook(self, snap)
+        for plot in self.plots:
+            plot.flush()
+        self._refresh_text(snap)
+        if self._recorder is not None:
+            now = time.perf_counter()
+            self._recorder.insert_sleep(max(0.0, now - self._rec_last))
+            self._rec_last = now
+
+    def _refresh_text(self, snap: Any) -> None:
+        now = time.perf_counter()
+        if self.readout is None or now - self._last_text < 0.2:
+            return
+        self._last_text = now
+        lines = [f"**t** = {snap.time:7.3f} s &nbsp; **RTF** = {snap.rtf:4.2f}"]
+        if snap.paused:
+            lines[0] += " &nbsp; *paused*"
+        q = snap.quantities or {}
+        if "planner_ms" in q:
+            lines.append(f"**planner** {float(q['planner_ms']):6.2f} ms/iteration")
+        err = snap.error or self.error
+        if err:
+            lines.append(f"**error:** {err}")
+        self.readout.content = "  \n".join(lines)
+        btn = self.controls.get("pause")
+        if btn is not None:
+            label = "Resume" if snap.paused else "Pause"
+            if btn.label != label:
+                btn.label = label
+
+    # -- building blocks ----------------------------------------------------
+
+    def _init_camera(self) -> None:
+        # Look at the robot from the front-right, MuJoCo's usual framing.
+        extent = float(self.model.stat.extent) or 1.0
+        center = np.asarray(self.model.stat.center, dtype=float)
+
+        @self.server.on_client_connect
+        def _(client: viser.ClientHandle) -> None:
+            with contextlib.suppress(Exception):
+                client.camera.position = center + extent * np.array([1.3, -1.3, 0.9])
+                client.camera.look_at = center
+
+    def _make_gizmo(self, target: str | None) -> TargetGizmo | None:
+        if target is None:
+            return None
+        if target == "auto":
+            bid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "target")
+            if bid < 0 or self.model.body_mocapid[bid] < 0:
+                return None
+            target = "target"
+        return TargetGizmo(self.server, self.session, target)
+
+    def _build_panels(self) -> None:
+        gui = self.server.gui
+        gui.add_markdown(f"### {self.title}")
+        self.readout = gui.add_markdown("t = 0")
+        s = self.session
+        with gui.add_folder("Simulation"):
+            pause = gui.add_button("Pause", hint="space: pause / resume")
+            step = gui.add_button("Step", hint="arrow right: one physics step")
+            reset = gui.add_button("Reset", hint="R: reset to the initial state")
+            pause.on_click(lambda _: s.toggle_pause())
+            step.on_click(lambda _: s.step_once(1))
+            reset.on_click(lambda _: self._reset())
+            self.controls.update(pause=pause, step=step, reset=reset)
+            if self.push_spec is not None:
+                push = gui.add_button("Push", hint="P: a short push on the robot")
+                push.on_click(lambda _: self.push())
+                self.controls["push"] = push
+        if len(s.params):
+            from labkit.params import bind_viser
+
+            with gui.add_folder("Parameters"):
+                handles = bind_viser(s.params, gui, on_change=s.set_param)
+            self._unbind = handles.pop("_unbind", None)
+            self.controls.update({f"param:{k}": h for k, h in handles.items()})
+        with gui.add_folder("Visual", expand_by_default=False):
+            for g in range(6):
+                cb = gui.add_checkbox(f"geom group {g}", self.bridge.groups_visible[g])
+                cb.on_update(lambda _, g=g, cb=cb: self.bridge.set_group_visible(g, cb.value))
+                self.controls[f"group{g}"] = cb
+            if self.contacts is not None:
+                cc = gui.add_checkbox("contacts", True)
+                cc.on_update(lambda _: setattr(self.contacts, "enabled", cc.value))
+                self.controls["contacts"] = cc
+            if self.site_frames is not None:
+                sf = gui.add_checkbox("site frames", True)
+                sf.on_update(lambda _: setattr(self.site_frames.handle, "visible", sf.value))
+                self.controls["site_frames"] = sf
+        self._add_hotkeys()
+
+    def _add_hotkeys(self) -> None:
+        s = self.session
+        keys: list[tuple[str, str, Callable[[], Any]]] = [
+            ("Pause / resume", "space", s.toggle_pause),
+            ("Reset", "R", self._reset),
+            ("Single step", "arrowright", lambda: s.step_once(1)),
+        ]
+        if self.push_spec is not None:
+            keys.append(("Push", "P", self.push))
+        if self.gain_param is not None:
+            keys.append(("Gain x1.1", "arrowup", lambda: self.scale_gain(1.1)))
+            keys.append(("Gain /1.1", "arrowdown", lambda: self.scale_gain(1 / 1.1)))
+        for label, key, fn in keys:
+            try:  # experimental viser API: hotkeys are a convenience, buttons remain
+                cmd = self.server.gui.add_command(label, hotkey=key)
+            except Exception:
+                return
+            cmd.on_trigger(lambda _, fn=fn: fn())
+            self.controls[f"key:{key}"] = cmd
+
+    # -- actions (any thread; they only post commands) -----------------------
+
+    def _reset(self) -> None:
+        self.session.reset(self.reset_keyframe)
+        for p in self.plots:
+            p.clear()
+
+    def push(self) -> None:
+        """Post the configured push to the session."""
+        if self.push_spec is None:
+            return
+        spec = dict(self.push_spec)
+        body = spec.pop("body")
+        self.session.push(body, **spec)
+
+    def scale_gain(self, factor: float) -> None:
+        """Multiply the gain parameter by ``factor`` (clipped to its range)."""
+        if self.gain_param is None:
+            return
+        p = self.session.params.spec(self.gain_param)
+        v = float(self.session.params[self.gain_param]) * factor
+        if p.low is not None:
+            v = max(v, p.low)
+        if p.high is not None:
+            v = min(v, p.high)
+        self.session.set_param(self.gain_param, v)
+
+    # -- plots, hooks -------------------------------------------------------
+
+    def add_plot(self, title: str, names: Sequence[str], **kw: Any) -> LivePlot:
+        """Add a live plot to the GUI (append samples from a frame hook)."""
+        with self.server.gui.add_folder(title, expand_by_default=True):
+            plot = LivePlot(self.server.gui, title, names, **kw)
+        self.plots.append(plot)
+        return plot
+
+    def on_frame(self, hook: FrameHook) -> FrameHook:
+        """Register ``hook(viewer, snapshot)``, called on the render thread each frame."""
+        self.hooks.append(hook)
+        return hook
+
+    # -- timing -------------------------------------------------------------
+
+    def frame_stats(self) -> dict[str, float]:
+        """Median and 95th-percentile render time (s) and its share of the frame period."""
+        if not self.frame_times:
+            return {"median_s": float("nan"), "p95_s": float("nan"), "fraction": float("nan")}
+        a = np.asarray(self.frame_times)
+        med = float(np.median(a))
+        return {
+            "median_s": med,
+            "p95_s": float(np.percentile(a, 95)),
+            "fraction": med * self.render_hz,
+            "frames": float(self.frames),
+        }
+
+    # -- notebooks and export -------------------------------------------------
+
+    def start_recording(self) -> None:
+        """Record what the browser sees from now on, for a static playback."""
+        self.server._websock_server._record_handles.clear()  # one recording at a time
+        self._recorder = self.server.get_scene_serializer()
+        self._rec_last = time.perf_counter()
+
+    def stop_recording(self) -> str:
+        """Stop recording; return the playback as one self-contained HTML page."""
+        rec, self._recorder = self._recorder, None
+        if rec is None:
+            return self.server.scene.as_html()
+        return rec.as_html()
+
+    def record(self, seconds: float) -> str:
+        """Record ``seconds`` of wall time (blocks that long) and return the HTML page."""
+        self.start_recording()
+        time.sleep(max(0.0, float(seconds)))
+        return self.stop_recording()
+
+    def show(self, height: int = 520, mode: str | None = None) -> Any:
+        """A notebook display object for this viewer (returned; never blocks).
+
+        Parameters
+        ----------
+        height
+            Height in pixels.
+        mode
+            ``"local"``, ``"proxy"`` or ``"static"``; default
+            :func:`labkit.viewer.embed.embed_mode`.
+        """
+        mode = mode or embed.embed_mode()
+        if mode == "static":
+            page = self.stop_recording() if self._recorder is not None else None
+            return embed.static_html(page or self.server.scene.as_html(), height)
+        return embed.iframe(embed.notebook_url(self.host, self.port, mode), height)
+
+    def _repr_html_(self) -> str:
+        return self.show()._repr_html_()

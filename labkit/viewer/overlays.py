@@ -1,0 +1,318 @@
+"""Overlays drawn on top of the mirrored scene.
+
+Each overlay owns a few reused scene nodes (DESIGN: reuse node names, new
+names each frame would grow viser's message buffer) and is updated from a
+:class:`labkit.sim.Snapshot` or from arrays, on the viewer's render thread.
+
+* :class:`TargetGizmo` -- a draggable transform gizmo on a mocap body; drags
+  post ``session.set_mocap`` through the session's command buffer.
+* :class:`Traces` -- planner traces: best trajectory (magenta) and sampled
+  rollouts (white line segments).
+* :class:`Contacts` -- contact points and force (or normal) arrows.
+* :class:`SiteFrames` -- RGB axes at sites.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import mujoco
+import numpy as np
+import viser
+
+MAGENTA = (255, 0, 255)
+WHITE = (255, 255, 255)
+_EMPTY = np.zeros((1, 2, 3), np.float32)  # placeholder segment before the first update
+
+
+def _segments(path: np.ndarray) -> np.ndarray:
+    """Turn a polyline ``(T, 3)`` into segments ``(T-1, 2, 3)``."""
+    path = np.asarray(path, dtype=np.float32).reshape(-1, 3)
+    if path.shape[0] < 2:
+        return np.zeros((1, 2, 3), np.float32)
+    return np.stack([path[:-1], path[1:]], axis=1)
+
+
+class TargetGizmo:
+    """A transform gizmo bound to a mocap body.
+
+    Parameters
+    ----------
+    server
+        The viser server.
+    session
+        A :class:`labkit.sim.Session`; drags call ``session.set_mocap``.
+    body
+        Name of the mocap body.
+    scale
+        Size of the gizmo in metres.
+    rotations
+        Allow rotating the target (orientation tasks).
+
+    Notes
+    -----
+    The gizmo follows the mocap body when something else moves it (a script,
+    a reset), but never while a user is dragging, so the two cannot fight.
+    """
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        session: Any,
+        body: str,
+        *,
+        scale: float = 0.15,
+        rotations: bool = True,
+    ) -> None:
+        model = session.model
+        bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body)
+        self.mocap = int(model.body_mocapid[bid]) if bid >= 0 else -1
+        if self.mocap < 0:
+            from labkit.errors import UnknownNameError
+
+            raise UnknownNameError(f"{body!r} is not a mocap body of this model")
+        self.session = session
+        self.body = body
+        snap = session.snapshot()
+        self._last = (snap.mocap_pos[self.mocap].copy(), snap.mocap_quat[self.mocap].copy())
+        self._dragging = False
+        self._drag_end = 0.0
+        self._lock = threading.Lock()
+        self.moves = 0
+        self.handle = server.scene.add_transform_controls(
+            f"/overlays/target/{body}",
+            scale=scale,
+            disable_rotations=not rotations,
+            depth_test=False,
+            position=self._last[0],
+            wxyz=self._last[1],
+        )
+        self.handle.on_update(self._on_update)
+
+    def _on_update(self, event: Any) -> None:
+        phase = getattr(event, "phase", "update")
+        with self._lock:
+            self._dragging = phase != "end"
+            if phase == "end":
+                self._drag_end = time.perf_counter()
+        pos = np.asarray(self.handle.position, dtype=float)
+        quat = np.asarray(self.handle.wxyz, dtype=float)
+        try:
+            self.session.set_mocap(self.body, pos=pos, quat=quat)
+            self.moves += 1
+        except Exception:  # a bad drag value must never kill the GUI thread
+            pass
+
+    def sync(self, snapshot: Any) -> None:
+        """Follow the mocap body when it moved for another reason."""
+        with self._lock:
+            if self._dragging or time.perf_counter() - self._drag_end < 0.3:
+                return
+        pos = snapshot.mocap_pos[self.mocap]
+        quat = snapshot.mocap_quat[self.mocap]
+        if np.allclose(pos, self._last[0], atol=1e-6) and np.allclose(quat, self._last[1]):
+            return
+        self._last = (pos.copy(), quat.copy())
+        self.handle.position = pos
+        self.handle.wxyz = quat
+
+    def remove(self) -> None:
+        """Remove the gizmo."""
+        self.handle.remove()
+
+
+class Traces:
+    """Planner traces: the best trajectory and sampled rollouts.
+
+    Parameters
+    ----------
+    server
+        The viser server.
+    name
+        Scene-tree name of the overlay.
+    """
+
+    def __init__(self, server: viser.ViserServer, name: str = "/overlays/traces") -> None:
+        self.best = server.scene.add_line_segments(
+            f"{name}/best",
+            np.zeros((1, 2, 3), np.float32),
+            MAGENTA,
+            thickness=3.0,
+            thickness_units="screen",
+        )
+        self.samples = server.scene.add_line_segments(
+            f"{name}/samples",
+            np.zeros((1, 2, 3), np.float32),
+            WHITE,
+            thickness=1.0,
+            thickness_units="screen",
+        )
+
+    @property
+    def visible(self) -> bool:
+        """Whether the traces are shown."""
+        return bool(self.best.visible)
+
+    @visible.setter
+    def visible(self, value: bool) -> None:
+        self.best.visible = bool(value)
+        self.samples.visible = bool(value)
+
+    def update(self, best: np.ndarray | None, samples: Sequence[np.ndarray] | None = None) -> None:
+        """Draw ``best`` ``(T, 3)`` and ``samples`` (each ``(T, 3)``)."""
+        if best is not None and np.size(best) >= 6:
+            self.best.points = _segments(best)
+        if samples is not None and len(samples):
+            segs = [_segments(s) for s in samples if np.size(s) >= 6]
+            if segs:
+                self.samples.points = np.concatenate(segs)
+
+    def remove(self) -> None:
+        """Remove the traces."""
+        self.best.remove()
+        self.samples.remove()
+
+
+class Contacts:
+    """Contact points and arrows.
+
+    Arrows show the contact force when the snapshot carries
+    ``contact_force`` (``(ncon, 3)``, world frame, N; drawn at
+    ``force_scale`` m/N); otherwise they show the contact normal at a fixed
+    length, so the overlay stays useful with any session.
+    """
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        *,
+        name: str = "/overlays/contacts",
+        force_scale: float = 0.005,
+        normal_length: float = 0.08,
+        max_contacts: int = 64,
+    ) -> None:
+        self.force_scale = float(force_scale)
+        self.normal_length = float(normal_length)
+        self.max_contacts = int(max_contacts)
+        self.points = server.scene.add_point_cloud(
+            f"{name}/points",
+            np.zeros((1, 3), np.float32),
+            (230, 153, 51),
+            point_size=0.02,
+            point_shape="circle",
+            visible=False,
+        )
+        self.arrows = server.scene.add_line_segments(
+            f"{name}/arrows",
+            np.zeros((1, 2, 3), np.float32),
+            (255, 40, 40),
+            thickness=3.0,
+            thickness_units="screen",
+        )
+        self.arrows.visible = False
+        self._enabled = True
+        self._n = -1
+
+    @property
+    def enabled(self) -> bool:
+        """Whether contacts are drawn."""
+        return self._enabled
+
+    @enabled.setter
+    def enabled(self, value: bool) -> None:
+        self._enabled = bool(value)
+        if not value:
+            self.points.visible = False
+            self.arrows.visible = False
+            self._n = -1
+
+    def update(self, snapshot: Any) -> None:
+        """Draw the contacts of a snapshot."""
+        if not self._enabled:
+            return
+        n = min(int(getattr(snapshot, "ncon", 0)), self.max_contacts)
+        if n == 0:
+            if self._n != 0:
+                self.points.visible = False
+                self.arrows.visible = False
+            self._n = 0
+            return
+        pos = np.asarray(snapshot.contact_pos[:n], dtype=np.float32)
+        force = getattr(snapshot, "contact_force", None)
+        if force is not None:
+            vec = np.asarray(force[:n], dtype=np.float32) * self.force_scale
+        else:
+            vec = np.asarray(snapshot.contact_normal[:n], dtype=np.float32) * self.normal_length
+        self.points.points = pos
+        self.arrows.points = np.stack([pos, pos + vec], axis=1)
+        if self._n <= 0:
+            self.points.visible = True
+            self.arrows.visible = True
+        self._n = n
+
+    def remove(self) -> None:
+        """Remove the overlay."""
+        self.points.remove()
+        self.arrows.remove()
+
+
+class SiteFrames:
+    """Coordinate axes at sites (end effector, targets).
+
+    Parameters
+    ----------
+    server
+        The viser server.
+    model
+        The model (site names are resolved here).
+    sites
+        Site names or ids; ``None``: every site.
+    length
+        Axis length in metres.
+    """
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        model: mujoco.MjModel,
+        sites: Sequence[str | int] | None = None,
+        *,
+        length: float = 0.08,
+        name: str = "/overlays/sites",
+    ) -> None:
+        if sites is None:
+            ids = list(range(model.nsite))
+        else:
+            from labkit.robot import site_id
+
+            ids = [s if isinstance(s, int) else site_id(model, s) for s in sites]
+        self.ids = np.array(ids, dtype=np.int64)
+        n = max(1, self.ids.size)
+        self.handle = server.scene.add_batched_axes(
+            name,
+            batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
+            batched_positions=np.zeros((n, 3)),
+            axes_length=length,
+            axes_radius=length * 0.06,
+            visible=self.ids.size > 0,
+        )
+        self._quat = np.zeros((n, 4))
+
+    def update(self, site_xpos: np.ndarray, site_xmat: np.ndarray) -> None:
+        """Place the axes from ``site_xpos`` ``(nsite, 3)`` and ``site_xmat`` ``(nsite, 9)``."""
+        if self.ids.size == 0 or not self.handle.visible:
+            return
+        for k, s in enumerate(self.ids):
+            mujoco.mju_mat2Quat(self._quat[k], np.asarray(site_xmat[s], dtype=float))
+        self.handle.batched_positions = np.asarray(site_xpos[self.ids], dtype=np.float32)
+        self.handle.batched_wxyzs = self._quat.astype(np.float32)
+
+    def remove(self) -> None:
+        """Remove the axes."""
+        self.handle.remove()
+
+
+FrameHook = Callable[[Any, Any], None]

@@ -1,0 +1,90 @@
+"""Labs: the registry, the CLI contract and headless runs that write valid logs."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from labkit import labs
+from labkit.cli import main
+from labkit.log import load_log
+
+CORE = ["joint-pd", "opspace", "diffik", "diffik-nullspace"]
+
+
+def test_list_names_every_lab_one_line_each(capsys):
+    assert main(["lab", "--list"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert [ln.split()[0] for ln in lines] == labs.names()
+    for name in CORE:
+        assert name in labs.names()
+    assert all(len(ln.split(maxsplit=1)) == 2 for ln in lines)  # name + description
+
+
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["lab", "nosuch"], ["unknown lab 'nosuch'", "opspace", "joint-pd"]),
+        (["lab"], ["--list"]),
+        (["lab", "opspace", "--task", "x"], ["--task"]),
+        (["lab", "joint-pd", "--headless", "--duration", "-1"], ["--duration"]),
+        (["lab", "joint-pd", "--headless", "--duration", "nan"], ["--duration"]),
+    ],
+)
+def test_bad_input_exits_nonzero_with_one_line(argv, words, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    for w in words:
+        assert w in err
+
+
+def test_native_without_display_is_a_clear_error(monkeypatch, capsys):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert main(["lab", "joint-pd", "--native"]) == 2
+    assert "display" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", sorted(set(labs.names())))
+def test_each_lab_runs_headless_and_writes_a_valid_log(name, tmp_path, capsys):
+    path = tmp_path / f"{name}.npz"
+    rc = main(["lab", name, "--headless", "--duration", "0.2", "--log", str(path), "--seed", "3"])
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    assert "simulated 0.200 s" in out
+    log = load_log(path)
+    assert log.meta["lab"] == name
+    assert log.meta["seed"] == 3
+    assert log.time.shape[0] > 10
+    assert np.all(np.isfinite(log.qpos))
+    assert math.isclose(float(log.time[-1]) + float(np.diff(log.time)[0]), 0.2, rel_tol=0.02)
+
+
+def test_controllers_converge_to_the_target():
+    for name in ("opspace", "diffik"):
+        lab = labs.open(name, serve=False)
+        try:
+            lab.run(3.0)
+            q = lab.session.snapshot().quantities
+            assert q["pos_err_mm"] < 1.0, (name, q)
+        finally:
+            lab.stop()
+
+
+def test_unknown_option_and_params():
+    from labkit.errors import InvalidInputError
+
+    with pytest.raises(InvalidInputError, match="no option"):
+        labs.open("opspace", serve=False, bogus=1)
+    lab = labs.open("joint-pd", serve=False)
+    try:
+        assert lab.params["kp"] == 100.0
+        lab.session.set_param("kp", 200.0)
+        assert lab.params["kp"] == 200.0
+        with pytest.raises(InvalidInputError):
+            lab.session.set_param("kp", -1.0)
+    finally:
+        lab.stop()

@@ -1,0 +1,178 @@
+"""The viewer server: loopback binding, lifecycle, clients, embedding."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+
+import pytest
+
+viser = pytest.importorskip("viser")
+
+from labkit import labs  # noqa: E402
+from labkit.viewer import embed  # noqa: E402
+
+
+def _port_free(port: int) -> bool:
+    with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def _outside_ip() -> str | None:
+    """A non-loopback address of this machine, if it has one."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.connect(("10.255.255.255", 1))
+            ip = s.getsockname()[0]
+        except OSError:
+            return None
+    return None if ip.startswith("127.") else ip
+
+
+class WsClient:
+    """A headless viser client: a websocket that drains every message."""
+
+    def __init__(self, port: int) -> None:
+        from websockets.sync.client import connect
+
+        self.ws = connect(
+            f"ws://127.0.0.1:{port}", subprotocols=[f"viser-v{viser.__version__}"], max_size=None
+        )
+        self.messages = 0
+        self._stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self.ws.recv(timeout=0.2)
+                self.messages += 1
+            except TimeoutError:
+                continue
+            except Exception:
+                return
+
+    def close(self) -> None:
+        self._stop.set()
+        self.ws.close()
+        self.thread.join(2)
+
+
+def test_binds_loopback_and_port_freed_after_stop():
+    lab = labs.open("joint-pd")
+    try:
+        assert lab.viewer.host == "127.0.0.1"
+        assert lab.url == f"http://127.0.0.1:{lab.viewer.port}/"
+        port = lab.viewer.port
+        assert not _port_free(port)
+        ip = _outside_ip()
+        if ip is not None:  # not reachable from another interface
+            with socket.socket() as s:
+                s.settimeout(1.0)
+                assert s.connect_ex((ip, port)) != 0
+    finally:
+        lab.stop()
+    assert _port_free(port)
+
+
+def test_lifecycle_cycles_leak_no_threads_or_ports():
+    before = threading.active_count()
+    ports = []
+    for _ in range(12):  # what re-running a notebook cell does
+        lab = labs.open("opspace")
+        ports.append(lab.viewer.port)
+    labs.stop_all()
+    time.sleep(0.3)
+    assert threading.active_count() <= before + 1, [t.name for t in threading.enumerate()]
+    assert all(_port_free(p) for p in ports)
+
+
+def test_reopen_stops_the_previous_lab():
+    a = labs.open("joint-pd")
+    b = labs.open("joint-pd")
+    try:
+        assert not a.session.running and a.viewer is not None and not a.viewer.running
+        assert b.session.running
+    finally:
+        b.stop()
+
+
+def test_client_sees_frames_and_buttons_post_commands():
+    lab = labs.open("opspace")
+    try:
+        clients = [WsClient(lab.viewer.port), WsClient(lab.viewer.port)]  # two tabs
+        t0 = lab.session.time
+        deadline = time.time() + 10
+        while lab.session.time < t0 + 0.3 and time.time() < deadline:
+            time.sleep(0.05)
+        assert lab.viewer.frames > 3
+        assert all(c.messages > 0 for c in clients)
+        assert lab.viewer.error is None
+        lab.viewer.push()
+        lab.viewer.scale_gain(1.1)
+        deadline = time.time() + 5
+        while lab.params["pos_stiffness"] == 100.0 and time.time() < deadline:
+            time.sleep(0.02)
+        assert lab.params["pos_stiffness"] == pytest.approx(110.0)
+        kinds = [e["kind"] for e in lab.session.events]
+        assert "push" in kinds and "param" in kinds
+        for c in clients:
+            c.close()
+    finally:
+        lab.stop()
+
+
+def test_target_gizmo_posts_set_mocap():
+    lab = labs.open("opspace")
+    try:
+        g = lab.viewer.gizmo
+        assert g is not None
+        g.handle.position = (0.4, 0.1, 0.45)
+
+        class Ev:
+            phase = "end"
+
+        g._on_update(Ev())
+        deadline = time.time() + 5
+        while time.time() < deadline:
+            if abs(lab.session.snapshot().mocap_pos[g.mocap][1] - 0.1) < 1e-9:
+                break
+            time.sleep(0.02)
+        assert lab.session.snapshot().mocap_pos[g.mocap] == pytest.approx([0.4, 0.1, 0.45])
+    finally:
+        lab.stop()
+
+
+def test_show_modes(monkeypatch):
+    lab = labs.open("joint-pd")
+    try:
+        monkeypatch.delenv("JUPYTERHUB_SERVICE_PREFIX", raising=False)
+        monkeypatch.delenv("LABKIT_EMBED", raising=False)
+        assert embed.embed_mode() == "local"
+        frame = lab.show()
+        assert frame.src == f"http://127.0.0.1:{lab.viewer.port}/"
+        monkeypatch.setenv("JUPYTERHUB_SERVICE_PREFIX", "/user/ada")
+        assert embed.embed_mode() == "proxy"  # jupyter-server-proxy is installed
+        assert lab.show().src == f"/user/ada/proxy/{lab.viewer.port}/"
+        html = lab.show(mode="static")._repr_html_()
+        assert "srcdoc" in html and "__VISER_EMBED_DATA__" in html
+        lab.viewer.start_recording()
+        time.sleep(0.3)
+        page = lab.viewer.stop_recording()
+        assert "__VISER_EMBED_DATA__" in page
+    finally:
+        lab.stop()
+
+
+def test_host_from_environment(monkeypatch):
+    monkeypatch.setenv("LABKIT_HOST", "127.0.0.1")
+    assert embed.default_host() == "127.0.0.1"
+    assert embed.default_host("0.0.0.0") == "0.0.0.0"
+    assert embed.browser_url("0.0.0.0", 8080) == "http://localhost:8080/"
