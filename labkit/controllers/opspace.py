@@ -103,7 +103,10 @@ class OSCParams:
         Also cancel joint/tendon spring forces ``qfrc_spring`` (a no-op on
         models without springs, such as mjctrl's iiwa).
     compensate_damping
-        Also cancel passive damping ``qfrc_damper`` (off: it only helps).
+        Also cancel passive damping ``qfrc_damper`` (off: it only helps, and
+        cancelling it explicitly while the integrator applies it implicitly
+        can destabilise light links: the iiwa14 copy's tendon damping of 20
+        makes its wrist diverge at a 2 ms step when this is on).
     jdot
         ``"jacdot"`` (``mj_jacDot``) or ``"fd"`` (central finite difference)
         for ``J̇ q̇`` in the full form.
