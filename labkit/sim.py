@@ -220,8 +220,7 @@ class Session:
         ``policy(model, data) -> ctrl`` (shape ``(nu,)``) or ``None``.
     control_dt, slow_dt, render_dt
         Periods in seconds: control and slow in sim time, render (snapshot
-        publishing) in wall time while running, in sim time in
-        :meth:`run_for`.
+        publishing) in wall time.
     slow
         ``slow(model, data)`` every ``slow_dt``.
     params
@@ -278,7 +277,6 @@ class Session:
         self.control_rate = Rate(control_dt, dt)
         self.slow_rate = Rate(slow_dt, dt)
         self.render_dt = float(render_dt)
-        self._render_rate = Rate(render_dt, dt)
         self.speed = self._check_speed(speed)
         # RK4 cannot be split into mj_step1/mj_step2 (mj_step2 would use Euler).
         self.split_step = int(model.opt.integrator) != int(mujoco.mjtIntegrator.mjINT_RK4)
@@ -308,6 +306,7 @@ class Session:
         self._subscribers: list[Callable[[Snapshot], None]] = []
         self._render_data = mujoco.MjData(model)
         self._last_publish_wall = -math.inf
+        self._dirty = False
         self._warn_counts = self._warnings()
 
         mujoco.mj_forward(self.model, self.data)
@@ -633,7 +632,9 @@ class Session:
             for i in range(n):
                 self._apply_commands()
                 self._step()
-                if self._render_rate.due(self.step_count):
+                # Publish at the render rate in wall time, so viewers can follow a
+                # headless run without slowing it down.
+                if time.perf_counter() - self._last_publish_wall >= self.render_dt:
                     self._publish()
                 if bar is not None and i % 100 == 99:
                     bar.update(100)
@@ -673,7 +674,7 @@ class Session:
         return k
 
     def _warnings(self) -> np.ndarray:
-        return np.array([w.number for w in self.data.warning])
+        return self.data.warning.number.copy()  # vectorised: the per-item list costs ~200 us
 
     def _event(self, kind: str, name: Any = None, value: Any = None, cid: int = 0) -> None:
         ev = {
@@ -698,6 +699,7 @@ class Session:
         with self._cmd_lock:
             cmds = list(self._cmds)
             self._cmds.clear()
+        self._dirty = True  # viewers must see the effect even while paused
         for cmd in cmds:
             try:
                 self._apply(cmd)
@@ -728,7 +730,7 @@ class Session:
                 mujoco.mj_resetDataKeyframe(m, d, self._keyframe_id(cmd.value))
             mujoco.mj_forward(m, d)
             self.step_count = 0
-            for r in (self.control_rate, self.slow_rate, self._render_rate):
+            for r in (self.control_rate, self.slow_rate):
                 r.reset()
             self._pulses.clear()
             reset_hook = getattr(self.policy, "reset", None)
@@ -865,6 +867,8 @@ class Session:
                             self._rtf = (s1 - s0) / (w1 - w0)
                     if now - self._last_publish_wall >= self.render_dt:
                         self._publish()
+                if self._dirty:
+                    self._publish()
             if self._stop_flag.is_set():
                 break
             if self._paused and self._pending_steps == 0:
@@ -960,6 +964,7 @@ class Session:
             subs = list(self._subscribers)
             self._snap_cond.notify_all()
         self._last_publish_wall = time.perf_counter()
+        self._dirty = False
         for fn in subs:
             try:
                 fn(snap)

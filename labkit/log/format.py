@@ -221,6 +221,11 @@ def load_log(path: str | Path) -> EpisodeLog:
     path = Path(path)
     if not path.is_file():
         raise LogFormatError(f"no episode log at {path}")
+    if not zipfile.is_zipfile(path):  # a cut-off .npz loses its zip directory
+        raise LogFormatError(
+            f"{path} is truncated or corrupt (no zip directory: not a complete .npz); "
+            f"re-record the episode"
+        )
     try:
         with np.load(path, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}

@@ -108,18 +108,23 @@ class EpisodeLogger:
         m, d = session.model, session.data
         self._model = m
         c = self.chunk
-        self._time = _Chunks((), float, c)
-        self._fields = {
-            "qpos": _Chunks((m.nq,), float, c),
-            "qvel": _Chunks((m.nv,), float, c),
-            "act": _Chunks((m.na,), float, c),
-            "ctrl": _Chunks((m.nu,), float, c),
-            "qfrc_applied": _Chunks((m.nv,), float, c),
-            "mocap_pos": _Chunks((m.nmocap, 3), float, c),
-            "mocap_quat": _Chunks((m.nmocap, 4), float, c),
+        # One chunk per field, all advancing together on a shared row counter.
+        self._shapes = {
+            "time": (),
+            "qpos": (m.nq,),
+            "qvel": (m.nv,),
+            "act": (m.na,),
+            "ctrl": (m.nu,),
+            "qfrc_applied": (m.nv,),
+            "mocap_pos": (m.nmocap, 3),
+            "mocap_quat": (m.nmocap, 4),
         }
-        self._ncon = _Chunks((), np.int32, c)
-        self._depth = _Chunks((), float, c)
+        if self.contacts:
+            self._shapes["ncon"] = ()
+            self._shapes["contact_depth"] = ()
+        self._done: dict[str, list[np.ndarray]] = {k: [] for k in self._shapes}
+        self._cur: dict[str, np.ndarray] = {}
+        self._r = c  # forces a fresh chunk on the first row
         self._xfrc_step: list[int] = []
         self._xfrc_body: list[int] = []
         self._xfrc_value: list[np.ndarray] = []
@@ -137,15 +142,18 @@ class EpisodeLogger:
     def record(self, session: Any, quantities: dict[str, Any] | None = None) -> None:
         """Append one row: the state before the step and the inputs of the step."""
         d = session.data
-        self._time.append(d.time)
-        f = self._fields
-        f["qpos"].append(d.qpos)
-        f["qvel"].append(d.qvel)
-        f["act"].append(d.act)
-        f["ctrl"].append(d.ctrl)
-        f["qfrc_applied"].append(d.qfrc_applied)
-        f["mocap_pos"].append(d.mocap_pos)
-        f["mocap_quat"].append(d.mocap_quat)
+        if self._r == self.chunk:
+            self._new_chunk()
+        r, cur = self._r, self._cur
+        cur["time"][r] = d.time
+        cur["qpos"][r] = d.qpos  # setitem copies: rows never alias MjData
+        cur["qvel"][r] = d.qvel
+        cur["act"][r] = d.act
+        cur["ctrl"][r] = d.ctrl
+        cur["qfrc_applied"][r] = d.qfrc_applied
+        cur["mocap_pos"][r] = d.mocap_pos
+        cur["mocap_quat"][r] = d.mocap_quat
+        self._r = r + 1
         x = d.xfrc_applied
         if x.any():  # sparse: most steps carry no push
             for b in np.flatnonzero(np.any(x != 0.0, axis=1)):
@@ -153,12 +161,30 @@ class EpisodeLogger:
                 self._xfrc_body.append(int(b))
                 self._xfrc_value.append(x[b].copy())
         if self.contacts:
-            n = int(d.ncon)
-            self._ncon.append(n)
-            self._depth.append(max(0.0, -float(d.contact.dist.min())) if n else 0.0)
+            n = d.ncon
+            cur["ncon"][r] = n
+            cur["contact_depth"][r] = max(0.0, -float(d.contact.dist.min())) if n else 0.0
         if quantities:
             self._record_quantities(self._q, quantities, self.rows)
         self.rows += 1
+
+    def _new_chunk(self) -> None:
+        for k, arr in self._cur.items():
+            self._done[k].append(arr)
+        dtypes = {"ncon": np.int32}
+        self._cur = {
+            k: np.empty((self.chunk, *shape), dtype=dtypes.get(k, float))
+            for k, shape in self._shapes.items()
+        }
+        self._r = 0
+
+    def _field(self, k: str) -> np.ndarray:
+        parts = list(self._done[k])
+        if k in self._cur:
+            parts.append(self._cur[k][: self._r])
+        if not parts:
+            return np.empty((0, *self._shapes[k]))
+        return np.concatenate(parts, axis=0)
 
     def record_control(self, session: Any, quantities: dict[str, Any]) -> None:
         """Append per-control-period quantities (planner cost, solve time, ...)."""
@@ -193,9 +219,7 @@ class EpisodeLogger:
         """The episode so far as an :class:`EpisodeLog` (arrays are copies)."""
         m, d = session.model, session.data
         T = self.rows
-        a: dict[str, np.ndarray] = {"time": self._time.array()}
-        for k, buf in self._fields.items():
-            a[k] = buf.array()
+        a: dict[str, np.ndarray] = {k: self._field(k) for k in self._shapes}
         a["xfrc_step"] = np.array(self._xfrc_step, dtype=np.int64)
         a["xfrc_body"] = np.array(self._xfrc_body, dtype=np.int64)
         a["xfrc_value"] = (
@@ -203,9 +227,6 @@ class EpisodeLogger:
             if self._xfrc_value
             else np.zeros((0, 6))
         )
-        if self.contacts:
-            a["ncon"] = self._ncon.array()
-            a["contact_depth"] = self._depth.array()
         for name, buf in self._q.items():
             arr = buf.array()
             if arr.shape[0] < T:  # vanished late: pad the tail

@@ -127,20 +127,30 @@ class StateReplay:
         self.model = model_for_log(self.log, model, allow_mismatch=allow_mismatch)
         self.data = mujoco.MjData(self.model)
         self.index = -1
+        # Episode clock: sim time made monotonic across resets (time jumps back).
+        t = self.log.time
+        dt = float(self.log.meta.get("timestep", self.model.opt.timestep))
+        steps = np.diff(t) if len(t) > 1 else np.zeros(0)
+        self.clock = (t[0] if len(t) else 0.0) + np.concatenate(
+            [[0.0], np.cumsum(np.where(steps > 0, steps, dt))]
+        )
 
     def __len__(self) -> int:
         return self.log.T
 
     @property
     def duration(self) -> float:
-        """Sim seconds covered by the log."""
-        t = self.log.time
-        return float(t[-1] - t[0]) if len(t) else 0.0
+        """Sim seconds covered by the log (on the episode clock)."""
+        return float(self.clock[-1] - self.clock[0]) if len(self.clock) else 0.0
 
     def index_at(self, t: float) -> int:
-        """The row whose time is the last one <= ``t`` (clamped to the log)."""
-        i = int(np.searchsorted(self.log.time, t, side="right")) - 1
-        return min(max(i, 0), max(self.log.T - 1, 0))
+        """The last row whose episode-clock time is <= ``t`` (clamped to the log).
+
+        The episode clock (:attr:`clock`) equals the logged sim time until the
+        first reset, and keeps counting forward after it.
+        """
+        i = int(np.searchsorted(self.clock, t + 1e-9 * self.model.opt.timestep, side="right"))
+        return min(max(i - 1, 0), max(self.log.T - 1, 0))
 
     def seek(self, i: int) -> mujoco.MjData:
         """Show row ``i``: write its state and mocap poses, ``mj_forward``; return data."""
@@ -179,13 +189,13 @@ class StateReplay:
         stop = self.log.T if stop is None else min(stop, self.log.T)
         if start >= stop:
             return
-        t = self.log.time
+        t = self.clock
         frame_dt = speed / fps
         wall0, sim0 = time.perf_counter(), float(t[start])
         i = start
         while i < stop:
             yield i, self.seek(i)
-            target = t[i] + frame_dt
+            target = t[i] + frame_dt - 1e-9 * frame_dt
             j = int(np.searchsorted(t, target, side="left"))
             i = max(i + 1, j)
             if realtime and i < stop:

@@ -1,0 +1,344 @@
+"""The simulation session: threads, lifecycle, schedules, pauses, pushes, errors."""
+
+from __future__ import annotations
+
+import threading
+import time
+from fractions import Fraction
+
+import mujoco
+import numpy as np
+import pytest
+
+from labkit import models
+from labkit.errors import InvalidInputError, LabkitError, UnknownNameError
+from labkit.params import ParamSet, float_param
+from labkit.sim import Rate, Session
+
+
+def _session_threads() -> list[threading.Thread]:
+    return [t for t in threading.enumerate() if t.name == "labkit-session" and t.is_alive()]
+
+
+def _wait(pred, timeout: float = 5.0) -> bool:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        if pred():
+            return True
+        time.sleep(0.005)
+    return pred()
+
+
+# ---------------------------------------------------------------- threads
+def test_random_commands_from_many_threads_are_each_applied_once_and_logged():
+    ps = ParamSet([float_param("kp", 1.0, 0.0, 10.0)])
+
+    def policy(m, d):
+        return np.array([np.clip(-ps["kp"] * 0.1 * d.qpos[1], -1, 1)])
+
+    s = Session("cartpole", policy=policy, params=ps, log=True, speed=4.0)
+    posted: list[int] = []
+    lock = threading.Lock()
+    errors: list[BaseException] = []
+
+    def worker(seed: int) -> None:
+        rng = np.random.default_rng(seed)
+        mine = []
+        try:
+            for i in range(400):
+                if i % 8 == 0:
+                    time.sleep(0.002)  # interleave with the loop's steps
+                k = int(rng.integers(8))
+                if k == 0:
+                    mine.append(s.push("pole", rng.normal(size=3), duration=0.02))
+                elif k == 1:
+                    mine.append(s.set_param("kp", float(rng.uniform(0, 10))))
+                elif k == 2:
+                    mine.append(s.set_mocap("goal", pos=rng.normal(size=3)))
+                elif k == 3:
+                    mine.append(s.push_joint("hinge", float(rng.normal()), duration=0.03))
+                elif k == 4:
+                    mine.append(s.call(lambda m, d: None, name="noop"))
+                elif k == 5:
+                    mine.append(s.pause())
+                elif k == 6:
+                    mine.append(s.resume())
+                else:
+                    mine.append(s.step_once(2))
+        except BaseException as exc:  # reported below
+            errors.append(exc)
+        with lock:
+            posted.extend(mine)
+
+    s.start()
+    threads = [threading.Thread(target=worker, args=(i,)) for i in range(5)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    s.resume()
+    time.sleep(0.1)
+    s.stop()
+    assert not errors
+    assert s.error is None
+    assert len(posted) == 2000 and len(set(posted)) == 2000
+    ids = [e["id"] for e in s.events if e["id"]]
+    assert sorted(ids) == sorted(posted + [ids[-1]])  # + the final resume
+    assert len(ids) == len(set(ids))
+    logged = [e["id"] for e in s.logger.events if e["id"]]
+    assert logged == ids
+    assert np.all(np.isfinite(s.data.qpos)) and np.all(np.isfinite(s.data.qvel))
+    lg = s.logger.to_log(s)
+    assert np.all(np.isfinite(lg.qpos))
+    # Commands were applied between steps while the session ran, not in one batch.
+    assert len({e["time"] for e in s.events}) > 10
+
+
+# ---------------------------------------------------------------- lifecycle
+def test_start_stop_twenty_times_leaks_no_thread():
+    before = threading.active_count()
+    s = Session("cartpole", policy=lambda m, d: np.zeros(m.nu))
+    times = []
+    for _ in range(20):
+        s.start()
+        assert s.running
+        time.sleep(0.01)
+        s.stop()
+        assert not s.running
+        times.append(s.snapshot().time)
+    assert not _session_threads()
+    assert threading.active_count() == before
+    assert times == sorted(times)  # sim time resumes where it stopped
+    with Session("cartpole") as s2:
+        s2.start()
+    assert not _session_threads()
+
+
+def test_run_for_refused_while_running():
+    s = Session("cartpole")
+    with s.background():
+        with pytest.raises(LabkitError, match="stop"):
+            s.run_for(0.1)
+    assert not _session_threads()
+
+
+# ---------------------------------------------------------------- schedules
+def _expected_calls(period: Fraction, dt: Fraction, n_steps: int) -> list[int]:
+    """First step starting at or after each multiple of the period (exact arithmetic)."""
+    out, k = [], 0
+    for step in range(n_steps):
+        if step * dt >= k * period:
+            out.append(step)
+            while k * period <= step * dt:
+                k += 1
+    return out
+
+
+@pytest.mark.parametrize(
+    "control_dt, expect_divider", [(0.03, 3), (0.01, 1), (0.025, None), (0.017, None)]
+)
+def test_control_schedule_and_zero_order_hold(control_dt, expect_divider):
+    calls: list[int] = []
+    holder = {}
+
+    def policy(m, d):
+        calls.append(holder["s"].step_count)
+        return np.array([np.sin(len(calls))])
+
+    s = Session("cartpole", policy=policy, control_dt=control_dt, log=True)
+    holder["s"] = s
+    assert s.control_rate.divider == expect_divider
+    n = 200
+    s.run_for(n * s.timestep)
+    dt = Fraction(0.01).limit_denominator(10**6)
+    want = _expected_calls(Fraction(control_dt).limit_denominator(10**6), dt, n)
+    if expect_divider:
+        want = list(range(0, n, expect_divider))
+    assert calls == want
+    # Average rate is exact: no drift over the run.
+    assert abs(len(calls) - n * 0.01 / control_dt) <= 1
+    # Zero-order hold: ctrl changes only at control steps, to the policy's value.
+    ctrl = s.logger.to_log(s).ctrl[:, 0]
+    for i, step in enumerate(calls):
+        end = calls[i + 1] if i + 1 < len(calls) else n
+        assert np.all(ctrl[step:end] == np.sin(i + 1))
+
+
+def test_slow_callback_schedule():
+    slow_steps: list[int] = []
+    holder = {}
+    s = Session(
+        "cartpole",
+        slow=lambda m, d: slow_steps.append(holder["s"].step_count),
+        slow_dt=0.05,
+    )
+    holder["s"] = s
+    s.run_for(1.0)
+    assert slow_steps == list(range(0, 100, 5))
+
+
+def test_rate_accumulator_matches_exact_reference():
+    r = Rate(0.0035, 0.001)
+    assert r.divider is None
+    got = [i for i in range(1000) if r.due(i)]
+    assert got == _expected_calls(Fraction(35, 10000), Fraction(1, 1000), 1000)
+
+
+# ---------------------------------------------------------------- pause / step
+def test_pause_stops_sim_time_and_step_once_advances_exactly():
+    s = Session("cartpole", speed=2.0)
+    s.start()
+    assert _wait(lambda: s.snapshot().time > 0.05)
+    s.pause()
+    assert _wait(lambda: s.snapshot().paused)
+    t0 = s.snapshot().time
+    time.sleep(0.25)
+    assert s.snapshot().time == t0
+    v = s.snapshot().version
+    s.step_once(3)
+    snap = s.wait_snapshot(v, timeout=2.0)
+    assert _wait(lambda: s.snapshot().time > t0)
+    assert s.snapshot().time == pytest.approx(t0 + 3 * s.timestep, abs=1e-12)
+    s.resume()
+    assert _wait(lambda: s.snapshot().time > t0 + 0.1)
+    assert snap.version > v
+    s.stop()
+
+
+def test_headless_step_once_and_run_for_are_deterministic():
+    a = Session("acrobot", policy=lambda m, d: np.array([0.3 * np.sin(d.time)]))
+    b = Session("acrobot", policy=lambda m, d: np.array([0.3 * np.sin(d.time)]))
+    a.run_for(0.5)
+    for _ in range(50):
+        b.step_once()
+    assert np.array_equal(a.data.qpos, b.data.qpos)
+    assert a.data.time == pytest.approx(0.5)
+
+
+# ---------------------------------------------------------------- pushes
+def test_push_lasts_exactly_its_duration_and_matches_a_hand_written_loop():
+    model = models.load("cartpole")
+    s = Session(model, log=True)
+    s.run_for(0.1)
+    s.push("pole", (3.0, 0.0, 1.0), duration=0.05)
+    s.push_joint("slider", 2.0, duration=0.03)
+    s.run_for(0.3)
+    lg = s.logger.to_log(s)
+    pole = model.body("pole").id
+    x = lg.xfrc_applied
+    on = np.flatnonzero(np.any(x[:, pole] != 0, axis=1))
+    assert on.tolist() == list(range(10, 15))  # 0.05 s / 0.01 s = 5 steps
+    assert np.all(x[10:15, pole] == [3.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+    dof = model.jnt_dofadr[model.joint("slider").id]
+    q_on = np.flatnonzero(lg.qfrc_applied[:, dof] != 0)
+    assert q_on.tolist() == [10, 11, 12]
+    assert not s.data.xfrc_applied.any() and not s.data.qfrc_applied.any()
+    # Reference: plain MuJoCo with the same forces written by hand.
+    d = mujoco.MjData(model)
+    mujoco.mj_forward(model, d)
+    for i in range(40):
+        d.xfrc_applied[:] = 0
+        d.qfrc_applied[:] = 0
+        if 10 <= i < 15:
+            d.xfrc_applied[pole, :3] = (3.0, 0.0, 1.0)
+        if 10 <= i < 13:
+            d.qfrc_applied[dof] = 2.0
+        mujoco.mj_step(model, d)
+    assert np.array_equal(d.qpos, s.data.qpos)
+    assert np.array_equal(d.qvel, s.data.qvel)
+
+
+def test_push_by_magnitude_and_direction():
+    s = Session("cartpole", log=True)
+    s.push("cart", magnitude=10.0, direction=(0, 3, 4), duration=0.01)
+    s.run_for(0.02)
+    x = s.logger.to_log(s).xfrc_applied[0, s.model.body("cart").id]
+    assert np.allclose(x[:3], [0, 6, 8])
+
+
+# ---------------------------------------------------------------- errors
+def test_bad_commands_raise_clear_errors_and_leave_state_untouched():
+    ps = ParamSet([float_param("kp", 1.0, 0.0, 10.0)])
+    s = Session("cartpole", params=ps, log=True)
+    s.run_for(0.1)
+    q, t, n_ev = s.data.qpos.copy(), s.data.time, len(s.events)
+    with pytest.raises(UnknownNameError, match="pole"):  # the message lists the bodies
+        s.push("nose", (1, 0, 0))
+    with pytest.raises(InvalidInputError, match="NaN"):
+        s.push("pole", (np.nan, 0, 0))
+    with pytest.raises(InvalidInputError, match=r"\[0, 10\]"):
+        s.set_param("kp", 11.0)
+    with pytest.raises(InvalidInputError):
+        s.set_mocap("goal", pos=(0, np.inf, 0))
+    with pytest.raises(UnknownNameError):
+        s.set_mocap("pole", pos=(0, 0, 0))
+    with pytest.raises(UnknownNameError):
+        s.reset("no-such-key")
+    with pytest.raises(InvalidInputError):
+        s.push("pole", (1, 0, 0), duration=0)
+    assert np.array_equal(s.data.qpos, q) and s.data.time == t and len(s.events) == n_ev
+    assert ps["kp"] == 1.0
+
+
+def test_nan_policy_output_is_refused_and_the_state_kept():
+    s = Session("cartpole", policy=lambda m, d: np.array([np.nan]), log=True)
+    q, v, t = s.data.qpos.copy(), s.data.qvel.copy(), s.data.time
+    with pytest.raises(InvalidInputError, match="NaN"):
+        s.run_for(0.1)
+    assert np.array_equal(s.data.qpos, q) and np.array_equal(s.data.qvel, v)
+    assert s.data.time == t and s.logger.rows == 0
+
+
+def test_policy_error_in_background_pauses_with_a_message():
+    def bad(m, d):
+        if d.time > 0.05:
+            raise RuntimeError("boom")
+        return np.zeros(1)
+
+    s = Session("cartpole", policy=bad, speed=4.0)
+    s.start()
+    assert _wait(lambda: s.snapshot().error is not None)
+    assert "boom" in s.snapshot().error and s.paused and s.running
+    s.stop()
+    assert any(e["kind"] == "error" for e in s.events)
+
+
+def test_reset_and_keyframe():
+    s = Session("cartpole")
+    s.push("cart", (50, 0, 0), duration=0.1)
+    s.run_for(0.3)
+    assert s.data.qpos[0] != 0
+    s.reset()
+    assert s.data.time == 0 and np.array_equal(s.data.qpos, s.model.qpos0)
+    assert s.step_count == 0
+
+
+# ---------------------------------------------------------------- snapshots
+def test_snapshot_is_a_consistent_copy():
+    s = Session("panda", log=False)
+    s.run_for(0.05)
+    snap = s.snapshot()
+    ref = mujoco.MjData(s.model)
+    ref.qpos[:] = snap.qpos
+    ref.mocap_pos[:] = snap.mocap_pos
+    ref.mocap_quat[:] = snap.mocap_quat
+    mujoco.mj_kinematics(s.model, ref)
+    assert np.array_equal(snap.xpos, ref.xpos)
+    assert np.array_equal(snap.geom_xmat, ref.geom_xmat)
+    snap.qpos[:] = 123.0
+    assert not np.any(s.data.qpos == 123.0)
+    got = []
+    unsub = s.subscribe(got.append)
+    s.step_once()
+    unsub()
+    s.step_once()
+    assert len(got) == 1 and got[0].version > snap.version
+
+
+def test_quantities_hook_reaches_snapshot_and_log():
+    s = Session("cartpole", quantities=lambda m, d: {"err": d.qpos[1] - 0.0}, log=True)
+    s.push("pole", (1, 0, 0), duration=0.02)
+    s.run_for(0.2)
+    lg = s.logger.to_log(s)
+    assert np.array_equal(lg["q_err"], lg.qpos[:, 1])
+    assert "err" in s.snapshot().quantities
