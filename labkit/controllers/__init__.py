@@ -22,9 +22,10 @@ Differential IK (``diffik``)
     ``velocity_to_position_targets(arm, data, qdot, dt)``.
 Iterative IK (``iterative_ik``)
     ``solve_ik(arm, data, target_pos, target_quat=None, method="lm",
-    params=IKParams()) -> IKResult`` with ``method`` in ``"gradient"``,
+    params=IKParams(), *, q0=None) -> IKResult`` with ``method`` in ``"gradient"``,
     ``"gauss_newton"``, ``"lm"``; ``IKResult.history`` holds per-iteration
-    error norm, step norm, λ, largest step and acceptance.
+    error norm, step norm, λ, largest step and acceptance; shortcuts
+    ``ik_gradient``, ``ik_gauss_newton``, ``ik_levenberg_marquardt``.
 Operational-space control (``opspace``)
     ``opspace(arm, data, target_pos, target_quat=None, params=OSCParams(), *,
     target_vel=None, target_acc=None, null_torque=None) -> OSCResult``
@@ -52,6 +53,16 @@ from labkit.controllers.diffik import (
     nullspace_projector,
     velocity_to_position_targets,
 )
+from labkit.controllers.impedance import ImpedanceParams, ImpedanceResult, cartesian_impedance
+from labkit.controllers.iterative_ik import (
+    IKHistory,
+    IKParams,
+    IKResult,
+    ik_gauss_newton,
+    ik_gradient,
+    ik_levenberg_marquardt,
+    solve_ik,
+)
 from labkit.controllers.mink_ik import MinkIK, mink_ik
 from labkit.controllers.opspace import (
     MJCTRL_KP_NULL,
@@ -63,6 +74,7 @@ from labkit.controllers.opspace import (
     opspace,
     task_space_inertia,
 )
+from labkit.controllers.pd import PDParams, PDResult, joint_pd
 from labkit.controllers.qp_ik import (
     QPIK,
     CollisionPair,
@@ -83,6 +95,19 @@ __all__ = [
     "installed_solvers",
     "mink_ik",
     "qp_ik",
+    "IKHistory",
+    "IKParams",
+    "IKResult",
+    "ImpedanceParams",
+    "ImpedanceResult",
+    "PDParams",
+    "PDResult",
+    "cartesian_impedance",
+    "ik_gauss_newton",
+    "ik_gradient",
+    "ik_levenberg_marquardt",
+    "joint_pd",
+    "solve_ik",
     "MJCTRL_KN",
     "MJCTRL_KP_NULL",
     "DLSInfo",
