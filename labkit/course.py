@@ -1,0 +1,315 @@
+"""The course: the notebooks' first cell and the ``labkit course`` command.
+
+Every course notebook starts with the same one-line cell::
+
+    from labkit.course import setup; setup()
+
+which turns on inline matplotlib figures, prints whether fast mode is on and
+the versions that matter, and seeds NumPy's global generator so the
+experiments repeat.
+
+``labkit course`` opens JupyterLab on the course notebooks. In a repository
+checkout it serves the repository's ``notebooks/`` folder in place; when that
+folder is missing or read-only (an installed wheel carries the notebooks as
+``labkit/_notebooks``) it first copies them into a folder the user owns
+(``--dir``, default ``~/labkit-course``), never overwriting a notebook that
+is already there, so a student's edits survive a re-run. The server binds
+127.0.0.1 unless ``--host`` or ``LABKIT_HOST`` asks for another address, and
+takes a free port unless ``--port`` names one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import secrets
+import shutil
+import socket
+import subprocess
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from labkit.errors import LabkitError
+
+#: Folder ``labkit course`` copies the notebooks into when it cannot serve them in place.
+DEFAULT_COURSE_DIR = Path("~/labkit-course")
+
+#: The notebook JupyterLab opens first.
+INDEX_NOTEBOOK = "00_index.ipynb"
+
+_DEFAULT_HOST = "127.0.0.1"
+
+
+def setup(*, seed: int | None = 0, quiet: bool = False) -> dict[str, object]:
+    """Prepare a course notebook: inline figures, fast-mode banner, versions, seed.
+
+    Parameters
+    ----------
+    seed
+        Seed for ``numpy.random`` (the legacy global generator) so the
+        notebook's experiments repeat; ``None`` leaves it alone. labkit's own
+        functions take explicit seeds.
+    quiet
+        Do not print the banner.
+
+    Returns
+    -------
+    dict
+        ``fast`` (bool), and the ``labkit``, ``mujoco``, ``numpy`` and
+        ``python`` versions.
+    """
+    import mujoco
+    import numpy as np
+
+    from labkit import __version__
+    from labkit.fast import fast_mode
+
+    _inline_figures()
+    if seed is not None:
+        np.random.seed(seed)  # noqa: NPY002 - seeds students' np.random.* calls
+    info: dict[str, object] = {
+        "fast": fast_mode(),
+        "labkit": __version__,
+        "mujoco": mujoco.__version__,
+        "numpy": np.__version__,
+        "python": sys.version.split()[0],
+    }
+    if not quiet:
+        mode = (
+            "FAST mode (LABKIT_FAST=1): short runs and small sweeps"
+            if info["fast"]
+            else "full mode: full-length runs and sweeps (set LABKIT_FAST=1 for short ones)"
+        )
+        print(
+            f"labkit {info['labkit']} | mujoco {info['mujoco']} | numpy {info['numpy']} | "
+            f"python {info['python']}\n{mode}"
+        )
+    return info
+
+
+def _inline_figures() -> None:
+    """Select inline matplotlib figures in IPython, the Agg backend elsewhere."""
+    try:
+        from IPython import get_ipython
+    except ImportError:  # plain Python: no kernel to talk to
+        get_ipython = None  # type: ignore[assignment]
+    shell = get_ipython() if get_ipython is not None else None
+    if shell is not None and getattr(shell, "kernel", None) is not None:
+        shell.run_line_magic("matplotlib", "inline")
+    else:
+        import matplotlib
+
+        matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    plt.rcParams.update({"figure.figsize": (7.0, 3.6), "figure.dpi": 100, "axes.grid": True})
+
+
+# --------------------------------------------------------------------------- notebooks
+
+
+def source_notebooks_dir() -> Path:
+    """Return the folder the course notebooks ship in.
+
+    An editable install (a repository checkout) has them in the repository's
+    ``notebooks/``; a wheel carries them as ``labkit/_notebooks``.
+
+    Raises
+    ------
+    LabkitError
+        When neither folder exists.
+    """
+    here = Path(__file__).resolve().parent
+    for candidate in (here.parent / "notebooks", here / "_notebooks"):
+        if (candidate / INDEX_NOTEBOOK).is_file():
+            return candidate
+    raise LabkitError(
+        f"the course notebooks are missing (looked in {here.parent / 'notebooks'} and "
+        f"{here / '_notebooks'}); reinstall labkit with `pip install .`"
+    )
+
+
+def _writable(folder: Path) -> bool:
+    return folder.is_dir() and os.access(folder, os.W_OK | os.X_OK)
+
+
+def copy_notebooks(source: Path, target: Path) -> list[Path]:
+    """Copy the course notebooks into ``target``; keep any file already there.
+
+    Parameters
+    ----------
+    source
+        The folder holding the shipped notebooks.
+    target
+        The user's course folder (created if needed).
+
+    Returns
+    -------
+    list of Path
+        The files that were copied (those missing from ``target``).
+
+    Raises
+    ------
+    LabkitError
+        When ``target`` cannot be created or written.
+    """
+    try:
+        target.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise LabkitError(f"cannot create the course folder {target}: {exc}; pass --dir") from exc
+    if not _writable(target):
+        raise LabkitError(f"the course folder {target} is not writable; pass --dir")
+    copied: list[Path] = []
+    for src in sorted(source.rglob("*")):
+        rel = src.relative_to(source)
+        if any(part.startswith(".") or part == "__pycache__" for part in rel.parts):
+            continue
+        dst = target / rel
+        if src.is_dir():
+            dst.mkdir(parents=True, exist_ok=True)
+        elif not dst.exists():
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dst)
+            dst.chmod(dst.stat().st_mode | 0o200)  # wheels may install read-only files
+            copied.append(dst)
+    return copied
+
+
+def course_dir(requested: str | os.PathLike[str] | None, source: Path | None = None) -> Path:
+    """Decide which folder JupyterLab serves, copying the notebooks there if needed.
+
+    Parameters
+    ----------
+    requested
+        ``--dir``: serve this folder, after copying the notebooks into it.
+        ``None``: serve ``source`` in place when it is writable, otherwise
+        copy into :data:`DEFAULT_COURSE_DIR`.
+    source
+        The shipped notebooks (default :func:`source_notebooks_dir`).
+
+    Returns
+    -------
+    Path
+        The folder to serve (absolute).
+    """
+    source = source_notebooks_dir() if source is None else Path(source)
+    if requested is None and _writable(source) and source.name == "notebooks":
+        return source.resolve()
+    target = Path(requested if requested is not None else DEFAULT_COURSE_DIR).expanduser()
+    target = target.resolve()
+    if target == source.resolve():
+        return target
+    copied = copy_notebooks(source, target)
+    if copied:
+        print(f"labkit course: copied {len(copied)} notebook file(s) into {target}")
+    return target
+
+
+# --------------------------------------------------------------------------- server
+
+
+def resolve_host(host: str | None) -> str:
+    """Return the address to bind: ``host``, else ``LABKIT_HOST``, else 127.0.0.1."""
+    chosen = host or os.environ.get("LABKIT_HOST", "").strip() or _DEFAULT_HOST
+    return chosen
+
+
+def free_port(host: str = _DEFAULT_HOST) -> int:
+    """Return a TCP port that is free on ``host`` right now."""
+    bind = "" if host in ("0.0.0.0", "::") else host
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as sock:
+        sock.bind((bind, 0))
+        return int(sock.getsockname()[1])
+
+
+@dataclass
+class CoursePlan:
+    """What ``labkit course`` is about to run."""
+
+    root: Path
+    host: str
+    port: int
+    token: str
+    open_browser: bool
+    argv: list[str] = field(default_factory=list)
+
+    @property
+    def url(self) -> str:
+        """The address to click: the index notebook, token included."""
+        shown = "127.0.0.1" if self.host in ("0.0.0.0", "::", "") else self.host
+        if ":" in shown:
+            shown = f"[{shown}]"
+        return f"http://{shown}:{self.port}/lab/tree/{INDEX_NOTEBOOK}?token={self.token}"
+
+
+def plan_course(args: argparse.Namespace) -> CoursePlan:
+    """Turn the parsed ``labkit course`` arguments into a :class:`CoursePlan`.
+
+    Copies the notebooks if needed (see :func:`course_dir`) but starts nothing.
+    """
+    root = course_dir(getattr(args, "dir", None))
+    host = resolve_host(getattr(args, "host", None))
+    port = getattr(args, "port", None)
+    if port is None:
+        port = free_port(host)
+    elif not 0 < int(port) < 65536:
+        raise LabkitError(f"--port must be between 1 and 65535, got {port}")
+    token = secrets.token_urlsafe(24)
+    open_browser = not getattr(args, "no_browser", False)
+    argv = [
+        sys.executable,
+        "-m",
+        "jupyterlab",
+        f"--ServerApp.ip={host}",
+        f"--ServerApp.port={int(port)}",
+        "--ServerApp.port_retries=0",
+        f"--ServerApp.root_dir={root}",
+        f"--IdentityProvider.token={token}",
+        f"--ServerApp.open_browser={open_browser}",
+        f"--LabApp.default_url=/lab/tree/{INDEX_NOTEBOOK}",
+    ]
+    if hasattr(os, "geteuid") and os.geteuid() == 0:
+        argv.append("--allow-root")  # containers often run as root
+    return CoursePlan(root, host, int(port), token, open_browser, argv)
+
+
+def course_main(args: argparse.Namespace) -> int:
+    """Run ``labkit course``: serve the notebooks with JupyterLab until Ctrl-C.
+
+    Parameters
+    ----------
+    args
+        Parsed arguments with ``host``, ``port``, ``no_browser`` and ``dir``
+        (see :func:`labkit.cli.build_parser`).
+
+    Returns
+    -------
+    int
+        JupyterLab's exit code (0 after Ctrl-C).
+    """
+    try:
+        import jupyterlab  # noqa: F401
+    except ImportError as exc:
+        raise LabkitError(
+            "JupyterLab is not installed; run `python -m pip install jupyterlab`"
+        ) from exc
+    plan = plan_course(args)
+    env = dict(os.environ)
+    env.setdefault("LABKIT_HOST", plan.host)
+    print(f"labkit course: serving {plan.root}")
+    print(f"labkit course: open {plan.url}")
+    if plan.host not in ("127.0.0.1", "localhost", "::1"):
+        print(f"labkit course: note: listening on {plan.host}, not only on this machine")
+    proc = subprocess.Popen(plan.argv, cwd=plan.root, env=env)
+    try:
+        return proc.wait()
+    except KeyboardInterrupt:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        return 0
