@@ -28,8 +28,9 @@ logged as an event with its sim time)
     Inputs are validated in the caller's thread: a bad name or a NaN raises
     there and nothing is posted.
 Pacing
-    ``speed`` (slow motion < 1), ``set_speed(f)``, ``rtf`` (live real-time
-    factor: sim seconds per wall second), ``paused``.
+    ``speed`` (slow motion < 1), ``set_speed(f)``, ``paced=False`` (free-running
+    background loop), ``rtf`` (live real-time factor: sim seconds per wall
+    second), ``paused``.
 Viewer side (never touch live ``MjData`` from another thread)
     ``snapshot()`` (latest :class:`Snapshot`), ``wait_snapshot(after_version,
     timeout)``, ``subscribe(fn) -> unsubscribe`` (``fn(snapshot)`` runs in the
@@ -206,7 +207,7 @@ class _Pulse:
 class _Timing:
     wall0: float = 0.0
     sim0: float = 0.0
-    window: deque = field(default_factory=lambda: deque(maxlen=64))
+    window: deque = field(default_factory=deque)  # (wall, sim) over the last second
 
 
 class Session:
@@ -229,6 +230,9 @@ class Session:
         Hooks returning ``{name: float | array}``.
     speed
         Wall-time pacing factor (0.25: quarter speed).
+    paced
+        ``False`` runs the background loop as fast as it can (benchmarks,
+        batch runs); :attr:`rtf` then reports the speed reached.
     log
         Attach an :class:`labkit.log.EpisodeLogger`.
     lab, model_name, seed
@@ -250,12 +254,15 @@ class Session:
         quantities: Hook | None = None,
         control_quantities: Hook | None = None,
         speed: float = 1.0,
+        paced: bool = True,
         log: bool = False,
         lab: str = "",
         model_name: str | None = None,
         seed: int = 0,
         data: mujoco.MjData | None = None,
     ) -> None:
+        # Whether model_name names a labkit model (replay may load it by name).
+        self.model_named = isinstance(model, str) or model_name is not None
         if isinstance(model, str):
             from labkit.models import load
 
@@ -263,7 +270,8 @@ class Session:
             model = load(model)
         self.model: mujoco.MjModel = model
         self.data: mujoco.MjData = data if data is not None else mujoco.MjData(model)
-        self.model_name = model_name or (mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_MODEL, 0))
+        # The MJCF <mujoco model="..."> name is the first entry of the names buffer.
+        self.model_name = model_name or bytes(model.names).split(b"\0", 1)[0].decode()
         self.lab = lab
         self.seed = int(seed)
         self.rng = np.random.default_rng(self.seed)
@@ -278,6 +286,7 @@ class Session:
         self.slow_rate = Rate(slow_dt, dt)
         self.render_dt = float(render_dt)
         self.speed = self._check_speed(speed)
+        self.paced = bool(paced)
         # RK4 cannot be split into mj_step1/mj_step2 (mj_step2 would use Euler).
         self.split_step = int(model.opt.integrator) != int(mujoco.mjtIntegrator.mjINT_RK4)
 
@@ -384,11 +393,6 @@ class Session:
     def __exit__(self, *exc: Any) -> None:
         self.stop()
 
-    def __del__(self) -> None:  # a dropped running session must not keep its thread
-        with contextlib.suppress(Exception):
-            self._stop_flag.set()
-            self._wake.set()
-
     # ------------------------------------------------------------------
     # logging
     def attach_logger(self, logger: Any) -> Any:
@@ -405,8 +409,11 @@ class Session:
         """Write the attached logger's episode to ``path`` (.npz); return the path."""
         if self.logger is None:
             raise LabkitError("this session has no logger; create it with log=True")
-        with self._run_lock:
-            return self.logger.save(path, self)
+        from labkit.log.format import save_log
+
+        with self._run_lock:  # a consistent copy; compress outside the lock
+            episode = self.logger.to_log(self)
+        return save_log(episode, path)
 
     # ------------------------------------------------------------------
     # commands (any thread)
@@ -733,6 +740,7 @@ class Session:
             for r in (self.control_rate, self.slow_rate):
                 r.reset()
             self._pulses.clear()
+            self._timing.wall0 = 0.0  # re-anchor pacing: sim time jumped back
             reset_hook = getattr(self.policy, "reset", None)
             if callable(reset_hook):
                 reset_hook()
@@ -755,9 +763,11 @@ class Session:
                 d.mocap_quat[mid] = q
             self._event("mocap", cmd.name, cmd.value, cmd.id)
         elif k == "call":
-            cmd.fn(m, d)  # type: ignore[misc]
-            self._event("call", cmd.name, None, cmd.id)
-            self._jump()
+            try:
+                cmd.fn(m, d)  # type: ignore[misc]
+                self._event("call", cmd.name, None, cmd.id)
+            finally:
+                self._jump()  # even a failed call may have written the state
         else:  # pragma: no cover - internal
             raise LabkitError(f"unknown command {k!r}")
 
@@ -801,6 +811,7 @@ class Session:
         if self.slow is not None and self.slow_rate.due(self.step_count):
             self.slow(m, d)
         self._apply_disturbances()
+        k_before = self.control_rate._next_k
         control_due = self.policy is not None and self.control_rate.due(self.step_count)
         if self.split_step:
             mujoco.mj_step1(m, d)
@@ -808,8 +819,7 @@ class Session:
             try:
                 self._control()
             except Exception:
-                # Leave the schedule as if this step never started.
-                self.control_rate._next_k = max(0, self.control_rate._next_k - 1)
+                self.control_rate._next_k = k_before  # as if this step never started
                 raise
         if self.quantities is not None:
             q = self.quantities(m, d) or {}
@@ -839,9 +849,8 @@ class Session:
         while not self._stop_flag.is_set():
             with self._run_lock:
                 self._apply_commands()
-                stepped = 0
                 if self._pending_steps > 0:
-                    stepped = self._guarded_steps(self._pending_steps, honour_pause=False)
+                    self._guarded_steps(self._pending_steps, honour_pause=False)
                     self._pending_steps = 0
                     self._publish()
                 elif not self._paused:
@@ -854,17 +863,15 @@ class Session:
                     owed = (now - tm.wall0) * self.speed - (self.data.time - tm.sim0)
                     n = int(owed / self.timestep) + (1 if owed > 0 else 0)
                     max_batch = max(1, int(0.05 * self.speed / self.timestep))
-                    if n > max_batch:
+                    if not self.paced:
+                        n = max_batch = 64  # free-running: batches between command checks
+                    elif n > max_batch:
                         n = max_batch
                         tm.wall0, tm.sim0 = now, self.data.time  # give up on lost time
                     if n > 0:
-                        stepped = self._guarded_steps(n)
+                        self._guarded_steps(n)
                     now = time.perf_counter()
-                    tm.window.append((now, self.data.time))
-                    if len(tm.window) > 1:
-                        (w0, s0), (w1, s1) = tm.window[0], tm.window[-1]
-                        if w1 - w0 > 0.2:
-                            self._rtf = (s1 - s0) / (w1 - w0)
+                    self._update_rtf(now)
                     if now - self._last_publish_wall >= self.render_dt:
                         self._publish()
                 if self._dirty:
@@ -876,7 +883,7 @@ class Session:
                 tm.wall0 = 0.0
                 self._wake.wait(self.render_dt)
                 self._wake.clear()
-            elif stepped >= 0:
+            elif self.paced:
                 # Sleep to the next step's wall time (or a command's arrival).
                 ahead = (self.data.time - tm.sim0) / self.speed - (time.perf_counter() - tm.wall0)
                 if ahead > 0:
@@ -886,6 +893,15 @@ class Session:
         with self._run_lock:
             self._apply_commands()
             self._publish()
+
+    def _update_rtf(self, now: float) -> None:
+        win = self._timing.window
+        win.append((now, self.data.time))
+        while len(win) > 2 and now - win[0][0] > 1.0:
+            win.popleft()
+        (w0, s0), (w1, s1) = win[0], win[-1]
+        if w1 - w0 > 0.2 and s1 >= s0:  # s1 < s0 right after a reset
+            self._rtf = (s1 - s0) / (w1 - w0)
 
     def _guarded_steps(self, n: int, *, honour_pause: bool = True) -> int:
         """Step ``n`` times, applying commands between steps; pause on an error."""

@@ -361,3 +361,28 @@ def test_events_are_json_text(cartpole_log):
         meta = json.loads(str(z["meta"]))
     assert events[0]["kind"] == "push" and "time" in events[0]
     assert meta["model"] == "cartpole"
+
+
+def test_a_model_not_loadable_by_name_replays_from_the_embedded_copy(tmp_path):
+    xml = """
+    <mujoco model="custom">
+      <worldbody>
+        <body name="box" pos="0 0 1"><freejoint/><geom type="box" size=".1 .1 .1"/></body>
+        <geom type="plane" size="2 2 .1"/>
+      </worldbody>
+    </mujoco>"""
+    s = Session(mujoco.MjModel.from_xml_string(xml), log=True)
+    s.run_for(0.4)
+    s.push("box", (0, 20.0, 0), duration=0.05)
+    s.run_for(0.4)
+    p = s.save_log(tmp_path / "custom.npz")
+    lg = load_log(p)
+    assert lg.meta["model"] == "custom" and "model_mjb" in lg
+    assert np.max(lg["ncon"]) > 0  # it landed: contacts were logged
+    assert control_replay(lg).exact
+    # The same episode with xfrc_applied stored dense instead of sparse.
+    a = {k: v for k, v in lg.arrays.items() if not k.startswith("xfrc_")}
+    a["xfrc_applied"] = lg.xfrc_applied
+    dense = load_log(save_log(EpisodeLog(a, lg.events, lg.meta), tmp_path / "dense.npz"))
+    assert np.array_equal(dense.xfrc_applied, lg.xfrc_applied)
+    assert control_replay(dense).exact

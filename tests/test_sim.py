@@ -342,3 +342,61 @@ def test_quantities_hook_reaches_snapshot_and_log():
     lg = s.logger.to_log(s)
     assert np.array_equal(lg["q_err"], lg.qpos[:, 1])
     assert "err" in s.snapshot().quantities
+
+
+# ---------------------------------------------------------------- viewer side
+def test_a_viewer_thread_follows_snapshots_while_commands_arrive():
+    s = Session("cartpole", policy=lambda m, d: np.array([0.2]), speed=2.0, render_dt=0.01)
+    seen: list[tuple[int, float]] = []
+    stop = threading.Event()
+
+    def viewer() -> None:
+        v = -1
+        while not stop.is_set():
+            snap = s.wait_snapshot(v, timeout=0.5)
+            if snap.version > v:
+                seen.append((snap.version, snap.time))
+                assert np.all(np.isfinite(snap.xpos))
+                v = snap.version
+
+    t = threading.Thread(target=viewer)
+    t.start()
+    with s.background():
+        for _ in range(20):
+            s.push("pole", (1.0, 0, 0), duration=0.02)
+            time.sleep(0.02)
+        assert _wait(lambda: len(seen) > 10)
+    stop.set()
+    t.join()
+    versions = [v for v, _ in seen]
+    assert versions == sorted(set(versions))
+    assert [tm for _, tm in seen] == sorted(tm for _, tm in seen)  # no reset: time only grows
+
+
+def test_slow_motion_and_free_running_rtf():
+    s = Session("cartpole", speed=0.25)
+    with s.background():
+        time.sleep(0.8)
+        slow = s.rtf
+    assert 0.1 < slow < 0.4  # paced to a quarter of real time (loose: shared machines)
+    fast = Session("cartpole", paced=False)
+    with fast.background():
+        assert _wait(lambda: fast.rtf > 0)
+        time.sleep(0.3)
+    assert fast.snapshot().time > 1.0  # far beyond real time in ~0.3 s
+
+
+def test_failing_custom_call_is_reported_and_replay_stays_exact():
+    from labkit.log import control_replay
+
+    s = Session("cartpole", policy=lambda m, d: np.array([np.sin(d.time)]), log=True)
+    s.run_for(0.1)
+
+    def half_done(m, d):
+        d.qvel[0] = 0.5  # writes the state, then fails
+        raise RuntimeError("oops")
+
+    s.call(half_done)
+    s.run_for(0.1)
+    assert s.events[-1]["kind"] == "error" and "oops" in s.error
+    assert control_replay(s.logger.to_log(s)).exact

@@ -268,6 +268,8 @@ class EpisodeLogger:
             "lab": session.lab,
             "model": session.model_name,
             "model_hash": self.model_hash,
+            # "labkit": model is a labkit.models.load() name; "custom": only the MJCF name.
+            "model_source": "labkit" if getattr(session, "model_named", True) else "custom",
             "labkit_version": labkit.__version__,
             "mujoco_version": mujoco.__version__,
             "params": self.initial_params,

@@ -39,8 +39,11 @@ def model_for_log(
 ) -> mujoco.MjModel:
     """Find the model a log was recorded on and check its hash.
 
-    Order: ``model`` if given; else :func:`labkit.models.load` of
-    ``meta["model"]``; else the model embedded in the log (``model_mjb``).
+    Order: ``model`` if given (``"embedded"``: the copy stored in the log);
+    else :func:`labkit.models.load` of ``meta["model"]``, then the embedded
+    copy. For a log of a custom model (``meta["model_source"] == "custom"``,
+    the session got an ``MjModel`` without a labkit name) the embedded copy
+    comes first.
 
     Raises
     ------
@@ -53,10 +56,18 @@ def model_for_log(
     log = _as_log(log)
     meta = log.meta
     source = "the model passed in"
-    if model is None:
-        model, source = _load_by_name(meta.get("model")), f"model {meta.get('model')!r}"
+    embedded = "the model embedded in the log"
+    if isinstance(model, str) and model == "embedded":
+        if "model_mjb" not in log:
+            raise LabkitError("this log embeds no model (it was saved with embed_model=False)")
+        model, source = _from_mjb(log["model_mjb"]), embedded
+    elif model is None:
+        if meta.get("model_source") == "custom" and "model_mjb" in log:
+            model, source = _from_mjb(log["model_mjb"]), embedded
+        else:
+            model, source = _load_by_name(meta.get("model")), f"model {meta.get('model')!r}"
         if model is None and "model_mjb" in log:
-            model, source = _from_mjb(log["model_mjb"]), "the model embedded in the log"
+            model, source = _from_mjb(log["model_mjb"]), embedded
         if model is None:
             raise LabkitError(
                 f"cannot find the model {meta.get('model')!r} of this log: it is not a labkit "
@@ -72,7 +83,8 @@ def model_for_log(
         raise ReplayMismatchError(
             f"{source} differs from the one the log was recorded on (hash {h[:12]} vs "
             f"{str(meta['model_hash'])[:12]}); the model file or mujoco version changed. "
-            f"Pass allow_mismatch=True (--allow-model-mismatch) to replay anyway"
+            f"Pass allow_mismatch=True (--allow-model-mismatch) to replay on it anyway"
+            + (", or model='embedded' to replay on the recorded copy" if "model_mjb" in log else "")
         )
     return model
 
