@@ -125,6 +125,8 @@ def test_mink_backend_equals_own_qp_with_tightened_limits(panda):
     for _ in range(10):
         _random_state(model, data, rng)
         data.qpos[model.jnt_qposadr[model.joint("joint5").id]] = rng.uniform(-0.95, 0.95)
+        if model.nq > 7:  # a finger (outside the arm) resting just outside its range
+            data.qpos[model.jnt_qposadr[model.joint("finger_joint1").id]] = -1e-3
         mujoco.mj_forward(model, data)
         pos, quat = _random_target(data, ours.arm.site_id, rng, scale=0.3)
         a = ours.solve(data, pos, quat, 0.02)

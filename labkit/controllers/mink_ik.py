@@ -126,6 +126,12 @@ class MinkIK:
                     )
                 adr = int(model.jnt_qposadr[model.joint(name).id])
                 lim.lower[adr], lim.upper[adr] = float(lo), float(hi)
+            # Joints outside the arm are frozen below; their range rows are moved
+            # out of reach so a finger resting outside its range stays feasible.
+            for j in range(model.njnt):
+                if model.joint(j).name not in self.joint_names:
+                    adr = int(model.jnt_qposadr[j])
+                    lim.lower[adr], lim.upper[adr] = -mujoco.mjMAXVAL, mujoco.mjMAXVAL
             idx = lim.indices.tolist()
             self.limits.append(lim)
             self._names.append(
