@@ -6,6 +6,8 @@ the package.
 
 from __future__ import annotations
 
+import weakref
+
 import mujoco
 import numpy as np
 
@@ -72,7 +74,18 @@ def task_jacobian(arm: Arm, data: mujoco.MjData, rows: int, full: bool = False) 
     return jac if full else jac[:, arm.dof_adr]
 
 
+_LIMITS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_HOME: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
 def torque_limits(arm: Arm) -> tuple[np.ndarray, np.ndarray]:
+    """Cached :func:`compute_torque_limits` (an Arm's actuators never change)."""
+    if arm not in _LIMITS:
+        _LIMITS[arm] = compute_torque_limits(arm)
+    return _LIMITS[arm]
+
+
+def compute_torque_limits(arm: Arm) -> tuple[np.ndarray, np.ndarray]:
     """Joint torque bounds of the arm's actuators, ``(lo, hi)``, one entry per joint.
 
     The bound is the intersection of the actuator's force range (when
@@ -99,9 +112,12 @@ def posture(arm: Arm, value) -> np.ndarray:
     """A nullspace posture target: ``None`` means the model's ``home`` key, else ``qpos0``."""
     if value is not None:
         return finite_array("posture", value, arm.n)
-    if mujoco.mj_name2id(arm.model, mujoco.mjtObj.mjOBJ_KEY, "home") >= 0:
-        return arm.keyframe_q("home")
-    return arm.q_home.copy()
+    if arm not in _HOME:
+        if mujoco.mj_name2id(arm.model, mujoco.mjtObj.mjOBJ_KEY, "home") >= 0:
+            _HOME[arm] = arm.keyframe_q("home")
+        else:
+            _HOME[arm] = arm.q_home.copy()
+    return _HOME[arm]
 
 
 def mass_matrix(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:

@@ -88,6 +88,14 @@ def damped_pinv_left(jac, damping: float) -> np.ndarray:
     return np.linalg.solve(a, j.T)
 
 
+def _pinv(j: np.ndarray, lam2: float) -> np.ndarray:
+    """Unchecked :func:`damped_pinv` (the controller's inner loop)."""
+    m, n = j.shape
+    if m <= n:
+        return np.linalg.solve(j @ j.T + lam2 * np.eye(m), j).T
+    return np.linalg.solve(j.T @ j + lam2 * np.eye(n), j.T)
+
+
 def damped_pinv(jac, damping: float) -> np.ndarray:
     """Damped least-squares inverse of ``J`` (m x n), by the cheaper of the two forms.
 
@@ -198,14 +206,28 @@ def dls_velocity(
     j = _check_jac(jac)
     v = finite_array("task twist", twist, j.shape[0])
     lam2 = positive("damping", damping, allow_zero=True)
-    sv = np.linalg.svd(j, compute_uv=False)
+    vn = None
+    if nullspace_velocity is not None:
+        vn = finite_array("nullspace velocity", nullspace_velocity, j.shape[1])
+    if max_joint_speed is not None:
+        positive("max_joint_speed", max_joint_speed)
+    return _dls(j, v, lam2, float(damping_max), float(sigma_threshold), max_joint_speed, vn)
+
+
+def _dls(j, v, lam2, damping_max, sigma_threshold, max_joint_speed, vn):
+    """Unchecked :func:`dls_velocity`."""
+    if vn is None:
+        sv = np.linalg.svd(j, compute_uv=False)
+    else:
+        _, sv, vt = np.linalg.svd(j, full_matrices=False)
     smin = float(sv[-1])  # the min(m, n)-th value: 0 at a singularity
     smax = float(sv[0])
     lam2 = adaptive_damping(smin, lam2, damping_max, sigma_threshold)
-    dq = damped_pinv(j, lam2) @ v
-    if nullspace_velocity is not None:
-        vn = finite_array("nullspace velocity", nullspace_velocity, j.shape[1])
-        dq = dq + nullspace_projector(j) @ vn
+    dq = _pinv(j, lam2) @ v
+    if vn is not None:
+        # I - J^+ J = I - V_r V_r^T from the same SVD (exact pseudoinverse, rank r).
+        vr = vt[sv > max(j.shape) * np.finfo(float).eps * smax]
+        dq = dq + (vn - vr.T @ (vr @ vn))
     raw = float(np.max(np.abs(dq))) if dq.size else 0.0
     scaled = False
     if max_joint_speed is not None and raw > max_joint_speed:
@@ -301,6 +323,9 @@ class DiffIKParams:
         return replace(cls(nullspace_gain=MJCTRL_KN), **overrides)
 
 
+_DEFAULT = DiffIKParams()
+
+
 @dataclass(frozen=True)
 class DiffIKResult:
     """One differential-IK step.
@@ -359,7 +384,11 @@ def velocity_to_position_targets(
     the joint ranges. ``data`` is not modified.
     """
     v = finite_array("joint velocity", qdot, arm.n)
-    step = positive("dt", dt)
+    return _integrate(arm, data, v, positive("dt", dt), clip)
+
+
+def _integrate(arm: Arm, data: mujoco.MjData, v: np.ndarray, step: float, clip: bool):
+    """Unchecked :func:`velocity_to_position_targets`."""
     qpos = data.qpos.copy()
     qvel = np.zeros(arm.model.nv)
     qvel[arm.dof_adr] = v
@@ -403,7 +432,7 @@ def diffik(
         NaN/inf target or a nullspace gain / posture of the wrong length;
         ``data`` is untouched.
     """
-    p = params or DiffIKParams()
+    p = params or _DEFAULT
     err = task_error(arm, data, target_pos, target_quat)
     rows = err.shape[0]
     twist = np.empty(rows)
@@ -415,16 +444,12 @@ def diffik(
     if p.nullspace_gain is not None:
         kn = gains("nullspace_gain", p.nullspace_gain, arm.n)
         null = kn * (posture(arm, p.posture) - arm.q(data))
-    qdot, info = dls_velocity(
-        jac,
-        twist,
-        damping=p.damping,
-        damping_max=p.damping_max,
-        sigma_threshold=p.sigma_threshold,
-        max_joint_speed=p.max_joint_speed,
-        nullspace_velocity=null,
+    # Params were validated when built and the target by task_error: the
+    # unchecked inner functions keep the step cheap.
+    qdot, info = _dls(
+        jac, twist, p.damping, p.damping_max, p.sigma_threshold, p.max_joint_speed, null
     )
-    q_target = velocity_to_position_targets(arm, data, qdot, p.integration_dt)
+    q_target = _integrate(arm, data, qdot, p.integration_dt, True)
     cmd = q_target if p.output is Command.POSITION else qdot
     return DiffIKResult(
         command=cmd.copy(),

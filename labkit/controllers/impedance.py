@@ -38,7 +38,7 @@ from labkit.controllers._common import (
     task_jacobian,
     torque_limits,
 )
-from labkit.controllers.opspace import _site_jacobian_full, task_space_inertia
+from labkit.controllers.opspace import _site_jacobian_full, _task_inertia
 from labkit.robot import Arm, Command
 
 
@@ -178,5 +178,5 @@ def cartesian_impedance(
 
 def _default_damping(arm: Arm, data, rows: int, k: np.ndarray, zeta: float) -> np.ndarray:
     """``2 ζ sqrt(K_i Λ_ii)``: critical damping of each task axis alone."""
-    ti = task_space_inertia(arm.model, data, _site_jacobian_full(arm, data, rows), 1e-3)
+    ti = _task_inertia(arm.model, data, _site_jacobian_full(arm, data, rows), 1e-3)
     return zeta * 2.0 * np.sqrt(k * np.clip(np.diag(ti.inertia), 0.0, None))

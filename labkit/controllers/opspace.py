@@ -48,7 +48,7 @@ damping, gravity compensation on. The controller is pure: it reads ``data``
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
@@ -130,6 +130,7 @@ class OSCParams:
     compensate_damping: bool = False
     jdot: str = "jacdot"
     clip: bool = True
+    _gains: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for name in ("pos_stiffness", "ori_stiffness", "pos_damping", "ori_damping"):
@@ -151,9 +152,15 @@ class OSCParams:
             raise InvalidInputError(f"form must be 'bias' or 'full', got {self.form!r}")
         if self.jdot not in ("jacdot", "fd"):
             raise InvalidInputError(f"jdot must be 'jacdot' or 'fd', got {self.jdot!r}")
+        # Frozen: the gain vectors can be worked out once.
+        object.__setattr__(self, "_gains", {3: self._task_gains(3), 6: self._task_gains(6)})
 
     def task_gains(self, rows: int) -> tuple[np.ndarray, np.ndarray]:
-        """Stiffness and damping vectors for a 3- or 6-row task."""
+        """Stiffness and damping vectors for a 3- or 6-row task (copies)."""
+        kp, kd = self._gains[rows]
+        return kp.copy(), kd.copy()
+
+    def _task_gains(self, rows: int) -> tuple[np.ndarray, np.ndarray]:
         kp = gains("pos_stiffness", self.pos_stiffness, 3)
         kd = optional_gains("pos_damping", self.pos_damping, 3)
         kd = self.damping_ratio * 2.0 * np.sqrt(kp) if kd is None else kd
@@ -163,6 +170,9 @@ class OSCParams:
         dr = optional_gains("ori_damping", self.ori_damping, 3)
         dr = self.damping_ratio * 2.0 * np.sqrt(kr) if dr is None else dr
         return np.concatenate([kp, kr]), np.concatenate([kd, dr])
+
+
+_DEFAULT = OSCParams()
 
 
 @dataclass(frozen=True)
@@ -202,6 +212,11 @@ def task_space_inertia(
     if j.ndim != 2 or j.shape[1] != model.nv:
         raise InvalidInputError(f"Jacobian must have shape (m, nv={model.nv}), got {j.shape}")
     eps = positive("singular_damping", singular_damping, allow_zero=True)
+    return _task_inertia(model, data, j, eps)
+
+
+def _task_inertia(model, data, j: np.ndarray, eps: float) -> TaskInertia:
+    """Unchecked :func:`task_space_inertia`."""
     minv_jt = solve_m(model, data, j.T)
     inv = j @ minv_jt
     inv = 0.5 * (inv + inv.T)  # symmetric up to rounding; make eigh see it exactly
@@ -369,11 +384,11 @@ def opspace(
     InvalidInputError
         NaN/inf target or inputs of the wrong length; ``data`` is untouched.
     """
-    p = params or OSCParams()
+    p = params or _DEFAULT
     m = arm.model
     err = task_error(arm, data, target_pos, target_quat)
     rows = err.shape[0]
-    kp, kd = p.task_gains(rows)
+    kp, kd = p._gains[rows]
     xd = np.zeros(rows) if target_vel is None else finite_array("target velocity", target_vel, rows)
     xdd = (
         np.zeros(rows)
@@ -387,7 +402,7 @@ def opspace(
     qvel[arm.dof_adr] = data.qvel[arm.dof_adr]
     xdot = jac @ qvel
     accel = kp * (p.error_gain * err) + kd * (xd - xdot) + xdd
-    ti = task_space_inertia(m, data, jac, p.singular_damping)
+    ti = _task_inertia(m, data, jac, p.singular_damping)
     force = ti.inertia @ accel
 
     # Posture torque τ₀ (a joint-space PD, treated as a torque as in mjctrl).
