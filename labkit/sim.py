@@ -316,6 +316,7 @@ class Session:
         self._render_data = mujoco.MjData(model)
         self._last_publish_wall = -math.inf
         self._dirty = False
+        self._stepping = False
         self._warn_counts = self._warnings()
 
         mujoco.mj_forward(self.model, self.data)
@@ -421,7 +422,9 @@ class Session:
         with self._cmd_lock:
             self._cmds.append(cmd)
         self._wake.set()
-        if not self.running and self._run_lock.acquire(blocking=False):
+        # Apply at once only when no step is under way: a command posted from a
+        # callback inside a step (the lock is reentrant) waits for the next one.
+        if not self.running and not self._stepping and self._run_lock.acquire(blocking=False):
             # No loop is stepping: the caller's thread acts as the sim thread.
             try:
                 self._apply_commands()
@@ -807,6 +810,13 @@ class Session:
 
     def _step(self) -> None:
         """One physics step with everything scheduled on it."""
+        self._stepping = True
+        try:
+            self._step_inner()
+        finally:
+            self._stepping = False
+
+    def _step_inner(self) -> None:
         m, d = self.model, self.data
         if self.slow is not None and self.slow_rate.due(self.step_count):
             self.slow(m, d)

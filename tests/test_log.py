@@ -20,6 +20,7 @@ from labkit.log import (
     episode_metrics,
     load_log,
     model_hash,
+    plot_compare,
     save_log,
 )
 from labkit.params import ParamSet, float_param
@@ -310,6 +311,11 @@ def test_episode_metrics_on_a_pd_arm_with_a_push():
     assert 0.0 <= m["saturation_rate"] < 1.0
     table = compare(s.logger.to_log(s), s.logger.to_log(s), names=("before", "after"))
     assert "before" in table and "RMS error" in table
+    fig = plot_compare(s.logger.to_log(s), s.logger.to_log(s), names=("before", "after"))
+    assert len(fig.axes) == 2 and len(fig.axes[1].lines) == 14
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
 
 
 # ---------------------------------------------------------------- CLI
@@ -386,3 +392,33 @@ def test_a_model_not_loadable_by_name_replays_from_the_embedded_copy(tmp_path):
     dense = load_log(save_log(EpisodeLog(a, lg.events, lg.meta), tmp_path / "dense.npz"))
     assert np.array_equal(dense.xfrc_applied, lg.xfrc_applied)
     assert control_replay(dense).exact
+
+
+_DRAGGED = """
+<mujoco model="dragged">
+  <option timestep="0.005"/>
+  <worldbody>
+    <body name="hand" mocap="true" pos="0 0 0.5"/>
+    <body name="ball" pos="0 0 0.5"><freejoint/><geom type="sphere" size="0.05"/></body>
+  </worldbody>
+  <equality><weld body1="hand" body2="ball" solref="0.02 1"/></equality>
+</mujoco>"""
+
+
+def test_commands_posted_from_inside_a_callback_wait_for_the_next_step():
+    holder = {}
+
+    def slow(m, d):
+        holder["s"].set_mocap("hand", pos=(0.2 * np.sin(5 * d.time), 0.0, 0.5))
+
+    def policy(m, d):
+        if holder["s"].step_count % 7 == 3:  # a target move from inside the step
+            holder["s"].set_mocap("hand", pos=(0.0, d.time, 0.5))
+
+    s = Session(mujoco.MjModel.from_xml_string(_DRAGGED), policy=policy, slow=slow, log=True)
+    holder["s"] = s
+    s.run_for(0.5)
+    lg = s.logger.to_log(s)
+    assert len(lg.events_of("mocap")) > 100
+    assert np.ptp(lg.qpos[:, 1]) > 1e-3  # the mocap target really moves the ball
+    assert control_replay(lg).exact

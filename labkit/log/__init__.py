@@ -18,8 +18,8 @@ API summary
 ``episode_metrics(log)``, ``rms_error``, ``peak_error``, ``saturation_rate``,
 ``recovery_time``, ``hf_energy``, ``contact_anomalies``
     S2.7's tuning metrics.
-``metrics_table``, ``plot_episode``, ``compare``
-    What ``labkit report`` prints and draws.
+``metrics_table``, ``plot_episode``, ``compare``, ``plot_compare``
+    What ``labkit report`` prints and draws; two episodes side by side.
 
 Per-step task quantities are the keys ``q_<name>`` (from the session's
 ``quantities`` hook), per-control-period ones ``c_<name>``.
@@ -37,7 +37,7 @@ from labkit.log.metrics import (
     saturation_rate,
 )
 from labkit.log.replay import ReplayResult, StateReplay, control_replay, model_for_log
-from labkit.log.report import compare, metrics_table, plot_episode
+from labkit.log.report import compare, metrics_table, plot_compare, plot_episode
 
 __all__ = [
     "SCHEMA_VERSION",
@@ -56,6 +56,7 @@ __all__ = [
     "model_for_log",
     "model_hash",
     "peak_error",
+    "plot_compare",
     "plot_episode",
     "recovery_time",
     "rms_error",

@@ -146,3 +146,44 @@ def plot_episode(
         fig.savefig(path, dpi=110)
         plt.close(fig)
     return fig
+
+
+def plot_compare(
+    a: EpisodeLog | str | Path,
+    b: EpisodeLog | str | Path,
+    path: str | Path | None = None,
+    *,
+    names: tuple[str, str] = ("A", "B"),
+    error: str | None = None,
+) -> Any:
+    """Overlay two episodes: error norm and controls on a shared time axis.
+
+    Returns the matplotlib figure; saves it when ``path`` is given.
+    """
+    import matplotlib
+
+    if path is not None:
+        matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    logs = (_as_log(a), _as_log(b))
+    fig, (ax_e, ax_u) = plt.subplots(2, 1, sharex=True, figsize=(9, 6))
+    for lg, name, style in zip(logs, names, ("-", "--"), strict=True):
+        key = error or episode_metrics(lg)["error_key"]
+        if key is not None:
+            e = lg.quantities()[key]
+            n = np.abs(e) if e.ndim == 1 else np.linalg.norm(e.reshape(len(e), -1), axis=1)
+            ax_e.plot(lg.time, n, style, lw=1.2, label=f"{name}: ||{key}||")
+        for i in range(lg.ctrl.shape[1]):
+            ax_u.plot(lg.time, lg.ctrl[:, i], style, lw=1.0, label=f"{name}: u{i}")
+    ax_e.set_ylabel("error")
+    ax_u.set_ylabel("ctrl")
+    ax_u.set_xlabel("sim time [s]")
+    ax_e.legend(loc="upper right", fontsize="small")
+    if sum(lg.ctrl.shape[1] for lg in logs) <= 8:
+        ax_u.legend(loc="upper right", fontsize="small")
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+    return fig
