@@ -13,6 +13,7 @@ from labkit.controllers import (
     dynamic_nullspace,
     jac_dot_qdot,
     opspace,
+    repulsion_torque,
     task_space_inertia,
 )
 from labkit.errors import InvalidInputError
@@ -210,3 +211,45 @@ def test_singular_configuration_stays_finite_and_says_so():
     assert np.all(clipped.command >= lo) and np.all(clipped.command <= hi)
     with pytest.raises(InvalidInputError, match="singular"):
         opspace(arm, d, target, quat, OSCParams(singular_damping=0.0))
+
+
+def test_elbow_repulsion_in_the_nullspace():
+    """Exercise 7: push the elbow away without disturbing the end effector."""
+    m = models.load("panda")
+    d = mujoco.MjData(m)
+    arm = Arm(m)
+
+    def reset():
+        mujoco.mj_resetDataKeyframe(m, d, 0)
+        # q2 != 0: at the keyframe joints 1 and 3 are aligned and the elbow has
+        # no self-motion to use (the repulsion projects to zero there).
+        d.qpos[arm.qpos_adr] += [0.0, 0.4, 0.0, -0.3, 0.0, 0.3, 0.0]
+        mujoco.mj_forward(m, d)
+
+    reset()
+    pos, quat = site_pose(m, d, arm.site_id)
+    params = OSCParams(posture=arm.q(d))
+    elbow = d.site("elbow_site").xpos.copy()
+    obstacle = elbow + [0.0, 0.1, 0.0]
+    # The potential-field formula, by hand.
+    tau = repulsion_torque(arm, d, "elbow_site", obstacle, influence=0.3, gain=10.0)
+    jacp = np.zeros((3, m.nv))
+    mujoco.mj_jacSite(m, d, jacp, None, m.site("elbow_site").id)
+    f = 10.0 * (1 / 0.1 - 1 / 0.3) * (elbow - obstacle) / 0.1
+    np.testing.assert_allclose(tau, jacp[:, arm.dof_adr].T @ f)
+    far = repulsion_torque(arm, d, "elbow_site", elbow + [0.0, 0.5, 0.0])
+    np.testing.assert_array_equal(far, 0.0)
+    dist, ee_err = {}, {}
+    for use in (False, True):
+        reset()
+        worst = 0.0
+        for _ in range(1000):
+            extra = repulsion_torque(arm, d, "elbow_site", obstacle) if use else None
+            r = opspace(arm, d, pos, quat, params, null_torque=extra)
+            arm.apply(d, r.command, r.kind)
+            mujoco.mj_step(m, d)
+            worst = max(worst, float(np.linalg.norm(r.error[:3])))
+        dist[use] = float(np.linalg.norm(d.site("elbow_site").xpos - obstacle))
+        ee_err[use] = worst
+    assert dist[True] > dist[False] + 2e-3  # the elbow moved away
+    assert ee_err[True] < 1e-3  # while the hand stayed put

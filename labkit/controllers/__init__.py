@@ -30,7 +30,9 @@ Operational-space control (``opspace``)
     ``opspace(arm, data, target_pos, target_quat=None, params=OSCParams(), *,
     target_vel=None, target_acc=None, null_torque=None) -> OSCResult``
     (``form="bias"`` mjctrl, ``form="full"`` with task-space bias and J̇q̇);
-    ``task_space_inertia``, ``dynamic_nullspace``, ``jac_dot_qdot``.
+    ``task_space_inertia``, ``dynamic_nullspace``, ``jac_dot_qdot``;
+    ``repulsion_torque(arm, data, site, obstacle_pos, influence=0.3, gain=10)``
+    for the elbow-avoidance exercise (pass it as ``null_torque``).
 QP IK (``qp_ik``: labkit's own QP, mink's formulation; ``mink_ik``: through mink)
     ``QPIK(model, frame=FrameTask(...), posture=PostureTask(...), velocity_limits=...,
     joint_ranges=..., collision_pairs=[CollisionPair(...)], solver="daqp")``,
@@ -72,6 +74,7 @@ from labkit.controllers.opspace import (
     dynamic_nullspace,
     jac_dot_qdot,
     opspace,
+    repulsion_torque,
     task_space_inertia,
 )
 from labkit.controllers.pd import PDParams, PDResult, joint_pd
@@ -126,6 +129,7 @@ __all__ = [
     "jac_dot_qdot",
     "nullspace_projector",
     "opspace",
+    "repulsion_torque",
     "task_space_inertia",
     "velocity_to_position_targets",
 ]

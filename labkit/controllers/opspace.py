@@ -465,3 +465,42 @@ def opspace(
         clipped=clipped,
         form=p.form,
     )
+
+
+def repulsion_torque(
+    arm: Arm,
+    data: mujoco.MjData,
+    site: str,
+    obstacle_pos,
+    *,
+    influence: float = 0.3,
+    gain: float = 10.0,
+) -> np.ndarray:
+    """Joint torque that pushes a site (e.g. the elbow) away from a point obstacle.
+
+    The potential-field force of exercise 7,
+    ``f = gain (1/d - 1/d₀) (x - o) / d`` for ``d < d₀`` (zero beyond the
+    influence distance ``d₀``), mapped through the site's position Jacobian
+    over the arm's joints, ``τ = J_siteᵀ f``. Pass it as
+    ``opspace(..., null_torque=tau)``: the dynamically consistent projection
+    keeps it from disturbing the end-effector task.
+
+    Returns
+    -------
+    numpy.ndarray
+        One torque per arm joint (zeros outside the influence distance).
+    """
+    from labkit.robot import site_id
+
+    o = finite_array("obstacle position", obstacle_pos, 3)
+    d0 = positive("influence", influence)
+    k = positive("gain", gain, allow_zero=True)
+    sid = site_id(arm.model, site)
+    diff = data.site_xpos[sid] - o
+    dist = float(np.linalg.norm(diff))
+    if dist >= d0 or dist == 0.0:
+        return np.zeros(arm.n)
+    force = k * (1.0 / dist - 1.0 / d0) * diff / dist
+    jacp = np.zeros((3, arm.model.nv))
+    mujoco.mj_jacSite(arm.model, data, jacp, None, sid)
+    return jacp[:, arm.dof_adr].T @ force
