@@ -83,12 +83,20 @@ class Agent:
         self.plan_period = positive("plan_period", plan_period)
         self.iterations = self._check_iterations(iterations)
         self.planner: Planner = _planners.make(
-            planner, self.task, nthread=nthread, seed=seed, **settings
+            planner,
+            self.task,
+            nthread=nthread,
+            seed=seed,
+            **self._with_task_defaults(planner, settings),
         )
         self.history: deque[Stats] = deque(maxlen=int(history))
         self.last: Iteration | None = None
         self._lock = threading.RLock()
         self._last_plan_time: float | None = None
+
+    def _with_task_defaults(self, planner: str, settings: dict[str, Any]) -> dict[str, Any]:
+        """The task's recommended settings for this planner, overridden by ``settings``."""
+        return {**self.task.settings.get(planner, {}), **settings}
 
     @staticmethod
     def _check_iterations(n: int) -> int:
@@ -157,6 +165,8 @@ class Agent:
         with self._lock:
             old = self.planner
             keep = {k: v for k, v in old.settings.items() if k in _shared_settings(name)}
+            keep.update(self.task.settings.get(name, {}))
+            keep["horizon"] = old.settings["horizon"]
             keep.update(settings)
             new = _planners.make(name, self.task, nthread=self.nthread, seed=self.seed, **keep)
             new.warm_start(old.policy)

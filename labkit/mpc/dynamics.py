@@ -103,12 +103,16 @@ class MujocoSimulator:
         # nthread=0 runs on the calling thread: no pool hand-off when there is one thread.
         self._pool = mj_rollout.Rollout(nthread=self.nthread if self.nthread > 1 else 0)
         self._datas = [mujoco.MjData(model) for _ in range(self.nthread)]
+        # mjd_transitionFD does not support RK4: such models are differentiated by
+        # forward differences of one-step batched rollouts (same integrator, exact).
+        self.rk4 = model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
         self._scratch = mujoco.MjData(model)
         self.eps = float(eps)
         self.nstate = mujoco.mj_stateSize(model, FULL)
         self.nq, self.nv, self.na, self.nu = model.nq, model.nv, model.na, model.nu
         self.ns = model.nsensordata
         self.ndx = 2 * model.nv + model.na
+        self.nqt = model.nv  # tangent dimension of the positions
         self.dt = float(model.opt.timestep)
         self.q0 = 1
         self.v0 = 1 + self.nq
@@ -193,6 +197,8 @@ class MujocoSimulator:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
         """``A (H, ndx, ndx)``, ``B (H, ndx, nu)`` and, if asked, ``C``, ``D`` along a plan."""
         H = U.shape[0]
+        if self.rk4:
+            return self._derivatives_by_rollout(X, U, sensors)
         A = np.empty((H, self.ndx, self.ndx))
         Bm = np.empty((H, self.ndx, self.nu))
         C = np.empty((H, self.ns, self.ndx)) if sensors and self.ns else None
@@ -211,6 +217,35 @@ class MujocoSimulator:
                 None if C is None else C[t],
                 None if D is None else D[t],
             )
+        return A, Bm, C, D
+
+    def _derivatives_by_rollout(self, X, U, sensors):
+        """Forward differences of one-step rollouts, all steps in one batched call."""
+        H, ndx, nu, eps = U.shape[0], self.ndx, self.nu, self.eps
+        P = 1 + ndx + nu
+        x0 = np.repeat(X[:H, None], P, axis=1)  # (H, P, nstate)
+        u0 = np.repeat(U[:, None], P, axis=1)  # (H, P, nu)
+        for i in range(self.nv):
+            dq = np.zeros((H, self.nv))
+            dq[:, i] = eps
+            x0[:, 1 + i, self.q0 : self.v0] = self.perturb_qpos(X[:H, self.q0 : self.v0], dq)
+        for i in range(self.nv + self.na):
+            x0[:, 1 + self.nv + i, self.v0 + i] += eps
+        for j in range(nu):
+            u0[:, 1 + ndx + j, j] += eps
+        st, sd = self._pool.rollout(
+            self.model, self._datas, x0.reshape(H * P, -1), u0.reshape(H * P, 1, nu), nstep=1
+        )
+        nxt = st[:, 0].reshape(H, P, -1)
+        dnext = self.difference(nxt[:, 1:], nxt[:, :1]) / eps  # (H, ndx + nu, ndx)
+        A = np.ascontiguousarray(np.swapaxes(dnext[:, :ndx], 1, 2))
+        Bm = np.ascontiguousarray(np.swapaxes(dnext[:, ndx:], 1, 2))
+        C = D = None
+        if sensors and self.ns:
+            s = sd[:, 0].reshape(H, P, -1)
+            ds = (s[:, 1:] - s[:, :1]) / eps
+            C = np.ascontiguousarray(np.swapaxes(ds[:, :ndx], 1, 2))
+            D = np.ascontiguousarray(np.swapaxes(ds[:, ndx:], 1, 2))
         return A, Bm, C, D
 
     def difference(self, x: np.ndarray, x_ref: np.ndarray) -> np.ndarray:
@@ -261,6 +296,7 @@ class AnalyticSimulator:
         self.nu = int(dynamics.nu)
         self.nq = int(dynamics.nq)
         self.nv = self.nx - self.nq
+        self.nqt = self.nq
         self.na = 0
         self.ns = 0
         self.dt = float(dynamics.dt)

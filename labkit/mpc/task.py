@@ -188,10 +188,14 @@ class Task:
         planner keeps for drawing sample traces.
     doc
         One line for listings.
+    settings
+        Recommended planner settings per planner name (``{"sampling":
+        {"n_samples": 32}}``); :class:`~labkit.mpc.agent.Agent` starts from
+        them, explicit settings override them.
     """
 
     name: str
-    model: mujoco.MjModel
+    model: mujoco.MjModel | None
     terms: list[ResidualTerm]
     parameters: dict[str, np.ndarray] = field(default_factory=dict)
     horizon: float = 1.0
@@ -200,6 +204,7 @@ class Task:
     mocap: dict[str, tuple[str, Sequence[int]]] = field(default_factory=dict)
     trace: str | None = None
     doc: str = ""
+    settings: dict[str, dict] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         names = [t.name for t in self.terms + self.terminal]

@@ -3,7 +3,8 @@
 * ``cartpole-balance`` (cartpole, from upright): vertical cos(theta) - 1
   (smooth-abs p=0.01, w=10), centred x - goal (smooth-abs p=0.1, w=10),
   velocity theta-dot (quadratic, w=0.1), control (quadratic, w=0.1), 1 s;
-* ``cartpole-swingup``: the same terms, from hanging;
+* ``cartpole-swingup``: the same terms plus ``swing`` (wrapped angle,
+  quadratic, w=1: gives local methods a slope at hanging), from hanging;
 * ``acrobot-swingup`` (from hanging): tip to target (smooth-abs), velocity, control;
 * ``particle``: position to the mocap goal, velocity, control (all quadratic:
   a convex task);
@@ -69,12 +70,32 @@ def cartpole_balance() -> Task:
     )
 
 
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    return np.arctan2(np.sin(angle), np.cos(angle))
+
+
 def cartpole_swingup() -> Task:
-    """Swing the pole up from hanging and balance it (same terms as balance)."""
+    """Swing the pole up from hanging and balance it.
+
+    MJPC's four terms plus ``swing``: the wrapped angle, quadratic, weight 1.
+    Why: ``cos(theta) - 1`` has zero slope at hanging (``sin(pi) = 0``), so
+    near the start every local method (iLQG, gradient) sees a flat cost and
+    stays put; the wrapped angle has slope there and a kink at ``pi`` that
+    pushes the pole off the bottom. Setting its weight to 0 recovers the
+    balance task's cost exactly.
+    """
     task = cartpole_balance()
     task.name = "cartpole-swingup"
     task.start = "hanging"
+    task.terms.append(ResidualTerm("swing", lambda s, p: _wrap(s.qpos[..., 1]), "quadratic", 1.0))
     task.doc = "cart-pole swing-up from hanging, then balance"
+    # Tuned so that each planner swings up and holds within 0.1 rad by 5 s (tests).
+    sampling = {"n_samples": 32, "exploration": 0.2, "knots": 4, "spline": "cubic"}
+    task.settings = {
+        "sampling": sampling,
+        "mppi": {**sampling, "temperature": 0.05},
+        "cem": {**sampling, "exploration": 0.4},
+    }
     return task
 
 

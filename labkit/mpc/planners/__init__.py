@@ -15,22 +15,17 @@ from typing import Any
 
 from labkit.errors import UnknownNameError
 from labkit.mpc.planners.base import Iteration, Planner, Stats
+from labkit.mpc.planners.gradient import Gradient
+from labkit.mpc.planners.ilqg import ILQG
 from labkit.mpc.planners.sampling import MPPI, CrossEntropy, PredictiveSampling, SplinePlanner
 
 PLANNERS: dict[str, type[Planner]] = {
     "sampling": PredictiveSampling,
     "mppi": MPPI,
     "cem": CrossEntropy,
+    "ilqg": ILQG,
+    "gradient": Gradient,
 }
-
-try:  # the derivative-based planners live in their own modules
-    from labkit.mpc.planners.gradient import Gradient
-    from labkit.mpc.planners.ilqg import ILQG
-
-    PLANNERS["ilqg"] = ILQG
-    PLANNERS["gradient"] = Gradient
-except ImportError:  # pragma: no cover - during development only
-    pass
 
 
 def names() -> list[str]:
@@ -62,7 +57,9 @@ def make(name: str, task, **settings: Any) -> Planner:
 
 
 __all__ = [
+    "ILQG",
     "MPPI",
+    "Gradient",
     "PLANNERS",
     "CrossEntropy",
     "Iteration",
