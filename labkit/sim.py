@@ -4,10 +4,12 @@ API summary
 -----------
 ``Session(model, *, policy=None, control_dt=None, slow=None, slow_dt=None,
 render_dt=1/30, params=None, quantities=None, control_quantities=None,
-speed=1.0, log=False, lab="", model_name=None, seed=0)``
+speed=1.0, paced=True, log=False, lab="", model_name=None, seed=0, data=None)``
     ``model`` is an ``MjModel`` or a model name for :func:`labkit.models.load`.
     ``policy(model, data) -> ctrl (nu,) | None`` runs every control period
-    (zero-order hold in between; ``None`` keeps ``data.ctrl``). ``slow(model,
+    (zero-order hold in between; ``None`` keeps ``data.ctrl``; a policy with
+    a ``reset()`` method is reset with the session). Output of the wrong
+    shape or with NaN is refused: the step is not taken. ``slow(model,
     data)`` runs every slow period (planner, target generator; it may move
     mocap bodies). ``quantities(model, data) -> dict`` runs every step (task
     errors, cost terms: logged per step as ``q_<name>`` and put in snapshots);
@@ -16,8 +18,11 @@ speed=1.0, log=False, lab="", model_name=None, seed=0)``
 Lifecycle
     ``start()`` (background thread, paced to wall time), ``stop()`` (joins it),
     ``with session.background(): ...``; ``with Session(...) as s`` stops on exit.
-    ``run_for(seconds)`` / ``step_once(n)`` run headless and deterministic in
-    the caller's thread when the session is not started.
+    ``run_for(seconds, progress=False)`` / ``step_once(n)`` run headless and
+    deterministic in the caller's thread when the session is not started.
+    An exception in a callback raises there; in the background thread it
+    pauses the session and sets ``error`` (also in the snapshot and the
+    events). :func:`stop_all` stops every session (a notebook's clean-up).
 Commands (any thread; applied by the simulation thread between steps, each
 logged as an event with its sim time)
     ``pause()``, ``resume()``, ``step_once(n=1)``, ``reset(keyframe=None)``,
@@ -26,7 +31,9 @@ logged as an event with its sim time)
     ``set_param(name, value)``, ``set_mocap(body, pos=None, quat=None)``,
     ``call(fn, name="call")`` (``fn(model, data)`` in the simulation thread).
     Inputs are validated in the caller's thread: a bad name or a NaN raises
-    there and nothing is posted.
+    there and nothing is posted. Each returns the command's id (the ``id`` of
+    its event). ``reset()`` goes to ``qpos0`` (``mj_resetData``) or the named
+    keyframe.
 Pacing
     ``speed`` (slow motion < 1), ``set_speed(f)``, ``paced=False`` (free-running
     background loop), ``rtf`` (live real-time factor: sim seconds per wall
@@ -38,7 +45,9 @@ Viewer side (never touch live ``MjData`` from another thread)
 Logging
     ``log=True`` (or ``attach_logger(EpisodeLogger(...))``) taps an
     :class:`labkit.log.EpisodeLogger`; ``save_log(path)`` writes the episode.
-    ``events`` lists every applied command.
+    ``events`` lists every applied command. State
+    ``step_count`` (steps since the last reset), ``total_steps``, ``time``
+    (of the latest snapshot), ``params``, ``rng`` (seeded with ``seed``).
 
 Step order (what the log and a control replay rely on)::
 
