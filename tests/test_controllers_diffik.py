@@ -300,3 +300,17 @@ def test_singular_configuration_stays_finite_and_says_so():
     adaptive = diffik(arm, d, target, tilt, DiffIKParams(max_joint_speed=None, damping_max=0.05))
     assert adaptive.info.damping > r.info.damping
     assert adaptive.info.max_joint_speed_raw < r.info.max_joint_speed_raw
+
+
+def test_velocity_output_and_actuator_check():
+    from labkit.errors import ActuatorError
+
+    m, d, arm = _setup("panda_position")
+    pos, quat = site_pose(m, d, arm.site_id)
+    r = diffik(arm, d, pos + [0.05, 0.0, 0.0], quat, DiffIKParams(output="velocity"))
+    assert r.kind is Command.VELOCITY
+    np.testing.assert_array_equal(r.command, r.qdot)
+    # q_target is still q + qdot * integration_dt (no joint near a limit here).
+    np.testing.assert_allclose(r.q_target, arm.q(d) + 0.1 * r.qdot)
+    with pytest.raises(ActuatorError):  # velocity commands do not fit position servos
+        arm.apply(d, r.command, r.kind)

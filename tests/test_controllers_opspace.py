@@ -253,3 +253,13 @@ def test_elbow_repulsion_in_the_nullspace():
         ee_err[use] = worst
     assert dist[True] > dist[False] + 2e-3  # the elbow moved away
     assert ee_err[True] < 1e-3  # while the hand stayed put
+
+
+def test_position_only_task():
+    m, d, arm = _setup("panda", q_offset=0.2)
+    pos, _ = site_pose(m, d, arm.site_id)
+    p = OSCParams(singular_damping=0.0, clip=False, form="full", compensate_damping=True)
+    r = opspace(arm, d, pos + [0.03, 0.0, -0.02], None, p)
+    assert r.error.shape == (3,) and r.inertia.shape == (3, 3)
+    acc = _task_accel(m, d, arm, r.command)[:3]
+    np.testing.assert_allclose(acc, r.task_accel, atol=1e-6 * np.abs(r.task_accel).max())

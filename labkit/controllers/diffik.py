@@ -34,6 +34,13 @@ parameter                     default      mjctrl
 The controller is pure: it reads ``data`` (after ``mj_forward`` or
 ``mj_step``) and returns joint position targets for position servos, or the
 joint velocity itself; it never writes ``data``.
+
+Position servos sag under gravity unless the model compensates it: load the
+arm with ``labkit.models.load(name, gravcomp=True)`` (the steady error then
+falls from ~10 mm to well under 2 mm). mjctrl sets ``body_gravcomp`` on the
+already compiled model, which does nothing (DESIGN section 9). mjctrl also
+indexes ``qpos`` by dof ids, which only works when ``nq == nv``; here targets
+go through ``mj_integratePos`` on the full ``qpos`` and ``jnt_qposadr``.
 """
 
 from __future__ import annotations
