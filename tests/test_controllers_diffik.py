@@ -163,9 +163,7 @@ def test_nullspace_through_controller(name):
     np.testing.assert_allclose(jac @ withn.qdot, jac @ plain.qdot, atol=1e-9)
 
 
-@pytest.mark.parametrize("name", POSITION_PANDAS)
-def test_static_target_steady_error_below_2mm(name):
-    m, d, arm = _setup(name, gravcomp=True)
+def _static_error(m, d, arm):
     pos, quat = site_pose(m, d, arm.site_id)
     target = pos + np.array([0.08, -0.06, -0.05])
     for _ in range(1500):  # 3 s
@@ -173,10 +171,22 @@ def test_static_target_steady_error_below_2mm(name):
         arm.apply(d, r.command, r.kind)
         mujoco.mj_step(m, d)
     mujoco.mj_forward(m, d)
-    p, q = site_pose(m, d, arm.site_id)
     assert r.kind is Command.POSITION
-    assert np.linalg.norm(p - target) < 2e-3
+    return np.linalg.norm(site_pose(m, d, arm.site_id)[0] - target), r
+
+
+@pytest.mark.parametrize("name", POSITION_PANDAS)
+def test_static_target_steady_error_below_2mm(name):
+    err, r = _static_error(*_setup(name, gravcomp=True))
+    assert err < 2e-3
     assert np.linalg.norm(r.error[3:]) < 1e-2
+
+
+@needs_menagerie_panda
+def test_static_error_without_gravity_compensation():
+    """The servos sag ~9 mm without gravcomp (mjctrl's silent no-op)."""
+    err, _ = _static_error(*_setup("menagerie:franka_emika_panda", gravcomp=False))
+    assert err > 5e-3
 
 
 def _track_circle(m, d, arm, params, seconds=3.0):
