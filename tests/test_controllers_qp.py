@@ -28,6 +28,7 @@ from labkit.controllers.qp_ik import (
     qp_ik,
 )
 from labkit.errors import InfeasibleError, InvalidInputError, UnknownNameError
+from labkit.robot import Command
 
 ARM = [f"joint{i}" for i in range(1, 8)]
 SITE = "attachment_site"
@@ -86,7 +87,7 @@ def test_own_qp_equals_mink_solve_ik(panda, limits):
     cfg = mink.Configuration(model)
     frame = mink.FrameTask(SITE, "site", position_cost=1.0, orientation_cost=0.5, gain=0.9)
     posture = mink.PostureTask(model, cost=0.05)
-    posture.set_target(model.qpos0)
+    posture.set_target(model.key("home").qpos)  # labkit's default posture target
     mink_limits = []
     if limits != "none":
         mink_limits.append(mink.ConfigurationLimit(model))
@@ -129,11 +130,13 @@ def test_mink_backend_equals_own_qp_with_tightened_limits(panda):
             data.qpos[model.jnt_qposadr[model.joint("finger_joint1").id]] = -1e-3
         mujoco.mj_forward(model, data)
         pos, quat = _random_target(data, ours.arm.site_id, rng, scale=0.3)
-        a = ours.solve(data, pos, quat, 0.02)
-        b = theirs.solve(data, pos, quat, 0.02)
-        np.testing.assert_allclose(a.velocity, b.velocity, rtol=0, atol=1e-6)
-        assert sorted(a.active) == sorted(b.active)
-        seen.update(a.active)
+        for q_target in (quat, None):  # None: position-only on both back ends
+            a = ours.solve(data, pos, q_target, 0.02)
+            b = theirs.solve(data, pos, q_target, 0.02)
+            np.testing.assert_allclose(a.velocity, b.velocity, rtol=0, atol=1e-6)
+            np.testing.assert_allclose(a.command, b.command, rtol=0, atol=1e-8)
+            assert sorted(a.active) == sorted(b.active)
+            seen.update(a.active)
     assert any(name.startswith(("joint1:velocity", "joint2:velocity")) for name in seen)
 
 
@@ -299,6 +302,25 @@ def test_active_report_names_the_joint_at_its_limit():
     res = slow.solve(data, target, None, 0.01)
     assert any(a.startswith("joint2:velocity") for a in res.active)
     assert abs(res.velocity[1]) == pytest.approx(0.1, abs=1e-9)
+
+
+def test_command_fits_the_arm_actuators():
+    model = models.load("panda_position")
+    data = mujoco.MjData(model)
+    data.qpos[:] = model.key_qpos[0]
+    mujoco.mj_forward(model, data)
+    target = data.site_xpos[model.site(SITE).id] + np.array([0.05, 0.0, -0.05])
+    res = QPIK(model, joints=ARM).solve(data, target, None, 0.01)
+    assert res.kind is Command.POSITION
+    np.testing.assert_allclose(res.command, data.qpos[:7] + res.dq, atol=1e-15)
+    ctrl = QPIK(model, joints=ARM).arm.ctrl_for(res.command, res.kind, data.ctrl)
+    np.testing.assert_allclose(ctrl, np.clip(res.command, *model.actuator_ctrlrange.T))
+    assert ctrl is not data.ctrl
+    vel = QPIK(model, joints=ARM, output="velocity").solve(data, target, None, 0.01)
+    assert vel.kind is Command.VELOCITY
+    np.testing.assert_array_equal(vel.command, vel.velocity)
+    with pytest.raises(InvalidInputError, match="torque"):
+        QPIK(model, output="torque")
 
 
 # --------------------------------------------------------------------- errors, purity

@@ -42,10 +42,12 @@ from labkit.controllers.qp_ik import (
     PostureTask,
     QPIKResult,
     _check_solver,
+    _home,
+    _output,
     _vector,
 )
 from labkit.errors import InfeasibleError, InvalidInputError, UnknownNameError
-from labkit.robot import Arm
+from labkit.robot import Arm, Command
 
 __all__ = ["MinkIK", "mink_ik"]
 
@@ -58,7 +60,7 @@ class MinkIK:
     model
         The compiled model.
     joints, frame, posture, joint_limits, limit_gain, joint_ranges,
-    velocity_limits, collision_pairs, damping, solver
+    velocity_limits, collision_pairs, damping, solver, output
         As for :class:`~labkit.controllers.qp_ik.QPIK`.
     """
 
@@ -76,21 +78,33 @@ class MinkIK:
         collision_pairs: Sequence[CollisionPair | tuple[str, str]] = (),
         damping: float = 1e-12,
         solver: str = "daqp",
+        output: Command | str = Command.POSITION,
     ) -> None:
         self.model = model
         self.frame = frame if frame is not None else FrameTask()
         self.arm = arm = Arm(model, joints, site=self.frame.site)
+        self.output = _output(output)
         self.joint_names = tuple(arm.joint_names)
         self.solver = _check_solver(solver)
         self.damping = positive("damping", damping, allow_zero=True)
         self.configuration = mink.Configuration(model)
         self._dofs = arm.dof_adr
         f = self.frame
+        pos_cost = _vector("position_cost", f.position_cost, 3)
         self.frame_task = mink.FrameTask(
             f.site,
             "site",
-            position_cost=_vector("position_cost", f.position_cost, 3),
+            position_cost=pos_cost,
             orientation_cost=_vector("orientation_cost", f.orientation_cost, 3),
+            gain=f.gain,
+            lm_damping=f.lm_damping,
+        )
+        # target_quat=None means position-only: the same task, orientation weight 0.
+        self.position_task = mink.FrameTask(
+            f.site,
+            "site",
+            position_cost=pos_cost,
+            orientation_cost=0.0,
             gain=f.gain,
             lm_damping=f.lm_damping,
         )
@@ -105,7 +119,7 @@ class MinkIK:
             model, cost=cost, gain=1.0 if posture is None else posture.gain
         )
         self._posture_target = (
-            arm.q_home.copy()
+            _home(arm)
             if posture is None or posture.target is None
             else finite_array("posture target", posture.target, arm.n)
         )
@@ -202,9 +216,10 @@ class MinkIK:
         tp = finite_array("target position", target_pos, 3)
         cfg = self.configuration
         cfg.update(q=data.qpos)  # mink's own MjData; the caller's is only read
+        frame = self.frame_task
         if target_quat is None:
-            pose = cfg.get_transform_frame_to_world(self.frame.site, "site")
-            tq = pose.wxyz_xyz[:4]
+            frame = self.position_task
+            tq = cfg.get_transform_frame_to_world(self.frame.site, "site").wxyz_xyz[:4]
         else:
             tq = finite_array("target quaternion", target_quat, 4)
             nrm = math.sqrt(float(tq @ tq))
@@ -212,15 +227,14 @@ class MinkIK:
                 raise InvalidInputError("target quaternion has zero norm; pass a unit quaternion")
             tq = tq / nrm
         dt = positive("dt", dt)
-        self.frame_task.set_target(mink.SE3(np.concatenate([tq, tp])))
+        frame.set_target(mink.SE3(np.concatenate([tq, tp])))
+        tasks = [frame, *self.tasks[1:]]
         if len(self.tasks) > 1:
             target = data.qpos.copy()
             target[self.arm.qpos_adr] = self._posture_target
             self.posture_task.set_target(target)
         try:
-            v = mink.solve_ik(
-                cfg, self.tasks, dt, self.solver, damping=self.damping, limits=self.limits
-            )
+            v = mink.solve_ik(cfg, tasks, dt, self.solver, damping=self.damping, limits=self.limits)
         except mink.NoSolutionFound as exc:
             raise InfeasibleError(
                 f"mink found no QP IK solution ({exc}); the limits leave no admissible "
@@ -238,16 +252,23 @@ class MinkIK:
             slack = con.h - con.G @ dq
             tight = np.isfinite(con.h) & (slack <= 1e-7 * (1.0 + np.abs(con.h)))
             active += [names[i] for i in np.flatnonzero(tight) if names[i] is not None]
+        velocity, dq_arm = v[self._dofs], dq[self._dofs]
         return QPIKResult(
-            velocity=v[self._dofs],
-            dq=dq[self._dofs],
+            command=(
+                data.qpos[self.arm.qpos_adr] + dq_arm
+                if self.output is Command.POSITION
+                else velocity
+            ),
+            kind=self.output,
+            velocity=velocity,
+            dq=dq_arm,
             active=tuple(dict.fromkeys(active)),
             solver=self.solver,
             n_variables=self.model.nv,
             n_inequalities=n_rows,
             n_bounds=0,
             n_rows=n_rows,
-            task_error=self.frame_task.compute_error(cfg),
+            task_error=frame.compute_error(cfg),
             joint_names=self.joint_names,
         )
 

@@ -10,7 +10,9 @@ Differential IK as a quadratic program over a joint *displacement* ``dq``
 
 * frame task: body-frame twist error ``e = log(T_site^-1 T_target)`` (SE(3)
   right-minus), Jacobian ``-jlog(T_target^-1 T_site) J_body``, weights
-  ``W = diag(position_cost x3, orientation_cost x3)``, feedback ``gain``;
+  ``W = diag(position_cost x3, orientation_cost x3)``, feedback ``gain``
+  (like mink, ``jlog`` is taken as the identity when the rotation error is
+  below 1e-5 rad);
 * posture task: ``e = q - q_posture``, ``J = I``, weight ``cost``;
 * joint limits: ``-gain (q - q_min) <= dq <= gain (q_max - q)`` (gain 0.95);
 * velocity limits: ``-dt v_max <= dq <= dt v_max``;
@@ -32,7 +34,7 @@ API summary
 ``FrameTask(site, position_cost, orientation_cost, gain, lm_damping)``
     The end-effector task's settings.
 ``PostureTask(cost, target=None, gain)``
-    Joint-space regulariser towards ``target`` (default: the model's qpos0).
+    Joint-space regulariser towards ``target`` (default: the ``home`` keyframe).
 ``CollisionPair(geom1, geom2, d_min, detection_distance, gain)``
     One geom pair kept apart by linearised rows.
 ``QPIK(model, *, joints, frame, posture, joint_limits, limit_gain, joint_ranges,
@@ -55,7 +57,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from ctypes import c_int
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import daqp as _daqp
 import mujoco
@@ -63,7 +65,7 @@ import numpy as np
 
 from labkit.checks import finite_array, positive
 from labkit.errors import InfeasibleError, InvalidInputError, UnknownNameError
-from labkit.robot import Arm
+from labkit.robot import Arm, Command
 
 __all__ = [
     "CollisionPair",
@@ -116,7 +118,7 @@ class PostureTask:
         Weight per arm joint (scalar or one per joint).
     target
         Posture to pull towards, one value per arm joint; ``None`` uses the
-        model's ``qpos0``.
+        model's ``home`` keyframe, else its ``qpos0``.
     gain
         Task gain in [0, 1].
     """
@@ -161,6 +163,13 @@ class QPIKResult:
 
     Attributes
     ----------
+    command
+        What to send to the arm with ``arm.apply(data, res.command, res.kind)``:
+        joint position targets ``q + dq`` (``kind`` POSITION, for position
+        servos) or the joint velocity (``kind`` VELOCITY), by the solver's
+        ``output`` setting.
+    kind
+        :class:`labkit.robot.Command` of ``command``.
     velocity
         Joint velocity ``dq / dt``, one per arm joint (rad/s or m/s).
     dq
@@ -184,6 +193,8 @@ class QPIKResult:
         The arm joints, in the order of ``velocity``.
     """
 
+    command: np.ndarray
+    kind: Command
     velocity: np.ndarray
     dq: np.ndarray
     active: tuple[str, ...]
@@ -193,7 +204,7 @@ class QPIKResult:
     n_bounds: int
     n_rows: int
     task_error: np.ndarray
-    joint_names: tuple[str, ...] = field(default=())
+    joint_names: tuple[str, ...]
 
 
 def installed_solvers() -> list[str]:
@@ -201,6 +212,24 @@ def installed_solvers() -> list[str]:
     import qpsolvers
 
     return sorted(qpsolvers.available_solvers)
+
+
+def _home(arm: Arm) -> np.ndarray:
+    """The arm's ``home`` keyframe posture, else its ``qpos0``."""
+    try:
+        return arm.keyframe_q("home")
+    except UnknownNameError:
+        return arm.q_home.copy()
+
+
+def _output(kind: Command | str) -> Command:
+    out = Command(kind)
+    if out is Command.TORQUE:
+        raise InvalidInputError(
+            "QP IK outputs joint position targets or velocities, not torques; use "
+            "labkit.controllers.opspace for torque-controlled arms"
+        )
+    return out
 
 
 def _check_solver(name: str) -> str:
@@ -288,19 +317,17 @@ def _se3_error_jlog(qb, pb, qt, pt) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     v2 = p2 - 0.5 * c2 + coeff * (w2 * wp - t2 * p2)
     # The error is log(T_bt) = -log(T_tb) = (a, b); jlog(T_tb) = ljacinv(a, b).
     a0, a1, a2, e0, e1, e2 = -v0, -v1, -v2, -w0, -w1, -w2
+    if t2 < _EPS:
+        # mink returns an identity jlog below this angle, dropping the
+        # translation coupling M = -[a]x / 2; mirrored so both back ends agree.
+        return np.array([a0, a1, a2, e0, e1, e2]), np.eye(3), np.zeros((3, 3))
     theta = math.sqrt(t2)
-    if theta < _EPS:
-        beta = (1.0 / 12.0) * (1.0 + t2 / 60.0 * (1.0 + t2 / 42.0 * (1.0 + t2 / 40.0)))
-        B = 1.0 / 6.0 + t2 / 120.0
-        C = -1.0 / 24.0 + t2 / 720.0
-        D = -1.0 / 60.0
-    else:
-        st, ct = math.sin(theta), math.cos(theta)
-        beta = (1.0 - theta * st / (2.0 * (1.0 - ct))) / t2
-        t4 = t2 * t2
-        B = (theta - st) / (t2 * theta)
-        C = (1.0 - 0.5 * t2 - ct) / t4
-        D = (2.0 * theta - 3.0 * st + theta * ct) / (2.0 * t4 * theta)
+    st, ct = math.sin(theta), math.cos(theta)
+    beta = (1.0 - theta * st / (2.0 * (1.0 - ct))) / t2
+    t4 = t2 * t2
+    B = (theta - st) / (t2 * theta)
+    C = (1.0 - 0.5 * t2 - ct) / t4
+    D = (2.0 * theta - 3.0 * st + theta * ct) / (2.0 * t4 * theta)
     # L = I + beta (b b^T - |b|^2 I) - [b]x / 2.
     L = np.array(
         [
@@ -380,6 +407,9 @@ class QPIK:
     solver
         A qpsolvers name; ``"daqp"`` (default) is called directly, without
         qpsolvers' per-call overhead.
+    output
+        ``"position"`` (default): ``QPIKResult.command`` is ``q + dq``, targets
+        for position servos; ``"velocity"``: the joint velocity.
 
     Notes
     -----
@@ -401,10 +431,12 @@ class QPIK:
         collision_pairs: Sequence[CollisionPair | tuple[str, str]] = (),
         damping: float = 1e-12,
         solver: str = "daqp",
+        output: Command | str = Command.POSITION,
     ) -> None:
         self.model = model
         self.frame = frame if frame is not None else FrameTask()
         self.arm = arm = Arm(model, joints, site=self.frame.site)
+        self.output = _output(output)
         n = arm.n
         self.n = n
         self.joint_names: tuple[str, ...] = tuple(arm.joint_names)
@@ -421,6 +453,7 @@ class QPIK:
         if np.any(self._cost < 0):
             raise InvalidInputError(f"frame task costs must be >= 0, got {self._cost}")
         self._cost2 = self._cost**2
+        self._cost2_pos = self._cost2 * np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])
         self._frame_gain = _gain("frame task gain", self.frame.gain)
         self._lm = positive("lm_damping", self.frame.lm_damping, allow_zero=True)
 
@@ -433,7 +466,7 @@ class QPIK:
             self._posture_w = pc**2
             self._posture_gain = _gain("posture gain", posture.gain)
             self._posture_target = (
-                arm.q_home.copy()
+                _home(arm)
                 if posture.target is None
                 else finite_array("posture target", posture.target, n)
             )
@@ -563,7 +596,8 @@ class QPIK:
         target_pos
             Target site position (3,), world frame.
         target_quat
-            Target site orientation (w, x, y, z); ``None`` keeps the current one.
+            Target site orientation (w, x, y, z); ``None`` makes the step
+            position-only (orientation weight 0, as in :func:`diffik`).
         dt
             Integration step (s): velocity limits become ``dt * vmax`` and the
             returned velocity is ``dq / dt``.
@@ -599,12 +633,13 @@ class QPIK:
 
         # Objective: H = A^T C^2 A + posture + damping, c = -gain (C^2 e)^T A.
         e, A = self._frame_terms(data, tp, tq)
-        H = A.T @ (self._cost2[:, None] * A)
-        c = (-self._frame_gain * (self._cost2 * e)) @ A
+        w2 = self._cost2 if tq is not None else self._cost2_pos
+        H = A.T @ (w2[:, None] * A)
+        c = (-self._frame_gain * (w2 * e)) @ A
         mu = self.damping
         if self._lm:
             # mink: lm_damping * |weighted error|^2, weighted error = -gain C e.
-            mu += self._lm * self._frame_gain**2 * float(self._cost2 @ (e * e))
+            mu += self._lm * self._frame_gain**2 * float(w2 @ (e * e))
         q = data.qpos[self._qadr]
         diag = H.reshape(-1)[:: n + 1]  # a view of H's diagonal
         if self.posture is not None:
@@ -626,8 +661,11 @@ class QPIK:
         if self._m:
             self._collision_rows(data)
         dq, dual = self._solve_qp(H, c, ub, lb)
+        velocity = dq / dt
         return QPIKResult(
-            velocity=dq / dt,
+            command=q + dq if self.output is Command.POSITION else velocity,
+            kind=self.output,
+            velocity=velocity,
             dq=dq,
             active=self._active(dq, dual, ub, lb, up_j, lo_j, vdt),
             solver=self.solver,
