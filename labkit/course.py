@@ -165,6 +165,8 @@ def copy_notebooks(source: Path, target: Path) -> list[Path]:
         rel = src.relative_to(source)
         if any(part.startswith(".") or part == "__pycache__" for part in rel.parts):
             continue
+        if rel.name == "conftest.py":  # test set-up, not course material
+            continue
         dst = target / rel
         if src.is_dir():
             dst.mkdir(parents=True, exist_ok=True)
