@@ -414,7 +414,8 @@ class QPIK:
     Notes
     -----
     ``solve`` needs ``data`` with current kinematics (after ``mj_forward`` or
-    ``mj_kinematics`` + ``mj_comPos``), as ``mj_jacSite`` does.
+    ``mj_kinematics`` + ``mj_comPos``), as ``mj_jacSite`` does. A ``QPIK``
+    reuses its own scratch arrays, so use one instance per thread.
     """
 
     def __init__(
@@ -546,10 +547,6 @@ class QPIK:
         self._sid = arm.site_id
         self._jac = np.zeros((6, model.nv))
         self._quat = np.empty(4)
-        self._tq = np.empty(4)
-        self._qtb = np.empty(4)
-        self._w = np.empty(3)
-        self._Rt = np.empty(9)
         self._jlog = np.zeros((6, 6))
         self._A = np.zeros((m, n))
         self._bu = np.full(n + m, _INF)
