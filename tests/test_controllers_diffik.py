@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import mujoco
 import numpy as np
 import pytest
@@ -21,6 +23,9 @@ from labkit.controllers import (
 )
 from labkit.errors import InvalidInputError
 from labkit.robot import Arm, Command, site_pose
+
+# Models are read-only here: compile each once per module (Menagerie meshes are slow).
+_load = functools.lru_cache(maxsize=None)(models.load)
 
 RNG = np.random.default_rng(7)
 
@@ -142,7 +147,7 @@ POSITION_PANDAS = [
 
 
 def _setup(name, gravcomp=True):
-    m = models.load(name, gravcomp=gravcomp)
+    m = _load(name, gravcomp=gravcomp)
     d = mujoco.MjData(m)
     mujoco.mj_resetDataKeyframe(m, d, 0)
     mujoco.mj_forward(m, d)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import mujoco
 import numpy as np
 import pytest
@@ -12,6 +14,9 @@ from labkit.controllers import ImpedanceParams, cartesian_impedance, task_space_
 from labkit.errors import ActuatorError, InvalidInputError
 from labkit.robot import Arm, site_pose
 
+# Models are read-only here: compile each once per module (Menagerie meshes are slow).
+_load = functools.lru_cache(maxsize=None)(models.load)
+
 TORQUE_ARMS = [
     "panda",
     pytest.param("menagerie:kuka_iiwa_14", marks=needs_menagerie_iiwa),
@@ -19,7 +24,7 @@ TORQUE_ARMS = [
 
 
 def _setup(name, qvel=0.0):
-    m = models.load(name)
+    m = _load(name)
     d = mujoco.MjData(m)
     mujoco.mj_resetDataKeyframe(m, d, 0)
     arm = Arm(m)
@@ -62,7 +67,7 @@ def test_default_damping_is_critical_per_task_axis():
 @needs_menagerie_panda
 def test_maps_through_the_arm_not_the_tail():
     """Menagerie Panda: 9 dofs, 8 actuators; the chapter's tau_full[-nu:] is wrong."""
-    m = models.load("menagerie:franka_emika_panda")
+    m = _load("menagerie:franka_emika_panda")
     d = mujoco.MjData(m)
     mujoco.mj_resetDataKeyframe(m, d, 0)
     mujoco.mj_forward(m, d)

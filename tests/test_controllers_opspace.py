@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import mujoco
 import numpy as np
 import pytest
@@ -19,6 +21,9 @@ from labkit.controllers import (
 from labkit.errors import InvalidInputError
 from labkit.robot import Arm, Command, site_pose
 
+# Models are read-only here: compile each once per module (Menagerie meshes are slow).
+_load = functools.lru_cache(maxsize=None)(models.load)
+
 TORQUE_ARMS = [
     "panda",
     pytest.param("menagerie:kuka_iiwa_14", marks=needs_menagerie_iiwa),
@@ -26,7 +31,7 @@ TORQUE_ARMS = [
 
 
 def _setup(name, q_offset=0.0, qvel=0.0, seed=0):
-    m = models.load(name)
+    m = _load(name)
     d = mujoco.MjData(m)
     mujoco.mj_resetDataKeyframe(m, d, 0)
     arm = Arm(m)
@@ -192,7 +197,7 @@ def test_bad_input_raises_and_leaves_data_untouched():
 
 @needs_menagerie_iiwa
 def test_singular_configuration_stays_finite_and_says_so():
-    m = models.load("menagerie:kuka_iiwa_14")
+    m = _load("menagerie:kuka_iiwa_14")
     d = mujoco.MjData(m)
     arm = Arm(m)
     mujoco.mj_forward(m, d)  # qpos0: straight up, joints 1/3/5/7 aligned
@@ -215,7 +220,7 @@ def test_singular_configuration_stays_finite_and_says_so():
 
 def test_elbow_repulsion_in_the_nullspace():
     """Exercise 7: push the elbow away without disturbing the end effector."""
-    m = models.load("panda")
+    m = _load("panda")
     d = mujoco.MjData(m)
     arm = Arm(m)
 
