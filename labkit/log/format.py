@@ -125,6 +125,31 @@ class EpisodeLog:
         return self.arrays["time"]
 
     @property
+    def clock(self) -> np.ndarray:
+        """Episode time: the logged sim time, continued forward across resets.
+
+        Equal to :attr:`time` until the first reset (where sim time jumps
+        back); strictly increasing. Plots and metrics use it as the time axis.
+        """
+        t = self.arrays["time"]
+        if len(t) == 0:
+            return t.copy()
+        dt = float(self.meta.get("timestep", 0.0)) or (
+            float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+        )
+        steps = np.diff(t)
+        return t[0] + np.concatenate([[0.0], np.cumsum(np.where(steps > 0, steps, dt))])
+
+    def event_clock(self, event: dict[str, Any]) -> float:
+        """An event's position on :attr:`clock` (its row when known, else its sim time)."""
+        row = event.get("row")
+        if isinstance(row, int) and 0 <= row < self.T:
+            return float(self.clock[row])
+        if isinstance(row, int) and row == self.T and self.T:
+            return float(self.clock[-1] + float(self.meta.get("timestep", 0.0)))
+        return float(event["time"])
+
+    @property
     def qpos(self) -> np.ndarray:
         return self.arrays["qpos"]
 

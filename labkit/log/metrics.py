@@ -171,7 +171,7 @@ def episode_metrics(
         pushes, recovery_time`` (mean over pushes), ``recovery_times``,
         ``contact_anomalies, max_penetration, error_key``.
     """
-    t = log.time
+    t = log.clock  # monotonic across resets
     out: dict[str, Any] = {
         "steps": log.T,
         "duration": float(t[-1] - t[0] + log.meta.get("timestep", 0.0)) if log.T else 0.0,
@@ -188,7 +188,7 @@ def episode_metrics(
     out["pushes"] = len(pushes)
     rec = []
     if e is not None:
-        times = [float(ev["time"]) for ev in pushes]
+        times = [log.event_clock(ev) for ev in pushes]
         for k, pt in enumerate(times):
             nxt = times[k + 1] if k + 1 < len(times) else None
             rec.append(recovery_time(t, e, pt, threshold, until=nxt))

@@ -139,13 +139,7 @@ class StateReplay:
         self.model = model_for_log(self.log, model, allow_mismatch=allow_mismatch)
         self.data = mujoco.MjData(self.model)
         self.index = -1
-        # Episode clock: sim time made monotonic across resets (time jumps back).
-        t = self.log.time
-        dt = float(self.log.meta.get("timestep", self.model.opt.timestep))
-        steps = np.diff(t) if len(t) > 1 else np.zeros(0)
-        self.clock = (t[0] if len(t) else 0.0) + np.concatenate(
-            [[0.0], np.cumsum(np.where(steps > 0, steps, dt))]
-        )
+        self.clock = self.log.clock  # sim time made monotonic across resets
 
     def __len__(self) -> int:
         return self.log.T

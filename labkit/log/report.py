@@ -48,6 +48,11 @@ def metrics_table(metrics: dict[str, Any], title: str = "") -> str:
     for key, label, fmt in _ROWS:
         if key in metrics:
             lines.append(f"{label:<{width}}  {_fmt(fmt, metrics[key])}")
+    if metrics.get("error_key") is None:
+        lines.append(
+            "(no error signal: log one with Session(quantities=lambda m, d: "
+            "{'ee_error': ...}); its name must contain 'err')"
+        )
     return "\n".join(lines)
 
 
@@ -87,7 +92,7 @@ def plot_episode(
 
     lg = _as_log(log)
     m = episode_metrics(lg, error=error)
-    t = lg.time
+    t = lg.clock  # sim time, continued across resets
     fig, axes = plt.subplots(2, 1, sharex=True, figsize=(9, 6))
     ax_e, ax_u = axes
     key = m["error_key"]
@@ -107,7 +112,7 @@ def plot_episode(
             for lim in rng[i]:
                 ax_u.axhline(lim, color=line.get_color(), ls="--", lw=0.8, alpha=0.7)
     ax_u.set_ylabel("ctrl")
-    ax_u.set_xlabel("sim time [s]")
+    ax_u.set_xlabel("episode time [s] (sim time, continued across resets)")
     if lg.ctrl.shape[1] <= 8:
         ax_u.legend(loc="upper right", fontsize="small")
     colors = {
@@ -119,22 +124,20 @@ def plot_episode(
         "pause": "gray",
         "error": "orange",
     }
+    labels: dict[float, list[str]] = {}
     for ev in lg.events:
         kind = ev.get("kind")
-        if kind in ("resume", "step"):
+        if kind in ("resume", "step", "pause"):
             continue
+        x = lg.event_clock(ev)
         c = colors.get(kind, "gray")
         for ax in axes:
-            ax.axvline(float(ev["time"]), color=c, lw=0.8, alpha=0.6)
-        label = kind if ev.get("name") is None else f"{kind}:{ev['name']}"
+            ax.axvline(x, color=c, lw=0.8, alpha=0.6)
+        labels.setdefault(x, []).append(kind if ev.get("name") is None else f"{kind}:{ev['name']}")
+    for x, names_at in labels.items():  # one label per instant, however many events
+        text = ", ".join(names_at[:3]) + (f" +{len(names_at) - 3}" if len(names_at) > 3 else "")
         ax_e.annotate(
-            label,
-            (float(ev["time"]), 1.0),
-            xycoords=("data", "axes fraction"),
-            rotation=90,
-            va="top",
-            fontsize=7,
-            color=c,
+            text, (x, 1.0), xycoords=("data", "axes fraction"), rotation=90, va="top", fontsize=7
         )
     title = lg.meta.get("lab") or lg.meta.get("model") or "episode"
     fig.suptitle(
@@ -173,12 +176,12 @@ def plot_compare(
         if key is not None:
             e = lg.quantities()[key]
             n = np.abs(e) if e.ndim == 1 else np.linalg.norm(e.reshape(len(e), -1), axis=1)
-            ax_e.plot(lg.time, n, style, lw=1.2, label=f"{name}: ||{key}||")
+            ax_e.plot(lg.clock, n, style, lw=1.2, label=f"{name}: ||{key}||")
         for i in range(lg.ctrl.shape[1]):
-            ax_u.plot(lg.time, lg.ctrl[:, i], style, lw=1.0, label=f"{name}: u{i}")
+            ax_u.plot(lg.clock, lg.ctrl[:, i], style, lw=1.0, label=f"{name}: u{i}")
     ax_e.set_ylabel("error")
     ax_u.set_ylabel("ctrl")
-    ax_u.set_xlabel("sim time [s]")
+    ax_u.set_xlabel("episode time [s]")
     ax_e.legend(loc="upper right", fontsize="small")
     if sum(lg.ctrl.shape[1] for lg in logs) <= 8:
         ax_u.legend(loc="upper right", fontsize="small")
