@@ -362,7 +362,7 @@ def opspace(
     arm
         The arm (torque actuators, tool site).
     data
-        Current state after ``mj_forward`` / ``mj_step`` (needs ``qM``, ``qfrc_bias``).
+        Current state after ``mj_forward`` / ``mj_step`` (the inertia factor, ``qfrc_bias``).
     target_pos, target_quat
         Target site position and orientation (w, x, y, z); ``target_quat=None``
         makes the task position-only (3 rows).
