@@ -17,15 +17,11 @@ joint velocity uniformly so no joint exceeds a speed limit (as mjctrl does).
 
 Defaults follow mjctrl's ``diffik_nullspace.py`` (Panda, position servos):
 
-============================  ===========  =====================================
-parameter                     default      mjctrl
-============================  ===========  =====================================
-``damping`` (:math:`\\lambda^2`)  ``1e-4``     ``diag = damping * eye(6)``, added to J J^T
-``integration_dt``            ``0.1`` s    ``integration_dt = 0.1``
-``pos_gain`` / ``ori_gain``   ``0.95``     ``Kpos = Kori = 0.95`` (twist = K e / dt)
-``max_joint_speed``           ``0.785``    ``max_angvel = 0.785`` rad/s, uniform rescale
-``nullspace_gain``            off          ``Kn = [10,10,10,10,5,5,5]`` (preset)
-============================  ===========  =====================================
+* ``damping`` (λ²) ``1e-4``: mjctrl's ``diag = damping * eye(6)`` added to J Jᵀ;
+* ``integration_dt`` ``0.1`` s: mjctrl's ``integration_dt``;
+* ``pos_gain`` / ``ori_gain`` ``0.95``: ``Kpos = Kori = 0.95``, twist = K e / dt;
+* ``max_joint_speed`` ``0.785`` rad/s: ``max_angvel``, uniform rescale;
+* ``nullspace_gain`` off; the preset gives ``Kn = [10, 10, 10, 10, 5, 5, 5]``.
 
 :meth:`DiffIKParams.mjctrl_diffik` gives mjctrl's plain ``diffik.py`` (UR5e:
 ``integration_dt = 1``, unit gains, no speed limit) and
