@@ -370,6 +370,8 @@ def bind_viser(
             ctx.__exit__(None, None, None)
 
     def to_widget(p: Param, v: Any) -> Any:
+        if p.kind == "choice":
+            return str(v)  # viser dropdowns hold strings
         return math.log10(v) if (p.kind == "float" and p.log) else v
 
     def from_widget(p: Param, w: Any) -> Any:
@@ -377,6 +379,8 @@ def bind_viser(
             return float(10.0 ** float(w))
         if p.kind == "int":
             return int(round(float(w)))
+        if p.kind == "choice":
+            return {str(c): c for c in p.choices or ()}.get(w, w)
         return w
 
     for p in params:
@@ -414,10 +418,11 @@ def _viser_control(p: Param, value: Any, gui: Any) -> Any:
     if p.kind == "bool":
         return gui.add_checkbox(p.label, bool(value), hint=hint)
     if p.kind == "choice":
+        # Dropdowns hold strings; the binder maps them back to the choice objects.
         options = [str(c) for c in p.choices or ()]
-        if any(not isinstance(c, str) for c in p.choices or ()):
+        if len(set(options)) != len(options):
             raise InvalidInputError(
-                f"parameter {p.name!r}: viser dropdowns take string choices only"
+                f"parameter {p.name!r}: choices must have distinct string forms for a dropdown"
             )
         return gui.add_dropdown(p.label, options, initial_value=str(value), hint=hint)
     bounded = p.low is not None and p.high is not None

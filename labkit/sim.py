@@ -359,6 +359,15 @@ class Session:
         snap = self._snapshot
         return snap.time if snap is not None else 0.0
 
+    def __repr__(self) -> str:
+        state = "running" if self.running else "stopped"
+        if self._paused:
+            state += ", paused"
+        return (
+            f"Session({self.model_name!r}, t={self.data.time:.3f} s, {state}, "
+            f"dt={self.timestep:g}, control every {self.control_rate.period:g} s)"
+        )
+
     # ------------------------------------------------------------------
     # lifecycle
     def start(self) -> Session:

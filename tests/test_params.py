@@ -130,6 +130,18 @@ def test_bind_viser_both_directions_through_the_session(viser_server):
     assert handles["zeta"].value == 1.0
 
 
+def test_bind_viser_number_boxes_and_non_string_choices(viser_server):
+    ps = ParamSet([float_param("offset", 0.0), choice_param("n_knots", 4, [2, 4, 8])])
+    h = bind_viser(ps, viser_server.gui)
+    assert h["n_knots"].value == "4"
+    h["n_knots"].value = "8"
+    assert ps.n_knots == 8
+    h["offset"].value = 2.5
+    assert ps.offset == 2.5
+    ps.set("n_knots", 2)
+    assert h["n_knots"].value == "2"
+
+
 def test_ipywidgets_panel_both_directions():
     pytest.importorskip("ipywidgets")
     ps = _params()
