@@ -4,17 +4,14 @@ The chapter's S2.10 family. Each iteration linearises the pose error
 ``e(q + Δq) ≈ e(q) - J Δq`` (``e = target ⊖ current``, world-aligned ``J``)
 and takes one step of
 
-=================  ==============================================================
-method             step
-=================  ==============================================================
-``"gradient"``     ``Δq = α Jᵀ e`` (the gradient of ½‖e‖²; never blows up, slow)
-``"gauss_newton"`` ``Δq = (Jᵀ J + μ I)⁻¹ Jᵀ e`` (μ = 0: pure Gauss-Newton, the
-                   minimum-norm least-squares step; fast, explodes near
-                   singularities)
-``"lm"``           ``Δq = (Jᵀ J + λ diag(Jᵀ J))⁻¹ Jᵀ e`` with accept/reject: a
-                   step that lowers ‖e‖ is kept and λ ← λ/ν; one that does not
-                   is rejected and λ ← λν (a trust region whose radius λ sets)
-=================  ==============================================================
+* ``"gradient"``: ``Δq = α Jᵀ e``, the gradient of ½‖e‖²; never blows up,
+  converges slowly;
+* ``"gauss_newton"``: ``Δq = (Jᵀ J + μ I)⁻¹ Jᵀ e``; μ = 0 is pure
+  Gauss-Newton (the minimum-norm least-squares step), quadratic near the
+  solution and explosive near singularities;
+* ``"lm"``: ``Δq = (Jᵀ J + λ diag(Jᵀ J))⁻¹ Jᵀ e`` with accept/reject: a step
+  that lowers ‖e‖ is kept and λ ← λ/ν, one that does not is rejected and
+  λ ← λν (a trust region whose size λ sets).
 
 These are textbook variants: mjctrl has no such files (DESIGN section 9).
 Every method returns the full per-iteration history (error norm, step norm,
