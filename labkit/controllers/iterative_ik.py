@@ -4,7 +4,8 @@ The chapter's S2.10 family. Each iteration linearises the pose error
 ``e(q + Δq) ≈ e(q) - J Δq`` (``e = target ⊖ current``, world-aligned ``J``)
 and takes one step of
 
-* ``"gradient"``: ``Δq = α Jᵀ e``, the gradient of ½‖e‖²; never blows up,
+* ``"gradient"``: ``Δq = α Jᵀ e``, steepest descent on ½‖e‖² (its gradient
+  is -Jᵀ e); never blows up,
   converges slowly;
 * ``"gauss_newton"``: ``Δq = (Jᵀ J + μ I)⁻¹ Jᵀ e``; μ = 0 is pure
   Gauss-Newton (the minimum-norm least-squares step), quadratic near the
