@@ -281,15 +281,16 @@ def _se3_error_jlog(qb, pb, qt, pt) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     M : (3, 3) array
         Upper-right block of ``jlog(T_t^-1 T_b) = [[L, M], [0, L]]``.
     """
-    b0, b1, b2, b3 = float(qb[0]), float(qb[1]), float(qb[2]), float(qb[3])
-    w, x, y, z = float(qt[0]), -float(qt[1]), -float(qt[2]), -float(qt[3])  # conj(q_t)
+    b0, b1, b2, b3 = qb.tolist()  # Python floats: one call instead of four
+    w, x, y, z = qt.tolist()
+    x, y, z = -x, -y, -z  # conj(q_t)
     # q_tb = conj(q_t) q_b (Hamilton product).
     r0 = w * b0 - x * b1 - y * b2 - z * b3
     r1 = w * b1 + x * b0 + y * b3 - z * b2
     r2 = w * b2 - x * b3 + y * b0 + z * b1
     r3 = w * b3 + x * b2 - y * b1 + z * b0
     # p_tb = conj(q_t) (p_b - p_t) conj(q_t)^-1.
-    d0, d1, d2 = float(pb[0] - pt[0]), float(pb[1] - pt[1]), float(pb[2] - pt[2])
+    d0, d1, d2 = (pb - pt).tolist()
     tx, ty, tz = 2.0 * (y * d2 - z * d1), 2.0 * (z * d0 - x * d2), 2.0 * (x * d1 - y * d0)
     p0 = d0 + w * tx + (y * tz - z * ty)
     p1 = d1 + w * ty + (z * tx - x * tz)
@@ -471,6 +472,8 @@ class QPIK:
                 if posture.target is None
                 else finite_array("posture target", posture.target, n)
             )
+            self._posture_k = self._posture_gain * self._posture_w
+            self._posture_kt = self._posture_k * self._posture_target
         # Joint ranges: the model's, tightened by overrides.
         rng = arm.joint_range.copy()
         for name, (lo, hi) in (joint_ranges or {}).items():
@@ -641,7 +644,8 @@ class QPIK:
         diag = H.reshape(-1)[:: n + 1]  # a view of H's diagonal
         if self.posture is not None:
             diag += self._posture_w + mu
-            c += self._posture_gain * self._posture_w * (q - self._posture_target)
+            # gain cost^2 (q - target), with gain cost^2 and its product precomputed
+            c += self._posture_k * q - self._posture_kt
         else:
             diag += mu
 
