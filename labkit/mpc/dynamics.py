@@ -154,13 +154,32 @@ class MujocoSimulator:
         """Roll out ``U (B, H, nu)`` from ``x0 (nstate,)``; return ``X (B, H+1, .)``, ``S``."""
         B, H = U.shape[0], U.shape[1]
         key = (B, H)
-        if key not in self._out:
+        buf = self._out.get(key)
+        if buf is None:
             if len(self._out) > 8:
                 self._out.clear()
-            self._out[key] = (np.empty((B, H, self.nstate)), np.empty((B, H, self.ns)))
-        st, sd = self._out[key]  # reused output buffers: no allocation per iteration
+            buf = self._out[key] = (
+                np.empty((B, H, self.nstate)),
+                np.empty((B, H, self.ns)),
+                np.empty((B, self.nstate)),
+                [self.model] * B,
+            )
+        st, sd, x0s, model_list = buf  # reused buffers: no allocation per iteration
+        x0s[:] = x0
         U = np.ascontiguousarray(U, dtype=float)
-        self._pool.rollout(self.model, self._datas, x0[None], U, state=st, sensordata=sd)
+        # Shapes are ours and checked above, so skip the wrapper's per-call checks.
+        chunk = max(1, B // (10 * self.nthread))
+        self._pool.rollout(
+            model_list,
+            self._datas,
+            x0s,
+            U,
+            nstep=H,
+            state=st,
+            sensordata=sd,
+            skip_checks=True,
+            chunk_size=chunk,
+        )
         X = np.empty((B, H + 1, self.nstate))
         X[:, 0] = x0
         X[:, 1:] = st

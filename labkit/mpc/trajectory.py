@@ -58,11 +58,12 @@ def interpolation_matrix(knot_times: np.ndarray, times: np.ndarray, kind: str) -
         W[rows, j + 1] = s
         return W
     # Cubic Hermite: slopes m_j = (p_{j+1} - p_{j-1}) / (t_{j+1} - t_{j-1}), one-sided at ends.
+    idx = np.arange(n)
+    lo, hi = np.maximum(idx - 1, 0), np.minimum(idx + 1, n - 1)
+    inv = 1.0 / (tk[hi] - tk[lo])
     Dm = np.zeros((n, n))
-    for i in range(n):
-        lo, hi = max(i - 1, 0), min(i + 1, n - 1)
-        Dm[i, hi] += 1.0 / (tk[hi] - tk[lo])
-        Dm[i, lo] -= 1.0 / (tk[hi] - tk[lo])
+    np.add.at(Dm, (idx, hi), inv)
+    np.add.at(Dm, (idx, lo), -inv)
     h00 = 2 * s**3 - 3 * s**2 + 1
     h10 = s**3 - 2 * s**2 + s
     h01 = -2 * s**3 + 3 * s**2

@@ -78,6 +78,7 @@ def backward_pass(A, B, d, mu, U, ctrl_range):
     if ctrl_range is not None:
         lo, hi = ctrl_range[:, 0], ctrl_range[:, 1]
     scalar = nu == 1
+    rhs = np.empty((nu, 1 + ndx))
     for t in range(H - 1, -1, -1):
         At, BTt = A[t], BT[t]
         Qx = d.lx[t] + AT[t] @ Vx
@@ -100,10 +101,12 @@ def backward_pass(A, B, d, mu, U, ctrl_range):
         else:
             Quu_reg = Quu + mu * eye
             try:
-                L = np.linalg.cholesky(Quu_reg)
+                np.linalg.cholesky(Quu_reg)  # the positive-definiteness test
             except np.linalg.LinAlgError:
                 raise BackwardPassFailure(t) from None
-            sol = _chol_solve(L, np.column_stack([Qu, Qux]))
+            rhs[:, 0] = Qu
+            rhs[:, 1:] = Qux
+            sol = np.linalg.solve(Quu_reg, rhs)
             kt, Kt = -sol[:, 0], -sol[:, 1:]
             if lo is not None:
                 u_new = U[t] + kt
@@ -129,13 +132,6 @@ def backward_pass(A, B, d, mu, U, ctrl_range):
         dV1 += float(kt @ Qu)
         dV2 += 0.5 * float(kt @ Quu_k)
     return k, K, dV1, dV2
-
-
-def _chol_solve(L: np.ndarray, b: np.ndarray) -> np.ndarray:
-    if L.shape[0] == 1:  # scalar fast path (cart-pole, acrobot)
-        return b / (L[0, 0] * L[0, 0])
-    y = np.linalg.solve(L, b)
-    return np.linalg.solve(L.T, y)
 
 
 class ILQG(Planner):

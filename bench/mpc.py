@@ -1,0 +1,156 @@
+"""Benchmark of labkit.mpc: ratios against references measured in the same run.
+
+Prints
+
+1. sampling planners (predictive sampling, MPPI, CEM): time per iteration
+   over the raw ``mujoco.rollout`` time of the same N x H rollouts with the
+   same thread pool size (aim <= 1.15);
+2. iLQG: time per iteration over H x (one ``mjd_transitionFD`` + one
+   ``mj_step``) on the same model (aim <= 1.5), with the split of its time;
+3. closed-loop cart-pole swing-up real-time factor (sim s / wall s) with
+   planning at 50 Hz, predictive sampling with N = 10, 64, 128 and iLQG.
+
+Usage: ``python bench/mpc.py [--threads T] [--repeats R] [--quick]``.
+Timings are the best of interleaved repeats (the machine is shared, so load
+comes in bursts; the minimum estimates the uncontended time of each side).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import mujoco
+import numpy as np
+from mujoco import rollout as mj_rollout
+
+from labkit import models
+from labkit.mpc import Agent, planners, simulate, tasks
+from labkit.mpc.dynamics import FULL, default_threads
+
+
+def _paired(ref, fn, repeats: int) -> tuple[float, float]:
+    """Best-of-``repeats`` times of ``ref`` and ``fn``, run alternately.
+
+    The machine is shared: load comes in bursts, so the minimum over
+    alternating runs estimates each side's uncontended time best.
+    """
+    ref()
+    fn()
+    r, p = [], []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        ref()
+        r.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        fn()
+        p.append(time.perf_counter() - t)
+    return min(r), min(p)
+
+
+def bench_sampling(threads: int, repeats: int, sizes) -> None:
+    print(f"\n== sampling planners vs raw mujoco.rollout (cartpole, H = 100, {threads} threads)")
+    print(f"{'planner':>9} {'N':>5} {'raw ms':>8} {'iter ms':>8} {'ratio':>6}")
+    task = tasks.make("cartpole-swingup")
+    model = task.model
+    x0 = np.empty(mujoco.mj_stateSize(model, FULL))
+    mujoco.mj_getState(model, task.make_data(), x0, FULL)
+    pool = mj_rollout.Rollout(nthread=threads if threads > 1 else 0)
+    datas = [mujoco.MjData(model) for _ in range(threads)]
+    for name in ("sampling", "mppi", "cem"):
+        for N in sizes:
+            pl = planners.make(name, task, nthread=threads, seed=0, n_samples=N, horizon=1.0)
+            H = pl.steps
+            U = np.random.default_rng(0).uniform(-1, 1, (N, H, model.nu))
+            st = np.empty((N, H, x0.size))
+            sd = np.empty((N, H, model.nsensordata))
+
+            def raw(U=U, st=st, sd=sd):
+                pool.rollout(model, datas, x0[None], U, state=st, sensordata=sd)
+
+            def it(pl=pl):
+                pl.iterate(x0, 0.0)
+
+            r, p = _paired(raw, it, repeats)
+            print(f"{name:>9} {N:>5} {r * 1e3:8.2f} {p * 1e3:8.2f} {p / r:6.2f}")
+            pl.close()
+    pool.close()
+
+
+def _ilqg_reference(model: mujoco.MjModel, H: int, x0: np.ndarray) -> float:
+    """Seconds for H x (one mjd_transitionFD + one mj_step)."""
+    d = mujoco.MjData(model)
+    mujoco.mj_setState(model, d, x0, FULL)
+    nx = 2 * model.nv + model.na
+    A, B = np.zeros((nx, nx)), np.zeros((nx, model.nu))
+    t = time.perf_counter()
+    for _ in range(H):
+        mujoco.mjd_transitionFD(model, d, 1e-6, 0, A, B, None, None)
+        mujoco.mj_step(model, d)
+    return time.perf_counter() - t
+
+
+def bench_ilqg(threads: int, repeats: int) -> None:
+    print(f"\n== iLQG vs H x (mjd_transitionFD + mj_step) ({threads} threads)")
+    print(f"{'task':>17} {'H':>4} {'ref ms':>8} {'iter ms':>8} {'ratio':>6}   split (ms)")
+    names = ["cartpole-swingup", "particle"]
+    if "panda" in models.BUILTIN:
+        names.append("panda-reach")
+    for name in names:
+        task = tasks.make(name)
+        pl = planners.make("ilqg", task, nthread=threads, seed=0)
+        data = task.make_data()
+        x0 = pl.sim.state_of(task.model, data)
+        H = pl.steps
+        pl.iterate(x0, 0.0)
+        ref, best = [], None
+        for _ in range(repeats):  # alternate; keep the best of each (shared machine)
+            ref.append(_ilqg_reference(task.model, H, x0))
+            t = time.perf_counter()
+            s = pl.iterate(x0, 0.0).stats
+            dt = time.perf_counter() - t
+            if best is None or dt < best[0]:
+                best = (dt, s.times)
+        r, p, sp = min(ref), best[0], best[1]
+        parts = " ".join(f"{k}={v * 1e3:.2f}" for k, v in sp.items() if k != "total")
+        print(f"{name:>17} {H:>4} {r * 1e3:8.2f} {p * 1e3:8.2f} {p / r:6.2f}   {parts}")
+        pl.close()
+
+
+def bench_closed_loop(threads: int, duration: float, sizes) -> None:
+    print(
+        f"\n== closed-loop cartpole swing-up, planning at 50 Hz, {duration:g} s sim, "
+        f"{threads} threads"
+    )
+    print(f"{'planner':>9} {'N':>5} {'RTF':>6} {'plan ms':>8}  real time?  upright at end?")
+    configs = [("sampling", {"n_samples": N}) for N in sizes] + [("ilqg", {})]
+    for name, kw in configs:
+        with Agent(
+            "cartpole-swingup", name, nthread=threads, seed=0, plan_period=0.02, **kw
+        ) as agent:
+            run = simulate(agent, duration)
+        plan_ms = run.plan_wall / max(len(run.plan_stats), 1) * 1e3
+        up = abs(np.arctan2(np.sin(run.qpos[-1, 1]), np.cos(run.qpos[-1, 1]))) < 0.1
+        rtf = run.realtime_factor
+        label = kw.get("n_samples", "-")
+        print(
+            f"{name:>9} {label:>5} {rtf:6.2f} {plan_ms:8.2f}  "
+            f"{'yes' if rtf >= 1 else 'no':>10}  {'yes' if up else 'no':>13}"
+        )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--threads", type=int, default=default_threads())
+    ap.add_argument("--repeats", type=int, default=30)
+    ap.add_argument("--quick", action="store_true", help="fewer sizes and a shorter run")
+    a = ap.parse_args()
+    sizes = (10, 64) if a.quick else (10, 64, 128)
+    print(f"mujoco {mujoco.__version__}; threads {a.threads}")
+    bench_sampling(a.threads, a.repeats, sizes)
+    bench_ilqg(a.threads, a.repeats)
+    bench_closed_loop(a.threads, 2.0 if a.quick else 5.0, sizes)
+
+
+if __name__ == "__main__":
+    main()
