@@ -364,7 +364,7 @@ class Session:
         if self._paused:
             state += ", paused"
         return (
-            f"Session({self.model_name!r}, t={self.data.time:.3f} s, {state}, "
+            f"Session({self.model_name!r}, t={self.time:.3f} s, {state}, "
             f"dt={self.timestep:g}, control every {self.control_rate.period:g} s)"
         )
 
