@@ -108,17 +108,23 @@ class EpisodeLogger:
         m, d = session.model, session.data
         self._model = m
         c = self.chunk
-        # One chunk per field, all advancing together on a shared row counter.
-        self._shapes = {
-            "time": (),
-            "qpos": (m.nq,),
-            "qvel": (m.nv,),
-            "act": (m.na,),
-            "ctrl": (m.nu,),
-            "qfrc_applied": (m.nv,),
-            "mocap_pos": (m.nmocap, 3),
-            "mocap_quat": (m.nmocap, 4),
-        }
+        # The per-step state and inputs are one packed row written by a single
+        # mj_getState call (fields in mjtState bit order); to_log splits it.
+        self._fields = [
+            (name, int(bit), shape)
+            for name, bit, shape in (
+                ("time", mujoco.mjtState.mjSTATE_TIME, ()),
+                ("qpos", mujoco.mjtState.mjSTATE_QPOS, (m.nq,)),
+                ("qvel", mujoco.mjtState.mjSTATE_QVEL, (m.nv,)),
+                ("act", mujoco.mjtState.mjSTATE_ACT, (m.na,)),
+                ("ctrl", mujoco.mjtState.mjSTATE_CTRL, (m.nu,)),
+                ("qfrc_applied", mujoco.mjtState.mjSTATE_QFRC_APPLIED, (m.nv,)),
+                ("mocap_pos", mujoco.mjtState.mjSTATE_MOCAP_POS, (m.nmocap, 3)),
+                ("mocap_quat", mujoco.mjtState.mjSTATE_MOCAP_QUAT, (m.nmocap, 4)),
+            )
+        ]
+        self._row_spec = sum(bit for _, bit, _ in self._fields)
+        self._shapes = {"row": (mujoco.mj_stateSize(m, self._row_spec),)}
         if self.contacts:
             self._shapes["ncon"] = ()
             self._shapes["contact_depth"] = ()
@@ -145,14 +151,8 @@ class EpisodeLogger:
         if self._r == self.chunk:
             self._new_chunk()
         r, cur = self._r, self._cur
-        cur["time"][r] = d.time
-        cur["qpos"][r] = d.qpos  # setitem copies: rows never alias MjData
-        cur["qvel"][r] = d.qvel
-        cur["act"][r] = d.act
-        cur["ctrl"][r] = d.ctrl
-        cur["qfrc_applied"][r] = d.qfrc_applied
-        cur["mocap_pos"][r] = d.mocap_pos
-        cur["mocap_quat"][r] = d.mocap_quat
+        # One C call copies the row into owned memory: rows never alias MjData.
+        mujoco.mj_getState(self._model, d, cur["row"][r], self._row_spec)
         self._r = r + 1
         x = d.xfrc_applied
         if x.any():  # sparse: most steps carry no push
@@ -219,7 +219,12 @@ class EpisodeLogger:
         """The episode so far as an :class:`EpisodeLog` (arrays are copies)."""
         m, d = session.model, session.data
         T = self.rows
-        a: dict[str, np.ndarray] = {k: self._field(k) for k in self._shapes}
+        a: dict[str, np.ndarray] = {k: self._field(k) for k in self._shapes if k != "row"}
+        packed, col = self._field("row"), 0
+        for name, bit, shape in self._fields:
+            width = mujoco.mj_stateSize(m, bit)
+            a[name] = packed[:, col : col + width].reshape(T, *shape).copy()
+            col += width
         a["xfrc_step"] = np.array(self._xfrc_step, dtype=np.int64)
         a["xfrc_body"] = np.array(self._xfrc_body, dtype=np.int64)
         a["xfrc_value"] = (
