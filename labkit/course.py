@@ -24,6 +24,7 @@ import argparse
 import os
 import secrets
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -305,6 +306,12 @@ def course_main(args: argparse.Namespace) -> int:
     if plan.host not in ("127.0.0.1", "localhost", "::1"):
         print(f"labkit course: note: listening on {plan.host}, not only on this machine")
     proc = subprocess.Popen(plan.argv, cwd=plan.root, env=env)
+    previous = signal.getsignal(signal.SIGTERM)
+
+    def _forward_term(signum, frame):  # a terminated `labkit course` stops its server too
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, _forward_term)
     try:
         return proc.wait()
     except KeyboardInterrupt:
@@ -315,3 +322,5 @@ def course_main(args: argparse.Namespace) -> int:
             proc.kill()
             proc.wait()
         return 0
+    finally:
+        signal.signal(signal.SIGTERM, previous)
