@@ -37,3 +37,35 @@ def test_acrobot_swingup_sampling():
         run = simulate(agent, 12.0)
     tip_up = np.cos(run.qpos[:, 0]) + np.cos(run.qpos[:, 0] + run.qpos[:, 1])
     assert tip_up[run.time >= 11.0].min() > 1.8  # both links near upright
+
+
+def _hand_distance(task, qpos, target):
+    import mujoco
+
+    d = mujoco.MjData(task.model)
+    d.qpos[:] = qpos
+    mujoco.mj_forward(task.model, d)
+    return float(np.linalg.norm(d.sensordata[task.sensor_slice("hand_pos")] - target))
+
+
+def test_panda_reach_ilqg_follows_mocap_target():
+    from labkit import models
+
+    if not any(n in models.BUILTIN for n in ("panda_scene", "panda")):
+        pytest.skip("built-in panda model not available")
+    with Agent("panda-reach", "ilqg", nthread=1) as agent:
+        task = agent.task
+        data = task.make_data()
+        target = data.sensordata[task.sensor_slice("hand_pos")] + np.array([0.15, 0.1, -0.1])
+        data.mocap_pos[0] = target  # the session moves the mocap body; the task follows it
+        run = simulate(agent, 0.6, data=data)
+    np.testing.assert_allclose(task.parameter("target"), target)
+    assert _hand_distance(task, run.qpos[0], target) > 0.2
+    assert _hand_distance(task, run.qpos[-1], target) < 0.01
+
+
+def test_particle_sampling_reaches_goal():
+    with Agent("particle", "sampling", nthread=1, seed=0) as agent:
+        run = simulate(agent, 2.0)
+        goal = agent.task.parameter("goal")
+    assert np.linalg.norm(run.qpos[-1] - goal) < 0.02

@@ -304,3 +304,34 @@ def _cartpole_path():
     from labkit import models
 
     return models.path("cartpole")
+
+
+def test_rollout_derivatives_match_transition_fd():
+    """The RK4 path (one-step batched rollouts) agrees with mjd_transitionFD."""
+    task = tasks.make("acrobot-swingup")
+    pl = planners.make("ilqg", task, nthread=1, horizon=0.05)
+    x0 = _start(pl, task, perturb=[0.3, -0.4])
+    U = np.full((pl.steps, 1), 0.3)
+    X, _ = pl.sim.rollout(x0, U[None])
+    A, B, C, D = pl.sim.derivatives(X[0], U, sensors=True)  # rollout differences (RK4)
+    m = task.model
+    d = mujoco.MjData(m)
+    eps = 1e-6
+    for t in range(pl.steps):
+        # Independent reference: central differences of mj_step on the RK4 model.
+        def step(x, u):
+            mujoco.mj_setState(m, d, x, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+            d.ctrl[:] = u
+            mujoco.mj_step(m, d)
+            return np.concatenate([d.qpos, d.qvel])
+
+        x = X[0, t]
+        A_fd = np.zeros((4, 4))
+        for i in range(4):
+            dx = np.zeros_like(x)
+            dx[1 + i] = eps
+            A_fd[:, i] = (step(x + dx, U[t]) - step(x - dx, U[t])) / (2 * eps)
+        B_fd = (step(x, U[t] + eps) - step(x, U[t] - eps)) / (2 * eps)
+        np.testing.assert_allclose(A[t], A_fd, atol=1e-4)
+        np.testing.assert_allclose(B[t, :, 0], B_fd, atol=1e-4)
+    assert C.shape == (pl.steps, 3, 4) and D.shape == (pl.steps, 3, 1)

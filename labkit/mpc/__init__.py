@@ -6,13 +6,16 @@ Tasks (:mod:`labkit.mpc.task`, :mod:`labkit.mpc.tasks`)
 
 * ``tasks.make(name) -> Task``; ``tasks.names()``: ``cartpole-balance``,
   ``cartpole-swingup``, ``acrobot-swingup``, ``particle``, ``panda-reach``.
-* ``Task``: ``.model`` (simulate this MjModel), ``.terms`` (``ResidualTerm``:
+* ``Task``: ``.model`` (simulate this MjModel; tasks add ``framepos`` sensors
+  and, for ``panda-reach``, gravity compensation through MjSpec), ``.terms`` (``ResidualTerm``:
   name, residual, norm, weight, p, dim), ``.term_names``,
   ``.set_weight(term, w)``, ``.parameters``, ``.parameter(name)``,
   ``.set_parameter(name, value)`` (unknown name -> ``UnknownNameError``),
   ``.mocap`` (parameters that follow a mocap body, read by ``observe``),
   ``.reset(data)``, ``.make_data()``, ``.cost(model, data) -> {term: c, "total": c}``,
-  ``.trajectory_cost(states) -> CostBreakdown`` (mean of per-step costs).
+  ``.trajectory_cost(states) -> CostBreakdown`` (mean of per-step costs),
+  ``.settings`` (recommended planner settings per planner, used by ``Agent``),
+  ``.trace`` (sensor whose path the GUI draws), ``.sensor_slice(name)``.
 * Norms (:mod:`labkit.mpc.norms`): ``quadratic`` 0.5 r^2, ``smooth_abs``
   sqrt(r^2 + p^2) - p, ``cosh``.
 
@@ -47,10 +50,17 @@ Agent (:mod:`labkit.mpc.agent`)
 
 Analytic dynamics (:mod:`labkit.mpc.dynamics`): any object with ``nx, nu,
 dt, nq, ctrl_range, step(x, u), derivatives(x, u)`` (the ``Dynamics``
-protocol) can replace MuJoCo: ``planners.make("ilqg", task, dynamics=dyn)``.
+protocol) can replace MuJoCo: ``planners.make("ilqg", task, dynamics=dyn)``;
+:mod:`labkit.mpc.analytic` holds exercise 5's cart-pole (``CartPoleAnalytic``,
+``cartpole_task``). Benchmarks: ``python bench/mpc.py``.
+
+Conventions: the plan has H = round(horizon / dt) controls ``u_0..u_{H-1}``
+and states ``x_0..x_H``; step t's cost pairs ``x_t`` with ``u_t``; the
+reported cost is the mean over the H steps (+ terminal terms / H). iLQG works
+on the summed cost internally (H times the mean).
 """
 
-from labkit.mpc import norms, planners, tasks
+from labkit.mpc import analytic, norms, planners, tasks
 from labkit.mpc.agent import Agent, ClosedLoop, simulate
 from labkit.mpc.dynamics import AnalyticSimulator, Dynamics, MujocoSimulator
 from labkit.mpc.planners import Iteration, Planner, Stats
@@ -71,6 +81,7 @@ __all__ = [
     "States",
     "Stats",
     "Task",
+    "analytic",
     "norms",
     "planners",
     "simulate",

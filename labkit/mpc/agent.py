@@ -318,6 +318,7 @@ def simulate(
             stats.append(agent.stats)
         d.ctrl[:] = agent.action(model, d)
         T[i], Q[i], V[i], U[i] = d.time, d.qpos, d.qvel, d.ctrl
+        mujoco.mj_forward(model, d)  # sensors of *this* state for the cost (mj_step redoes it)
         C[i] = agent.task.cost(model, d)["total"]
         mujoco.mj_step(model, d)
     return ClosedLoop(T, Q, V, U, C, stats, time.perf_counter() - t_start, plan_wall)

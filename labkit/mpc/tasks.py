@@ -159,7 +159,11 @@ def _panda_site(model: mujoco.MjModel) -> str:
 
 
 def panda_reach() -> Task:
-    """Torque-controlled Panda bringing its hand site to the mocap ``target``."""
+    """Torque-controlled Panda bringing its hand site to the mocap ``target``.
+
+    The model is the built-in ``panda_scene`` compiled with gravity
+    compensation (``body.gravcomp = 1`` set in the spec before compiling).
+    """
     name = next((n for n in ("panda-scene", "panda_scene", "panda") if n in models.BUILTIN), None)
     if name is None:
         raise UnknownNameError(
@@ -167,7 +171,10 @@ def panda_reach() -> Task:
         )
     base = models.load(name)
     site = _panda_site(base)
-    model = _compile(name, {"hand_pos": site})
+    # Gravity compensation in the spec (the task's model is what the session
+    # simulates): torques then mean "extra torque", and u = 0 holds the arm still,
+    # which is the natural mean for sampling planners.
+    model = _compile(name, {"hand_pos": site}, gravcomp=True)
     target_body = "target"
     if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, target_body) < 0:
         raise UnknownNameError(f"model {name!r} has no mocap body 'target'")
@@ -208,11 +215,12 @@ def panda_reach() -> Task:
             ),
         ],
         parameters={"target": target0},
-        horizon=0.5,
+        horizon=0.3,
         start=start,
         mocap={"target": (target_body, (0, 1, 2))},
         trace="hand_pos",
-        doc="torque Panda reaching the mocap target",
+        doc="torque Panda (gravity compensated) reaching the mocap target",
+        settings={"sampling": {"n_samples": 16, "knots": 4}, "mppi": {"n_samples": 16, "knots": 4}},
     )
 
 
