@@ -276,15 +276,15 @@ class Viewer:
     # -- building blocks ----------------------------------------------------
 
     def _init_camera(self) -> None:
-        # Look at the robot from the front-right, MuJoCo's usual framing.
+        # Frame the model like MuJoCo does (its statistic centre and extent),
+        # seen from the front-right and a little above; z is up.
         extent = float(self.model.stat.extent) or 1.0
         center = np.asarray(self.model.stat.center, dtype=float)
-
-        @self.server.on_client_connect
-        def _(client: viser.ClientHandle) -> None:
-            with contextlib.suppress(Exception):
-                client.camera.position = center + extent * np.array([1.3, -1.3, 0.9])
-                client.camera.look_at = center
+        with contextlib.suppress(Exception):
+            self.server.scene.set_up_direction("+z")
+            cam = self.server.initial_camera
+            cam.position = tuple(center + extent * np.array([0.9, -0.9, 0.55]))
+            cam.look_at = tuple(center)
 
     def _make_gizmo(self, target: str | None) -> TargetGizmo | None:
         if target is None:

@@ -328,8 +328,8 @@ class SceneBridge:
                     height=height,
                     cell_size=0.1 if width <= 4 else 0.5,
                     section_size=1.0,
-                    plane_color=tuple(int(c * 255) for c in geom_rgba(model, g)[:3]),
-                    plane_opacity=0.35,
+                    plane_color=_plane_color(model, g),
+                    plane_opacity=0.6,
                     shadow_opacity=0.2,
                     position=data.geom_xpos[g].copy(),
                     wxyz=quat,
@@ -476,6 +476,18 @@ class SceneBridge:
         self.statics.clear()
         self._ids = np.zeros(0, np.int64)
         self._mocap_rows = np.zeros(0, np.int64)
+
+
+def _plane_color(model: mujoco.MjModel, geom: int) -> tuple[int, int, int]:
+    """Grid colour of a plane: its rgba, or a dark blue-grey for textured floors.
+
+    Textures are not mirrored; a textured floor's material rgba is usually
+    white, which would hide a white robot, so it gets MuJoCo's usual dark tone.
+    """
+    matid = int(model.geom_matid[geom])
+    if matid >= 0 and np.any(np.asarray(model.mat_texid[matid]) >= 0):
+        return (51, 72, 92)
+    return tuple(int(c * 255) for c in geom_rgba(model, geom)[:3])  # type: ignore[return-value]
 
 
 def _fingerprint(model: mujoco.MjModel, geoms: list[int]) -> tuple:

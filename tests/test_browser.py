@@ -1,0 +1,188 @@
+"""A real browser (Debian's chromium driven by Playwright) against labs on loopback.
+
+Checks that the page connects, the 3-D canvas is not blank, the GUI controls
+exist, the Pause button stops sim time, a slider changes the session's
+parameter, and that a notebook run in JupyterLab shows a connected viewer.
+Skipped, with the reason, when chromium or Playwright is missing.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+CHROMIUM = os.environ.get("LABKIT_CHROMIUM", "/usr/bin/chromium")
+ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+
+if not Path(CHROMIUM).exists():
+    pytest.skip(f"chromium not found at {CHROMIUM} (apt install chromium)", allow_module_level=True)
+sync_api = pytest.importorskip("playwright.sync_api", reason="Playwright for Python is missing")
+
+from labkit import labs  # noqa: E402
+
+pytestmark = pytest.mark.timeout(120)
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with sync_api.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+        yield b
+        b.close()
+
+
+def _wait(cond, timeout: float, what: str, poll: float = 0.1):
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        value = cond()
+        if value:
+            return value
+        time.sleep(poll)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def _canvas_std(page) -> float:
+    from PIL import Image
+
+    png = page.locator("canvas").first.screenshot()
+    img = np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=float)
+    return float(img.std())
+
+
+def test_lab_page_renders_and_gui_reaches_the_session(browser):
+    lab = labs.open("opspace")
+    page = browser.new_page(viewport={"width": 960, "height": 640})
+    try:
+        page.goto(lab.url)
+        page.get_by_role("button", name="Pause").wait_for(timeout=40_000)
+        assert len(lab.viewer.server.get_clients()) == 1
+        # The canvas shows the robot and floor, not a blank page.
+        _wait(lambda: _canvas_std(page) > 10.0, 20, "a non-blank canvas", poll=0.5)
+        for name in ("Step", "Reset", "Push"):
+            assert page.get_by_role("button", name=name, exact=True).count() == 1
+        assert page.get_by_role("slider").count() >= 4
+        assert page.get_by_text("tracking error").count() >= 1
+
+        # Pause stops sim time.
+        page.get_by_role("button", name="Pause").click()
+        _wait(lambda: lab.session.paused, 10, "the session to pause")
+        time.sleep(0.3)  # let the step batch in flight when the command arrived publish
+        t1 = lab.session.time
+        time.sleep(0.5)
+        assert lab.session.time == t1
+        page.get_by_role("button", name="Resume").wait_for(timeout=10_000)
+
+        # A slider edit reaches the session (through its command buffer).
+        thumb = page.get_by_role("slider").first
+        thumb.focus()
+        for _ in range(5):
+            page.keyboard.press("ArrowRight")
+        _wait(lambda: lab.params["pos_stiffness"] > 100.0, 10, "the stiffness to change")
+        assert any(e["kind"] == "param" for e in lab.session.events)
+    finally:
+        page.close()
+        lab.stop()
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_notebook_in_jupyterlab_shows_a_connected_viewer(browser, tmp_path):
+    nbformat = pytest.importorskip("nbformat")
+    if shutil.which("jupyter") is None:
+        pytest.skip("jupyter is not installed")
+    nb = nbformat.v4.new_notebook()
+    nb.metadata["kernelspec"] = {
+        "name": "python3",
+        "display_name": "Python 3 (ipykernel)",
+        "language": "python",
+    }
+    nb.cells = [
+        nbformat.v4.new_code_cell("import labkit.labs\nlab = labkit.labs.open('joint-pd')"),
+        nbformat.v4.new_code_cell("lab.show(height=420)"),
+    ]
+    nbformat.write(nb, tmp_path / "lab.ipynb")
+    port, token = _free_port(), "labkit-test-token"
+    env = dict(os.environ)
+    root = str(Path(__file__).resolve().parents[1])
+    env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
+    env.pop("JUPYTERHUB_SERVICE_PREFIX", None)
+    env["LABKIT_EMBED"] = "local"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "jupyter",
+            "lab",
+            "--no-browser",
+            f"--port={port}",
+            "--ServerApp.ip=127.0.0.1",
+            f"--IdentityProvider.token={token}",
+            "--allow-root",  # CI containers run as root
+            "--ServerApp.port_retries=0",
+            f"--ServerApp.root_dir={tmp_path}",
+            "--LabApp.news_url=",
+            "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate",
+        ],
+        cwd=tmp_path,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    page = browser.new_page(viewport={"width": 1200, "height": 900})
+    try:
+
+        def up() -> bool:
+            with socket.socket() as s:
+                return s.connect_ex(("127.0.0.1", port)) == 0
+
+        _wait(up, 40, "JupyterLab to listen")
+        page.goto(f"http://127.0.0.1:{port}/lab/tree/lab.ipynb?token={token}")
+        page.locator(".jp-Notebook").first.wait_for(timeout=40_000)
+        # JupyterLab may ask which kernel to start: take the proposed Python 3.
+        select = page.get_by_role("button", name="Select", exact=True)
+        try:
+            select.wait_for(timeout=8_000)
+            select.click()
+        except sync_api.TimeoutError:
+            pass
+        # Wait for an idle kernel, then Run > Run All Cells.
+        page.get_by_text("Python 3 (ipykernel) | Idle").wait_for(timeout=40_000)
+        page.get_by_role("menuitem", name="Run", exact=True).click()
+        page.get_by_text("Run All Cells", exact=True).click()
+        frame = page.frame_locator(".jp-OutputArea-output iframe").first
+        frame.get_by_role("button", name="Pause").wait_for(timeout=60_000)
+        src = page.locator(".jp-OutputArea-output iframe").first.get_attribute("src")
+        assert src.startswith("http://127.0.0.1:")
+        assert frame.get_by_text("Connected").count() >= 1
+    except BaseException:
+        page.screenshot(path=str(tmp_path / "jupyterlab.png"))
+        print("screenshot:", tmp_path / "jupyterlab.png")
+        raise
+    finally:
+        page.close()
+        proc.terminate()
+        try:
+            proc.wait(15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
