@@ -20,9 +20,11 @@ def _start(pl, task, perturb=None):
     return pl.sim.state_of(task.model, d)
 
 
-def _stepwise_cost(task, U):
+def _stepwise_cost(task, U, perturb=None):
     """Independent reference: mj_step loop and task.cost, mean over steps."""
     d = task.make_data()
+    if perturb is not None:
+        d.qpos[:] += perturb
     costs = []
     for u in U:
         d.ctrl[:] = u
@@ -335,3 +337,18 @@ def test_rollout_derivatives_match_transition_fd():
         np.testing.assert_allclose(A[t], A_fd, atol=1e-4)
         np.testing.assert_allclose(B[t, :, 0], B_fd, atol=1e-4)
     assert C.shape == (pl.steps, 3, 4) and D.shape == (pl.steps, 3, 1)
+
+
+def test_gradient_planner_descends_and_matches_stepwise_cost():
+    task = tasks.make("cartpole-balance")
+    pl = planners.make("gradient", task, nthread=1)
+    x0 = _start(pl, task, perturb=[0.0, 0.2])
+    costs = []
+    for _ in range(8):
+        it = pl.iterate(x0, 0.0)
+        assert it.stats.cost <= it.stats.nominal_cost
+        costs.append(it.stats.cost)
+    assert np.all(np.diff(costs) <= 0) and costs[-1] < 0.95 * costs[0]
+    assert costs[-1] == pytest.approx(
+        _stepwise_cost(task, it.policy.ctrl, perturb=[0.0, 0.2]), rel=1e-9
+    )
