@@ -80,12 +80,20 @@ class Iteration:
         candidate rollout, or ``None`` when the task names no trace sensor.
     best_trace
         ``(H, 3)`` the same along the chosen plan, or ``None``.
+    rollouts
+        ``(B, H + 1, nstate)`` states of every candidate rollout (for traces
+        of any other site or body, see :meth:`labkit.mpc.Agent.trace_of`).
+    best
+        Index of the chosen candidate in ``rollouts`` (``None``: the nominal
+        was kept and is not among them).
     """
 
     policy: Policy
     stats: Stats
     traces: np.ndarray | None = None
     best_trace: np.ndarray | None = None
+    rollouts: np.ndarray | None = None
+    best: int | None = None
 
 
 @dataclass

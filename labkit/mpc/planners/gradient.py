@@ -149,4 +149,6 @@ class Gradient(SplinePlanner):
         best_trace = None
         if traces is not None:
             best_trace = traces[best] if accepted else self.traces(nom)[0]
-        return Iteration(self.policy, stats, traces, best_trace)
+        return Iteration(
+            self.policy, stats, traces, best_trace, rollouts=ev.X, best=best if accepted else None
+        )

@@ -327,4 +327,11 @@ class ILQG(Planner):
         best_trace = None
         if traces is not None:
             best_trace = traces[ev_best] if ev_best is not None else self.traces(nom)[0]
-        return Iteration(self.policy, stats, traces, best_trace)
+        return Iteration(
+            self.policy,
+            stats,
+            traces,
+            best_trace,
+            rollouts=None if k is None else ev.X,
+            best=ev_best,
+        )

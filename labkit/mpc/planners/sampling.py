@@ -146,7 +146,12 @@ class SplinePlanner(Planner):
             extra={"best": int(best), "n_samples": int(K.shape[0]), **extra},
         )
         return Iteration(
-            self.policy, stats, traces, None if traces is None else traces[best].copy()
+            self.policy,
+            stats,
+            traces,
+            None if traces is None else traces[best].copy(),
+            rollouts=ev.X,
+            best=best,
         )
 
     def current_std(self, mean: np.ndarray) -> np.ndarray:
