@@ -59,6 +59,22 @@ Conventions: the plan has H = round(horizon / dt) controls ``u_0..u_{H-1}``
 and states ``x_0..x_H``; step t's cost pairs ``x_t`` with ``u_t``; the
 reported cost is the mean over the H steps (+ terminal terms / H). iLQG works
 on the summed cost internally (H times the mean).
+
+Decisions (where labkit departs from, or fills gaps in, MJPC)
+-------------------------------------------------------------
+* iLQG's line search is one batched *open-loop* rollout: the candidates are
+  ``u_nom + alpha (k + K z)`` with ``z`` the deviation predicted by the
+  linearised closed loop (exact for the LQ model, linear in ``alpha``).
+  ``mujoco.rollout`` cannot apply feedback inside a rollout, and the true
+  cost of every candidate is still measured, so no accepted step raises it.
+* ``cartpole-swingup`` adds a ``swing`` term (wrapped angle, quadratic, w=1)
+  to MJPC's four: their cost is flat at hanging, where local methods stall.
+  iLQG also perturbs its very first nominal slightly (``init_noise``) to
+  leave the symmetric equilibrium.
+* RK4 models (the acrobot) are differentiated by one-step batched rollouts,
+  because ``mjd_transitionFD`` rejects RK4.
+* ``panda-reach`` compiles the torque Panda with gravity compensation in the
+  spec, so u = 0 holds the arm and sampling noise means "extra torque".
 """
 
 from labkit.mpc import analytic, norms, planners, tasks
