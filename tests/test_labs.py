@@ -88,3 +88,32 @@ def test_unknown_option_and_params():
             lab.session.set_param("kp", -1.0)
     finally:
         lab.stop()
+
+
+def test_mpc_lab_options_and_toggles():
+    lab = labs.open("mpc", serve=False, task="cartpole-swingup", planner="sampling")
+    try:
+        agent = lab.spec.extra["agent"]
+        assert agent.planner_name == "sampling"
+        lab.session.set_param("planner", "ilqg")  # applied in the sim thread, logged
+        assert agent.planner_name == "ilqg"
+        lab.session.set_param("w_vertical", 20.0)
+        assert lab.spec.extra["task"].term("vertical").weight == 20.0
+        lab.run(0.2)
+        assert lab.session.snapshot().quantities["planner_ms"] > 0
+        lab.session.set_param("action", False)
+        lab.run(0.05)
+        assert np.all(lab.session.snapshot().ctrl == 0)
+        assert [e["name"] for e in lab.session.events if e["kind"] == "param"][:2] == [
+            "planner",
+            "w_vertical",
+        ]
+    finally:
+        lab.stop()
+
+
+def test_mpc_lab_bad_task_and_planner(capsys):
+    assert main(["lab", "mpc", "--task", "nosuch", "--headless"]) == 2
+    assert "cartpole-swingup" in capsys.readouterr().err
+    assert main(["lab", "mpc", "--planner", "nosuch", "--headless"]) == 2
+    assert "ilqg" in capsys.readouterr().err

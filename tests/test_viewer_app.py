@@ -6,6 +6,7 @@ import socket
 import threading
 import time
 
+import numpy as np
 import pytest
 
 viser = pytest.importorskip("viser")
@@ -176,3 +177,21 @@ def test_host_from_environment(monkeypatch):
     assert embed.default_host() == "127.0.0.1"
     assert embed.default_host("0.0.0.0") == "0.0.0.0"
     assert embed.browser_url("0.0.0.0", 8080) == "http://localhost:8080/"
+
+
+def test_mpc_lab_draws_traces_and_plots():
+    lab = labs.open("mpc", task="cartpole-swingup", planner="sampling")
+    try:
+        client = WsClient(lab.viewer.port)
+        deadline = time.time() + 15
+        while lab.session.time < 0.5 and time.time() < deadline:
+            time.sleep(0.05)
+        assert lab.viewer.error is None
+        assert lab.viewer.traces is not None
+        assert np.asarray(lab.viewer.traces.best.points).shape[0] > 10
+        assert np.asarray(lab.viewer.traces.samples.points).shape[0] > 10
+        assert set(lab.plots) == {"cost", "actions", "planner [ms/iteration]"}
+        assert lab.plots["cost"]._n > 0
+        client.close()
+    finally:
+        lab.stop()

@@ -267,3 +267,234 @@ def diffik_lab() -> LabSpec:
 def diffik_nullspace_lab() -> LabSpec:
     """mjctrl's ``diffik_nullspace.py`` on the position-servo Panda."""
     return _diffik_spec(nullspace=True)
+
+
+# ------------------------------------------------------------ impedance + pushes
+
+
+@register("impedance-push", "Cartesian impedance (torque Panda): push it, watch it recover (S2.6)")
+def impedance_push_lab() -> LabSpec:
+    """``tau = J^T (K e - D J qdot) + h``: a spring-damper at the tool, pushed from outside."""
+    from labkit.controllers.impedance import ImpedanceParams, cartesian_impedance
+
+    model = models.load("panda_scene")
+    arm = Arm(model, site=TOOL)
+    mocap = _mocap(model, "target")
+    params = ParamSet(
+        [
+            float_param("pos_stiffness", 300.0, 10.0, 3000.0, log=True, unit="N/m"),
+            float_param("ori_stiffness", 30.0, 1.0, 300.0, log=True, unit="N m/rad"),
+            float_param("damping_ratio", 1.0, 0.0, 2.0, doc="zeta of D = 2 zeta sqrt(K Lambda)"),
+            bool_param("bias_comp", True, doc="add the bias forces h(q, qdot)"),
+            float_param("push_force", 40.0, 5.0, 200.0, unit="N", doc="force of the Push button"),
+        ]
+    )
+
+    def make(v: dict[str, Any]) -> ImpedanceParams:
+        return ImpedanceParams(
+            pos_stiffness=v["pos_stiffness"],
+            ori_stiffness=v["ori_stiffness"],
+            damping_ratio=v["damping_ratio"],
+            bias_compensation=v["bias_comp"],
+        )
+
+    cached = _Cached(params, make)
+    out = {"pos_err_mm": 0.0, "ori_err_deg": 0.0, "force_N": 0.0}
+
+    def policy(m: mujoco.MjModel, d: mujoco.MjData) -> np.ndarray:
+        res = cartesian_impedance(arm, d, d.mocap_pos[mocap], d.mocap_quat[mocap], cached.get())
+        out["force_N"] = float(np.linalg.norm(res.force[:3]))
+        return arm.ctrl_for(res.command, res.kind, d.ctrl)
+
+    spec = LabSpec(
+        model=model,
+        model_name="panda_scene",
+        params=params,
+        policy=policy,
+        control_dt=0.002,
+        quantities=_pose_quantities(arm, mocap, out),
+        keyframe="home",
+        target="target",
+        sites=[TOOL],
+        push={"body": "hand", "magnitude": 40.0, "direction": (0.0, 1.0, 0.0), "duration": 0.15},
+        gain_param="pos_stiffness",
+        plots=[_ERR_PLOT, PlotSpec("task force [N]", ["|F|"], _q_reader("force_N"))],
+    )
+
+    def follow_push_force(name: str, value: Any) -> None:
+        if name == "push_force" and spec.push is not None:
+            spec.push["magnitude"] = float(value)
+
+    params.observe(follow_push_force)
+    return spec
+
+
+# ------------------------------------------------------------------- mink QP IK
+
+
+@register("mink-ik", "QP IK with mink (joint and velocity limits) on position servos (S2.3, S2.12)")
+def mink_ik_lab() -> LabSpec:
+    """mink's ``solve_ik`` every 10 ms; its displacement becomes servo targets."""
+    from labkit.controllers.mink_ik import MinkIK
+    from labkit.controllers.qp_ik import FrameTask, PostureTask, installed_solvers
+
+    model = models.load("panda_position_scene")
+    arm = Arm(model, site=TOOL)
+    mocap = _mocap(model, "target")
+    solvers = [s for s in installed_solvers() if s in ("daqp", "osqp", "quadprog", "proxqp")]
+    params = ParamSet(
+        [
+            float_param("gain", 0.5, 0.05, 1.0, doc="fraction of the pose error removed per solve"),
+            float_param("posture_cost", 1e-2, 1e-4, 1.0, log=True, doc="posture task weight"),
+            float_param("velocity_limit", 1.5, 0.1, 3.0, unit="rad/s", doc="per-joint |qdot|"),
+            bool_param("joint_limits", True, doc="ConfigurationLimit rows"),
+            choice_param("solver", solvers[0] if solvers else "daqp", solvers or ["daqp"]),
+        ]
+    )
+    dt = 0.01
+
+    def make(v: dict[str, Any]) -> MinkIK:
+        return MinkIK(
+            model,
+            frame=FrameTask(site=TOOL, gain=v["gain"]),
+            posture=PostureTask(cost=v["posture_cost"]),
+            joint_limits=v["joint_limits"],
+            velocity_limits=v["velocity_limit"],
+            solver=v["solver"],
+        )
+
+    cached = _Cached(params, make)
+    out = {"pos_err_mm": 0.0, "ori_err_deg": 0.0, "active": 0.0}
+
+    def policy(m: mujoco.MjModel, d: mujoco.MjData) -> np.ndarray:
+        res = cached.get().solve(d, d.mocap_pos[mocap], d.mocap_quat[mocap], dt)
+        out["active"] = float(len(res.active))
+        return arm.ctrl_for(res.command, res.kind, d.ctrl)
+
+    return LabSpec(
+        model=model,
+        model_name="panda_position_scene",
+        params=params,
+        policy=policy,
+        control_dt=dt,
+        quantities=_pose_quantities(arm, mocap, out),
+        keyframe="home",
+        target="target",
+        sites=[TOOL],
+        push={"body": "hand", "magnitude": 40.0, "direction": (0.0, 1.0, 0.0), "duration": 0.1},
+        plots=[_ERR_PLOT, PlotSpec("active limit rows", ["rows"], _q_reader("active"))],
+    )
+
+
+# ----------------------------------------------------------------------------- MPC
+
+
+def _mpc_trace_hook(agent: Any, max_samples: int = 24) -> Callable:
+    def hook(viewer: Any, snap: Any) -> None:
+        if viewer.traces is None or not viewer.traces.visible:
+            return
+        last = agent.last  # one attribute read: the planner swaps it whole
+        if last is None:
+            return
+        best, samples = last.best_trace, last.traces
+        viewer.traces.update(best, None if samples is None else list(samples[:max_samples]))
+
+    return hook
+
+
+@register(
+    "mpc",
+    "MJPC-style MPC: pick --task and --planner; plan / action toggles, cost plots (S2.1, S2.8-9)",
+    options=("task", "planner"),
+)
+def mpc_lab(task: str = "cartpole-swingup", planner: str = "ilqg") -> LabSpec:
+    """A receding-horizon agent: ``plan`` in the slow period, ``action`` every step."""
+    from labkit.mpc import Agent, planners, tasks
+
+    t = tasks.make(task)  # unknown name -> UnknownNameError listing the tasks
+    if planner not in planners.names():
+        from labkit.errors import UnknownNameError
+
+        raise UnknownNameError(
+            f"unknown planner {planner!r}; planners are: {', '.join(planners.names())}"
+        )
+    agent = Agent(t, planner)
+    model = t.model
+    horizon = float(agent.settings.get("horizon", 1.0))
+    decls = [
+        choice_param("planner", planner, planners.names(), doc="switch keeps the nominal plan"),
+        bool_param("plan", True, doc="run the planner (MJPC's Plan toggle)"),
+        bool_param("action", True, doc="apply its controls (MJPC's Action toggle)"),
+        float_param("horizon", horizon, 0.1, 3.0, unit="s"),
+    ]
+    for term in t.terms:
+        w = float(term.weight)
+        decls.append(
+            float_param(f"w_{term.name}", max(w, 1e-3), 1e-3, max(100.0, 10 * w), log=True)
+        )
+    params = ParamSet(decls)
+    zero = np.zeros(model.nu)
+    if model.nu and model.actuator_ctrllimited.any():
+        lo, hi = model.actuator_ctrlrange[:, 0], model.actuator_ctrlrange[:, 1]
+        zero = np.clip(zero, lo, hi)
+    out: dict[str, float] = {"planner_ms": 0.0}
+    for name in [*t.term_names, "total"]:
+        out[f"cost_{name}"] = 0.0
+
+    def on_param(name: str, value: Any) -> None:
+        # Runs in the thread that applies the change (the simulation thread).
+        if name == "planner":
+            agent.set_planner(str(value))
+        elif name == "horizon":
+            agent.set(horizon=float(value))
+        elif name.startswith("w_"):
+            t.set_weight(name[2:], float(value))
+
+    params.observe(on_param)
+
+    def slow(m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        if params["plan"]:
+            stats = agent.plan(m, d)
+            out["planner_ms"] = 1e3 * float(stats.times.get("total", 0.0))
+
+    class Policy:
+        def __call__(self, m: mujoco.MjModel, d: mujoco.MjData) -> np.ndarray:
+            return agent.action(m, d) if params["action"] else zero
+
+        def reset(self) -> None:  # the session calls this after a reset
+            agent.reset()
+
+    def quantities(m: mujoco.MjModel, d: mujoco.MjData) -> dict[str, float]:
+        for k, v in t.cost(m, d).items():
+            out[f"cost_{k}"] = float(v)
+        return dict(out)
+
+    act_names = [
+        mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, i) or f"u{i}"
+        for i in range(min(model.nu, 8))
+    ]
+    return LabSpec(
+        model=model,
+        model_name=f"mpc:{t.name}",
+        params=params,
+        policy=Policy(),
+        control_dt=None,
+        slow=slow,
+        slow_dt=agent.plan_period,
+        quantities=quantities,
+        keyframe=getattr(t, "start", None),
+        target="auto",
+        traces=True,
+        plots=[
+            PlotSpec(
+                "cost",
+                ["total", *t.term_names],
+                _q_reader("cost_total", *[f"cost_{n}" for n in t.term_names]),
+            ),
+            PlotSpec("actions", act_names, lambda s: list(s.ctrl[: len(act_names)])),
+            PlotSpec("planner [ms/iteration]", ["planner"], _q_reader("planner_ms")),
+        ],
+        frame_hooks=[_mpc_trace_hook(agent)],
+        on_stop=agent.close,
+        extra={"agent": agent, "task": t},
+    )
