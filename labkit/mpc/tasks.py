@@ -122,6 +122,8 @@ def acrobot_swingup() -> Task:
         mocap={"target": ("target", (0, 1, 2))},
         trace="tip_pos",
         doc="acrobot swing-up from hanging: tip to the target above the shoulder",
+        # The elbow's 2 N m must pump energy over several swings: long horizon, big noise.
+        settings={"sampling": {"n_samples": 64, "exploration": 1.0, "knots": 8, "horizon": 3.0}},
     )
     return task
 

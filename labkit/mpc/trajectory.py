@@ -62,8 +62,8 @@ def interpolation_matrix(knot_times: np.ndarray, times: np.ndarray, kind: str) -
     lo, hi = np.maximum(idx - 1, 0), np.minimum(idx + 1, n - 1)
     inv = 1.0 / (tk[hi] - tk[lo])
     Dm = np.zeros((n, n))
-    np.add.at(Dm, (idx, hi), inv)
-    np.add.at(Dm, (idx, lo), -inv)
+    Dm[idx, hi] = inv  # lo != hi for n >= 2: no index repeats within one assignment
+    Dm[idx, lo] = -inv
     h00 = 2 * s**3 - 3 * s**2 + 1
     h10 = s**3 - 2 * s**2 + s
     h01 = -2 * s**3 + 3 * s**2
