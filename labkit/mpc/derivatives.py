@@ -36,6 +36,22 @@ class CostDerivatives:
     fxx: np.ndarray
 
 
+def uses_sensors(task: Task, sim) -> bool:
+    """Whether any term reads sensor values (probe: NaN sensors give a NaN residual)."""
+    if sim.ns == 0 or not task.terms:
+        return False
+    s = States(
+        time=np.zeros(1),
+        qpos=np.zeros((1, sim.nq)),
+        qvel=np.zeros((1, sim.nv)),
+        act=np.zeros((1, sim.na)),
+        ctrl=np.zeros((1, sim.nu)),
+        sensor=np.full((1, sim.ns), np.nan),
+    )
+    with np.errstate(invalid="ignore"):
+        return any(not np.all(np.isfinite(t.evaluate(s, task.parameters))) for t in task.terms)
+
+
 def _perturbed(sim, s: States, eps: float, with_ctrl: bool, with_sensor: bool):
     """States ``(N, P)``: column 0 unperturbed, then +/- eps along every input."""
     N = s.qpos.shape[0]

@@ -18,7 +18,7 @@ import numpy as np
 
 from labkit.checks import finite_array
 from labkit.errors import InvalidInputError
-from labkit.mpc.derivatives import cost_derivatives
+from labkit.mpc.derivatives import cost_derivatives, uses_sensors
 from labkit.mpc.planners.base import Iteration, Stats
 from labkit.mpc.planners.sampling import SplinePlanner
 from labkit.mpc.trajectory import Policy
@@ -78,7 +78,7 @@ class Gradient(SplinePlanner):
         nom = self.evaluate(x0, U[None])
         J0 = float(nom.cost.total[0])
         t = time.perf_counter()
-        A, B, C, D = self.sim.derivatives(nom.X[0], U, sensors=self.sim.ns > 0)
+        A, B, C, D = self.sim.derivatives(nom.X[0], U, sensors=uses_sensors(self.task, self.sim))
         t_deriv = time.perf_counter() - t
         t = time.perf_counter()
         d = cost_derivatives(self.task, self.sim, nom.X[0], U, nom.S[0], C, D, hessians=False)

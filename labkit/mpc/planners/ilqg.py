@@ -29,7 +29,7 @@ import numpy as np
 
 from labkit.checks import finite_array
 from labkit.errors import InvalidInputError
-from labkit.mpc.derivatives import cost_derivatives
+from labkit.mpc.derivatives import cost_derivatives, uses_sensors
 from labkit.mpc.planners.base import Iteration, Planner, Stats
 from labkit.mpc.trajectory import Policy
 
@@ -188,6 +188,12 @@ class ILQG(Planner):
             return v
         return super()._validate(key, value)
 
+    def _uses_sensors(self) -> bool:
+        # Sensor Jacobians cost extra; compute them only for tasks whose terms read sensors.
+        if getattr(self, "_sensor_flag", None) is None:
+            self._sensor_flag = uses_sensors(self.task, self.sim)
+        return self._sensor_flag
+
     def reset(self):
         """Forget the plan and reset ``mu``."""
         super().reset()
@@ -232,7 +238,7 @@ class ILQG(Planner):
         t_cost = nom.t_cost
 
         t = time.perf_counter()
-        use_sensors = self.sim.ns > 0
+        use_sensors = self._uses_sensors()
         A, B, C, D = self.sim.derivatives(X, U, sensors=use_sensors)
         t_deriv = time.perf_counter() - t
         t = time.perf_counter()
