@@ -195,3 +195,37 @@ def test_mpc_lab_draws_traces_and_plots():
         client.close()
     finally:
         lab.stop()
+
+
+BOXES = """
+<mujoco>
+  <worldbody>
+    <geom type="plane" size="1 1 0.1"/>
+    <body name="box" pos="0 0 0.2">
+      <freejoint/><geom type="box" size="0.05 0.05 0.05" mass="1"/>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+
+
+def test_contacts_overlay_shows_points_and_forces():
+    import mujoco
+
+    from labkit.sim import Session
+    from labkit.viewer import Viewer
+
+    session = Session(mujoco.MjModel.from_xml_string(BOXES))
+    with Viewer(session, start=False) as viewer:
+        session.run_for(1.0)  # the box lands and rests: 4 corner contacts
+        snap = session.snapshot()
+        assert snap.ncon >= 4
+        viewer.render(snap)
+        assert viewer.contacts.points.visible
+        pts = np.asarray(viewer.contacts.points.points)
+        np.testing.assert_allclose(pts, snap.contact_pos[: len(pts)], atol=1e-6)
+        seg = np.asarray(viewer.contacts.arrows.points)
+        forces = (seg[:, 1] - seg[:, 0]) / viewer.contacts.force_scale
+        # The contact forces hold the 1 kg box up: they sum to its weight.
+        assert abs(abs(forces[:, 2].sum()) - 9.81) < 0.3
+    session.stop()

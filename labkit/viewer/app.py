@@ -139,6 +139,7 @@ class Viewer:
         self._rec_last = 0.0
         self._last_text = 0.0
         self._unbind: Callable[[], None] | None = None
+        self._unsubscribe: Callable[[], None] | None = None
         with _quiet():  # viser prints a banner; labkit prints the URL itself
             self.server = viser.ViserServer(
                 host=self.host, port=0 if port is None else port, verbose=False
@@ -151,6 +152,8 @@ class Viewer:
             self.gizmo = self._make_gizmo(target)
             self.traces = Traces(self.server) if traces else None
             self.contacts = Contacts(self.server) if contacts else None
+            if self.contacts is not None:
+                self._unsubscribe = session.subscribe(self.contacts.subscriber(session))
             site_list = None if sites is None else (None if sites == "all" else list(sites))
             self.site_frames = (
                 SiteFrames(self.server, self.model, site_list) if sites is not None else None
@@ -160,7 +163,7 @@ class Viewer:
                 self._build_panels()
             self.render(session.snapshot())
         except BaseException:
-            self.server.stop()
+            self.stop()  # frees the port and the session subscription
             raise
         _VIEWERS.add(self)
         if start:
@@ -193,10 +196,12 @@ class Viewer:
         if t is not None and t is not threading.current_thread():
             t.join(5.0)
         self._thread = None
-        if self._unbind is not None:
-            with contextlib.suppress(Exception):
-                self._unbind()
-            self._unbind = None
+        for name in ("_unbind", "_unsubscribe"):
+            fn = getattr(self, name)
+            if fn is not None:
+                with contextlib.suppress(Exception):
+                    fn()
+                setattr(self, name, None)
         with contextlib.suppress(Exception), _quiet():
             self.server.stop()
         _VIEWERS.discard(self)

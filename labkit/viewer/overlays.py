@@ -179,10 +179,10 @@ class Traces:
 class Contacts:
     """Contact points and arrows.
 
-    Arrows show the contact force when the snapshot carries
-    ``contact_force`` (``(ncon, 3)``, world frame, N; drawn at
-    ``force_scale`` m/N); otherwise they show the contact normal at a fixed
-    length, so the overlay stays useful with any session.
+    Arrows show the contact force (world frame, drawn at ``force_scale``
+    m/N) when it is known -- from the snapshot's ``contact_force`` if the
+    session provides it, else measured by :meth:`subscriber` in the
+    simulation thread -- and the contact normal at a fixed length otherwise.
     """
 
     def __init__(
@@ -203,6 +203,7 @@ class Contacts:
             (230, 153, 51),
             point_size=0.02,
             point_shape="circle",
+            precision="float32",  # float16 would move a contact by ~0.1 mm
             visible=False,
         )
         self.arrows = server.scene.add_line_segments(
@@ -215,6 +216,34 @@ class Contacts:
         self.arrows.visible = False
         self._enabled = True
         self._n = -1
+        self._forces: tuple[int, np.ndarray] | None = None
+
+    def subscriber(self, session: Any) -> Callable[[Any], None]:
+        """A ``session.subscribe`` callback that measures contact forces.
+
+        Snapshots carry contact positions and normals but no forces; this
+        callback runs in the simulation thread right after each publish (the
+        one thread that may touch ``session.data``), reads the forces with
+        ``mj_contactForce`` and keeps them, keyed by the snapshot's version.
+        """
+        model = session.model
+        buf = np.zeros(6)
+
+        def on_publish(snap: Any) -> None:
+            if not self._enabled:
+                return
+            data = session.data
+            n = min(int(data.ncon), self.max_contacts)
+            if n == 0 or n != int(getattr(snap, "ncon", -1)):
+                return
+            out = np.empty((n, 3))
+            for i in range(n):
+                mujoco.mj_contactForce(model, data, i, buf)
+                frame = np.asarray(data.contact.frame[i]).reshape(3, 3)
+                out[i] = frame.T @ buf[:3]  # contact frame -> world
+            self._forces = (snap.version, out)
+
+        return on_publish
 
     @property
     def enabled(self) -> bool:
@@ -242,7 +271,11 @@ class Contacts:
             return
         pos = np.asarray(snapshot.contact_pos[:n], dtype=np.float32)
         force = getattr(snapshot, "contact_force", None)
-        if force is not None:
+        if force is None:
+            got = self._forces
+            if got is not None and got[0] == getattr(snapshot, "version", None):
+                force = got[1]
+        if force is not None and len(force) >= n:
             vec = np.asarray(force[:n], dtype=np.float32) * self.force_scale
         else:
             vec = np.asarray(snapshot.contact_normal[:n], dtype=np.float32) * self.normal_length
