@@ -352,3 +352,14 @@ def test_gradient_planner_descends_and_matches_stepwise_cost():
     assert costs[-1] == pytest.approx(
         _stepwise_cost(task, it.policy.ctrl, perturb=[0.0, 0.2]), rel=1e-9
     )
+
+
+def test_mppi_time_correlated_noise():
+    task = tasks.make("particle")
+    pl = planners.make("mppi", task, nthread=1, seed=0, noise_correlation=0.9)
+    eps = pl.sample_noise(20000, (6, 2))
+    np.testing.assert_allclose(eps.std(axis=0), 1.0, atol=0.03)  # variance kept at 1
+    lag1 = np.mean(eps[:, 1:] * eps[:, :-1])
+    assert lag1 == pytest.approx(0.9, abs=0.02)
+    with pytest.raises(InvalidInputError):
+        pl.set(noise_correlation=1.0)
