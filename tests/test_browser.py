@@ -60,7 +60,7 @@ def _wait(cond, timeout: float, what: str, poll: float = 0.1):
 def _canvas_std(page) -> float:
     from PIL import Image
 
-    png = page.locator("canvas").first.screenshot()
+    png = page.locator("canvas[data-engine]").first.screenshot()  # three.js, not uPlot
     img = np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=float)
     return float(img.std())
 
@@ -95,6 +95,11 @@ def test_lab_page_renders_and_gui_reaches_the_session(browser):
             page.keyboard.press("ArrowRight")
         _wait(lambda: lab.params["pos_stiffness"] > 100.0, 10, "the stiffness to change")
         assert any(e["kind"] == "param" for e in lab.session.events)
+
+        # The space hotkey (viser's command palette) toggles pause: resume now.
+        page.mouse.click(200, 300)  # focus the 3-D view
+        page.keyboard.press("Space")
+        _wait(lambda: not lab.session.paused, 10, "the space key to resume")
     finally:
         page.close()
         lab.stop()
