@@ -117,3 +117,20 @@ def test_mpc_lab_bad_task_and_planner(capsys):
     assert "cartpole-swingup" in capsys.readouterr().err
     assert main(["lab", "mpc", "--planner", "nosuch", "--headless"]) == 2
     assert "ilqg" in capsys.readouterr().err
+
+
+def test_cli_serves_prints_the_url_and_writes_the_log(tmp_path):
+    import subprocess
+    import sys
+
+    log = tmp_path / "served.npz"
+    proc = subprocess.run(
+        [sys.executable, "-m", "labkit.cli", "lab", "joint-pd", "--duration", "0.3"]
+        + ["--log", str(log), "--port", "0"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "http://127.0.0.1:" in proc.stdout
+    assert load_log(log).meta["lab"] == "joint-pd"

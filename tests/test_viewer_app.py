@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import socket
 import threading
 import time
@@ -140,7 +141,7 @@ def test_target_gizmo_posts_set_mocap():
         class Ev:
             phase = "end"
 
-        g._on_update(Ev())
+        asyncio.run(g._on_update(Ev()))
         deadline = time.time() + 5
         while time.time() < deadline:
             if abs(lab.session.snapshot().mocap_pos[g.mocap][1] - 0.1) < 1e-9:

@@ -334,6 +334,10 @@ class Viewer:
                 cc = gui.add_checkbox("contacts", True)
                 cc.on_update(lambda _: setattr(self.contacts, "enabled", cc.value))
                 self.controls["contacts"] = cc
+            if self.traces is not None:
+                tr = gui.add_checkbox("planner traces", True, hint="best: magenta, samples: white")
+                tr.on_update(lambda _: setattr(self.traces, "visible", tr.value))
+                self.controls["traces"] = tr
             if self.site_frames is not None:
                 sf = gui.add_checkbox("site frames", True)
                 sf.on_update(lambda _: setattr(self.site_frames.handle, "visible", sf.value))

@@ -92,7 +92,9 @@ class TargetGizmo:
         )
         self.handle.on_update(self._on_update)
 
-    def _on_update(self, event: Any) -> None:
+    async def _on_update(self, event: Any) -> None:
+        # async: viser awaits it on its event loop, so start/update/end arrive
+        # in order (thread-pool callbacks may not). It only posts a command.
         phase = getattr(event, "phase", "update")
         with self._lock:
             self._dragging = phase != "end"
