@@ -128,3 +128,29 @@ def test_bad_input_raises_and_leaves_data_untouched():
         joint_pd(arm, d, arm.q(d), PDParams(kp=[1.0, 2.0]))
     for a, b in zip(before, (d.qpos, d.qvel, d.ctrl), strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_torque_limits_scale_with_gear_and_gain():
+    """Joint torque = gear * clamp(gain * ctrl, forcerange): limits follow both."""
+    from labkit.controllers._common import compute_torque_limits
+
+    xml = """
+    <mujoco>
+      <worldbody><body><joint name="a" type="hinge"/><geom size="0.1" mass="1"/>
+        <body pos="0 0 1"><joint name="b" type="hinge"/><geom size="0.1" mass="1"/></body>
+      </body></worldbody>
+      <actuator>
+        <motor joint="a" gear="2" ctrlrange="-1 1"/>
+        <general joint="b" gear="3" gainprm="4" ctrlrange="-1 1" forcerange="-2 2"/>
+      </actuator>
+    </mujoco>"""
+    model = mujoco.MjModel.from_xml_string(xml)
+    lo, hi = compute_torque_limits(Arm(model, site=None))
+    # a: gear 2 * ctrl 1 -> 2; b: min(gain 4 * ctrl 1, force 2) * gear 3 -> 6.
+    np.testing.assert_allclose(hi, [2.0, 6.0])
+    np.testing.assert_allclose(lo, [-2.0, -6.0])
+    # Independent check: MuJoCo's own actuator force at saturation.
+    data = mujoco.MjData(model)
+    data.ctrl[:] = [5.0, 5.0]  # beyond the range: clamped by MuJoCo too
+    mujoco.mj_forward(model, data)
+    np.testing.assert_allclose(data.qfrc_actuator, hi)

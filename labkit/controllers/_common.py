@@ -88,9 +88,10 @@ def torque_limits(arm: Arm) -> tuple[np.ndarray, np.ndarray]:
 def compute_torque_limits(arm: Arm) -> tuple[np.ndarray, np.ndarray]:
     """Joint torque bounds of the arm's actuators, ``(lo, hi)``, one entry per joint.
 
-    The bound is the intersection of the actuator's force range (when
-    ``forcelimited``) and its control range times gear (for motors, where the
-    force is ``gear * ctrl``); ``-inf``/``inf`` where nothing limits it.
+    MuJoCo clamps the actuator force ``gain * ctrl`` to ``forcerange`` and
+    applies ``gear * force`` at the joint, so both the force range and the
+    control range (through ``gain``, for motors) are scaled by the gear.
+    ``-inf``/``inf`` where nothing limits the torque.
     """
     lo = np.full(arm.n, -np.inf)
     hi = np.full(arm.n, np.inf)
@@ -99,12 +100,12 @@ def compute_torque_limits(arm: Arm) -> tuple[np.ndarray, np.ndarray]:
         bounds = []
         if info.force_range is not None:
             bounds.append(info.force_range)
-        if info.ctrl_range is not None and info.gear != 0:
-            c = sorted((info.ctrl_range[0] * info.gear, info.ctrl_range[1] * info.gear))
-            bounds.append(tuple(c))
-        for b_lo, b_hi in bounds:
-            lo[k] = max(lo[k], b_lo)
-            hi[k] = min(hi[k], b_hi)
+        if info.ctrl_range is not None and info.gain != 0:
+            bounds.append((info.ctrl_range[0] * info.gain, info.ctrl_range[1] * info.gain))
+        for f_lo, f_hi in bounds:
+            t_lo, t_hi = sorted((f_lo * info.gear, f_hi * info.gear))
+            lo[k] = max(lo[k], t_lo)
+            hi[k] = min(hi[k], t_hi)
     return lo, hi
 
 
