@@ -40,6 +40,9 @@ ALL_GEOMS = """
     <body name="target" mocap="true" pos="0.5 0.5 0.5">
       <geom type="sphere" size="0.03" rgba="1 0 0 0.5" contype="0" conaffinity="0"/>
     </body>
+    <body name="marker" mocap="true" pos="0.5 0 0.5">
+      <site name="dot" type="box" size="0.01 0.02 0.03" rgba="0 0 1 1"/>
+    </body>
     <body name="ghost" pos="0 0 2">
       <freejoint/><geom type="sphere" size="0.1" rgba="1 1 1 0"/>
     </body>
@@ -66,15 +69,18 @@ def test_every_geom_type_is_mirrored(model, server):
     types = {int(model.geom_type[g]) for g in range(model.ngeom) if geom_rgba(model, g)[3] > 0}
     assert len(types) == 8
     assert bridge.skipped_geoms == [model.ngeom - 1]  # the transparent ghost
-    # Moving shapes: a, b (group 0), b (group 3), twins share one handle, target.
-    assert len(bridge.shapes) == 5
+    # Moving shapes: a, b (group 0), b (group 3), twins share one handle, target,
+    # and the site-only marker.
+    assert len(bridge.shapes) == 6
+    assert any(s.geoms == [-1] for s in bridge.shapes)  # the site, encoded -(id + 1)
     twins = [s for s in bridge.shapes if s.bodies.size == 2]
     assert len(twins) == 1
     assert sorted(twins[0].bodies) == [model.body("twin1").id, model.body("twin2").id]
     # Static: floor grid, hfield+post merged per (world, group 0).
     assert len(bridge.statics) == 2
-    assert bridge.n_handles == 7
-    assert bridge.n_instances == 6
+    assert bridge.n_handles == 8
+    assert bridge.n_instances == 7
+    assert len(SceneBridge(server, model, root="/nosites", sites=False).shapes) == 5
     names = {s.handle.name for s in bridge.shapes} | {s.handle.name for s in bridge.statics}
     assert len(names) == bridge.n_handles  # one node per handle, no duplicates
 
@@ -86,7 +92,7 @@ def test_poses_equal_data_after_update(model, server):
     for _ in range(3):
         data.qpos[:] = rng.normal(size=model.nq)
         mujoco.mj_normalizeQuat(model, data.qpos)
-        data.mocap_pos[0] = rng.normal(size=3)
+        data.mocap_pos[:] = rng.normal(size=(model.nmocap, 3))
         mujoco.mj_kinematics(model, data)
         sent = bridge.update(data.xpos.copy(), data.xquat.copy())
         assert sent == len(bridge.shapes)
@@ -102,7 +108,7 @@ def test_mocap_override_and_static_pose(model, server):
     bridge = SceneBridge(server, model)
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
-    mocap = np.array([[0.1, 0.2, 0.3]])
+    mocap = np.array([[0.1, 0.2, 0.3], [0.4, 0.5, 0.6]])
     bridge.update(data.xpos.copy(), data.xquat.copy(), mocap_pos=mocap)
     pos, _ = bridge.instance_poses()
     row = list(bridge.body_ids).index(model.body("target").id)

@@ -94,6 +94,13 @@ def geom_mesh(model: mujoco.MjModel, geom: int) -> trimesh.Trimesh | None:
             faces=np.array(model.mesh_face[f0 : f0 + nf], dtype=np.int64),
             process=False,
         )
+    if gtype == int(_T.mjGEOM_HFIELD):
+        return _hfield_mesh(model, int(model.geom_dataid[geom]))
+    return _primitive(gtype, size)
+
+
+def _primitive(gtype: int, size: np.ndarray) -> trimesh.Trimesh | None:
+    """Box, sphere, ellipsoid, capsule, cylinder or (moving) plane of MuJoCo sizes."""
     if gtype == int(_T.mjGEOM_BOX):
         return trimesh.creation.box(extents=2.0 * size)
     if gtype == int(_T.mjGEOM_SPHERE):
@@ -107,8 +114,6 @@ def geom_mesh(model: mujoco.MjModel, geom: int) -> trimesh.Trimesh | None:
         return trimesh.creation.capsule(height=2.0 * size[1], radius=size[0], count=[16, 16])
     if gtype == int(_T.mjGEOM_CYLINDER):
         return trimesh.creation.cylinder(radius=size[0], height=2.0 * size[1], sections=24)
-    if gtype == int(_T.mjGEOM_HFIELD):
-        return _hfield_mesh(model, int(model.geom_dataid[geom]))
     if gtype == int(_T.mjGEOM_PLANE):
         # Only used for planes on moving bodies: a thin slab of the plane's extent.
         ext = [2 * size[0] if size[0] > 0 else 20.0, 2 * size[1] if size[1] > 0 else 20.0, 1e-3]
@@ -136,20 +141,35 @@ def _hfield_mesh(model: mujoco.MjModel, hid: int) -> trimesh.Trimesh | None:
     return trimesh.Trimesh(vertices=verts, faces=faces, process=False)
 
 
-def _placed(model: mujoco.MjModel, geom: int) -> trimesh.Trimesh | None:
-    """The geom's mesh in its body's frame, coloured with its material."""
-    mesh = geom_mesh(model, geom)
+def _site(item: int) -> int:
+    """Items are geom ids (>= 0) or sites encoded as ``-(site + 1)``."""
+    return -item - 1
+
+
+def _item_rgba(model: mujoco.MjModel, item: int) -> np.ndarray:
+    if item >= 0:
+        return geom_rgba(model, item)
+    return np.asarray(model.site_rgba[_site(item)], dtype=np.float32)
+
+
+def _placed(model: mujoco.MjModel, item: int) -> trimesh.Trimesh | None:
+    """A geom's (or site's) mesh in its body's frame, coloured with its material."""
+    if item >= 0:
+        mesh = geom_mesh(model, item)
+        pos, quat, matid = model.geom_pos[item], model.geom_quat[item], int(model.geom_matid[item])
+    else:
+        sid = _site(item)
+        mesh = _primitive(int(model.site_type[sid]), np.asarray(model.site_size[sid], float))
+        pos, quat, matid = model.site_pos[sid], model.site_quat[sid], int(model.site_matid[sid])
     if mesh is None:
         return None
     tf = np.eye(4)
-    quat = np.asarray(model.geom_quat[geom], dtype=float)
     mat = np.zeros(9)
-    mujoco.mju_quat2Mat(mat, quat)
+    mujoco.mju_quat2Mat(mat, np.asarray(quat, dtype=float))
     tf[:3, :3] = mat.reshape(3, 3)
-    tf[:3, 3] = model.geom_pos[geom]
+    tf[:3, 3] = pos
     mesh.apply_transform(tf)
-    rgba = geom_rgba(model, geom)
-    matid = int(model.geom_matid[geom])
+    rgba = _item_rgba(model, item)
     metallic = float(model.mat_reflectance[matid]) if matid >= 0 else 0.0
     mesh.visual = trimesh.visual.TextureVisuals(
         material=trimesh.visual.material.PBRMaterial(
@@ -222,6 +242,10 @@ class SceneBridge:
         Scene-tree prefix of every node the bridge adds.
     groups_visible
         Which geom groups (0-5) start visible; MuJoCo's default is 0-2.
+        Sites follow the same group toggles.
+    sites
+        Draw sites (spheres, boxes ... as MuJoCo does); textures are not
+        mirrored, materials give colour and reflectance.
 
     Examples
     --------
@@ -236,8 +260,10 @@ class SceneBridge:
         *,
         root: str = "/mujoco",
         groups_visible: Sequence[bool] = DEFAULT_GROUPS_VISIBLE,
+        sites: bool = True,
     ) -> None:
         self.server = server
+        self.sites = bool(sites)
         self.scene = server.scene
         self.root = root.rstrip("/")
         self.nbody = int(model.nbody)
@@ -262,6 +288,14 @@ class SceneBridge:
                 self.skipped_geoms.append(g)
                 continue
             per_key.setdefault((int(model.geom_bodyid[g]), int(model.geom_group[g])), []).append(g)
+        if self.sites:
+            # Sites are drawn like MuJoCo does (groups 0-2 by default), merged into
+            # their body's shape, so they cost no extra message per frame.
+            for site in range(model.nsite):
+                if model.site_rgba[site, 3] <= 0:
+                    continue
+                key = (int(model.site_bodyid[site]), int(model.site_group[site]))
+                per_key.setdefault(key, []).append(-site - 1)
 
         shared: dict[tuple, tuple[list[int], list[int], int]] = {}
         with self.server.atomic():
@@ -315,7 +349,7 @@ class SceneBridge:
         bname = _body_name(model, body)
         solid: list[int] = []
         for g in geoms:
-            if int(model.geom_type[g]) == int(_T.mjGEOM_PLANE):
+            if g >= 0 and int(model.geom_type[g]) == int(_T.mjGEOM_PLANE):
                 # A ground plane: viser's grid, in world coordinates.
                 size = model.geom_size[g]
                 width = 2 * float(size[0]) if size[0] > 0 else 20.0
@@ -491,8 +525,21 @@ def _plane_color(model: mujoco.MjModel, geom: int) -> tuple[int, int, int]:
 
 
 def _fingerprint(model: mujoco.MjModel, geoms: list[int]) -> tuple:
-    parts = []
+    parts: list[tuple] = []
     for g in geoms:
+        if g < 0:
+            sid = _site(g)
+            parts.append(
+                (
+                    -1,
+                    int(model.site_type[sid]),
+                    tuple(np.round(model.site_size[sid], 6)),
+                    tuple(np.round(model.site_rgba[sid], 4)),
+                    tuple(np.round(model.site_pos[sid], 6)),
+                    tuple(np.round(model.site_quat[sid], 6)),
+                )
+            )
+            continue
         parts.append(
             (
                 int(model.geom_type[g]),
