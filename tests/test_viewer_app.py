@@ -230,3 +230,18 @@ def test_contacts_overlay_shows_points_and_forces():
         # The contact forces hold the 1 kg box up: they sum to its weight.
         assert abs(abs(forces[:, 2].sum()) - 9.81) < 0.3
     session.stop()
+
+
+def test_widgets_and_html_export(tmp_path):
+    lab = labs.open("joint-pd")
+    try:
+        panel = lab.widgets()
+        panel.controls["kp"].value = 150.0  # an ipywidgets edit posts set_param
+        deadline = time.time() + 5
+        while lab.params["kp"] != 150.0 and time.time() < deadline:
+            time.sleep(0.02)
+        assert lab.params["kp"] == 150.0
+        page = lab.export_html(tmp_path / "lab.html", seconds=0.3)
+        assert "__VISER_EMBED_DATA__" in page.read_text()
+    finally:
+        lab.stop()

@@ -22,7 +22,10 @@ log=False, speed=1.0, **options)``
 ``snapshot()``), ``lab.params`` (:class:`labkit.params.ParamSet`),
 ``lab.viewer`` (:class:`labkit.viewer.Viewer`), ``lab.plots``, ``lab.url``,
 ``lab.run(seconds)`` (headless, deterministic; only when not serving),
-``lab.save_log(path)`` (needs ``log=True``), ``lab.stop()``.
+``lab.save_log(path)`` (needs ``log=True``), ``lab.widgets()`` (an ipywidgets
+panel of the parameters, through ``session.set_param``),
+``lab.export_html(path, seconds=5)`` (records a standalone playback page;
+blocks ``seconds``), ``lab.stop()``.
 ``labkit.labs.stop_all()`` stops every open lab.
 ``lab_main(args)`` is ``labkit lab ...`` (see :mod:`labkit.cli`).
 

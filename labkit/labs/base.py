@@ -256,6 +256,31 @@ class Lab:
         self.serve()
         return self.viewer.show(height=height, mode=mode)
 
+    def widgets(self) -> Any:
+        """An ipywidgets panel of the parameters, wired through the session.
+
+        Edits go through ``session.set_param`` (validated, applied between
+        steps, logged); changes from the viewer's sliders show up here too.
+        """
+        from labkit.params import ipywidgets_panel
+
+        return ipywidgets_panel(self.params, on_change=self.session.set_param)
+
+    def export_html(self, path: Any, seconds: float = 5.0) -> Any:
+        """Record ``seconds`` of the running lab (blocks) into a standalone HTML page.
+
+        The page replays what the browser saw (viser's scene serializer) and
+        needs no server: for sharing, documentation, or a hosted notebook
+        that cannot reach the kernel's ports.
+        """
+        from pathlib import Path
+
+        self.serve()
+        page = self.viewer.record(seconds)
+        out = Path(path)
+        out.write_text(page, encoding="utf-8")
+        return out
+
     def stop(self) -> None:
         """Stop the simulation, the viewer and its server (safe to call twice)."""
         if self._stopped:
