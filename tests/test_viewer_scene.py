@@ -148,3 +148,31 @@ def test_server_binds_loopback_and_frees_port(model):
     srv.stop()
     with socket.socket() as s:  # the port is free again
         s.bind(("127.0.0.1", port))
+
+
+def test_menagerie_panda_meshes(server):
+    import os
+    from pathlib import Path
+
+    root = Path(os.environ.get("MENAGERIE_ROOT", "/work/shared/menagerie"))
+    xml = root / "franka_emika_panda" / "scene.xml"
+    if not xml.exists():
+        pytest.skip(f"Menagerie Panda not found at {xml}")
+    m = mujoco.MjModel.from_xml_path(str(xml))
+    bridge = SceneBridge(server, m, groups_visible=[True] * 6)
+
+    def is_mesh(g: int) -> bool:
+        return g >= 0 and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH
+
+    rendered = sum(sum(map(is_mesh, s.geoms)) * s.bodies.size for s in bridge.shapes)
+    rendered += sum(sum(map(is_mesh, s.geoms)) for s in bridge.statics)
+    expected = sum(1 for g in range(m.ngeom) if is_mesh(g) and m.geom_rgba[g, 3] > 0)
+    assert rendered == expected  # every visible mesh geom, fingers as two instances
+    assert bridge.n_handles < expected  # merged per body, not one node per geom
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    mujoco.mj_kinematics(m, d)
+    bridge.update(d.xpos, d.xquat)
+    pos, quat = bridge.instance_poses()
+    np.testing.assert_allclose(pos, d.xpos[bridge.body_ids], atol=1e-6)
+    np.testing.assert_allclose(quat, d.xquat[bridge.body_ids], atol=1e-6)
