@@ -129,10 +129,11 @@ def _native(name: str, options: dict[str, Any], seed: int) -> int:
 
     lab = base.open(name, serve=False, seed=seed, **options)
     s, spec = lab.session, lab.spec
-    ui = {"paused": False, "step": 0}
+    ui = {"paused": False, "step": 0, "reset": False, "push": False, "gain": 1.0}
 
     def key(keycode: int) -> None:
-        # Only post commands or flip flags: the loop below owns the stepping.
+        # Runs on the viewer's thread: only flip flags (the chapter's UiState);
+        # the loop below, the one thread that touches MjData, acts on them.
         try:
             k = chr(keycode).lower()
         except ValueError:
@@ -140,25 +141,41 @@ def _native(name: str, options: dict[str, Any], seed: int) -> int:
         if k == " ":
             ui["paused"] = not ui["paused"]
         elif k == "r":
-            s.reset(spec.keyframe)
+            ui["reset"] = True
         elif k == ".":
             ui["step"] += 1
-        elif k == "p" and spec.push:
+        elif k == "p":
+            ui["push"] = True
+        elif k == "]":
+            ui["gain"] *= 1.1
+        elif k == "[":
+            ui["gain"] /= 1.1
+
+    def handle_keys() -> None:
+        if ui["reset"]:
+            ui["reset"] = False
+            s.reset(spec.keyframe)
+        if ui["push"] and spec.push:
+            ui["push"] = False
             push = dict(spec.push)
             s.push(push.pop("body"), **push)
-        elif k in "[]" and spec.gain_param:
+        if ui["gain"] != 1.0 and spec.gain_param:
+            factor, ui["gain"] = ui["gain"], 1.0
             p = lab.params.spec(spec.gain_param)
-            v = float(lab.params[spec.gain_param]) * (1.1 if k == "]" else 1 / 1.1)
-            v = min(max(v, p.low if p.low is not None else v), p.high if p.high else v)
-            s.set_param(spec.gain_param, v)
+            v = float(lab.params[spec.gain_param]) * factor
+            lo = p.low if p.low is not None else -math.inf
+            hi = p.high if p.high is not None else math.inf
+            s.set_param(spec.gain_param, min(max(v, lo), hi))
 
     frame = 1.0 / 60.0
     per_frame = max(1, round(frame / s.timestep))
+    _say(f"{name}: MuJoCo viewer; keys: space pause, r reset, . step, p push, [ ] gain")
     try:
         with mujoco.viewer.launch_passive(s.model, s.data, key_callback=key) as v:
             while v.is_running():
                 t0 = time.perf_counter()
                 with v.lock():
+                    handle_keys()
                     if not ui["paused"]:
                         s.step_once(per_frame)
                     elif ui["step"]:
