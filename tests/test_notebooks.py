@@ -196,10 +196,12 @@ def test_read_only_notebooks_are_copied(tmp_path, monkeypatch) -> None:
     shipped.mkdir()
     (shipped / course.INDEX_NOTEBOOK).write_text("{}")
     (shipped / "S2_01_x.ipynb").write_text("{}")
+    (shipped / "conftest.py").write_text("")  # test set-up stays behind
     monkeypatch.setattr(course, "DEFAULT_COURSE_DIR", tmp_path / "home" / "labkit-course")
     root = course.course_dir(None, shipped)
     assert root == (tmp_path / "home" / "labkit-course").resolve()
     assert (root / "S2_01_x.ipynb").is_file()
+    assert not (root / "conftest.py").exists()
     # a student's edits survive a second run
     (root / "S2_01_x.ipynb").write_text('{"edited": true}')
     course.course_dir(None, shipped)
