@@ -11,8 +11,11 @@ ratios (DESIGN section 6):
    of the 1/60 s frame period and as the ratio mjviser / labkit. The two
    are measured in alternating blocks so machine noise hits both alike.
 2. The real-time factor of the ``opspace`` lab with one real browser
-   (headless chromium through Playwright) connected, and the viewer's
-   render time per frame as a fraction of its frame period.
+   (headless chromium through Playwright, software WebGL on these
+   machines) connected, the viewer's render time per frame as a fraction
+   of its frame period, and as reference the same lab's RTF with no
+   viewer at all (on a loaded 2-core machine the pacing, not the viewer,
+   sets the ceiling).
 
 Usage::
 
@@ -133,13 +136,28 @@ def bench_sync(name: str, model: mujoco.MjModel, frames: int, blocks: int) -> di
         s_mjv.stop()
 
 
-def bench_lab_rtf(seconds: float) -> dict:
+def bench_lab_rtf_headless(seconds: float) -> float:
+    """Reference: RTF of the same lab's session running with no viewer at all."""
+    from labkit import labs
+
+    lab = labs.open("opspace", serve=False)
+    try:
+        lab.session.start()
+        time.sleep(1.5)
+        s0, w0 = lab.session.time, time.perf_counter()
+        time.sleep(seconds)
+        return (lab.session.time - s0) / (time.perf_counter() - w0)
+    finally:
+        lab.stop()
+
+
+def bench_lab_rtf(seconds: float, render_hz: float = 60.0) -> dict:
     """RTF of the opspace lab with one headless chromium tab connected."""
     from playwright.sync_api import sync_playwright
 
     from labkit import labs
 
-    lab = labs.open("opspace")
+    lab = labs.open("opspace", render_hz=render_hz)
     try:
         with sync_playwright() as p:
             browser = p.chromium.launch(
@@ -200,6 +218,7 @@ def main() -> None:
         )
     if not args.no_browser:
         try:
+            ref = bench_lab_rtf_headless(args.seconds)
             r = bench_lab_rtf(args.seconds)
         except Exception as exc:  # no chromium / playwright: say so, keep the ratios
             print(f"lab RTF with a browser: skipped ({type(exc).__name__}: {exc})")
@@ -209,6 +228,10 @@ def main() -> None:
                 f"{r['rtf']:.3f} over {args.seconds:.0f} s; viewer render "
                 f"{r['median_s'] * 1e3:.2f} ms median ({r['fraction']:.1%} of its 1/60 s "
                 f"frame), p95 {r['p95_s'] * 1e3:.2f} ms, {int(r['frames'])} frames"
+            )
+            print(
+                f"same lab without any viewer (reference): real-time factor {ref:.3f}; "
+                f"with the browser / without: {r['rtf'] / ref:.3f}"
             )
 
 

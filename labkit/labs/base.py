@@ -153,6 +153,7 @@ class Lab:
     ) -> None:
         from labkit.sim import Session
 
+        self.render_hz = 1.0 / render_dt
         self.name = name
         self.spec = spec
         self.model = spec.model
@@ -203,6 +204,7 @@ class Lab:
             host=host,
             port=port,
             title=f"labkit · {self.name}",
+            render_hz=self.render_hz,
             target=spec.target,
             sites=spec.sites,
             push=spec.push,
@@ -323,6 +325,7 @@ def open(  # noqa: A001 - the natural name: labkit.labs.open("opspace")
     seed: int = 0,
     log: bool = False,
     speed: float = 1.0,
+    render_hz: float = 60.0,
     **options: Any,
 ) -> Lab:
     """Build a lab and (by default) start its simulation and viewer server.
@@ -345,6 +348,9 @@ def open(  # noqa: A001 - the natural name: labkit.labs.open("opspace")
         Record an episode log (:meth:`Lab.save_log`).
     speed
         Wall-clock pacing factor (slow motion below 1).
+    render_hz
+        Frames per second sent to browsers (30 halves the browser's work on
+        slow machines; 60 is smoother).
     options
         Lab-specific options (e.g. ``task=``, ``planner=`` for ``mpc``).
     """
@@ -362,7 +368,11 @@ def open(  # noqa: A001 - the natural name: labkit.labs.open("opspace")
     if old is not None:
         old.stop()
     spec = e.build(**{k: v for k, v in options.items() if v is not None})
-    lab = Lab(name, spec, seed=seed, log=log, speed=speed)
+    if not 1.0 <= float(render_hz) <= 240.0:
+        from labkit.errors import InvalidInputError
+
+        raise InvalidInputError(f"render_hz must be in [1, 240], got {render_hz}")
+    lab = Lab(name, spec, seed=seed, log=log, speed=speed, render_dt=1.0 / float(render_hz))
     with _OPEN_LOCK:
         _OPEN[name] = lab
     if serve:
