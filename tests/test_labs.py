@@ -134,3 +134,18 @@ def test_cli_serves_prints_the_url_and_writes_the_log(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "http://127.0.0.1:" in proc.stdout
     assert load_log(log).meta["lab"] == "joint-pd"
+
+
+def test_mpc_task_parameters_and_mocap_targets():
+    lab = labs.open("mpc", serve=False, task="cartpole-swingup")
+    try:
+        lab.session.set_param("p_goal", 0.5)
+        assert lab.spec.extra["task"].parameter("goal")[0] == 0.5
+        assert lab.spec.target is None
+    finally:
+        lab.stop()
+    lab = labs.open("mpc", serve=False, task="particle", planner="mppi")
+    try:
+        assert lab.spec.target == "goal"
+    finally:
+        lab.stop()

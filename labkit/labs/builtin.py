@@ -432,6 +432,16 @@ def mpc_lab(task: str = "cartpole-swingup", planner: str = "ilqg") -> LabSpec:
         decls.append(
             float_param(f"w_{term.name}", max(w, 1e-3), 1e-3, max(100.0, 10 * w), log=True)
         )
+    # Scalar task parameters that no mocap body drives get a slider (MJPC's
+    # residual parameters, e.g. the cart-pole's goal position).
+    free = {
+        n: float(np.asarray(v).ravel()[0])
+        for n, v in t.parameters.items()
+        if np.size(v) == 1 and n not in t.mocap
+    }
+    for n, v in free.items():
+        span = 1.5 * max(1.0, abs(v))
+        decls.append(float_param(f"p_{n}", v, v - span, v + span, doc="task parameter"))
     params = ParamSet(decls)
     zero = np.zeros(model.nu)
     if model.nu and model.actuator_ctrllimited.any():
@@ -449,6 +459,8 @@ def mpc_lab(task: str = "cartpole-swingup", planner: str = "ilqg") -> LabSpec:
             agent.set(horizon=float(value))
         elif name.startswith("w_"):
             t.set_weight(name[2:], float(value))
+        elif name.startswith("p_"):
+            t.set_parameter(name[2:], np.array([float(value)]))
 
     params.observe(on_param)
 
@@ -483,7 +495,9 @@ def mpc_lab(task: str = "cartpole-swingup", planner: str = "ilqg") -> LabSpec:
         slow_dt=agent.plan_period,
         quantities=quantities,
         keyframe=getattr(t, "start", None),
-        target="auto",
+        # Drag the mocap body a task parameter follows (panda-reach's target,
+        # the particle's goal); tasks without one get no gizmo.
+        target=next((body for body, _ in t.mocap.values()), None),
         traces=True,
         plots=[
             PlotSpec(
