@@ -149,3 +149,17 @@ def test_mpc_task_parameters_and_mocap_targets():
         assert lab.spec.target == "goal"
     finally:
         lab.stop()
+
+
+def test_bad_host_or_busy_port_is_a_one_line_error(capsys):
+    import socket
+
+    assert main(["lab", "joint-pd", "--host", "999.1.1.1", "--duration", "0.1"]) == 2
+    assert "cannot resolve host" in capsys.readouterr().err
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        assert main(["lab", "joint-pd", "--port", str(port), "--duration", "0.1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "cannot listen" in err and len(err.splitlines()) == 1

@@ -140,6 +140,7 @@ class Viewer:
         self._last_text = 0.0
         self._unbind: Callable[[], None] | None = None
         self._unsubscribe: Callable[[], None] | None = None
+        embed.check_bindable(self.host, port)
         with _quiet():  # viser prints a banner; labkit prints the URL itself
             self.server = viser.ViserServer(
                 host=self.host, port=0 if port is None else port, verbose=False

@@ -35,6 +35,33 @@ def default_host(host: str | None = None) -> str:
     return host or os.environ.get("LABKIT_HOST") or "127.0.0.1"
 
 
+def check_bindable(host: str, port: int | None = None) -> None:
+    """Raise a clear error unless this machine can listen on ``host`` (and ``port``).
+
+    viser retries a failing bind forever; checking first turns a typo in
+    ``--host`` into a one-line error instead of a hang.
+    """
+    import socket
+
+    from labkit.errors import LabkitError
+
+    try:
+        infos = socket.getaddrinfo(host, port or 0, type=socket.SOCK_STREAM)
+    except (socket.gaierror, UnicodeError) as exc:
+        raise LabkitError(f"cannot resolve host {host!r} ({exc}); try 127.0.0.1") from exc
+    family, _, _, _, addr = infos[0]
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind(addr)
+        except OSError as exc:
+            what = f"{host}:{port}" if port else host
+            raise LabkitError(
+                f"cannot listen on {what} ({exc.strerror or exc}); pick another "
+                f"--host/--port, or leave --port out for a free one"
+            ) from exc
+
+
 def proxy_prefix() -> str | None:
     """The JupyterHub/Binder URL prefix of this server, or ``None``."""
     prefix = os.environ.get("LABKIT_PROXY_PREFIX") or os.environ.get("JUPYTERHUB_SERVICE_PREFIX")
