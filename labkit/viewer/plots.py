@@ -7,6 +7,7 @@ people (a few Hz is plenty) and must not steal time from physics.
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Sequence
 
@@ -64,6 +65,7 @@ class LivePlot:
         self._y = np.full((len(self.names), self.window), np.nan)
         self._n = 0
         self._last_push = 0.0
+        self._lock = threading.Lock()  # append (render thread) vs clear (GUI reset)
         series = [{"label": "t [s]"}] + [
             {"label": n, "stroke": PALETTE[i % len(PALETTE)], "width": 1.5}
             for i, n in enumerate(self.names)
@@ -87,8 +89,12 @@ class LivePlot:
 
     def append(self, t: float, values: Sequence[float]) -> None:
         """Add one sample (``values`` in the order of ``names``)."""
+        with self._lock:
+            self._append(t, values)
+
+    def _append(self, t: float, values: Sequence[float]) -> None:
         if self._n > 0 and t < self._t[(self._n - 1) % self.window]:
-            self.clear()  # time went backwards: the simulation was reset
+            self._clear()  # time went backwards: the simulation was reset
         j = self._n % self.window
         self._t[j] = t
         v = np.asarray(values, dtype=float).ravel()
@@ -98,6 +104,10 @@ class LivePlot:
 
     def clear(self) -> None:
         """Forget every sample."""
+        with self._lock:
+            self._clear()
+
+    def _clear(self) -> None:
         self._t[:] = np.nan
         self._y[:] = np.nan
         self._n = 0
@@ -108,7 +118,9 @@ class LivePlot:
         if not force and now - self._last_push < self.period:
             return False
         self._last_push = now
-        self.handle.data = self._data()
+        with self._lock:
+            data = self._data()
+        self.handle.data = data
         return True
 
     def remove(self) -> None:

@@ -26,6 +26,7 @@ thread.
 from __future__ import annotations
 
 import io
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -274,6 +275,9 @@ class SceneBridge:
         self.skipped_geoms: list[int] = []
         self._mocap_of_body = np.asarray(model.body_mocapid, dtype=np.int64)
         self._fast = _UpdateMessage is not None
+        # update() runs on the render thread, set_group_visible() on viser's
+        # callback threads: a lock keeps visibility and "last sent" consistent.
+        self._lock = threading.Lock()
         self._build(model)
 
     # -- building -----------------------------------------------------------
@@ -429,7 +433,7 @@ class SceneBridge:
         if mocap_quat is not None and self._mocap_rows.size:
             quat[self._mocap_rows] = np.asarray(mocap_quat, dtype=np.float32)[self._mocap_ids]
         sent = 0
-        with self.server.atomic():
+        with self._lock, self.server.atomic():
             for sh in self.shapes:
                 if not sh.visible:
                     continue  # hidden groups (collision geoms) cost nothing
@@ -478,6 +482,10 @@ class SceneBridge:
             from labkit.errors import InvalidInputError
 
             raise InvalidInputError(f"geom group must be in 0..5, got {group}")
+        with self._lock:
+            self._set_group_visible(group, visible)
+
+    def _set_group_visible(self, group: int, visible: bool) -> None:
         self.groups_visible[group] = bool(visible)
         for h in [*self.shapes, *self.statics]:
             if h.group == group:
