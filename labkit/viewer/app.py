@@ -240,16 +240,21 @@ class Viewer:
                 self._stop.wait(delay)
 
     def render(self, snap: Any) -> None:
-        """Draw one snapshot: scene, overlays, hooks, readouts, plots."""
-        self.bridge.update(snap.xpos, snap.xquat)
-        if self.gizmo is not None:
-            self.gizmo.sync(snap)
-        if self.contacts is not None:
-            self.contacts.update(snap)
-        if self.site_frames is not None:
-            self.site_frames.update(snap.site_xpos, snap.site_xmat)
-        for hook in list(self.hooks):
-            hook(self, snap)
+        """Draw one snapshot: scene, overlays, hooks, readouts, plots.
+
+        Everything of one frame goes out in one atomic window, flushed at once.
+        """
+        with self.server.atomic():
+            self.bridge.update(snap.xpos, snap.xquat, flush=False)
+            if self.gizmo is not None:
+                self.gizmo.sync(snap)
+            if self.contacts is not None:
+                self.contacts.update(snap)
+            if self.site_frames is not None:
+                self.site_frames.update(snap.site_xpos, snap.site_xmat)
+            for hook in list(self.hooks):
+                hook(self, snap)
+        self.server.flush()
         for plot in self.plots:
             plot.flush()
         self._refresh_text(snap)

@@ -406,6 +406,8 @@ class SceneBridge:
         xquat: np.ndarray,
         mocap_pos: np.ndarray | None = None,
         mocap_quat: np.ndarray | None = None,
+        *,
+        flush: bool = True,
     ) -> int:
         """Move every body to its pose in one atomic batched update.
 
@@ -418,6 +420,10 @@ class SceneBridge:
             Optional mocap poses; when given they override the mocap bodies'
             rows (useful while the simulation is paused and a target is
             dragged, before kinematics ran again).
+        flush
+            Send now rather than at the end of viser's 1/60 s message window
+            (lower latency; pass False when more updates of the same frame
+            follow and flush once after them).
 
         Returns
         -------
@@ -449,6 +455,8 @@ class SceneBridge:
                 sh.last_pos, sh.last_quat = p, q
                 self._send(sh.handle, p, q)
                 sent += 1
+        if flush and sent:
+            self.server.flush()
         return sent
 
     def update_from_data(self, data: mujoco.MjData) -> int:
