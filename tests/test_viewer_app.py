@@ -245,3 +245,36 @@ def test_widgets_and_html_export(tmp_path):
         assert "__VISER_EMBED_DATA__" in page.read_text()
     finally:
         lab.stop()
+
+
+def test_replay_log_in_the_viewer(tmp_path):
+    from labkit.viewer import replay_log
+
+    lab = labs.open("opspace", serve=False, log=True)
+    lab.run(0.5)
+    path = lab.save_log(tmp_path / "ep.npz")
+    lab.stop()
+    viewer = replay_log(path, block=False, control=True)
+    src = viewer.session
+    try:
+        client = WsClient(viewer.port)
+        deadline = time.time() + 10
+        while src.time < 0.2 and time.time() < deadline:
+            time.sleep(0.05)
+        assert src.time >= 0.2 and viewer.error is None
+        src.set_param("t", 0.1)  # the timeline slider seeks
+        deadline = time.time() + 5
+        src.pause()
+        while abs(src.time - 0.1) > 0.01 and time.time() < deadline:
+            time.sleep(0.02)
+        assert abs(src.time - 0.1) <= 0.01
+        t = src.time
+        src.step_once(5)
+        deadline = time.time() + 5
+        while src.time <= t and time.time() < deadline:
+            time.sleep(0.02)
+        assert src.time > t and src.paused
+        client.close()
+    finally:
+        viewer.stop()
+        src.stop()

@@ -40,11 +40,18 @@ Embedding (:mod:`labkit.viewer.embed`)
     ``embed_mode()`` -> ``"local"`` | ``"proxy"`` (JupyterHub/Binder via
     jupyter-server-proxy, ``<prefix>proxy/PORT/``) | ``"static"``;
     ``LABKIT_EMBED`` forces one. ``notebook_url(host, port)``.
+``replay_log(log, *, control=False, host=None, port=None, allow_mismatch=False,
+block=True)``
+    ``labkit replay LOG``: plays an episode log in the same viewer
+    (:class:`~labkit.viewer.replay.ReplaySource` looks like a session:
+    Pause/Step/Reset, ``speed``, a ``t`` timeline slider to seek, ``loop``);
+    ``block=False`` returns the running viewer.
 ``stop_all()`` stops every viewer.
 """
 
 from labkit.viewer.app import Viewer, stop_all
 from labkit.viewer.plots import LivePlot
+from labkit.viewer.replay import ReplaySource, replay_log
 from labkit.viewer.scene import SceneBridge
 
-__all__ = ["LivePlot", "SceneBridge", "Viewer", "stop_all"]
+__all__ = ["LivePlot", "ReplaySource", "SceneBridge", "Viewer", "replay_log", "stop_all"]
