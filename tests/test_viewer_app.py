@@ -278,3 +278,20 @@ def test_replay_log_in_the_viewer(tmp_path):
     finally:
         viewer.stop()
         src.stop()
+
+
+def test_push_shows_an_applied_force_arrow():
+    lab = labs.open("joint-pd", serve=False)
+    try:
+        lab.serve()
+        lab.session.pause()
+        lab.viewer.push()  # 40 N along +y on link7 for 0.1 s
+        lab.session.step_once(1)
+        deadline = time.time() + 5
+        while not lab.viewer.applied.arrows.visible and time.time() < deadline:
+            time.sleep(0.02)
+        seg = np.asarray(lab.viewer.applied.arrows.points)
+        assert lab.viewer.applied.arrows.visible
+        np.testing.assert_allclose(seg[0, 1] - seg[0, 0], [0, 0.4, 0], atol=1e-5)
+    finally:
+        lab.stop()

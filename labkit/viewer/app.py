@@ -44,7 +44,7 @@ import numpy as np
 import viser
 
 from labkit.viewer import embed
-from labkit.viewer.overlays import Contacts, SiteFrames, TargetGizmo, Traces
+from labkit.viewer.overlays import AppliedForces, Contacts, SiteFrames, TargetGizmo, Traces
 from labkit.viewer.plots import LivePlot
 from labkit.viewer.scene import DEFAULT_GROUPS_VISIBLE, SceneBridge
 
@@ -152,6 +152,7 @@ class Viewer:
             self._init_camera()
             self.gizmo = self._make_gizmo(target)
             self.traces = Traces(self.server) if traces else None
+            self.applied = AppliedForces(self.server)
             self.contacts = Contacts(self.server) if contacts else None
             if self.contacts is not None:
                 self._unsubscribe = session.subscribe(self.contacts.subscriber(session))
@@ -250,6 +251,7 @@ class Viewer:
                 self.gizmo.sync(snap)
             if self.contacts is not None:
                 self.contacts.update(snap)
+            self.applied.update(snap)
             if self.site_frames is not None:
                 self.site_frames.update(snap.site_xpos, snap.site_xmat)
             for hook in list(self.hooks):

@@ -10,6 +10,7 @@ names each frame would grow viser's message buffer) and is updated from a
   rollouts (white line segments).
 * :class:`Contacts` -- contact points and force (or normal) arrows.
 * :class:`SiteFrames` -- RGB axes at sites.
+* :class:`AppliedForces` -- arrows for pushes (``xfrc_applied``).
 """
 
 from __future__ import annotations
@@ -348,6 +349,45 @@ class SiteFrames:
     def remove(self) -> None:
         """Remove the axes."""
         self.handle.remove()
+
+
+class AppliedForces:
+    """Arrows for forces applied to bodies (pushes, ``xfrc_applied``), at the body origin."""
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        *,
+        name: str = "/overlays/applied",
+        scale: float = 0.01,
+    ) -> None:
+        self.scale = float(scale)
+        self.arrows = server.scene.add_line_segments(
+            name, _EMPTY, (255, 200, 0), thickness=5.0, thickness_units="screen"
+        )
+        self.arrows.visible = False
+        self._shown = False
+
+    def update(self, snapshot: Any) -> None:
+        """Draw the snapshot's applied forces (hidden when there are none)."""
+        xfrc = getattr(snapshot, "xfrc_applied", None)
+        force = None if xfrc is None else np.asarray(xfrc)[:, :3]
+        rows = np.zeros(0, dtype=int) if force is None else np.flatnonzero(np.any(force, axis=1))
+        if rows.size == 0:
+            if self._shown:
+                self.arrows.visible = False
+                self._shown = False
+            return
+        start = np.asarray(snapshot.xpos, dtype=np.float32)[rows]
+        end = start + self.scale * force[rows].astype(np.float32)
+        self.arrows.points = np.stack([start, end], axis=1)
+        if not self._shown:
+            self.arrows.visible = True
+            self._shown = True
+
+    def remove(self) -> None:
+        """Remove the arrows."""
+        self.arrows.remove()
 
 
 FrameHook = Callable[[Any, Any], None]
