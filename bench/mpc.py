@@ -6,11 +6,13 @@ Prints
    over the raw ``mujoco.rollout`` time of the same N x H rollouts with the
    same thread pool size (aim <= 1.15);
 2. iLQG: time per iteration over H x (one ``mjd_transitionFD`` + one
-   ``mj_step``) on the same model (aim <= 1.5), with the split of its time;
+   ``mj_step``) on the same model (aim <= 1.5), for both line searches
+   (``backtrack``, the default, and MJPC's ``parallel``), with the split of
+   its time and the number of line-search rollouts;
 3. closed-loop cart-pole swing-up real-time factor (sim s / wall s) with
    planning at 50 Hz, predictive sampling with N = 10, 64, 128 and iLQG.
 
-Usage: ``python bench/mpc.py [--threads T] [--repeats R] [--quick]``.
+Usage: ``python bench/mpc.py [--threads T] [--repeats R] [--quick] [--only SECTION]``.
 Timings are the best of interleaved repeats (the machine is shared, so load
 comes in bursts; the minimum estimates the uncontended time of each side).
 """
@@ -90,31 +92,55 @@ def _ilqg_reference(model: mujoco.MjModel, H: int, x0: np.ndarray) -> float:
     return time.perf_counter() - t
 
 
+def _ilqg_rows(pl, task, x0, H, repeats):
+    """Best times of (a) the second iteration after a reset (a step is taken) and
+    (b) repeated iterations from the same state (converging, then converged)."""
+    ref, work, conv = [], None, None
+    for _ in range(repeats):  # alternate with the reference; keep the best of each
+        ref.append(_ilqg_reference(task.model, H, x0))
+        pl.reset()
+        pl.iterate(x0, 0.0)
+        t = time.perf_counter()
+        s = pl.iterate(x0, 0.0).stats
+        dt = time.perf_counter() - t
+        if work is None or dt < work[0]:
+            work = (dt, s)
+    for _ in range(repeats):
+        t = time.perf_counter()
+        s = pl.iterate(x0, 0.0).stats
+        dt = time.perf_counter() - t
+        if conv is None or dt < conv[0]:
+            conv = (dt, s)
+    return min(ref), work, conv
+
+
 def bench_ilqg(threads: int, repeats: int) -> None:
     print(f"\n== iLQG vs H x (mjd_transitionFD + mj_step) ({threads} threads)")
-    print(f"{'task':>17} {'H':>4} {'ref ms':>8} {'iter ms':>8} {'ratio':>6}   split (ms)")
+    print(
+        "   'step': 2nd iteration after a reset (a step is accepted); 'repeat': iterating"
+        " from the same state (as MPC converges; a converged iteration skips the search)"
+    )
+    print(
+        f"{'task':>17} {'line search':>11} {'H':>4} {'ref ms':>7} {'regime':>7} "
+        f"{'iter ms':>8} {'ratio':>6} {'tries':>5}   split (ms)"
+    )
     names = ["cartpole-swingup", "particle"]
     if "panda" in models.BUILTIN:
         names.append("panda-reach")
     for name in names:
-        task = tasks.make(name)
-        pl = planners.make("ilqg", task, nthread=threads, seed=0)
-        data = task.make_data()
-        x0 = pl.sim.state_of(task.model, data)
-        H = pl.steps
-        pl.iterate(x0, 0.0)
-        ref, best = [], None
-        for _ in range(repeats):  # alternate; keep the best of each (shared machine)
-            ref.append(_ilqg_reference(task.model, H, x0))
-            t = time.perf_counter()
-            s = pl.iterate(x0, 0.0).stats
-            dt = time.perf_counter() - t
-            if best is None or dt < best[0]:
-                best = (dt, s.times)
-        r, p, sp = min(ref), best[0], best[1]
-        parts = " ".join(f"{k}={v * 1e3:.2f}" for k, v in sp.items() if k != "total")
-        print(f"{name:>17} {H:>4} {r * 1e3:8.2f} {p * 1e3:8.2f} {p / r:6.2f}   {parts}")
-        pl.close()
+        for ls in ("backtrack", "parallel"):
+            task = tasks.make(name)
+            pl = planners.make("ilqg", task, nthread=threads, seed=0, line_search=ls)
+            x0 = pl.sim.state_of(task.model, task.make_data())
+            H = pl.steps
+            r, work, conv = _ilqg_rows(pl, task, x0, H, repeats)
+            for regime, (p, s) in (("step", work), ("repeat", conv)):
+                parts = " ".join(f"{k}={v * 1e3:.2f}" for k, v in s.times.items() if k != "total")
+                print(
+                    f"{name:>17} {ls:>11} {H:>4} {r * 1e3:7.2f} {regime:>7} {p * 1e3:8.2f} "
+                    f"{p / r:6.2f} {s.extra['rollouts']:>5}   {parts}"
+                )
+            pl.close()
 
 
 def bench_closed_loop(threads: int, duration: float, sizes) -> None:
@@ -144,12 +170,16 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=default_threads())
     ap.add_argument("--repeats", type=int, default=30)
     ap.add_argument("--quick", action="store_true", help="fewer sizes and a shorter run")
+    ap.add_argument("--only", choices=("sampling", "ilqg", "closed-loop"), help="one section")
     a = ap.parse_args()
     sizes = (10, 64) if a.quick else (10, 64, 128)
     print(f"mujoco {mujoco.__version__}; threads {a.threads}")
-    bench_sampling(a.threads, a.repeats, sizes)
-    bench_ilqg(a.threads, a.repeats)
-    bench_closed_loop(a.threads, 2.0 if a.quick else 5.0, sizes)
+    if a.only in (None, "sampling"):
+        bench_sampling(a.threads, a.repeats, sizes)
+    if a.only in (None, "ilqg"):
+        bench_ilqg(a.threads, a.repeats)
+    if a.only in (None, "closed-loop"):
+        bench_closed_loop(a.threads, 2.0 if a.quick else 5.0, sizes)
 
 
 if __name__ == "__main__":

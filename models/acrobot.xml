@@ -1,6 +1,12 @@
-<!-- Acrobot: two 1 m links, the shoulder passive, the elbow driven. theta = 0
-     is upright for both joints; the keyframe "hanging" is the swing-up start
-     (as in MJPC's acrobot task). -->
+<!-- Acrobot: two 1 m capsule links of 1 kg (radii 0.05 and 0.049), the
+     shoulder passive, the elbow driven (motor, gear 2, ctrl in [-1, 1]), joint
+     damping 0.05, timestep 0.01: MJPC's acrobot (mjpc/tasks/acrobot). theta = 0
+     is upright for both joints; the keyframe "hanging" (3.142, 0 in MJPC) is the
+     swing-up start.
+     Integrator: this file keeps RK4 because labkit's session tests need one
+     RK4 model (split_step off); the acrobot-swingup task (labkit.mpc.tasks)
+     compiles it with MJPC's default Euler integrator through MjSpec, which is
+     also what mjd_transitionFD requires. -->
 <mujoco model="acrobot">
   <compiler angle="radian"/>
   <option timestep="0.01" integrator="RK4">
@@ -28,7 +34,7 @@
     <geom name="floor" size="3 3 0.2" type="plane" material="grid"/>
     <body name="upper_arm" pos="0 0 2">
       <joint name="shoulder"/>
-      <geom name="upper_arm" fromto="0 0 0 0 0 1" size="0.049"/>
+      <geom name="upper_arm" fromto="0 0 0 0 0 1" size="0.05"/>
       <body name="lower_arm" pos="0 0 1">
         <joint name="elbow"/>
         <geom name="lower_arm" fromto="0 0 0 0 0 1" size="0.049"/>
@@ -46,6 +52,6 @@
 
   <keyframe>
     <key name="upright" qpos="0 0"/>
-    <key name="hanging" qpos="3.141592653589793 0"/>
+    <key name="hanging" qpos="3.142 0"/>
   </keyframe>
 </mujoco>

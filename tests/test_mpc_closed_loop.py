@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-import os
-
+import mujoco
 import numpy as np
 import pytest
 
@@ -27,21 +26,46 @@ def test_cartpole_swingup_and_hold(planner):
     assert run.cost[hold].mean() < 0.2 * run.cost[0]
 
 
-@pytest.mark.skipif(
-    os.environ.get("LABKIT_SLOW", "") != "1",
-    reason="acrobot swing-up takes ~1-2 min of CPU; run with LABKIT_SLOW=1",
-)
-def test_acrobot_swingup_sampling():
-    """Slow: predictive sampling pumps the acrobot up until both links point up.
+#: Predictive sampling settings that pump energy into the acrobot (big noise, long horizon).
+ACROBOT_PUMP = {"n_samples": 64, "exploration": 1.0, "knots": 8, "horizon": 3.0}
 
-    Known limit: with the elbow's 2 N m the planners here reach the top but do
-    not yet *hold* it (iLQG from 0.02 rad off upright also saturates and falls).
+
+def test_acrobot_swingup_and_hold():
+    """From hanging: sampling swings the acrobot up, iLQG catches and holds it upright.
+
+    MJPC's acrobot task (Euler, 2 N m at the elbow). Neither planner does both
+    alone here: iLQG from hanging converges to the folded local minimum (lower
+    link up, upper link down, tip at shoulder height), and predictive sampling
+    reaches the top but cannot hold it without feedback. So the agent plans
+    with predictive sampling and switches to iLQG (2 s horizon, keeping the
+    nominal plan, as MJPC's planner menu does) once both joints are within
+    1.5 rad of upright; iLQG's feedback then holds both joints within 0.1 rad of
+    upright over the last 2 s of a 12 s run (held from ~9 s with seed 0).
     """
-    with Agent("acrobot-swingup", "sampling", nthread=1, seed=0, plan_period=0.05) as agent:
-        run = simulate(agent, 11.0)
-    tip_up = np.cos(run.qpos[:, 0]) + np.cos(run.qpos[:, 0] + run.qpos[:, 1])
-    assert tip_up[0] == pytest.approx(-2.0)
-    assert tip_up.max() > 1.9  # both links near upright at some time
+    agent = Agent("acrobot-swingup", "sampling", nthread=1, seed=0, **ACROBOT_PUMP)
+    model = agent.model
+    assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER  # MJPC's integrator
+    data = agent.task.make_data()
+    n, every = int(round(12.0 / model.opt.timestep)), 2  # plan at 50 Hz
+    qpos = np.empty((n, model.nq))
+    times = np.empty(n)
+    switched = None
+    with agent:
+        for i in range(n):
+            if switched is None and np.abs(_wrap(data.qpos)).max() < 1.5:
+                agent.set_planner("ilqg", horizon=2.0)
+                switched = data.time
+            if i % every == 0:
+                agent.plan(model, data)
+            data.ctrl[:] = agent.action(model, data)
+            qpos[i], times[i] = data.qpos, data.time
+            mujoco.mj_step(model, data)
+    assert agent.planner_name == "ilqg" and switched is not None
+    tip_up = np.cos(qpos[:, 0]) + np.cos(qpos[:, 0] + qpos[:, 1])
+    assert tip_up[0] == pytest.approx(-2.0, abs=1e-5)  # starts hanging
+    hold = times >= 10.0 - 1e-9
+    err = np.abs(_wrap(qpos[hold])).max()
+    assert err < 0.1, (switched, err)
 
 
 def _hand_distance(task, qpos, target):

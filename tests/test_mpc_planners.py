@@ -117,9 +117,10 @@ def test_determinism_and_limits(name):
     assert np.all(np.abs(runs[0]) <= 1.0)  # control limits respected
 
 
-def test_ilqg_never_accepts_a_cost_increase():
+@pytest.mark.parametrize("line_search", ["backtrack", "parallel"])
+def test_ilqg_never_accepts_a_cost_increase(line_search):
     task = tasks.make("cartpole-swingup")
-    pl = planners.make("ilqg", task, nthread=1, seed=0)
+    pl = planners.make("ilqg", task, nthread=1, seed=0, line_search=line_search)
     x0 = _start(pl, task)
     prev = np.inf
     accepted = 0
@@ -139,10 +140,11 @@ def test_ilqg_never_accepts_a_cost_increase():
     assert accepted >= 10
 
 
-def test_ilqg_mu_schedule():
+@pytest.mark.parametrize("line_search", ["backtrack", "parallel"])
+def test_ilqg_mu_schedule(line_search):
     """mu follows MJPC's rules: x2 on failure, z < 0.1 or s < 0.06; /2 on z > 0.5 or s > 0.3."""
     task = tasks.make("cartpole-balance")
-    pl = planners.make("ilqg", task, nthread=1, init_noise=0.0)
+    pl = planners.make("ilqg", task, nthread=1, init_noise=0.0, line_search=line_search)
     x0 = _start(pl, task, perturb=[0.0, 0.2])
     assert pl.mu == 1.0
     seen = set()
@@ -309,17 +311,30 @@ def _cartpole_path():
 
 
 def test_rollout_derivatives_match_transition_fd():
-    """The RK4 path (one-step batched rollouts) agrees with mjd_transitionFD."""
-    task = tasks.make("acrobot-swingup")
-    pl = planners.make("ilqg", task, nthread=1, horizon=0.05)
-    x0 = _start(pl, task, perturb=[0.3, -0.4])
-    U = np.full((pl.steps, 1), 0.3)
-    X, _ = pl.sim.rollout(x0, U[None])
-    A, B, C, D = pl.sim.derivatives(X[0], U, sensors=True)  # rollout differences (RK4)
-    m = task.model
+    """The RK4 path (one-step batched rollouts) agrees with central differences of mj_step."""
+    from labkit import models
+    from labkit.mpc.dynamics import MujocoSimulator
+
+    spec = models.spec("acrobot")  # the model file keeps RK4 (the task compiles it as Euler)
+    spec.add_sensor(
+        name="tip_pos",
+        type=mujoco.mjtSensor.mjSENS_FRAMEPOS,
+        objtype=mujoco.mjtObj.mjOBJ_SITE,
+        objname="tip",
+    )
+    m = spec.compile()
+    assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
+    sim = MujocoSimulator(m, nthread=1)
+    assert sim.rk4
     d = mujoco.MjData(m)
+    d.qpos[:] = [3.142 + 0.3, -0.4]
+    x0 = sim.state_of(m, d)
+    steps = 5
+    U = np.full((steps, 1), 0.3)
+    X, _ = sim.rollout(x0, U[None])
+    A, B, C, D = sim.derivatives(X[0], U, sensors=True)  # rollout differences (RK4)
     eps = 1e-6
-    for t in range(pl.steps):
+    for t in range(steps):
         # Independent reference: central differences of mj_step on the RK4 model.
         def step(x, u):
             mujoco.mj_setState(m, d, x, mujoco.mjtState.mjSTATE_FULLPHYSICS)
@@ -336,7 +351,8 @@ def test_rollout_derivatives_match_transition_fd():
         B_fd = (step(x, U[t] + eps) - step(x, U[t] - eps)) / (2 * eps)
         np.testing.assert_allclose(A[t], A_fd, atol=1e-4)
         np.testing.assert_allclose(B[t, :, 0], B_fd, atol=1e-4)
-    assert C.shape == (pl.steps, 3, 4) and D.shape == (pl.steps, 3, 1)
+    assert C.shape == (steps, 3, 4) and D.shape == (steps, 3, 1)
+    sim.close()
 
 
 def test_gradient_planner_descends_and_matches_stepwise_cost():
@@ -363,3 +379,105 @@ def test_mppi_time_correlated_noise():
     assert lag1 == pytest.approx(0.9, abs=0.02)
     with pytest.raises(InvalidInputError):
         pl.set(noise_correlation=1.0)
+
+
+def _textbook_backward(A, B, d, mu):
+    """Independent reference: the unconstrained Riccati recursion, term by term."""
+    H, ndx, nu = B.shape
+    Vx, Vxx = d.fx.copy(), d.fxx.copy()
+    k, K = np.zeros((H, nu)), np.zeros((H, nu, ndx))
+    dV1 = dV2 = 0.0
+    for t in reversed(range(H)):
+        Qx = d.lx[t] + A[t].T @ Vx
+        Qu = d.lu[t] + B[t].T @ Vx
+        Qxx = d.lxx[t] + A[t].T @ Vxx @ A[t]
+        Qux = d.lux[t] + B[t].T @ Vxx @ A[t]
+        Quu = d.luu[t] + B[t].T @ Vxx @ B[t]
+        inv = np.linalg.inv(Quu + mu * np.eye(nu))
+        k[t], K[t] = -inv @ Qu, -inv @ Qux
+        Vx = Qx + K[t].T @ Quu @ k[t] + K[t].T @ Qu + Qux.T @ k[t]
+        Vxx = Qxx + K[t].T @ Quu @ K[t] + K[t].T @ Qux + Qux.T @ K[t]
+        dV1 += k[t] @ Qu
+        dV2 += 0.5 * k[t] @ Quu @ k[t]
+    return k, K, dV1, dV2
+
+
+@pytest.mark.parametrize("nu", [1, 3])
+def test_backward_pass_matches_textbook_riccati(nu):
+    """The augmented, vectorised backward pass == the textbook recursion (no bounds)."""
+    from labkit.mpc.derivatives import CostDerivatives
+    from labkit.mpc.planners.ilqg import backward_pass
+
+    rng = np.random.default_rng(3)
+    H, ndx = 30, 4
+    A = np.eye(ndx) + 0.05 * rng.standard_normal((H, ndx, ndx))
+    B = 0.1 * rng.standard_normal((H, ndx, nu))
+
+    def psd(n):
+        R = rng.standard_normal((H, n, n))
+        return R @ np.swapaxes(R, 1, 2) / n + 0.1 * np.eye(n)
+
+    Wf = rng.standard_normal((ndx, ndx))
+    d = CostDerivatives(
+        lx=rng.standard_normal((H, ndx)),
+        lu=rng.standard_normal((H, nu)),
+        lxx=psd(ndx),
+        lux=0.05 * rng.standard_normal((H, nu, ndx)),
+        luu=psd(nu),
+        fx=rng.standard_normal(ndx),
+        fxx=Wf @ Wf.T,
+    )
+    U = np.zeros((H, nu))
+    got = backward_pass(A, B, d, 0.3, U, None)
+    want = _textbook_backward(A, B, d, 0.3)
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_allclose(g, w, rtol=1e-9, atol=1e-10)
+
+
+@pytest.mark.parametrize("name", ["cartpole-swingup", "panda-reach"])
+def test_rollout_feedback_matches_an_mj_step_loop(name):
+    """Closed-loop rollouts == a hand-written loop u = clamp(u_ff + K (x - x_ref)); the
+    applied controls replayed open loop reproduce the states."""
+    from labkit import models
+
+    if name == "panda-reach" and not any(n in models.BUILTIN for n in ("panda_scene", "panda")):
+        pytest.skip("built-in panda model not available")
+    task = tasks.make(name)
+    pl = planners.make("ilqg", task, nthread=2, horizon=0.1)
+    sim, m = pl.sim, task.model
+    x0 = _start(pl, task)
+    H, rng = pl.steps, np.random.default_rng(5)
+    X_ref, _ = sim.rollout(x0, rng.uniform(-0.3, 0.3, (1, H, sim.nu)))
+    K = rng.standard_normal((H, sim.nu, sim.ndx))
+    lo, hi = sim.ctrl_range[:, 0], sim.ctrl_range[:, 1]
+    Uff = rng.uniform(lo, hi, (3, H, sim.nu)) * 0.5
+    for B_ in (1, 3):  # the single-data loop and the pooled one-step rollouts
+        X, S, Ua = sim.rollout_feedback(x0, Uff[:B_], X_ref[0], K)
+        d = mujoco.MjData(m)
+        for b in range(B_):
+            mujoco.mj_setState(m, d, x0, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+            for t in range(H):
+                x = np.empty(sim.nstate)
+                mujoco.mj_getState(m, d, x, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+                np.testing.assert_allclose(X[b, t], x, rtol=0, atol=1e-12)
+                dx = np.concatenate([d.qpos, d.qvel]) - X_ref[0, t, 1 : 1 + sim.ndx]
+                u = np.clip(Uff[b, t] + K[t] @ dx, lo, hi)
+                np.testing.assert_allclose(Ua[b, t], u, rtol=1e-12, atol=1e-12)
+                d.ctrl[:] = u
+                mujoco.mj_step(m, d)
+                np.testing.assert_allclose(S[b, t], d.sensordata, atol=1e-12)
+        Xo, So = sim.rollout(x0, Ua)
+        np.testing.assert_allclose(Xo, X, atol=1e-12)
+    pl.close()
+
+
+def test_ilqg_converged_skips_the_line_search():
+    task = tasks.make("particle")  # convex: converges in a few iterations
+    pl = planners.make("ilqg", task, nthread=1, seed=0)
+    x0 = _start(pl, task)
+    extras = [pl.iterate(x0, 0.0).stats.extra for _ in range(25)]
+    assert extras[0]["accepted"] and extras[0]["rollouts"] >= 1
+    skipped = [e for e in extras if e["converged"]]
+    assert skipped and all(e["rollouts"] == 0 and not e["accepted"] for e in skipped)
+    with pytest.raises(InvalidInputError):
+        pl.set(line_search="golden")

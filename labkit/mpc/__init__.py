@@ -29,7 +29,8 @@ Planners (:mod:`labkit.mpc.planners`)
   ``planner.warm_start(policy)``, ``planner.close()``.
 * ``Stats``: ``planner, iteration, cost, nominal_cost, improvement, terms
   (per term), times (rollout, derivatives, backward, cost, update, total),
-  extra`` (iLQG: ``mu, step, expected, ratio, accepted``; MPPI:
+  extra`` (iLQG: ``mu, step, expected, ratio, accepted, rollouts,
+  converged``; MPPI:
   ``temperature, ess``); ``stats.as_dict()``.
 
 Agent (:mod:`labkit.mpc.agent`)
@@ -62,17 +63,27 @@ on the summed cost internally (H times the mean).
 
 Decisions (where labkit departs from, or fills gaps in, MJPC)
 -------------------------------------------------------------
-* iLQG's line search is one batched *open-loop* rollout: the candidates are
-  ``u_nom + alpha (k + K z)`` with ``z`` the deviation predicted by the
-  linearised closed loop (exact for the LQ model, linear in ``alpha``).
-  ``mujoco.rollout`` cannot apply feedback inside a rollout, and the true
-  cost of every candidate is still measured, so no accepted step raises it.
+* iLQG's line search runs *closed-loop* rollouts, ``u = clamp(u_nom +
+  alpha k + K (x - x_nom))`` (standard iLQR; an open-loop replay drifts off
+  on unstable systems such as the acrobot). Default ``line_search=
+  "backtrack"``: alpha = 1 first, then smaller, one rollout at a time, stop at
+  the first decrease (usually 1 rollout); ``"parallel"`` is MJPC's
+  log-spaced batch (MJPC runs it on parallel threads; labkit often plans on
+  one core, where it costs ~10 rollouts). No accepted step raises the cost;
+  a converged iteration (predicted decrease below ``tolerance``) skips the
+  search.
 * ``cartpole-swingup`` adds a ``swing`` term (wrapped angle, quadratic, w=1)
   to MJPC's four: their cost is flat at hanging, where local methods stall.
   iLQG also perturbs its very first nominal slightly (``init_noise``) to
   leave the symmetric equilibrium.
-* RK4 models (the acrobot) are differentiated by one-step batched rollouts,
-  because ``mjd_transitionFD`` rejects RK4.
+* ``acrobot-swingup`` is MJPC's task (Euler, quadratic tip distance w=50,
+  velocity w=1, control w=0.05, 2 s). ``models/acrobot.xml`` keeps RK4 (the
+  session tests need an RK4 model); the task compiles it with Euler. No
+  single planner both swings it up and holds it here: iLQG from hanging
+  converges to the folded local minimum, sampling reaches the top but cannot
+  hold it; the closed-loop test swings up with sampling and switches to
+  iLQG (whose feedback holds it). RK4 models are differentiated by one-step
+  batched rollouts, because ``mjd_transitionFD`` rejects RK4.
 * ``panda-reach`` compiles the torque Panda with gravity compensation in the
   spec, so u = 0 holds the arm and sampling noise means "extra torque".
 """

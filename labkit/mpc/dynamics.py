@@ -30,6 +30,7 @@ from labkit.errors import InvalidInputError
 from labkit.mpc.task import States
 
 FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
+_FULL_CTRL = FULL | mujoco.mjtState.mjSTATE_CTRL
 
 
 def default_threads() -> int:
@@ -185,6 +186,92 @@ class MujocoSimulator:
         X[:, 1:] = st
         return X, sd.copy()
 
+    def rollout_feedback(
+        self, x0: np.ndarray, U: np.ndarray, X_ref: np.ndarray, K: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Closed-loop rollouts ``u_t = clamp(U[b, t] + K_t (x_t - X_ref_t))``.
+
+        Parameters
+        ----------
+        x0
+            Start state ``(nstate,)``.
+        U
+            Feedforward controls ``(B, H, nu)``.
+        X_ref
+            Reference states ``(H + 1, nstate)`` (the nominal trajectory).
+        K
+            Feedback gains ``(H, nu, ndx)`` on the tangent-space error.
+
+        Returns
+        -------
+        X, S, U_applied
+            States ``(B, H + 1, nstate)``, sensors ``(B, H, ns)`` (as
+            :meth:`rollout`) and the clamped controls that were applied, so
+            that an open-loop :meth:`rollout` of ``U_applied`` reproduces ``X``.
+
+        One candidate steps a single ``MjData`` in a Python loop; several step
+        together through the rollout pool one time step at a time.
+        """
+        B, H = U.shape[0], U.shape[1]
+        nx, ns, m = self.nstate, self.ns, self.model
+        X = np.empty((B, H + 1, nx))
+        S = np.empty((B, H, ns))
+        Ua = np.empty((B, H, self.nu))
+        X[:, 0] = x0
+        lo = hi = None
+        if self.ctrl_range is not None:
+            lo, hi = self.ctrl_range[:, 0], self.ctrl_range[:, 1]
+        e0, e1 = self.q0, self.q0 + self.ndx  # contiguous qpos, qvel, act
+        if B == 1 and self._euclidean:
+            # Lean single-candidate loop: views made once, controls written straight
+            # into d.ctrl, no allocation per step.
+            d = self._scratch
+            mujoco.mj_setState(m, d, X[0, 0], FULL)
+            step, get_state = mujoco.mj_step, mujoco.mj_getState
+            ctrl, sens = d.ctrl, d.sensordata
+            dx = np.empty(self.ndx)
+            ref = X_ref[:H, e0:e1]
+            rows = zip(X[0, :H, e0:e1], ref, K, U[0], Ua[0], S[0], X[0, 1:], strict=True)
+            for xq, rq, Kt, uff, ua, srow, xnext in rows:
+                np.subtract(xq, rq, out=dx)
+                np.matmul(Kt, dx, out=ctrl)
+                ctrl += uff
+                if lo is not None:
+                    np.maximum(ctrl, lo, out=ctrl)
+                    np.minimum(ctrl, hi, out=ctrl)
+                step(m, d)
+                ua[:] = ctrl
+                srow[:] = sens
+                get_state(m, d, xnext, FULL)
+            return X, S, Ua
+        st = np.empty((B, 1, nx))
+        sd = np.empty((B, 1, ns))
+        models = [m] * B
+        for t in range(H):
+            x = X[:, t]
+            if self._euclidean:
+                dx = x[:, e0:e1] - X_ref[t, e0:e1]
+            else:
+                dx = self.difference(x, X_ref[t])
+            u = Ua[:, t]
+            np.matmul(dx, K[t].T, out=u)
+            u += U[:, t]
+            if lo is not None:
+                np.minimum(np.maximum(u, lo, out=u), hi, out=u)
+            self._pool.rollout(
+                models,
+                self._datas,
+                np.ascontiguousarray(x),
+                np.ascontiguousarray(u[:, None]),
+                nstep=1,
+                state=st,
+                sensordata=sd,
+                skip_checks=True,
+            )
+            X[:, t + 1] = st[:, 0]
+            S[:, t] = sd[:, 0]
+        return X, S, Ua
+
     def states(self, X: np.ndarray, U: np.ndarray, S: np.ndarray) -> tuple[States, States]:
         """Running states ``(B, H)`` (state t with control t) and last states ``(B,)``."""
         H = U.shape[-2]
@@ -214,28 +301,33 @@ class MujocoSimulator:
     def derivatives(
         self, X: np.ndarray, U: np.ndarray, sensors: bool = False
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
-        """``A (H, ndx, ndx)``, ``B (H, ndx, nu)`` and, if asked, ``C``, ``D`` along a plan."""
+        """``A (H, ndx, ndx)``, ``B (H, ndx, nu)`` and, if asked, ``C``, ``D`` along a plan.
+
+        One ``mj_setState`` (state and control together) and one
+        ``mjd_transitionFD`` per step; the loop iterates over views, so it
+        allocates nothing per step.
+        """
         H = U.shape[0]
         if self.rk4:
             return self._derivatives_by_rollout(X, U, sensors)
         A = np.empty((H, self.ndx, self.ndx))
         Bm = np.empty((H, self.ndx, self.nu))
-        C = np.empty((H, self.ns, self.ndx)) if sensors and self.ns else None
-        D = np.empty((H, self.ns, self.nu)) if sensors and self.ns else None
-        d, m = self._scratch, self.model
-        for t in range(H):
-            mujoco.mj_setState(m, d, X[t], FULL)
-            d.ctrl[:] = U[t]
-            mujoco.mjd_transitionFD(
-                m,
-                d,
-                self.eps,
-                0,
-                A[t],
-                Bm[t],
-                None if C is None else C[t],
-                None if D is None else D[t],
-            )
+        with_s = bool(sensors and self.ns)
+        C = np.empty((H, self.ns, self.ndx)) if with_s else None
+        D = np.empty((H, self.ns, self.nu)) if with_s else None
+        XU = np.empty((H, self.nstate + self.nu))
+        XU[:, : self.nstate] = X[:H]
+        XU[:, self.nstate :] = U
+        d, m, eps = self._scratch, self.model, self.eps
+        set_state, fd, spec = mujoco.mj_setState, mujoco.mjd_transitionFD, _FULL_CTRL
+        if with_s:
+            for xu, a, b, c, e in zip(XU, A, Bm, C, D, strict=True):
+                set_state(m, d, xu, spec)
+                fd(m, d, eps, 0, a, b, c, e)
+        else:
+            for xu, a, b in zip(XU, A, Bm, strict=True):
+                set_state(m, d, xu, spec)
+                fd(m, d, eps, 0, a, b, None, None)
         return A, Bm, C, D
 
     def _derivatives_by_rollout(self, X, U, sensors):
@@ -331,6 +423,23 @@ class AnalyticSimulator:
         for t in range(H):
             X[:, t + 1] = self.dyn.step(X[:, t], U[:, t])
         return X, np.empty((B, H, 0))
+
+    def rollout_feedback(
+        self, x0: np.ndarray, U: np.ndarray, X_ref: np.ndarray, K: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Closed-loop rollouts (see :meth:`MujocoSimulator.rollout_feedback`)."""
+        B, H = U.shape[:2]
+        X = np.empty((B, H + 1, self.nx))
+        Ua = np.empty((B, H, self.nu))
+        X[:, 0] = x0
+        r = self.ctrl_range
+        for t in range(H):
+            u = U[:, t] + (X[:, t] - X_ref[t]) @ K[t].T
+            if r is not None:
+                u = np.clip(u, r[:, 0], r[:, 1])
+            Ua[:, t] = u
+            X[:, t + 1] = self.dyn.step(X[:, t], u)
+        return X, np.empty((B, H, 0)), Ua
 
     def states(self, X: np.ndarray, U: np.ndarray, S: np.ndarray) -> tuple[States, States]:
         """Positions are the first ``nq`` entries, velocities the rest."""

@@ -5,7 +5,9 @@
   velocity theta-dot (quadratic, w=0.1), control (quadratic, w=0.1), 1 s;
 * ``cartpole-swingup``: the same terms plus ``swing`` (wrapped angle,
   quadratic, w=1: gives local methods a slope at hanging), from hanging;
-* ``acrobot-swingup`` (from hanging): tip to target (smooth-abs), velocity, control;
+* ``acrobot-swingup`` (from hanging, MJPC's task): goal - tip in z and x
+  (quadratic, w=50), joint velocity (quadratic, w=1), control (quadratic,
+  w=0.05), 2 s, Euler;
 * ``particle``: position to the mocap goal, velocity, control (all quadratic:
   a convex task);
 * ``panda-reach``: hand site to the mocap ``target``, joint velocity,
@@ -99,31 +101,64 @@ def cartpole_swingup() -> Task:
     return task
 
 
+def _acrobot_model() -> mujoco.MjModel:
+    """The acrobot with a ``tip_pos`` sensor, compiled with MJPC's Euler integrator.
+
+    ``models/acrobot.xml`` keeps RK4 (the session tests need one RK4 model);
+    MJPC's acrobot uses MuJoCo's default Euler, which is also what
+    ``mjd_transitionFD`` supports, so the task switches it in the spec.
+    """
+    s = models.spec("acrobot")
+    s.option.integrator = mujoco.mjtIntegrator.mjINT_EULER
+    s.add_sensor(
+        name="tip_pos",
+        type=mujoco.mjtSensor.mjSENS_FRAMEPOS,
+        objtype=mujoco.mjtObj.mjOBJ_SITE,
+        objname="tip",
+    )
+    return s.compile()
+
+
 def acrobot_swingup() -> Task:
-    """Bring the acrobot's tip to the target above the shoulder, from hanging."""
-    model = _compile("acrobot", {"tip_pos": "tip"})
+    """Swing the acrobot's tip up to the target above the shoulder and hold it there.
+
+    MJPC's acrobot task (``mjpc/tasks/acrobot``): residuals goal - tip in z
+    and x (quadratic, weight 50), joint velocities (quadratic, 1) and the
+    elbow control (quadratic, 0.05); horizon 2 s; start hanging
+    (``qpos = (3.142, 0)``); Euler integrator at 0.01 s. The goal is the
+    mocap body ``target`` at (0, 0, 4), i.e. both links upright.
+
+    Recommended settings: iLQG (the planner that also *holds* the unstable
+    top, thanks to its feedback gains) and MJPC's sampling settings (10
+    spline points, exploration 0.05).
+    """
+    model = _acrobot_model()
     tip = slice(0, 3)
 
     def distance(s, p):
-        d = s.sensor[..., tip] - p["target"]
-        return d[..., [0, 2]]  # the acrobot moves in the x-z plane
+        goal, pos = p["target"], s.sensor[..., tip]
+        return np.stack([goal[2] - pos[..., 2], goal[0] - pos[..., 0]], axis=-1)
 
     task = Task(
         name="acrobot-swingup",
         model=model,
         terms=[
-            ResidualTerm("distance", distance, "smooth_abs", 10.0, 0.1, dim=2),
-            ResidualTerm("velocity", lambda s, p: s.qvel, "quadratic", 0.01, dim=2),
-            ResidualTerm("control", lambda s, p: s.ctrl[..., 0], "quadratic", 0.01, uses_ctrl=True),
+            ResidualTerm("distance", distance, "quadratic", 50.0, dim=2),
+            ResidualTerm("velocity", lambda s, p: s.qvel, "quadratic", 1.0, dim=2),
+            ResidualTerm("control", lambda s, p: s.ctrl[..., 0], "quadratic", 0.05, uses_ctrl=True),
         ],
         parameters={"target": [0.0, 0.0, 4.0]},
-        horizon=1.0,
+        horizon=2.0,
         start="hanging",
         mocap={"target": ("target", (0, 1, 2))},
         trace="tip_pos",
-        doc="acrobot swing-up from hanging: tip to the target above the shoulder",
-        # The elbow's 2 N m must pump energy over several swings: long horizon, big noise.
-        settings={"sampling": {"n_samples": 64, "exploration": 1.0, "knots": 8, "horizon": 3.0}},
+        doc="acrobot swing-up from hanging: tip to the target above the shoulder (MJPC)",
+        settings={
+            "sampling": {"knots": 10, "exploration": 0.05},
+            "mppi": {"knots": 10, "exploration": 0.05},
+            "cem": {"knots": 10, "exploration": 0.05},
+            "gradient": {"knots": 10},
+        },
     )
     return task
 

@@ -8,16 +8,31 @@ One iteration:
 4. backward pass: ``Qxx, Qux, Quu`` and ``k, K``, with ``Quu + mu I``
    (``mu`` doubles and the pass restarts when ``Quu + mu I`` is not positive
    definite); controls at their bounds are clamped (one active-set pass);
-5. parallel line search: the LQ solution's closed-loop direction
-   ``du_t = k_t + K_t z_t`` (``z`` the linearised state deviation) is tried at
-   log-spaced step sizes in one batched rollout; the best wins *only if it
-   lowers the cost*;
+5. line search over *closed-loop* rollouts ``u = clamp(u_nom + alpha k +
+   K (x - x_nom))`` (the standard iLQR forward pass); a step is accepted
+   *only if it lowers the cost*. ``line_search="backtrack"`` (default) tries
+   ``alpha = 1, 0.46, 0.22, ...`` one rollout at a time and stops at the first
+   decrease; ``"parallel"`` is MJPC's: all log-spaced step sizes in one batched
+   rollout, the best wins. When the LQ model predicts a negligible decrease
+   (``tolerance``), the iteration is converged and skips the search;
 6. ``mu`` update from the actual/expected decrease ratio ``z`` and step ``s``
    (MJPC: increase when ``z < 0.1`` or ``s < 0.06``, decrease when ``z > 0.5``
    or ``s > 0.3``).
 
-The policy is ``u = u_nom + K (x - x_nom)`` (``alpha k`` is already folded into
-the new nominal controls).
+Why backtracking is the default: MJPC evaluates its ~10 line-search rollouts
+in parallel threads, so they cost about one rollout of wall time; labkit
+plans on few cores (often one), where they cost ten. Near the optimum the
+full step ``alpha = 1`` is almost always accepted, so backtracking usually
+costs one rollout (two when it backs off), and it passes the same
+convergence tests (the ex05 comparison, the closed-loop swing-ups).
+
+Why closed-loop rollouts: on an unstable system over a long horizon (the
+acrobot, 2 s) an open-loop replay of ``u_nom + alpha du`` drifts away from the
+linearised prediction and the search rejects every step; the feedback keeps
+the candidate near the nominal, as the LQ model assumes.
+
+The policy is ``u = u_nom + K (x - x_nom)`` (``u_nom`` holds the controls the
+accepted closed-loop rollout applied, so ``alpha k`` is already folded in).
 """
 
 from __future__ import annotations
@@ -30,16 +45,46 @@ import numpy as np
 from labkit.checks import finite_array
 from labkit.errors import InvalidInputError
 from labkit.mpc.derivatives import cost_derivatives, uses_sensors
-from labkit.mpc.planners.base import Iteration, Planner, Stats
+from labkit.mpc.planners.base import Evaluated, Iteration, Planner, Stats
+from labkit.mpc.task import CostBreakdown
 from labkit.mpc.trajectory import Policy
+
+try:  # one LAPACK call that both tests positive definiteness and solves (2 us)
+    from scipy.linalg.lapack import dposv as _dposv
+except ImportError:  # pragma: no cover - scipy ships with labkit's dependencies
+    _dposv = None
 
 
 class BackwardPassFailure(Exception):
     """``Quu + mu I`` was not positive definite at some step."""
 
 
+def _solve_pd(Q: np.ndarray, rhs: np.ndarray, t: int) -> np.ndarray:
+    """``Q^{-1} rhs`` for a symmetric ``Q``; :class:`BackwardPassFailure` if not PD."""
+    if _dposv is not None:
+        _, x, info = _dposv(Q, rhs)
+        if info != 0:
+            raise BackwardPassFailure(t)
+        return x
+    try:
+        np.linalg.cholesky(Q)  # the positive-definiteness test
+    except np.linalg.LinAlgError:
+        raise BackwardPassFailure(t) from None
+    return np.linalg.solve(Q, rhs)
+
+
 def backward_pass(A, B, d, mu, U, ctrl_range):
     """Riccati recursion for the feedforward ``k (H, nu)`` and feedback ``K (H, nu, ndx)``.
+
+    The recursion runs on the augmented vector ``z = [dx; 1; du]`` so that one
+    step is a handful of small matrix products: with ``F_t`` mapping ``z`` to
+    the next augmented state ``[A dx + B du; 1]`` and ``L_t`` the quadratic
+    model of the step cost, ``Q_t = L_t + F_t^T M_{t+1} F_t`` holds ``Qxx,
+    Qux, Quu, Qx, Qu`` at once; the gains ``G = [K k] = -(Quu + mu I)^{-1}
+    [Qux Qu]`` give the new value matrix ``M_t = S^T Q_t S`` with
+    ``S = [I; G]`` (Tassa et al. 2012, eq. 11, with the unregularised
+    ``Quu``). Everything that does not depend on the recursion (``F``,
+    ``L``, the expected decrease) is vectorised over the horizon.
 
     Parameters
     ----------
@@ -66,76 +111,84 @@ def backward_pass(A, B, d, mu, U, ctrl_range):
         When ``Quu + mu I`` is not positive definite.
     """
     H, ndx, nu = B.shape
-    k = np.zeros((H, nu))
-    K = np.zeros((H, nu, ndx))
-    AT = np.ascontiguousarray(np.swapaxes(A, 1, 2))
-    BT = np.ascontiguousarray(np.swapaxes(B, 1, 2))
-    Vx = d.fx.copy()
-    Vxx = d.fxx.copy()
-    dV1 = dV2 = 0.0
-    eye = np.eye(nu)
+    m = ndx + 1  # augmented state [dx; 1]
+    n = m + nu  # augmented step [dx; 1; du]
+    F = np.zeros((H, m, n))
+    F[:, :ndx, :ndx] = A
+    F[:, :ndx, m:] = B
+    F[:, ndx, ndx] = 1.0
+    FT = np.ascontiguousarray(np.swapaxes(F, 1, 2))
+    L = np.zeros((H, n, n))
+    L[:, :ndx, :ndx] = d.lxx
+    L[:, m:, :ndx] = d.lux
+    L[:, :ndx, m:] = np.swapaxes(d.lux, 1, 2)
+    L[:, m:, m:] = d.luu
+    L[:, :ndx, ndx] = d.lx
+    L[:, ndx, :ndx] = d.lx
+    L[:, m:, ndx] = d.lu
+    L[:, ndx, m:] = d.lu
+    M = np.zeros((m, m))
+    M[:ndx, :ndx] = d.fxx
+    M[:ndx, ndx] = M[ndx, :ndx] = d.fx
+    Qs = np.empty((H, n, n))  # unregularised Q of every step (for the expected decrease)
+    G = np.empty((H, nu, m))  # [K k] of every step
+    S = np.zeros((n, m))
+    S[:m, :m] = np.eye(m)
+    Su = S[m:]  # the gain rows of S, a view
     lo = hi = None
     if ctrl_range is not None:
         lo, hi = ctrl_range[:, 0], ctrl_range[:, 1]
+    eye_mu = mu * np.eye(nu)
     scalar = nu == 1
-    rhs = np.empty((nu, 1 + ndx))
-    for t in range(H - 1, -1, -1):
-        At, BTt = A[t], BT[t]
-        Qx = d.lx[t] + AT[t] @ Vx
-        Qu = d.lu[t] + BTt @ Vx
-        VA = Vxx @ At
-        Qxx = d.lxx[t] + AT[t] @ VA
-        Qux = d.lux[t] + BTt @ VA
-        Quu = d.luu[t] + BTt @ (Vxx @ B[t])
+    u0 = U[:, 0].tolist() if scalar else None
+    lo0, hi0 = (float(lo[0]), float(hi[0])) if scalar and lo is not None else (None, None)
+    rows = zip(range(H - 1, -1, -1), Qs[::-1], F[::-1], FT[::-1], L[::-1], G[::-1], strict=True)
+    for t, Q, Ft, FTt, Lt, Gt in rows:
+        np.matmul(FTt, M @ Ft, out=Q)
+        Q += Lt
         if scalar:  # one control: plain division, no factorisation
-            q = float(Quu[0, 0]) + mu
+            q = float(Q[m, m]) + mu
             if not q > 0:
                 raise BackwardPassFailure(t)
-            kt = Qu * (-1.0 / q)
-            Kt = Qux * (-1.0 / q)
-            if lo is not None:
-                u_new = float(U[t, 0] + kt[0])
-                if u_new <= lo[0] or u_new >= hi[0]:
-                    kt = np.array([min(max(u_new, lo[0]), hi[0]) - U[t, 0]])
-                    Kt = np.zeros((1, ndx))
+            np.multiply(Q[m:, :m], -1.0 / q, out=Su)
+            if lo0 is not None:
+                u_new = u0[t] + float(Su[0, ndx])
+                if u_new <= lo0 or u_new >= hi0:
+                    Su[0, :ndx] = 0.0
+                    Su[0, ndx] = min(max(u_new, lo0), hi0) - u0[t]
         else:
-            Quu_reg = Quu + mu * eye
-            try:
-                np.linalg.cholesky(Quu_reg)  # the positive-definiteness test
-            except np.linalg.LinAlgError:
-                raise BackwardPassFailure(t) from None
-            rhs[:, 0] = Qu
-            rhs[:, 1:] = Qux
-            sol = np.linalg.solve(Quu_reg, rhs)
-            kt, Kt = -sol[:, 0], -sol[:, 1:]
+            Quu_reg = Q[m:, m:] + eye_mu
+            np.negative(_solve_pd(Quu_reg, Q[m:, :m], t), out=Su)
             if lo is not None:
-                u_new = U[t] + kt
+                u_new = U[t] + Su[:, ndx]
                 clamped = (u_new <= lo) | (u_new >= hi)
                 if clamped.any():
                     # One active-set pass of a box QP: fix the clamped controls at their
                     # bounds, re-solve for the free ones; clamped rows get no feedback.
                     kt = np.clip(u_new, lo, hi) - U[t]
                     free = ~clamped
-                    Kt = np.zeros((nu, ndx))
+                    Gc = np.zeros((nu, m))
+                    Gc[:, ndx] = kt
                     if free.any():
                         Qff = Quu_reg[np.ix_(free, free)]
-                        rhs_k = Qu[free] + Quu_reg[np.ix_(free, clamped)] @ kt[clamped]
-                        kt[free] = -np.linalg.solve(Qff, rhs_k)
-                        Kt[free] = -np.linalg.solve(Qff, Qux[free])
-        k[t], K[t] = kt, Kt
-        # Value update with the unregularised Quu (Tassa et al. 2012, eq. 11).
-        KtT = Kt.T
-        Quu_k = Quu @ kt
-        Vx = Qx + KtT @ (Quu_k + Qu) + Qux.T @ kt
-        Vxx = Qxx + KtT @ (Quu @ Kt + Qux) + Qux.T @ Kt
-        Vxx = 0.5 * (Vxx + Vxx.T)
-        dV1 += float(kt @ Qu)
-        dV2 += 0.5 * float(kt @ Quu_k)
+                        rhs = Q[m:, :m][free].copy()
+                        rhs[:, ndx] += Quu_reg[np.ix_(free, clamped)] @ kt[clamped]
+                        Gc[free] = -_solve_pd(Qff, rhs, t)
+                    Su[:] = Gc
+        Gt[:] = Su
+        # S^T Q S is symmetric up to rounding, which does not accumulate: no re-symmetrising.
+        M = S.T @ (Q @ S)
+    k = np.ascontiguousarray(G[:, :, ndx])
+    K = np.ascontiguousarray(G[:, :, :ndx])
+    Qu = Qs[:, m:, ndx]
+    Quu = Qs[:, m:, m:]
+    dV1 = float(np.einsum("tu,tu->", k, Qu))
+    dV2 = 0.5 * float(np.einsum("tu,tuv,tv->", k, Quu, k))
     return k, K, dV1, dV2
 
 
 class ILQG(Planner):
-    """iLQG with MJPC's regularisation schedule and a parallel line search.
+    """iLQG with MJPC's regularisation schedule and a closed-loop line search.
 
     Settings
     --------
@@ -143,8 +196,14 @@ class ILQG(Planner):
         Seconds.
     mu_init, mu_factor, mu_min, mu_max
         Regularisation ``Quu + mu I``: start, factor, bounds (1, 2, 1e-6, 1e6).
+    line_search
+        ``"backtrack"`` (default): try ``alpha = 1`` first, then the next
+        smaller step size, one closed-loop rollout at a time, and stop at the
+        first that lowers the cost (standard iLQR; usually 1-2 rollouts).
+        ``"parallel"``: MJPC's search, every step size in one batched
+        closed-loop rollout, the lowest cost wins.
     line_search_points, step_min
-        Log-spaced step sizes in ``[step_min, 1]`` (10, 1e-3).
+        Log-spaced step sizes in ``[step_min, 1]`` (10, 1e-3), largest first.
     max_backward_tries
         Backward-pass restarts with a larger ``mu`` before giving up.
     init_noise
@@ -152,6 +211,11 @@ class ILQG(Planner):
         first nominal. Derivatives vanish at symmetric equilibria such as the
         hanging cart-pole with u = 0, where a local method cannot move; a
         tiny perturbation breaks the symmetry. 0 disables it.
+    tolerance
+        Converged: when the LQ model predicts a decrease (at ``alpha = 1``)
+        below ``tolerance * |cost|``, the line search is skipped (no
+        rollouts; the iteration counts as not accepted, so ``mu`` grows as
+        after a failed search). 0 always searches.
     """
 
     name = "ilqg"
@@ -160,21 +224,35 @@ class ILQG(Planner):
         "mu_factor": 2.0,
         "mu_min": 1e-6,
         "mu_max": 1e6,
+        "line_search": "backtrack",
         "line_search_points": 10,
         "step_min": 1e-3,
         "max_backward_tries": 20,
         "init_noise": 0.01,
+        "tolerance": 1e-10,
     }
+    LINE_SEARCHES = ("backtrack", "parallel")
 
     def __init__(self, task, **kwargs: Any):
         super().__init__(task, **kwargs)
         self.mu = float(self.settings["mu_init"])
 
     def _validate(self, key, value):
+        if key == "line_search":
+            if value not in self.LINE_SEARCHES:
+                raise InvalidInputError(
+                    f"line_search must be one of {', '.join(self.LINE_SEARCHES)}, got {value!r}"
+                )
+            return value
         if key == "init_noise":
             v = float(finite_array(key, value))
             if v < 0:
                 raise InvalidInputError(f"init_noise must be >= 0, got {v}")
+            return v
+        if key == "tolerance":
+            v = float(finite_array(key, value))
+            if v < 0:
+                raise InvalidInputError(f"tolerance must be >= 0, got {v}")
             return v
         if key in ("mu_init", "mu_factor", "mu_min", "mu_max", "step_min"):
             v = float(finite_array(key, value))
@@ -211,6 +289,50 @@ class ILQG(Planner):
     def _decrease(self) -> None:
         s = self.settings
         self.mu = max(self.mu / s["mu_factor"], s["mu_min"])
+
+    def _forward(self, x0, U, X, k, K, alphas) -> Evaluated:
+        """Closed-loop rollouts ``u = clamp(u_nom + alpha k + K (x - x_nom))``, scored."""
+        t = time.perf_counter()
+        ff = U[None] + alphas[:, None, None] * k[None]
+        Xc, Sc, Uc = self.sim.rollout_feedback(x0, ff, X, K)
+        t1 = time.perf_counter()
+        run, last = self.sim.states(Xc, Uc, Sc)
+        cost = self.task.trajectory_cost(run, last)
+        cost.total = np.where(np.isfinite(cost.total), cost.total, np.inf)
+        return Evaluated(Xc, Sc, Uc, cost, t1 - t, time.perf_counter() - t1)
+
+    def _line_search(self, x0, U, X, k, K, J0):
+        """Return ``(ev, best, alpha, tried)``: the scored candidates and the chosen one.
+
+        ``best`` indexes ``ev`` (the last candidate tried when none lowers the cost).
+        """
+        alphas = self.steps_sizes()
+        if self.settings["line_search"] == "parallel":
+            ev = self._forward(x0, U, X, k, K, alphas)
+            best = int(np.argmin(ev.cost.total))
+            return ev, best, float(alphas[best]), len(alphas)
+        evs = []
+        for i in range(len(alphas)):
+            evs.append(self._forward(x0, U, X, k, K, alphas[i : i + 1]))
+            if evs[-1].cost.total[0] < J0:
+                break
+        a = alphas[len(evs) - 1]
+        if len(evs) == 1:
+            return evs[0], 0, float(a), 1
+        ev = Evaluated(
+            np.concatenate([e.X for e in evs]),
+            np.concatenate([e.S for e in evs]),
+            np.concatenate([e.U for e in evs]),
+            CostBreakdown(
+                total=np.concatenate([e.cost.total for e in evs]),
+                per_step=np.concatenate([e.cost.per_step for e in evs]),
+                per_term=np.concatenate([e.cost.per_term for e in evs]),
+                names=evs[0].cost.names,
+            ),
+            sum(e.t_rollout for e in evs),
+            sum(e.t_cost for e in evs),
+        )
+        return ev, len(evs) - 1, float(a), len(evs)
 
     def iterate(self, x0: np.ndarray, t0: float | None = None) -> Iteration:
         """One iLQG iteration from state ``x0``."""
@@ -262,42 +384,36 @@ class ILQG(Planner):
                 self._increase()
         t_back = time.perf_counter() - t
 
-        t = time.perf_counter()
-        accepted, step, expected, ratio = False, 0.0, 0.0, float("nan")
-        new_U, new_X, J1, terms, ev_best, traces = U, X, J0, self.terms(nom, 0), None, None
-        if k is not None:
-            # Closed-loop direction under the linearised dynamics: du = k + K z.
-            z = np.zeros(self.sim.ndx)
-            dU = np.empty_like(U)
-            for i in range(H):
-                dU[i] = k[i] + K[i] @ z
-                z = A[i] @ z + B[i] @ dU[i]
-            alphas = self.steps_sizes()
-            cand = self.clamp(U[None] + alphas[:, None, None] * dU[None])
-            t_update = time.perf_counter() - t
-            ev = self.evaluate(x0, cand)
+        accepted, step, expected, ratio, tried = False, 0.0, 0.0, float("nan"), 0
+        new_U, new_X, J1, terms = U, X, J0, self.terms(nom, 0)
+        ev_best = traces = ev = None
+        t_update = 0.0
+        converged = k is not None and -(dV1 + dV2) / H <= self.settings["tolerance"] * abs(J0)
+        if converged:
+            expected = -(dV1 + dV2) / H
+            self._increase()
+        elif k is not None:
+            ev, best, a, tried = self._line_search(x0, U, X, k, K, J0)
             t_roll += ev.t_rollout
             t_cost += ev.t_cost
             t = time.perf_counter()
             costs = ev.cost.total
-            best = int(np.argmin(costs))
             traces = self.traces(ev)
             if costs[best] < J0:  # never accept a step that does not lower the cost
                 accepted = True
-                step = float(alphas[best])
+                step = a
                 new_U, new_X, J1 = ev.U[best].copy(), ev.X[best].copy(), float(costs[best])
                 terms = self.terms(ev, best)
                 ev_best = best
             # Expected decrease of the summed cost, in the reported (mean) units.
-            a = alphas[best]
             expected = -(a * dV1 + a * a * dV2) / H
             ratio = (J0 - float(costs[best])) / expected if expected > 0 else float("nan")
             if not accepted or ratio < 0.1 or step < 0.06:
                 self._increase()
             elif ratio > 0.5 or step > 0.3:
                 self._decrease()
-        else:
-            t_update = 0.0
+            t_update = time.perf_counter() - t
+        t = time.perf_counter()
         # Feedback about the new nominal (zero when the backward pass failed).
         gains = K if K is not None else np.zeros((H, self.sim.nu, self.sim.ndx))
         self.policy = Policy(
@@ -328,6 +444,8 @@ class ILQG(Planner):
                 "ratio": ratio,
                 "accepted": accepted,
                 "backward_failures": failures,
+                "rollouts": tried,
+                "converged": converged,
             },
         )
         best_trace = None
@@ -338,6 +456,6 @@ class ILQG(Planner):
             stats,
             traces,
             best_trace,
-            rollouts=None if k is None else ev.X,
+            rollouts=None if ev is None else ev.X,
             best=ev_best,
         )
