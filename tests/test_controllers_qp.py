@@ -457,3 +457,50 @@ def test_collision_rows_keep_geoms_apart():
     assert pair.name in active
     # It still makes progress towards the target instead of freezing.
     assert np.linalg.norm(kept_path[-1] - path[0]) > 0.3
+
+
+def test_both_backends_reject_bad_settings_with_labkit_errors():
+    """One validation for both: mink's own exceptions never reach the user."""
+    model = models.load("panda_position")
+    bad = [
+        (InvalidInputError, dict(frame=FrameTask(SITE, gain=1.5))),
+        (InvalidInputError, dict(frame=FrameTask(SITE, position_cost=-1.0))),
+        (InvalidInputError, dict(posture=PostureTask(cost=[1.0, 2.0]))),
+        (InvalidInputError, dict(posture=PostureTask(cost=-1.0))),
+        (InvalidInputError, dict(limit_gain=0.0)),
+        (InvalidInputError, dict(joint_ranges={"joint4": (-1.0, -2.0)})),
+        (UnknownNameError, dict(joint_ranges={"joint9": (-1.0, 1.0)})),
+        (UnknownNameError, dict(velocity_limits={"joint9": 1.0})),
+        (InvalidInputError, dict(velocity_limits={"joint1": -1.0})),
+        (UnknownNameError, dict(collision_pairs=[("no_geom", "floor")])),
+        (InvalidInputError, dict(damping=-1.0)),
+    ]
+    for backend in (QPIK, MinkIK):
+        for err, kw in bad:
+            with pytest.raises(err):
+                backend(model, joints=ARM, **kw)
+
+
+def test_range_override_on_an_unlimited_joint_binds_on_both_backends():
+    """mink reads limits from the model: an override on an unlimited joint must still count."""
+    model = mujoco.MjModel.from_xml_string(
+        SCENE.replace('name="j2" axis="0 0 1" range="-3 3"', 'name="j2" axis="0 0 1"')
+    )
+    j2 = model.joint("j2").id
+    assert not model.jnt_limited[j2]
+    data = mujoco.MjData(model)
+    data.qpos[:] = [0.0, 0.3]
+    mujoco.mj_forward(model, data)
+    settings = dict(
+        frame=FrameTask("tip_site", position_cost=1.0, orientation_cost=0.0),
+        joint_ranges={"j2": (0.2, 0.35)},
+        damping=1e-6,
+    )
+    ours, theirs = QPIK(model, **settings), MinkIK(model, **settings)
+    target = [0.2, 0.9, 0.0]  # folding j2 well past 0.35 gets there fastest
+    a = ours.solve(data, target, None, 0.01)
+    b = theirs.solve(data, target, None, 0.01)
+    assert "j2:upper" in a.active
+    assert a.dq[1] == pytest.approx(0.95 * (0.35 - 0.3), abs=1e-9)
+    np.testing.assert_allclose(b.dq, a.dq, atol=1e-6)
+    assert sorted(b.active) == sorted(a.active)

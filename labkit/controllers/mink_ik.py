@@ -28,31 +28,22 @@ Notes
 
 from __future__ import annotations
 
+import copy
 import math
-from collections.abc import Mapping, Sequence
 
 import mink
 import mujoco
 import numpy as np
 
 from labkit.checks import finite_array, positive
-from labkit.controllers.qp_ik import (
-    CollisionPair,
-    FrameTask,
-    PostureTask,
-    QPIKResult,
-    _check_solver,
-    _home,
-    _output,
-    _vector,
-)
-from labkit.errors import InfeasibleError, InvalidInputError, UnknownNameError
-from labkit.robot import Arm, Command
+from labkit.controllers.qp_ik import QPIKResult, _QPIKSettings
+from labkit.errors import InfeasibleError, InvalidInputError
+from labkit.robot import Command
 
 __all__ = ["MinkIK", "mink_ik"]
 
 
-class MinkIK:
+class MinkIK(_QPIKSettings):
     """QP IK solved by ``mink.solve_ik``; see :class:`~labkit.controllers.qp_ik.QPIK`.
 
     Parameters
@@ -61,52 +52,24 @@ class MinkIK:
         The compiled model.
     joints, frame, posture, joint_limits, limit_gain, joint_ranges,
     velocity_limits, collision_pairs, damping, solver, output
-        As for :class:`~labkit.controllers.qp_ik.QPIK`.
+        As for :class:`~labkit.controllers.qp_ik.QPIK` (validated the same way,
+        so bad settings raise :mod:`labkit.errors`, not mink's exceptions).
     """
 
-    def __init__(
-        self,
-        model: mujoco.MjModel,
-        *,
-        joints: Sequence[str] | None = None,
-        frame: FrameTask | None = None,
-        posture: PostureTask | None = None,
-        joint_limits: bool = True,
-        limit_gain: float = 0.95,
-        joint_ranges: Mapping[str, tuple[float, float]] | None = None,
-        velocity_limits: float | Mapping[str, float] | None = None,
-        collision_pairs: Sequence[CollisionPair | tuple[str, str]] = (),
-        damping: float = 1e-12,
-        solver: str = "daqp",
-        output: Command | str = Command.POSITION,
-    ) -> None:
-        self.model = model
-        self.frame = frame if frame is not None else FrameTask()
-        self.arm = arm = Arm(model, joints, site=self.frame.site)
-        self.output = _output(output)
-        self.joint_names = tuple(arm.joint_names)
-        self.solver = _check_solver(solver)
-        self.damping = positive("damping", damping, allow_zero=True)
+    def _build(self) -> None:
+        model, arm = self.model, self.arm
+        names = set(self.joint_names)
         self.configuration = mink.Configuration(model)
         self._dofs = arm.dof_adr
-        f = self.frame
-        pos_cost = _vector("position_cost", f.position_cost, 3)
+        pos_cost, ori_cost = self._cost[:3], self._cost[3:]
+        frame = dict(gain=self._frame_gain, lm_damping=self._lm)
+        site = self.frame.site
         self.frame_task = mink.FrameTask(
-            f.site,
-            "site",
-            position_cost=pos_cost,
-            orientation_cost=_vector("orientation_cost", f.orientation_cost, 3),
-            gain=f.gain,
-            lm_damping=f.lm_damping,
+            site, "site", position_cost=pos_cost, orientation_cost=ori_cost, **frame
         )
         # target_quat=None means position-only: the same task, orientation weight 0.
         self.position_task = mink.FrameTask(
-            f.site,
-            "site",
-            position_cost=pos_cost,
-            orientation_cost=0.0,
-            gain=f.gain,
-            lm_damping=f.lm_damping,
+            site, "site", position_cost=pos_cost, orientation_cost=0.0, **frame
         )
         self.tasks: list = [self.frame_task]
         # A posture task is always there: arm dofs get the posture cost (0 when
@@ -114,55 +77,39 @@ class MinkIK:
         # their current value, which keeps mink's Hessian well conditioned (with
         # only the 1e-12 damping there, DAQP loses ~1e-6 of accuracy).
         cost = np.ones(model.nv)
-        cost[self._dofs] = 0.0 if posture is None else _vector("posture cost", posture.cost, arm.n)
-        self.posture_task = mink.PostureTask(
-            model, cost=cost, gain=1.0 if posture is None else posture.gain
-        )
-        self._posture_target = (
-            _home(arm)
-            if posture is None or posture.target is None
-            else finite_array("posture target", posture.target, arm.n)
-        )
-        if posture is not None or arm.n < model.nv:
+        cost[self._dofs] = 0.0 if self._posture_cost is None else self._posture_cost
+        self.posture_task = mink.PostureTask(model, cost=cost, gain=self._posture_gain)
+        if self.posture is not None or arm.n < model.nv:
             self.tasks.append(self.posture_task)
 
         # Limits, with a row-name table for the active-constraint report.
         self.limits: list = []
         self._names: list[tuple[object, list[str | None]]] = []
         jname = [model.joint(int(model.dof_jntid[d])).name for d in range(model.nv)]
-        if joint_limits:
-            lim = mink.ConfigurationLimit(model, gain=limit_gain)
-            for name, (lo, hi) in (joint_ranges or {}).items():
-                if name not in self.joint_names:
-                    raise UnknownNameError(
-                        f"joint_ranges names {name!r}, not an arm joint; arm joints: "
-                        f"{', '.join(self.joint_names)}"
-                    )
-                adr = int(model.jnt_qposadr[model.joint(name).id])
-                lim.lower[adr], lim.upper[adr] = float(lo), float(hi)
-            # Joints outside the arm are frozen below; their range rows are moved
-            # out of reach so a finger resting outside its range stays feasible.
-            for j in range(model.njnt):
-                if model.joint(j).name not in self.joint_names:
-                    adr = int(model.jnt_qposadr[j])
-                    lim.lower[adr], lim.upper[adr] = -mujoco.mjMAXVAL, mujoco.mjMAXVAL
+        if self.joint_limits:
+            # mink reads limits from the model: hand it a copy holding the arm's
+            # effective ranges (overrides included, so an override on a joint the
+            # model leaves unlimited counts too) and no limits on the joints
+            # outside the arm (frozen below; a finger resting outside its range
+            # must not make the QP infeasible).
+            lim_model = copy.copy(model)
+            lim_model.jnt_limited[:] = 0
+            for j, (lo, hi) in zip(arm.joint_ids, self.joint_range, strict=True):
+                if np.isfinite(lo) and np.isfinite(hi):
+                    lim_model.jnt_limited[j] = 1
+                    lim_model.jnt_range[j] = (lo, hi)
+            lim = mink.ConfigurationLimit(lim_model, gain=self._limit_gain)
             idx = lim.indices.tolist()
-            self.limits.append(lim)
-            self._names.append(
-                (lim, [f"{jname[d]}:upper" for d in idx] + [f"{jname[d]}:lower" for d in idx])
-            )
-        vel: dict[str, float] = {}
-        if velocity_limits is not None:
-            if isinstance(velocity_limits, Mapping):
-                for name, v in velocity_limits.items():
-                    if name not in self.joint_names:
-                        raise UnknownNameError(
-                            f"velocity_limits names {name!r}, not an arm joint; arm joints: "
-                            f"{', '.join(self.joint_names)}"
-                        )
-                    vel[name] = positive(f"velocity limit of {name}", v)
-            else:
-                vel = {j: positive("velocity limit", velocity_limits) for j in self.joint_names}
+            if idx:
+                self.limits.append(lim)
+                self._names.append(
+                    (lim, [f"{jname[d]}:upper" for d in idx] + [f"{jname[d]}:lower" for d in idx])
+                )
+        vel = {
+            j: float(v)
+            for j, v in zip(self.joint_names, self.velocity_limits, strict=True)
+            if np.isfinite(v)
+        }
         if vel:
             vlim = mink.VelocityLimit(model, vel)
             idx = vlim.indices.tolist()
@@ -174,19 +121,17 @@ class MinkIK:
                 )
             )
         # Freeze scalar dofs outside the arm (fingers): a zero velocity limit.
+        scalar = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
         others = [
             model.joint(j).name
             for j in range(model.njnt)
-            if model.joint(j).name not in self.joint_names
-            and int(model.jnt_type[j])
-            in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
+            if model.joint(j).name not in names and int(model.jnt_type[j]) in scalar
         ]
         if others:
             freeze = mink.VelocityLimit(model, {j: 0.0 for j in others})
             self.limits.append(freeze)
             self._names.append((freeze, [None] * (2 * len(others))))
-        for p in collision_pairs:
-            p = p if isinstance(p, CollisionPair) else CollisionPair(*p)
+        for p in self.collision_pairs:
             col = mink.CollisionAvoidanceLimit(
                 model,
                 [([p.geom1], [p.geom2])],

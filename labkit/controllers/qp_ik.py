@@ -64,6 +64,7 @@ import mujoco
 import numpy as np
 
 from labkit.checks import finite_array, positive
+from labkit.controllers._common import posture as posture_target
 from labkit.errors import InfeasibleError, InvalidInputError, UnknownNameError
 from labkit.robot import Arm, Command
 
@@ -212,14 +213,6 @@ def installed_solvers() -> list[str]:
     import qpsolvers
 
     return sorted(qpsolvers.available_solvers)
-
-
-def _home(arm: Arm) -> np.ndarray:
-    """The arm's ``home`` keyframe posture, else its ``qpos0``."""
-    try:
-        return arm.keyframe_q("home")
-    except UnknownNameError:
-        return arm.q_home.copy()
 
 
 def _output(kind: Command | str) -> Command:
@@ -374,10 +367,150 @@ def _se3_error_jlog(qb, pb, qt, pt) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     return np.array([a0, a1, a2, e0, e1, e2]), L, M
 
 
+# ------------------------------------------------------------- settings of both back ends
+
+
+class _QPIKSettings:
+    """The settings both back ends take, validated once with labkit's errors.
+
+    :class:`QPIK` and :class:`~labkit.controllers.mink_ik.MinkIK` derive from
+    it, so the two accept the same keyword arguments, reject the same bad
+    input with the same :mod:`labkit.errors` (never mink's own exceptions),
+    and read joint ranges, velocity limits and posture targets the same way.
+    Each back end builds its problem from the validated attributes in
+    :meth:`_build`.
+
+    Attributes
+    ----------
+    model, arm, frame, posture, output, solver, damping
+        As passed (``frame`` defaulted, ``output`` a :class:`Command`).
+    n, joint_names
+        Arm size and joint names (the decision variables).
+    joint_limits
+        Whether joint-limit rows are added.
+    joint_range
+        ``(n, 2)`` ranges per arm joint, the model's with the overrides
+        applied; ``(-inf, inf)`` for an unlimited joint.
+    velocity_limits
+        ``(n,)`` per-joint speed limits, ``inf`` where none.
+    collision_pairs
+        :class:`CollisionPair` entries.
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        *,
+        joints: Sequence[str] | None = None,
+        frame: FrameTask | None = None,
+        posture: PostureTask | None = None,
+        joint_limits: bool = True,
+        limit_gain: float = 0.95,
+        joint_ranges: Mapping[str, tuple[float, float]] | None = None,
+        velocity_limits: float | Mapping[str, float] | None = None,
+        collision_pairs: Sequence[CollisionPair | tuple[str, str]] = (),
+        damping: float = 1e-12,
+        solver: str = "daqp",
+        output: Command | str = Command.POSITION,
+    ) -> None:
+        self.model = model
+        self.frame = frame if frame is not None else FrameTask()
+        self.arm = arm = Arm(model, joints, site=self.frame.site)
+        self.output = _output(output)
+        n = arm.n
+        self.n = n
+        self.joint_names: tuple[str, ...] = tuple(arm.joint_names)
+        self.solver = _check_solver(solver)
+        self.damping = positive("damping", damping, allow_zero=True)
+
+        # Frame task weights, as mink stores them: cost (6,), gain, LM damping.
+        self._cost = np.concatenate(
+            [
+                _vector("position_cost", self.frame.position_cost, 3),
+                _vector("orientation_cost", self.frame.orientation_cost, 3),
+            ]
+        )
+        if np.any(self._cost < 0):
+            raise InvalidInputError(f"frame task costs must be >= 0, got {self._cost}")
+        self._frame_gain = _gain("frame task gain", self.frame.gain)
+        self._lm = positive("lm_damping", self.frame.lm_damping, allow_zero=True)
+
+        # Posture task: cost per arm joint, gain, target (default: home keyframe).
+        self.posture = posture
+        self._posture_cost = None
+        self._posture_gain = 1.0
+        self._posture_target = posture_target(arm, None).copy()
+        if posture is not None:
+            pc = _vector("posture cost", posture.cost, n)
+            if np.any(pc < 0):
+                raise InvalidInputError(f"posture costs must be >= 0, got {pc}")
+            self._posture_cost = pc
+            self._posture_gain = _gain("posture gain", posture.gain)
+            if posture.target is not None:
+                self._posture_target = finite_array("posture target", posture.target, n)
+
+        # Joint ranges: the model's, tightened by overrides.
+        rng = arm.joint_range.copy()
+        for name, (lo, hi) in (joint_ranges or {}).items():
+            lo, hi = float(lo), float(hi)
+            if not lo < hi:
+                raise InvalidInputError(f"range of {name!r} must have lower < upper, got {lo, hi}")
+            rng[self._arm_index("joint_ranges", name)] = (lo, hi)
+        self.joint_range = rng
+        self.joint_limits = bool(joint_limits)
+        self._limit_gain = _gain("limit_gain", limit_gain, allow_zero=False)
+
+        # Velocity limits, inf where none.
+        vmax = np.full(n, np.inf)
+        if isinstance(velocity_limits, Mapping):
+            for name, v in velocity_limits.items():
+                vmax[self._arm_index("velocity_limits", name)] = positive(
+                    f"velocity limit of {name}", v
+                )
+        elif velocity_limits is not None:
+            vmax[:] = positive("velocity limit", velocity_limits)
+        self.velocity_limits = vmax
+
+        # Collision pairs: geom ids and bodies, checked here for both back ends.
+        pairs = [p if isinstance(p, CollisionPair) else CollisionPair(*p) for p in collision_pairs]
+        self.collision_pairs = tuple(pairs)
+        self._pair_ids = []
+        for p in pairs:
+            g1 = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, p.geom1)
+            g2 = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, p.geom2)
+            for g, nm in ((g1, p.geom1), (g2, p.geom2)):
+                if g < 0:
+                    names = [model.geom(i).name for i in range(model.ngeom) if model.geom(i).name]
+                    raise UnknownNameError(
+                        f"no geom named {nm!r}; named geoms: {', '.join(names) or 'none'}"
+                    )
+            positive(f"{p.name} d_min", p.d_min, allow_zero=True)
+            if not p.detection_distance > p.d_min:
+                raise InvalidInputError(
+                    f"{p.name}: detection_distance ({p.detection_distance}) must exceed d_min "
+                    f"({p.d_min})"
+                )
+            _gain(f"{p.name} gain", p.gain, allow_zero=False)
+            self._pair_ids.append((g1, g2, int(model.geom_bodyid[g1]), int(model.geom_bodyid[g2])))
+        self._build()
+
+    def _arm_index(self, what: str, name: str) -> int:
+        if name not in self.joint_names:
+            raise UnknownNameError(
+                f"{what} names {name!r}, not an arm joint; arm joints: "
+                f"{', '.join(self.joint_names)}"
+            )
+        return self.joint_names.index(name)
+
+    def _build(self) -> None:
+        """Build the back end's problem from the validated settings."""
+        raise NotImplementedError
+
+
 # --------------------------------------------------------------------------- solver
 
 
-class QPIK:
+class QPIK(_QPIKSettings):
     """Labkit's own QP IK (mink's formulation, solved with qpsolvers / DAQP).
 
     Parameters
@@ -419,123 +552,33 @@ class QPIK:
     reuses its own scratch arrays, so use one instance per thread.
     """
 
-    def __init__(
-        self,
-        model: mujoco.MjModel,
-        *,
-        joints: Sequence[str] | None = None,
-        frame: FrameTask | None = None,
-        posture: PostureTask | None = None,
-        joint_limits: bool = True,
-        limit_gain: float = 0.95,
-        joint_ranges: Mapping[str, tuple[float, float]] | None = None,
-        velocity_limits: float | Mapping[str, float] | None = None,
-        collision_pairs: Sequence[CollisionPair | tuple[str, str]] = (),
-        damping: float = 1e-12,
-        solver: str = "daqp",
-        output: Command | str = Command.POSITION,
-    ) -> None:
-        self.model = model
-        self.frame = frame if frame is not None else FrameTask()
-        self.arm = arm = Arm(model, joints, site=self.frame.site)
-        self.output = _output(output)
-        n = arm.n
-        self.n = n
-        self.joint_names: tuple[str, ...] = tuple(arm.joint_names)
-        self.solver = _check_solver(solver)
-        self.damping = positive("damping", damping, allow_zero=True)
-
-        # Frame task weights, as mink stores them: cost (6,), gain, LM damping.
-        self._cost = np.concatenate(
-            [
-                _vector("position_cost", self.frame.position_cost, 3),
-                _vector("orientation_cost", self.frame.orientation_cost, 3),
-            ]
-        )
-        if np.any(self._cost < 0):
-            raise InvalidInputError(f"frame task costs must be >= 0, got {self._cost}")
+    def _build(self) -> None:
+        model, arm, n = self.model, self.arm, self.n
         self._cost2 = self._cost**2
         self._cost2_pos = self._cost2 * np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])
-        self._frame_gain = _gain("frame task gain", self.frame.gain)
-        self._lm = positive("lm_damping", self.frame.lm_damping, allow_zero=True)
 
         # Posture task: H += diag(cost^2), c += gain cost^2 (q - target).
-        self.posture = posture
-        if posture is not None:
-            pc = _vector("posture cost", posture.cost, n)
-            if np.any(pc < 0):
-                raise InvalidInputError(f"posture costs must be >= 0, got {pc}")
-            self._posture_w = pc**2
-            self._posture_gain = _gain("posture gain", posture.gain)
-            self._posture_target = (
-                _home(arm)
-                if posture.target is None
-                else finite_array("posture target", posture.target, n)
-            )
+        if self.posture is not None:
+            self._posture_w = self._posture_cost**2
             self._posture_k = self._posture_gain * self._posture_w
             self._posture_kt = self._posture_k * self._posture_target
-        # Joint ranges: the model's, tightened by overrides.
-        rng = arm.joint_range.copy()
-        for name, (lo, hi) in (joint_ranges or {}).items():
-            if name not in self.joint_names:
-                raise UnknownNameError(
-                    f"joint_ranges names {name!r}, not an arm joint; arm joints: "
-                    f"{', '.join(self.joint_names)}"
-                )
-            lo, hi = float(lo), float(hi)
-            if not lo < hi:
-                raise InvalidInputError(f"range of {name!r} must have lower < upper, got {lo, hi}")
-            rng[self.joint_names.index(name)] = (lo, hi)
-        self.joint_range = rng
-        self.joint_limits = bool(joint_limits)
-        self._limit_gain = _gain("limit_gain", limit_gain, allow_zero=False)
+
+        # Joint limits: bounds are up0 - gl q and lo0 - gl q; unlimited joints get
+        # gl = 0, +-_INF.
+        rng = self.joint_range
         lim = np.isfinite(rng).all(axis=1) & self.joint_limits
         self._limited = lim
-        # Bounds are up0 - gl q and lo0 - gl q; unlimited joints get gl = 0, +-_INF.
         self._gl = np.where(lim, self._limit_gain, 0.0)
         self._up0 = np.where(lim, self._limit_gain * np.where(lim, rng[:, 1], 0.0), _INF)
         self._lo0 = np.where(lim, self._limit_gain * np.where(lim, rng[:, 0], 0.0), -_INF)
 
-        # Velocity limits, +inf (as _INF) where none.
-        vmax = np.full(n, np.inf)
-        if velocity_limits is not None:
-            if isinstance(velocity_limits, Mapping):
-                for name, v in velocity_limits.items():
-                    if name not in self.joint_names:
-                        raise UnknownNameError(
-                            f"velocity_limits names {name!r}, not an arm joint; arm joints: "
-                            f"{', '.join(self.joint_names)}"
-                        )
-                    vmax[self.joint_names.index(name)] = positive(f"velocity limit of {name}", v)
-            else:
-                vmax[:] = positive("velocity limit", velocity_limits)
-        self.velocity_limits = vmax
-        self._vlimited = np.isfinite(vmax)
-        # dt vmax = vfin dt + vinf, with vinf = _INF where a joint has no limit.
-        self._vfin = np.where(self._vlimited, vmax, 0.0)
+        # Velocity limits: dt vmax = vfin dt + vinf, with vinf = _INF where a joint
+        # has no limit.
+        self._vlimited = np.isfinite(self.velocity_limits)
+        self._vfin = np.where(self._vlimited, self.velocity_limits, 0.0)
         self._vinf = np.where(self._vlimited, 0.0, _INF)
 
-        # Collision pairs.
-        pairs = [p if isinstance(p, CollisionPair) else CollisionPair(*p) for p in collision_pairs]
-        self.collision_pairs = tuple(pairs)
-        self._pair_ids = []
-        for p in pairs:
-            g1 = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, p.geom1)
-            g2 = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, p.geom2)
-            for g, nm in ((g1, p.geom1), (g2, p.geom2)):
-                if g < 0:
-                    names = [model.geom(i).name for i in range(model.ngeom) if model.geom(i).name]
-                    raise UnknownNameError(
-                        f"no geom named {nm!r}; named geoms: {', '.join(names) or 'none'}"
-                    )
-            if not p.detection_distance > p.d_min:
-                raise InvalidInputError(
-                    f"{p.name}: detection_distance ({p.detection_distance}) must exceed d_min "
-                    f"({p.d_min})"
-                )
-            _gain(f"{p.name} gain", p.gain, allow_zero=False)
-            self._pair_ids.append((g1, g2, int(model.geom_bodyid[g1]), int(model.geom_bodyid[g2])))
-        m = len(pairs)
+        m = len(self.collision_pairs)
         self._m = m
 
         # Scratch arrays reused every step (owned by this object, never data's).
