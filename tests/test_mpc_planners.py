@@ -481,3 +481,34 @@ def test_ilqg_converged_skips_the_line_search():
     assert skipped and all(e["rollouts"] == 0 and not e["accepted"] for e in skipped)
     with pytest.raises(InvalidInputError):
         pl.set(line_search="golden")
+
+
+def test_cost_derivatives_probe_only_the_inputs_a_term_reads():
+    from labkit.mpc.derivatives import GROUPS, dependencies
+    from labkit.mpc.task import States
+
+    task = tasks.make("acrobot-swingup")
+    pl = planners.make("ilqg", task, nthread=1, horizon=0.05)
+    x0 = _start(pl, task, perturb=[0.2, -0.1])
+    U = np.full((pl.steps, 1), 0.2)
+    X, S = pl.sim.rollout(x0, U[None])
+    run, _ = pl.sim.states(X, U[None], S)
+    run = States(
+        *(np.asarray(a)[0] for a in (run.time, run.qpos, run.qvel, run.act, run.ctrl, run.sensor))
+    )
+    deps = {
+        t.name: dict(zip(GROUPS, dependencies(t, pl.sim, run, task.parameters), strict=True))
+        for t in task.terms
+    }
+    assert deps["distance"] == {
+        "qpos": False,
+        "qvel": False,
+        "act": False,
+        "ctrl": False,
+        "sensor": True,
+    }
+    assert deps["velocity"]["qvel"] and not deps["velocity"]["qpos"]
+    assert deps["control"]["ctrl"] and not deps["control"]["qvel"]
+    # A residual that hides NaN behind a comparison is still caught by the value probe.
+    hidden = ResidualTerm("hidden", lambda s, p: np.where(s.qvel[..., 0] > 0, s.qvel[..., 0], 0.0))
+    assert dependencies(hidden, pl.sim, run, task.parameters)[1]

@@ -52,32 +52,88 @@ def uses_sensors(task: Task, sim) -> bool:
         return any(not np.all(np.isfinite(t.evaluate(s, task.parameters))) for t in task.terms)
 
 
-def _perturbed(sim, s: States, eps: float, with_ctrl: bool, with_sensor: bool):
-    """States ``(N, P)``: column 0 unperturbed, then +/- eps along every input."""
+#: The residual inputs, in the column order of the Jacobians.
+GROUPS = ("qpos", "qvel", "act", "ctrl", "sensor")
+
+
+def _sizes(sim, s: States) -> dict[str, int]:
+    """Tangent size of each input group (positions move in the tangent space)."""
+    return {
+        "qpos": sim.nqt,
+        "qvel": s.qvel.shape[-1],
+        "act": s.act.shape[-1],
+        "ctrl": s.ctrl.shape[-1],
+        "sensor": s.sensor.shape[-1],
+    }
+
+
+def dependencies(term: ResidualTerm, sim, s: States, params) -> tuple[bool, ...]:
+    """Which input groups (:data:`GROUPS`) a term's residual reads.
+
+    Probed at up to three states of ``s`` (a 1-D batch): a group counts as
+    read if putting NaN into it yields a NaN residual *or* moving it by a
+    random amount changes the residual (the second catches residuals that
+    hide NaN, e.g. behind comparisons). Cached on ``sim`` per residual
+    function, so the probe runs once per term.
+    """
+    cache = sim.__dict__.setdefault("_residual_deps", {})
+    hit = cache.get(id(term))
+    if hit is not None and hit[0] is term.residual:
+        return hit[1]
     N = s.qpos.shape[0]
-    nqt, nv, na, nu = sim.nqt, s.qvel.shape[-1], s.act.shape[-1], s.ctrl.shape[-1]
-    ns = s.sensor.shape[-1] if with_sensor else 0
-    nin = nqt + nv + na + (nu if with_ctrl else 0) + ns
+    idx = np.unique(np.array([0, N // 2, N - 1]))
+    base = States(*(np.asarray(a)[idx].copy() for a in _fields(s)))
+    r0 = term.evaluate(base, params)
+    rng = np.random.default_rng(0)
+    used = []
+    for g in GROUPS:
+        arr = getattr(base, g)
+        if arr.shape[-1] == 0:
+            used.append(False)
+            continue
+        fields = {f: getattr(base, f) for f in ("time", *GROUPS)}
+        fields[g] = np.full_like(arr, np.nan)
+        with np.errstate(invalid="ignore"):
+            r_nan = term.evaluate(States(**fields), params)
+        if g == "qpos":
+            moved = sim.perturb_qpos(arr, 0.1 * rng.standard_normal((len(idx), sim.nqt)))
+        else:
+            moved = arr + 0.1 * rng.standard_normal(arr.shape)
+        fields[g] = moved
+        r_mv = term.evaluate(States(**fields), params)
+        used.append(bool(np.isnan(r_nan).any() or not np.array_equal(r_mv, r0)))
+    cache[id(term)] = (term.residual, tuple(used))
+    return cache[id(term)][1]
+
+
+def _fields(s: States):
+    return (s.time, s.qpos, s.qvel, s.act, s.ctrl, s.sensor)
+
+
+def _perturbed(sim, s: States, eps: float, used: tuple[bool, ...]):
+    """States ``(N, P)``: column 0 unperturbed, then +/- eps along every used input."""
+    N = s.qpos.shape[0]
+    sizes = _sizes(sim, s)
+    nin = sum(sizes[g] for g, u in zip(GROUPS, used, strict=True) if u)
     P = 1 + 2 * nin
-    qpos = np.repeat(s.qpos[:, None], P, axis=1)
-    qvel = np.repeat(s.qvel[:, None], P, axis=1)
-    act = np.repeat(s.act[:, None], P, axis=1)
-    ctrl = np.repeat(s.ctrl[:, None], P, axis=1)
-    sensor = np.repeat(s.sensor[:, None], P, axis=1)
+    arrays = {g: np.repeat(getattr(s, g)[:, None], P, axis=1) for g in GROUPS}
     col = 1
-    for i in range(nqt):  # positions move along the tangent space
-        for sign in (1.0, -1.0):
-            dq = np.zeros((N, nqt))
-            dq[:, i] = sign * eps
-            qpos[:, col] = sim.perturb_qpos(s.qpos, dq)
-            col += 1
-    for arr, n in ((qvel, nv), (act, na), (ctrl, nu if with_ctrl else 0), (sensor, ns)):
-        for i in range(n):
-            arr[:, col, i] += eps
-            arr[:, col + 1, i] -= eps
-            col += 2
+    for g, u in zip(GROUPS, used, strict=True):
+        if not u:
+            continue
+        for i in range(sizes[g]):
+            if g == "qpos":  # positions move along the tangent space
+                for sign in (1.0, -1.0):
+                    dq = np.zeros((N, sim.nqt))
+                    dq[:, i] = sign * eps
+                    arrays[g][:, col] = sim.perturb_qpos(s.qpos, dq)
+                    col += 1
+            else:
+                arrays[g][:, col, i] += eps
+                arrays[g][:, col + 1, i] -= eps
+                col += 2
     time = np.repeat(np.asarray(s.time).reshape(N)[:, None], P, axis=1)
-    return States(time, qpos, qvel, act, ctrl, sensor), (nqt + nv + na, nu if with_ctrl else 0, ns)
+    return States(time, **arrays)
 
 
 def _jacobians(term: ResidualTerm, pert: States, params, eps: float):
@@ -86,6 +142,27 @@ def _jacobians(term: ResidualTerm, pert: States, params, eps: float):
     plus, minus = r[:, 1::2], r[:, 2::2]
     J = np.swapaxes((plus - minus) / (2 * eps), 1, 2)
     return r[:, 0], J
+
+
+def _split(J, sizes, used, ndx, nu, N, dim):
+    """Scatter the used columns of ``J`` into ``Jx (N, dim, ndx)``, ``Ju``, ``Js`` (or None)."""
+    parts, col = {}, 0
+    for g, u in zip(GROUPS, used, strict=True):
+        if u:
+            parts[g] = J[..., col : col + sizes[g]]
+            col += sizes[g]
+    xs = [g for g in ("qpos", "qvel", "act") if sizes[g]]
+    if all(g in parts for g in xs):
+        Jx = np.concatenate([parts[g] for g in xs], axis=-1) if len(xs) > 1 else parts[xs[0]]
+    else:
+        Jx = np.zeros((N, dim, ndx))
+        start = 0
+        for g in ("qpos", "qvel", "act"):
+            if g in parts:
+                Jx[..., start : start + sizes[g]] = parts[g]
+            start += sizes[g]
+    Ju = parts.get("ctrl", np.zeros((N, dim, nu)))
+    return Jx, Ju, parts.get("sensor")
 
 
 def cost_derivatives(
@@ -102,6 +179,10 @@ def cost_derivatives(
 ) -> CostDerivatives:
     """Gauss-Newton derivatives of the summed cost along one trajectory.
 
+    Each term is differentiated only in the input groups it reads
+    (:func:`dependencies`), so e.g. a sensor-only term costs a few columns,
+    not one per state, control and sensor entry.
+
     Parameters
     ----------
     task, sim
@@ -116,15 +197,8 @@ def cost_derivatives(
     H = U.shape[0]
     ndx, nu = sim.ndx, sim.nu
     run, last = sim.states(X[None], U[None], S[None])
-    run = States(
-        *(np.asarray(a)[0] for a in (run.time, run.qpos, run.qvel, run.act, run.ctrl, run.sensor))
-    )
-    last = States(
-        *(
-            np.asarray(a)[0][None]
-            for a in (last.time, last.qpos, last.qvel, last.act, last.ctrl, last.sensor)
-        )
-    )
+    run = States(*(np.asarray(a)[0] for a in _fields(run)))
+    last = States(*(np.asarray(a)[0][None] for a in _fields(last)))
     use_sensor = C is not None and S.shape[-1] > 0
     out = CostDerivatives(
         np.zeros((H, ndx)),
@@ -135,25 +209,31 @@ def cost_derivatives(
         np.zeros(ndx),
         np.zeros((ndx, ndx)),
     )
-    if task.terms:
-        pert, (nxi, nuu, ns) = _perturbed(sim, run, eps, True, use_sensor)
-        for term in task.terms:
-            if term.weight == 0:
-                continue
-            r, J = _jacobians(term, pert, task.parameters, eps)
-            Jx = J[..., :nxi]
-            Ju = J[..., nxi : nxi + nuu]
-            if use_sensor:
-                Js = J[..., nxi + nuu :]
-                Jx = Jx + Js @ C
-                Ju = Ju + Js @ D
-            _accumulate(term, r, Jx, Ju, out.lx, out.lu, out.lxx, out.lux, out.luu, hessians)
+    sizes = _sizes(sim, run)
+    perts: dict[tuple[bool, ...], States] = {}
+    for term in task.terms:
+        if term.weight == 0:
+            continue
+        used = list(dependencies(term, sim, run, task.parameters))
+        used[4] = used[4] and use_sensor
+        used = tuple(used)
+        if used not in perts:
+            perts[used] = _perturbed(sim, run, eps, used)
+        r, J = _jacobians(term, perts[used], task.parameters, eps)
+        Jx, Ju, Js = _split(J, sizes, used, ndx, nu, H, term.dim)
+        if Js is not None:
+            Jx = Jx + Js @ C
+            Ju = Ju + Js @ D
+        _accumulate(term, r, Jx, Ju, out.lx, out.lu, out.lxx, out.lux, out.luu, hessians)
     if task.terminal:
-        pert, _ = _perturbed(sim, last, eps, False, False)
+        used = (True, True, True, False, False)
+        pert = _perturbed(sim, last, eps, used)
+        lsizes = _sizes(sim, last)
         for term in task.terminal:
             r, J = _jacobians(term, pert, task.parameters, eps)
+            Jx, _, _ = _split(J, lsizes, used, ndx, nu, 1, term.dim)
             fx, fxx = out.fx[None], out.fxx[None]
-            _accumulate(term, r, J, None, fx, None, fxx, None, None, True)
+            _accumulate(term, r, Jx, None, fx, None, fxx, None, None, True)
     return out
 
 
@@ -165,9 +245,15 @@ def _accumulate(term, r, Jx, Ju, lx, lu, lxx, lux, luu, hessians):
         lu += np.einsum("nd,ndu->nu", g, Ju)
     if not hessians:
         return
-    Hn = term.weight * norm.hess(r, term.p)  # (N, dim, dim)
-    HJx = Hn @ Jx
+    if term.norm == "quadratic":  # norm Hessian w I: skip building and applying it
+        HJx = term.weight * Jx
+        HJu = None if Ju is None else term.weight * Ju
+    else:
+        Hn = term.weight * norm.hess(r, term.p)  # (N, dim, dim)
+        HJx = Hn @ Jx
+        HJu = None if Ju is None else Hn @ Ju
     lxx += np.swapaxes(Jx, 1, 2) @ HJx
     if Ju is not None:
-        lux += np.swapaxes(Ju, 1, 2) @ HJx
-        luu += np.swapaxes(Ju, 1, 2) @ (Hn @ Ju)
+        JuT = np.swapaxes(Ju, 1, 2)
+        lux += JuT @ HJx
+        luu += JuT @ HJu
