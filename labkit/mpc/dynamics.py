@@ -129,6 +129,9 @@ class MujocoSimulator:
             self.ctrl_range = None
         # qpos is a plain vector when no ball/free joints exist: tangent = difference.
         self._euclidean = self.nq == self.nv
+        # mjSTATE_FULLPHYSICS | mjSTATE_CTRL is [full physics, ctrl] only when the full
+        # physics state is exactly time, qpos, qvel, act (no plugin or history state).
+        self._ctrl_last = self.nstate == 1 + self.nq + self.nv + self.na
         self._out: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
 
     # ---- state conversion ---------------------------------------------------------
@@ -315,11 +318,27 @@ class MujocoSimulator:
         with_s = bool(sensors and self.ns)
         C = np.empty((H, self.ns, self.ndx)) if with_s else None
         D = np.empty((H, self.ns, self.nu)) if with_s else None
+        d, m, eps = self._scratch, self.model, self.eps
+        set_state, fd = mujoco.mj_setState, mujoco.mjd_transitionFD
+        if not self._ctrl_last:  # plugin or history state: set the control separately
+            for t in range(H):
+                set_state(m, d, X[t], FULL)
+                d.ctrl[:] = U[t]
+                fd(
+                    m,
+                    d,
+                    eps,
+                    0,
+                    A[t],
+                    Bm[t],
+                    None if C is None else C[t],
+                    None if D is None else D[t],
+                )
+            return A, Bm, C, D
         XU = np.empty((H, self.nstate + self.nu))
         XU[:, : self.nstate] = X[:H]
         XU[:, self.nstate :] = U
-        d, m, eps = self._scratch, self.model, self.eps
-        set_state, fd, spec = mujoco.mj_setState, mujoco.mjd_transitionFD, _FULL_CTRL
+        spec = _FULL_CTRL
         if with_s:
             for xu, a, b, c, e in zip(XU, A, Bm, C, D, strict=True):
                 set_state(m, d, xu, spec)
