@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 
 from labkit.checks import finite_array
-from labkit.errors import ActuatorError, UnknownNameError
+from labkit.errors import ActuatorError, InvalidInputError, UnknownNameError
 
 
 class ActuatorKind(str, enum.Enum):
@@ -80,6 +80,8 @@ class ActuatorInfo:
 
 
 def _classify(model: mujoco.MjModel, i: int) -> tuple[ActuatorKind, float, float]:
+    if model.actuator_gear[i, 0] == 0:  # transmits nothing (and would divide by zero)
+        return ActuatorKind.OTHER, 0.0, 0.0
     gain_t = int(model.actuator_gaintype[i])
     bias_t = int(model.actuator_biastype[i])
     dyn_t = int(model.actuator_dyntype[i])
@@ -214,9 +216,14 @@ class Arm:
     ) -> None:
         self.model = model
         self.actuators = actuator_map(model)
-        by_joint = {a.joint_id: a for a in self.actuators if a.joint_space}
+        # One actuator per joint: the first in actuator order (a joint driven by
+        # several, e.g. a position and a velocity servo, is listed once).
+        by_joint: dict[int, ActuatorInfo] = {}
+        for a in self.actuators:
+            if a.joint_space:
+                by_joint.setdefault(a.joint_id, a)
         if joints is None:
-            joints = [a.joint for a in self.actuators if a.joint_space]  # type: ignore[misc]
+            joints = [a.joint for a in by_joint.values()]  # type: ignore[misc]
             if not joints:
                 others = ", ".join(f"{a.name} ({a.transmission})" for a in self.actuators)
                 raise ActuatorError(
@@ -224,6 +231,8 @@ class Arm:
                     f"{others or 'none'}); joint-space controllers need joint actuators"
                 )
         ids = [joint_id(model, j) for j in joints]
+        if len(set(ids)) != len(ids):
+            raise InvalidInputError(f"joints lists a joint twice: {list(joints)}")
         for name, j in zip(joints, ids, strict=True):
             if int(model.jnt_type[j]) not in _SCALAR_JOINTS:
                 raise ActuatorError(
@@ -287,12 +296,7 @@ class Arm:
 
     def mass_matrix(self, data: mujoco.MjData) -> np.ndarray:
         """The arm's block of the joint-space inertia matrix (after ``mj_forward``)."""
-        full = np.zeros((self.model.nv, self.model.nv))
-        try:
-            mujoco.mj_fullM(self.model, data, full)  # mujoco >= 4 reads the inertia from data
-        except TypeError:  # mujoco 3: mj_fullM(model, dst, qM)
-            mujoco.mj_fullM(self.model, full, data.qM)
-        return full[np.ix_(self.dof_adr, self.dof_adr)]
+        return mass_matrix(self.model, data)[np.ix_(self.dof_adr, self.dof_adr)]
 
     def ctrl_for(self, command, kind: Command | str, ctrl: np.ndarray) -> np.ndarray:
         """Return a new ``ctrl`` vector with the arm's actuators set from ``command``.
@@ -393,8 +397,6 @@ def pose_error(pos, quat, target_pos, target_quat) -> np.ndarray:
     tp = finite_array("target position", target_pos, 3)
     tq = finite_array("target quaternion", target_quat, 4)
     if np.linalg.norm(tq) < 1e-9:
-        from labkit.errors import InvalidInputError
-
         raise InvalidInputError("target quaternion has zero norm; pass a unit quaternion")
     err = np.empty(6)
     err[:3] = tp - np.asarray(pos, dtype=float)
@@ -408,3 +410,13 @@ def site_jacobian(model: mujoco.MjModel, data: mujoco.MjData, site: int | str) -
     jac = np.zeros((6, model.nv))
     mujoco.mj_jacSite(model, data, jac[:3], jac[3:], sid)
     return jac
+
+
+def mass_matrix(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+    """Dense nv x nv joint-space inertia ``M(q)`` from ``mj_fullM`` (after ``mj_forward``)."""
+    full = np.zeros((model.nv, model.nv))
+    try:
+        mujoco.mj_fullM(model, data, full)  # mujoco >= 4 reads the inertia from data
+    except TypeError:  # mujoco 3: mj_fullM(model, dst, qM)
+        mujoco.mj_fullM(model, full, data.qM)
+    return full

@@ -137,20 +137,38 @@ def test_torque_limits_scale_with_gear_and_gain():
     xml = """
     <mujoco>
       <worldbody><body><joint name="a" type="hinge"/><geom size="0.1" mass="1"/>
-        <body pos="0 0 1"><joint name="b" type="hinge"/><geom size="0.1" mass="1"/></body>
+        <body pos="0 0 1"><joint name="b" type="hinge"/><geom size="0.1" mass="1"/>
+          <body pos="0 0 1"><joint name="c" type="hinge" actuatorfrcrange="-1.5 1.5"/>
+            <geom size="0.1" mass="1"/></body></body>
       </body></worldbody>
       <actuator>
         <motor joint="a" gear="2" ctrlrange="-1 1"/>
         <general joint="b" gear="3" gainprm="4" ctrlrange="-1 1" forcerange="-2 2"/>
+        <motor joint="c" gear="2" ctrlrange="-10 10"/>
       </actuator>
     </mujoco>"""
     model = mujoco.MjModel.from_xml_string(xml)
     lo, hi = compute_torque_limits(Arm(model, site=None))
-    # a: gear 2 * ctrl 1 -> 2; b: min(gain 4 * ctrl 1, force 2) * gear 3 -> 6.
-    np.testing.assert_allclose(hi, [2.0, 6.0])
-    np.testing.assert_allclose(lo, [-2.0, -6.0])
+    # a: gear 2 * ctrl 1 -> 2; b: min(gain 4 * ctrl 1, force 2) * gear 3 -> 6;
+    # c: gear 2 * ctrl 10 = 20, but the joint's actuatorfrcrange caps it at 1.5.
+    np.testing.assert_allclose(hi, [2.0, 6.0, 1.5])
+    np.testing.assert_allclose(lo, [-2.0, -6.0, -1.5])
     # Independent check: MuJoCo's own actuator force at saturation.
     data = mujoco.MjData(model)
-    data.ctrl[:] = [5.0, 5.0]  # beyond the range: clamped by MuJoCo too
+    data.ctrl[:] = [5.0, 5.0, 50.0]  # beyond the range: clamped by MuJoCo too
     mujoco.mj_forward(model, data)
     np.testing.assert_allclose(data.qfrc_actuator, hi)
+    data.ctrl[:] = [-5.0, -5.0, -50.0]
+    mujoco.mj_forward(model, data)
+    np.testing.assert_allclose(data.qfrc_actuator, lo)
+
+
+def test_torque_limits_ignore_a_servo_ctrlrange():
+    """A position servo's ctrlrange bounds its target, not its torque."""
+    from labkit.controllers._common import compute_torque_limits
+
+    model = models.load("panda_position")
+    lo, hi = compute_torque_limits(Arm(model))
+    # Only the force range (±87 / ±12 N m) limits the torque, not kp * ctrlrange.
+    np.testing.assert_allclose(hi, model.actuator_forcerange[:, 1])
+    np.testing.assert_allclose(lo, model.actuator_forcerange[:, 0])

@@ -497,3 +497,30 @@ def test_unknown_body_keyframe_and_mocap() -> None:
     with pytest.raises(UnknownNameError, match="mocap"):
         robot.mocap_id(model, "hand")
     assert robot.mocap_id(model, "target") != robot.mocap_id(model, "obstacle")
+
+
+def test_joint_with_two_actuators_is_listed_once() -> None:
+    """A position + velocity servo pair on one joint (a common MJCF idiom)."""
+    model = mujoco.MjModel.from_xml_string(
+        GEARED_XML.replace(
+            '<velocity name="act_c" joint="c" gear="3" kv="4"/>',
+            '<velocity name="act_c" joint="c" gear="3" kv="4"/>\n'
+            '    <velocity name="act_b_vel" joint="b" kv="1"/>',
+        )
+    )
+    arm = Arm(model, site=None)
+    assert arm.joint_names == ["a", "b", "c"]
+    # The first actuator of joint b (the position servo) is the arm's.
+    np.testing.assert_array_equal(arm.actuator_ids, [0, 1, 2])
+    assert arm.kinds[1] is ActuatorKind.POSITION
+    with pytest.raises(InvalidInputError, match="twice"):
+        Arm(model, joints=["a", "a"], site=None)
+
+
+def test_zero_gear_actuator_is_not_commandable() -> None:
+    model = mujoco.MjModel.from_xml_string(
+        GEARED_XML.replace('gear="2" gainprm', 'gear="0" gainprm')
+    )
+    assert robot.actuator_map(model)[0].kind is ActuatorKind.OTHER
+    with pytest.raises(ActuatorError, match="act_a"):
+        Arm(model, joints=["a"], site=None).ctrl_for([1.0], Command.TORQUE, np.zeros(3))

@@ -13,9 +13,7 @@ import numpy as np
 
 from labkit.checks import finite_array
 from labkit.errors import InvalidInputError
-from labkit.robot import Arm, pose_error
-
-EPS_SINGULAR = 1e-12
+from labkit.robot import ActuatorKind, Arm, pose_error
 
 
 def gains(name: str, value, n: int, *, allow_zero: bool = True) -> np.ndarray:
@@ -90,22 +88,28 @@ def compute_torque_limits(arm: Arm) -> tuple[np.ndarray, np.ndarray]:
 
     MuJoCo clamps the actuator force ``gain * ctrl`` to ``forcerange`` and
     applies ``gear * force`` at the joint, so both the force range and the
-    control range (through ``gain``, for motors) are scaled by the gear.
-    ``-inf``/``inf`` where nothing limits the torque.
+    control range (through ``gain``, for torque actuators) are scaled by the
+    gear; the joint's own ``actuatorfrcrange`` then clamps the total at the
+    joint. ``-inf``/``inf`` where nothing limits the torque.
     """
+    model = arm.model
     lo = np.full(arm.n, -np.inf)
     hi = np.full(arm.n, np.inf)
-    for k, a in enumerate(arm.actuator_ids):
+    for k, (a, j) in enumerate(zip(arm.actuator_ids, arm.joint_ids, strict=True)):
         info = arm.actuators[a]
         bounds = []
         if info.force_range is not None:
             bounds.append(info.force_range)
-        if info.ctrl_range is not None and info.gain != 0:
+        # ctrl * gain is a force only for a torque actuator (a servo's ctrl is a target).
+        if info.ctrl_range is not None and info.kind is ActuatorKind.TORQUE:
             bounds.append((info.ctrl_range[0] * info.gain, info.ctrl_range[1] * info.gain))
         for f_lo, f_hi in bounds:
             t_lo, t_hi = sorted((f_lo * info.gear, f_hi * info.gear))
             lo[k] = max(lo[k], t_lo)
             hi[k] = min(hi[k], t_hi)
+        if model.jnt_actfrclimited[j]:
+            lo[k] = max(lo[k], float(model.jnt_actfrcrange[j, 0]))
+            hi[k] = min(hi[k], float(model.jnt_actfrcrange[j, 1]))
     return lo, hi
 
 
@@ -119,16 +123,6 @@ def posture(arm: Arm, value) -> np.ndarray:
         else:
             _HOME[arm] = arm.q_home.copy()
     return _HOME[arm]
-
-
-def mass_matrix(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
-    """Dense nv x nv joint-space inertia ``M(q)`` (``mj_fullM``, mujoco 4 signature)."""
-    full = np.zeros((model.nv, model.nv))
-    try:
-        mujoco.mj_fullM(model, data, full)  # mujoco >= 4: reads the factor from data
-    except TypeError:  # mujoco 3: mj_fullM(model, dst, qM)
-        mujoco.mj_fullM(model, full, data.qM)
-    return full
 
 
 def solve_m(model: mujoco.MjModel, data: mujoco.MjData, rhs: np.ndarray) -> np.ndarray:
