@@ -37,7 +37,9 @@ logged as an event with its sim time)
 Pacing
     ``speed`` (slow motion < 1), ``set_speed(f)``, ``paced=False`` (free-running
     background loop), ``rtf`` (live real-time factor: sim seconds per wall
-    second), ``paused``.
+    second), ``paused``. The loop runs a few ms ahead of wall time and sleeps;
+    after a stall it makes up to ``CATCH_UP_S`` of lost time at no more than
+    ``CATCH_UP_RATE`` times real time (a longer stall is given up).
 Viewer side (never touch live ``MjData`` from another thread)
     ``snapshot()`` (latest :class:`Snapshot`), ``wait_snapshot(after_version,
     timeout)``, ``subscribe(fn) -> unsubscribe`` (``fn(snapshot)`` runs in the
@@ -103,6 +105,13 @@ def stop_all() -> None:
 
 
 atexit.register(stop_all)
+
+
+# Pacing of the background loop (see Session._paced_turn); wall seconds.
+PACE_LEAD_S = 0.004  # run this far ahead of wall time, then sleep
+PACE_BATCH_S = 0.05  # most sim time stepped in one turn (at speed 1)
+CATCH_UP_S = 0.5  # a larger debt to wall time is given up, not made up
+CATCH_UP_RATE = 2.0  # while behind, run at most this many times real time
 
 
 class Rate:
@@ -216,6 +225,7 @@ class _Pulse:
 class _Timing:
     wall0: float = 0.0
     sim0: float = 0.0
+    last: float = 0.0  # wall time of the previous loop turn
     window: deque = field(default_factory=deque)  # (wall, sim) over the last second
 
 
@@ -326,7 +336,8 @@ class Session:
         self._last_publish_wall = -math.inf
         self._dirty = False
         self._stepping = False
-        self._warn_counts = self._warnings()
+        self._ctrl_shape = (model.nu,)
+        self._rebase_warnings()
 
         mujoco.mj_forward(self.model, self.data)
         if log:
@@ -655,14 +666,16 @@ class Session:
             from tqdm.auto import tqdm
 
             bar = tqdm(total=n, desc="simulating", unit="step")
+        cmds, step, clock = self._cmds, self._step, time.perf_counter
         with self._run_lock:
             self._apply_commands()
             for i in range(n):
-                self._apply_commands()
-                self._step()
+                if cmds:  # commands posted from callbacks run between steps
+                    self._apply_commands()
+                step()
                 # Publish at the render rate in wall time, so viewers can follow a
                 # headless run without slowing it down.
-                if time.perf_counter() - self._last_publish_wall >= self.render_dt:
+                if clock() - self._last_publish_wall >= self.render_dt:
                     self._publish()
                 if bar is not None and i % 100 == 99:
                     bar.update(100)
@@ -701,8 +714,10 @@ class Session:
             )
         return k
 
-    def _warnings(self) -> np.ndarray:
-        return self.data.warning.number.copy()  # vectorised: the per-item list costs ~200 us
+    def _rebase_warnings(self) -> None:
+        # The vectorised counters (the per-item list costs ~200 us); a live view.
+        self._warn_view = self.data.warning.number
+        self._warn_bytes = self._warn_view.tobytes()
 
     def _event(self, kind: str, name: Any = None, value: Any = None, cid: int = 0) -> None:
         ev = {
@@ -765,7 +780,7 @@ class Session:
             reset_hook = getattr(self.policy, "reset", None)
             if callable(reset_hook):
                 reset_hook()
-            self._warn_counts = self._warnings()
+            self._rebase_warnings()
             self._event("reset", value=cmd.value, cid=cmd.id)
             self._jump()
         elif k in ("push", "push_joint"):
@@ -792,33 +807,18 @@ class Session:
         else:  # pragma: no cover - internal
             raise LabkitError(f"unknown command {k!r}")
 
-    def _apply_disturbances(self) -> None:
-        d = self.data
-        d.xfrc_applied[:] = 0.0
-        d.qfrc_applied[:] = 0.0
-        for p in self._pulses:
-            if p.kind == "body":
-                d.xfrc_applied[p.index] += p.wrench
-            else:
-                d.qfrc_applied[p.index] += p.wrench[0]
-
-    def _consume_pulses(self) -> None:
-        # Called once the step is committed, so a failed step does not shorten a push.
-        if self._pulses:
-            for p in self._pulses:
-                p.steps_left -= 1
-            self._pulses = [p for p in self._pulses if p.steps_left > 0]
-
     def _control(self) -> None:
         m, d = self.model, self.data
         out = self.policy(m, d)  # type: ignore[misc]
         if out is not None:
             u = np.asarray(out, dtype=float)
-            if u.shape != (m.nu,):
+            if u.shape != self._ctrl_shape:
                 raise InvalidInputError(
                     f"policy returned shape {u.shape}; it must return ctrl of shape ({m.nu},)"
                 )
-            if not np.all(np.isfinite(u)):
+            # A sum is finite only when every entry is (one C reduction, no wrapper);
+            # recheck element-wise so a finite overflow is not misreported.
+            if not math.isfinite(u.sum()) and not np.isfinite(u).all():
                 raise InvalidInputError(
                     f"policy returned NaN or infinite ctrl {u}; the step was not taken"
                 )
@@ -827,49 +827,65 @@ class Session:
             self.logger.record_control(self, self.control_quantities(m, d) or {})
 
     def _step(self) -> None:
-        """One physics step with everything scheduled on it."""
+        """One physics step with everything scheduled on it (see the step order)."""
+        m, d = self.model, self.data
         self._stepping = True
         try:
-            self._step_inner()
+            step = self.step_count
+            if self.slow is not None and self.slow_rate.due(step):
+                self.slow(m, d)
+            # Applied forces are cleared every step, then the active pushes added.
+            xfrc, qfrc = d.xfrc_applied, d.qfrc_applied
+            xfrc.fill(0.0)
+            qfrc.fill(0.0)
+            pulses = self._pulses
+            for p in pulses:
+                if p.kind == "body":
+                    xfrc[p.index] += p.wrench
+                else:
+                    qfrc[p.index] += p.wrench[0]
+            rate = self.control_rate
+            k_before = rate._next_k
+            control_due = self.policy is not None and rate.due(step)
+            if self.split_step:
+                mujoco.mj_step1(m, d)
+            if control_due:
+                try:
+                    self._control()
+                except Exception:
+                    rate._next_k = k_before  # as if this step never started
+                    raise
+            q = None
+            if self.quantities is not None:
+                q = self.last_quantities = self.quantities(m, d) or {}
+            if self.logger is not None:
+                self.logger.record(self, q)
+            if self.split_step:
+                mujoco.mj_step2(m, d)
+            else:
+                mujoco.mj_step(m, d)
+            # The step is committed: only now does a push lose a step.
+            if pulses:
+                for p in pulses:
+                    p.steps_left -= 1
+                self._pulses = [p for p in pulses if p.steps_left > 0]
+            self.step_count = step + 1
+            self.total_steps += 1
+            # Warning counters only grow between resets: compare raw bytes (cheap).
+            if self._warn_view.tobytes() != self._warn_bytes:
+                self._on_warning()
         finally:
             self._stepping = False
 
-    def _step_inner(self) -> None:
-        m, d = self.model, self.data
-        if self.slow is not None and self.slow_rate.due(self.step_count):
-            self.slow(m, d)
-        self._apply_disturbances()
-        k_before = self.control_rate._next_k
-        control_due = self.policy is not None and self.control_rate.due(self.step_count)
-        if self.split_step:
-            mujoco.mj_step1(m, d)
-        if control_due:
-            try:
-                self._control()
-            except Exception:
-                self.control_rate._next_k = k_before  # as if this step never started
-                raise
-        if self.quantities is not None:
-            q = self.quantities(m, d) or {}
-            self.last_quantities = q
-        else:
-            q = None
-        if self.logger is not None:
-            self.logger.record(self, q)
-        if self.split_step:
-            mujoco.mj_step2(m, d)
-        else:
-            mujoco.mj_step(m, d)
-        self._consume_pulses()
-        self.step_count += 1
-        self.total_steps += 1
-        w = self._warnings()
-        if np.any(w != self._warn_counts):
-            names = [mujoco.mjtWarning(i).name for i in np.flatnonzero(w != self._warn_counts)]
-            self._warn_counts = w
-            self._event("warning", ",".join(names), None)
-            if not np.all(np.isfinite(d.qpos)) or not np.all(np.isfinite(d.qvel)):
-                self.error = f"simulation became unstable ({', '.join(names)})"
+    def _on_warning(self) -> None:
+        d = self.data
+        w = self._warn_view.copy()
+        old = np.frombuffer(self._warn_bytes, dtype=w.dtype)
+        names = [mujoco.mjtWarning(i).name for i in np.flatnonzero(w != old)]
+        self._warn_bytes = w.tobytes()
+        self._event("warning", ",".join(names), None)
+        if not np.isfinite(d.qpos).all() or not np.isfinite(d.qvel).all():
+            self.error = f"simulation became unstable ({', '.join(names)})"
 
     def _loop(self) -> None:
         tm = self._timing
@@ -882,26 +898,7 @@ class Session:
                     self._pending_steps = 0
                     self._publish()
                 elif not self._paused:
-                    now = time.perf_counter()
-                    if tm.wall0 == 0.0:
-                        tm.wall0, tm.sim0 = now, self.data.time
-                        tm.window.clear()
-                    # Steps owed to wall time; cap the catch-up so a slow policy
-                    # lowers the RTF instead of freezing the GUI.
-                    owed = (now - tm.wall0) * self.speed - (self.data.time - tm.sim0)
-                    n = int(owed / self.timestep) + (1 if owed > 0 else 0)
-                    max_batch = max(1, int(0.05 * self.speed / self.timestep))
-                    if not self.paced:
-                        n = max_batch = 64  # free-running: batches between command checks
-                    elif n > max_batch:
-                        n = max_batch
-                        tm.wall0, tm.sim0 = now, self.data.time  # give up on lost time
-                    if n > 0:
-                        self._guarded_steps(n)
-                    now = time.perf_counter()
-                    self._update_rtf(now)
-                    if now - self._last_publish_wall >= self.render_dt:
-                        self._publish()
+                    self._paced_turn()
                 if self._dirty:
                     self._publish()
             if self._stop_flag.is_set():
@@ -912,7 +909,7 @@ class Session:
                 self._wake.wait(self.render_dt)
                 self._wake.clear()
             elif self.paced:
-                # Sleep to the next step's wall time (or a command's arrival).
+                # Sleep until wall time reaches sim time (or a command arrives).
                 ahead = (self.data.time - tm.sim0) / self.speed - (time.perf_counter() - tm.wall0)
                 if ahead > 0:
                     self._wake.wait(min(ahead, self.render_dt))
@@ -920,6 +917,45 @@ class Session:
         self._rtf = 0.0
         with self._run_lock:
             self._apply_commands()
+            self._publish()
+
+    def _paced_turn(self) -> None:
+        """One turn of the running loop: the steps wall time owes, then maybe publish.
+
+        Pacing only decides how many steps to take; the steps themselves are
+        the same whatever the wall clock does (rule 3). The loop runs up to
+        :data:`PACE_LEAD_S` ahead of wall time and then sleeps, so it wakes
+        a few hundred times a second rather than once per step. After a
+        stall (another thread held the GIL, the OS descheduled the process)
+        it makes the lost time up at no more than :data:`CATCH_UP_RATE`
+        times real time, a batch of at most :data:`PACE_BATCH_S` per turn;
+        only a debt over :data:`CATCH_UP_S` is given up, so a slow policy
+        lowers the RTF instead of freezing the GUI.
+        """
+        tm, speed, dt = self._timing, self.speed, self.timestep
+        now = time.perf_counter()
+        if tm.wall0 == 0.0:
+            tm.wall0, tm.sim0, tm.last = now, self.data.time, now
+            tm.window.clear()
+        if not self.paced:
+            n = 64  # free-running: batches between command checks
+        else:
+            owed = (now - tm.wall0) * speed - (self.data.time - tm.sim0)  # sim seconds
+            if owed > CATCH_UP_S * speed:
+                tm.wall0, tm.sim0 = now, self.data.time  # give up on lost time
+                owed = 0.0
+            want = owed + PACE_LEAD_S * speed
+            n = int(want / dt) + (1 if want > 0 else 0)
+            cap = max(1, int(PACE_BATCH_S * speed / dt))
+            if owed > dt:  # behind: catch up, but not in a burst
+                cap = min(cap, int((now - tm.last) * speed * CATCH_UP_RATE / dt) + 1)
+            n = min(n, cap)
+        tm.last = now
+        if n > 0:
+            self._guarded_steps(n)
+        now = time.perf_counter()
+        self._update_rtf(now)
+        if now - self._last_publish_wall >= self.render_dt:
             self._publish()
 
     def _update_rtf(self, now: float) -> None:
@@ -934,10 +970,12 @@ class Session:
     def _guarded_steps(self, n: int, *, honour_pause: bool = True) -> int:
         """Step ``n`` times, applying commands between steps; pause on an error."""
         done = 0
+        cmds, stop = self._cmds, self._stop_flag
         for _ in range(n):
             if done:
-                self._apply_commands()
-                if self._stop_flag.is_set() or (honour_pause and self._paused):
+                if cmds:
+                    self._apply_commands()
+                if stop.is_set() or (honour_pause and self._paused):
                     break  # a pause posted mid-batch takes effect at once
             try:
                 self._step()

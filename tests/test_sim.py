@@ -400,3 +400,56 @@ def test_failing_custom_call_is_reported_and_replay_stays_exact():
     s.run_for(0.1)
     assert s.events[-1]["kind"] == "error" and "oops" in s.error
     assert control_replay(s.logger.to_log(s)).exact
+
+
+class _FakeClock:
+    """Stands in for the ``time`` module inside labkit.sim (deterministic pacing)."""
+
+    def __init__(self) -> None:
+        self.now = 100.0
+
+    def perf_counter(self) -> float:
+        return self.now
+
+    def time(self) -> float:
+        return self.now
+
+
+def test_pacing_follows_wall_time_makes_up_a_stall_gradually_and_drops_a_long_one(monkeypatch):
+    import labkit.sim as sim
+
+    clock = _FakeClock()
+    monkeypatch.setattr(sim, "time", clock)
+    s = Session("cartpole")  # dt = 0.01, speed 1
+    dt = s.timestep
+    wall0, sim0 = clock.now, s.data.time
+    s._paced_turn()  # anchors pacing at the current wall time
+
+    def lag() -> float:  # wall time elapsed minus sim time elapsed
+        return (clock.now - wall0) - (s.data.time - sim0)
+
+    # Steady running: sim time stays within a step (plus the lead) of wall time.
+    for _ in range(200):
+        clock.now += 0.003
+        s._paced_turn()
+        assert -(sim.PACE_LEAD_S + dt) - 1e-12 <= lag() <= 1e-12
+    # A 0.3 s stall is made up at no more than CATCH_UP_RATE x the wall time
+    # since the previous turn, and at most a batch per turn.
+    last = clock.now
+    clock.now += 0.3
+    turns = 0
+    while lag() > dt:
+        before = s.data.time
+        s._paced_turn()
+        advanced = s.data.time - before
+        assert advanced <= min(sim.CATCH_UP_RATE * (clock.now - last), sim.PACE_BATCH_S) + dt
+        last = clock.now
+        clock.now += 0.01  # each turn takes 10 ms of wall time
+        turns += 1
+        assert turns < 200, "the stall was never made up"
+    assert turns > 10  # gradually, not in one burst
+    # A stall longer than CATCH_UP_S is given up: sim time does not jump ahead.
+    t_before = s.data.time
+    clock.now += 2.0
+    s._paced_turn()
+    assert s.data.time - t_before <= sim.PACE_LEAD_S + 2 * dt

@@ -148,11 +148,12 @@ class EpisodeLogger:
     def record(self, session: Any, quantities: dict[str, Any] | None = None) -> None:
         """Append one row: the state before the step and the inputs of the step."""
         d = session.data
-        if self._r == self.chunk:
+        r = self._r
+        if r == self.chunk:
             self._new_chunk()
-        r, cur = self._r, self._cur
+            r = 0
         # One C call copies the row into owned memory: rows never alias MjData.
-        mujoco.mj_getState(self._model, d, cur["row"][r], self._row_spec)
+        mujoco.mj_getState(self._model, d, self._row_buf[r], self._row_spec)
         self._r = r + 1
         x = d.xfrc_applied
         if x.any():  # sparse: most steps carry no push
@@ -162,8 +163,8 @@ class EpisodeLogger:
                 self._xfrc_value.append(x[b].copy())
         if self.contacts:
             n = d.ncon
-            cur["ncon"][r] = n
-            cur["contact_depth"][r] = max(0.0, -float(d.contact.dist.min())) if n else 0.0
+            self._ncon_buf[r] = n
+            self._depth_buf[r] = max(0.0, -float(d.contact.dist.min())) if n else 0.0
         if quantities:
             self._record_quantities(self._q, quantities, self.rows)
         self.rows += 1
@@ -176,6 +177,10 @@ class EpisodeLogger:
             k: np.empty((self.chunk, *shape), dtype=dtypes.get(k, float))
             for k, shape in self._shapes.items()
         }
+        # The hot loop writes through these (no dict look-ups per row).
+        self._row_buf = self._cur["row"]
+        self._ncon_buf = self._cur.get("ncon")
+        self._depth_buf = self._cur.get("contact_depth")
         self._r = 0
 
     def _field(self, k: str) -> np.ndarray:
