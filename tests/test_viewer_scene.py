@@ -104,6 +104,40 @@ def test_poses_equal_data_after_update(model, server):
     assert bridge.update(data.xpos.copy(), data.xquat.copy()) == 0
 
 
+@pytest.mark.parametrize("fast", [True, False], ids=["private-message", "public-setters"])
+def test_both_send_paths_deliver_the_poses(model, server, monkeypatch, fast):
+    """The private one-message path and the public-setter fallback agree."""
+    from labkit.viewer import scene as scene_mod
+
+    if fast and scene_mod._UpdateMessage is None:
+        pytest.skip("this viser has no SceneNodeUpdateMessage: only the fallback runs")
+    bridge = SceneBridge(server, model, groups_visible=[True] * 6)
+    bridge._fast = fast
+    sent_messages: list[object] = []
+    queue = server.scene._queue_scene_message
+
+    def spy(message):
+        sent_messages.append(message)
+        return queue(message)
+
+    monkeypatch.setattr(server.scene, "_queue_scene_message", spy)
+    data = mujoco.MjData(model)
+    data.qpos[:] = np.random.default_rng(1).normal(size=model.nq)
+    mujoco.mj_normalizeQuat(model, data.qpos)
+    mujoco.mj_kinematics(model, data)
+    assert bridge.update(data.xpos.copy(), data.xquat.copy()) == len(bridge.shapes)
+    assert bridge._fast is fast  # the fast path did not silently fall back
+    pos, quat = bridge.instance_poses()
+    np.testing.assert_allclose(pos, data.xpos[bridge.body_ids], atol=1e-6)
+    np.testing.assert_allclose(quat, data.xquat[bridge.body_ids], atol=1e-6)
+    # One message per handle on the fast path (mjviser and the setters send two).
+    per_handle = len(sent_messages) / len(bridge.shapes)
+    if fast:
+        assert per_handle == 1
+    else:  # positions and orientations separately; unchanged values are skipped
+        assert 1 <= per_handle <= 2
+
+
 def test_mocap_override_and_static_pose(model, server):
     bridge = SceneBridge(server, model)
     data = mujoco.MjData(model)

@@ -37,7 +37,8 @@ import viser
 
 try:  # private fast path: one message per handle instead of two (see _send)
     from viser._messages import SceneNodeUpdateMessage as _UpdateMessage
-except Exception:  # pragma: no cover - only when viser's internals change
+except Exception:  # viser's internals changed: _send uses the public setters
+    # (tests/test_viewer_scene.py runs both paths)
     _UpdateMessage = None
 
 _T = mujoco.mjtGeom
@@ -477,7 +478,7 @@ class SceneBridge:
                     _UpdateMessage(impl.name, {"batched_positions": pos, "batched_wxyzs": quat})
                 )
                 return
-            except AttributeError:  # pragma: no cover - viser internals changed
+            except (AttributeError, TypeError):  # viser internals changed: public setters
                 self._fast = False
         handle.batched_positions = pos
         handle.batched_wxyzs = quat
