@@ -372,13 +372,13 @@ def orientation_error(quat, target_quat) -> np.ndarray:
 
     It is ``quat2vel(target * conj(quat))``, the world-frame angular error, so
     it pairs with the world-aligned rotational Jacobian of ``mj_jacSite``.
+    The quaternions need not be unit: ``mju_quat2Vel`` takes the angle as
+    ``2 atan2(|v|, w)``, which a positive scale does not change.
     """
-    q = np.asarray(quat, dtype=float) / np.linalg.norm(quat)
-    t = np.asarray(target_quat, dtype=float) / np.linalg.norm(target_quat)
     conj = np.empty(4)
-    mujoco.mju_negQuat(conj, q)
+    mujoco.mju_negQuat(conj, np.ascontiguousarray(quat, dtype=float))
     diff = np.empty(4)
-    mujoco.mju_mulQuat(diff, t, conj)
+    mujoco.mju_mulQuat(diff, np.ascontiguousarray(target_quat, dtype=float), conj)
     if diff[0] < 0:  # take the short way round
         diff = -diff
     err = np.empty(3)

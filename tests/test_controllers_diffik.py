@@ -329,3 +329,17 @@ def test_velocity_output_and_actuator_check():
     np.testing.assert_allclose(r.q_target, arm.q(d) + 0.1 * r.qdot)
     with pytest.raises(ActuatorError):  # velocity commands do not fit position servos
         arm.apply(d, r.command, r.kind)
+
+
+def test_undamped_step_at_an_exact_singularity_is_the_pseudoinverse():
+    """λ = 0 on a rank-deficient J: the Moore-Penrose step, not a LinAlgError."""
+    sig = np.array([1.5, 1.2, 1.0, 0.8, 0.5, 0.0])
+    j, u, _ = _jac_with_singular_values(sig)
+    twist = RNG.normal(size=6)
+    dq, info = dls_velocity(j, twist, damping=0.0)
+    assert info.sigma_min < 1e-12 and info.condition > 1e12
+    np.testing.assert_allclose(dq, np.linalg.pinv(j, rcond=1e-10) @ twist, atol=1e-10)
+    # Damped or not, the same SVD also serves the nullspace term.
+    vn = RNG.normal(size=7)
+    dqn, _ = dls_velocity(j, twist, damping=0.0, nullspace_velocity=vn)
+    np.testing.assert_allclose(j @ dqn, j @ dq, atol=1e-12)

@@ -9,11 +9,13 @@ The velocity-level IK of the chapter's S2.2 / S2.10 and of mjctrl's
     \\quad\\Rightarrow\\quad
     \\dot q = J^T (J J^T + \\lambda^2 I)^{-1} v = (J^T J + \\lambda^2 I)^{-1} J^T v
 
-(the two forms are equal by the push-through identity; the one with the
-smaller matrix to factor is used), where ``v`` is the commanded task twist
-``K e / integration_dt``. Optionally it adds a posture term projected into the
-Jacobian's nullspace, ``(I - J^+ J) K_n (q_0 - q)``, and rescales the whole
-joint velocity uniformly so no joint exceeds a speed limit (as mjctrl does).
+(the two forms are equal by the push-through identity; :func:`damped_pinv`
+factors the smaller matrix, the controller uses the equal SVD form
+``V diag(σ/(σ² + λ²)) Uᵀ`` from the SVD it needs for its diagnostics),
+where ``v`` is the commanded task twist ``K e / integration_dt``. Optionally
+it adds a posture term projected into the Jacobian's nullspace,
+``(I - J^+ J) K_n (q_0 - q)``, and rescales the whole joint velocity
+uniformly so no joint exceeds a speed limit (as mjctrl does).
 
 Defaults follow mjctrl's ``diffik_nullspace.py`` (Panda, position servos):
 
@@ -89,14 +91,6 @@ def damped_pinv_left(jac, damping: float) -> np.ndarray:
     lam2 = positive("damping", damping, allow_zero=True)
     a = j.T @ j + lam2 * np.eye(j.shape[1])
     return np.linalg.solve(a, j.T)
-
-
-def _pinv(j: np.ndarray, lam2: float) -> np.ndarray:
-    """Unchecked :func:`damped_pinv` (the controller's inner loop)."""
-    m, n = j.shape
-    if m <= n:
-        return np.linalg.solve(j @ j.T + lam2 * np.eye(m), j).T
-    return np.linalg.solve(j.T @ j + lam2 * np.eye(n), j.T)
 
 
 def damped_pinv(jac, damping: float) -> np.ndarray:
@@ -218,18 +212,26 @@ def dls_velocity(
 
 
 def _dls(j, v, lam2, damping_max, sigma_threshold, max_joint_speed, vn):
-    """Unchecked :func:`dls_velocity`."""
-    if vn is None:
-        sv = np.linalg.svd(j, compute_uv=False)
-    else:
-        _, sv, vt = np.linalg.svd(j, full_matrices=False)
+    """Unchecked :func:`dls_velocity`.
+
+    One thin SVD ``J = U diag(σ) Vᵀ`` serves everything: the diagnostics
+    (σ_min, condition), the damped inverse in its SVD form
+    ``V diag(σ/(σ² + λ²)) Uᵀ`` (equal to the normal-equation forms, and
+    better conditioned) and the exact nullspace projector ``I - V_r V_rᵀ``.
+    """
+    u, sv, vt = np.linalg.svd(j, full_matrices=False)
     smin = float(sv[-1])  # the min(m, n)-th value: 0 at a singularity
     smax = float(sv[0])
     lam2 = adaptive_damping(smin, lam2, damping_max, sigma_threshold)
-    dq = _pinv(j, lam2) @ v
+    rank = sv > max(j.shape) * np.finfo(float).eps * smax  # numerically nonzero σ
+    if lam2 > 0:
+        filt = sv / (sv * sv + lam2)
+    else:  # λ = 0: the Moore-Penrose inverse (1/σ on the numerical range)
+        filt = np.divide(1.0, sv, out=np.zeros_like(sv), where=rank)
+    dq = vt.T @ (filt * (u.T @ v))
     if vn is not None:
         # I - J^+ J = I - V_r V_r^T from the same SVD (exact pseudoinverse, rank r).
-        vr = vt[sv > max(j.shape) * np.finfo(float).eps * smax]
+        vr = vt[rank]
         dq = dq + (vn - vr.T @ (vr @ vn))
     raw = float(np.max(np.abs(dq))) if dq.size else 0.0
     scaled = False

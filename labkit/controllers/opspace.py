@@ -130,7 +130,8 @@ class OSCParams:
     compensate_damping: bool = False
     jdot: str = "jacdot"
     clip: bool = True
-    _gains: tuple = field(init=False, repr=False, compare=False)
+    _gains: dict = field(init=False, repr=False, compare=False)
+    _null: dict = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for name in ("pos_stiffness", "ori_stiffness", "pos_damping", "ori_damping"):
@@ -154,11 +155,29 @@ class OSCParams:
             raise InvalidInputError(f"jdot must be 'jacdot' or 'fd', got {self.jdot!r}")
         # Frozen: the gain vectors can be worked out once.
         object.__setattr__(self, "_gains", {3: self._task_gains(3), 6: self._task_gains(6)})
+        object.__setattr__(self, "_null", {})  # posture gains by arm size, filled on use
 
     def task_gains(self, rows: int) -> tuple[np.ndarray, np.ndarray]:
         """Stiffness and damping vectors for a 3- or 6-row task (copies)."""
         kp, kd = self._gains[rows]
         return kp.copy(), kd.copy()
+
+    def _null_gains(self, n: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """Posture stiffness and damping for an ``n``-joint arm (cached), or None."""
+        if self.null_stiffness is None:
+            return None
+        if n not in self._null:
+            if np.ndim(self.null_stiffness) and len(self.null_stiffness) != n:
+                raise InvalidInputError(
+                    f"null_stiffness has {len(self.null_stiffness)} entries but the arm has {n} "
+                    f"joints (the default is mjctrl's 7-joint iiwa vector); pass a scalar or "
+                    f"{n} values, or None for no posture task"
+                )
+            knp = gains("null_stiffness", self.null_stiffness, n)
+            knd = optional_gains("null_damping", self.null_damping, n)
+            knd = self.damping_ratio * 2.0 * np.sqrt(knp) if knd is None else knd
+            self._null[n] = (knp, knd)
+        return self._null[n]
 
     def _task_gains(self, rows: int) -> tuple[np.ndarray, np.ndarray]:
         kp = gains("pos_stiffness", self.pos_stiffness, 3)
@@ -221,10 +240,10 @@ def _task_inertia(model, data, j: np.ndarray, eps: float) -> TaskInertia:
     inv = j @ minv_jt
     inv = 0.5 * (inv + inv.T)  # symmetric up to rounding; make eigh see it exactly
     mu, vecs = np.linalg.eigh(inv)
-    mu = np.clip(mu, 0.0, None)  # PSD in exact arithmetic
+    mu = np.maximum(mu, 0.0)  # PSD in exact arithmetic
     if eps > 0:
-        filt = mu / (mu**2 + eps**2)
-        damped = bool(np.any(mu < 10.0 * eps))  # (ε/μ)² > 1 %
+        filt = mu / (mu * mu + eps * eps)
+        damped = bool(mu[0] < 10.0 * eps)  # (ε/μ)² > 1 % (eigh sorts ascending)
     else:
         if mu[0] <= 1e-12 * max(mu[-1], 1e-300):
             raise InvalidInputError(
@@ -246,6 +265,11 @@ def dynamic_nullspace(jac, minv_jt, inertia) -> np.ndarray:
     j = np.asarray(jac, dtype=float)
     jbar = np.asarray(minv_jt) @ np.asarray(inertia)
     return np.eye(j.shape[1]) - j.T @ jbar.T
+
+
+def _project(jac: np.ndarray, ti: TaskInertia, x: np.ndarray) -> np.ndarray:
+    """``N x = x - Jᵀ Λ J M⁻¹ x`` (the dynamically consistent projection of a torque)."""
+    return x - jac.T @ (ti.inertia @ (ti.minv_jt.T @ x))
 
 
 def _site_jacobian_full(arm: Arm, data: mujoco.MjData, rows: int) -> np.ndarray:
@@ -398,31 +422,22 @@ def opspace(
     tau_extra = None if null_torque is None else finite_array("null torque", null_torque, arm.n)
 
     jac = _site_jacobian_full(arm, data, rows)
-    qvel = np.zeros(m.nv)
-    qvel[arm.dof_adr] = data.qvel[arm.dof_adr]
-    xdot = jac @ qvel
+    xdot = jac @ data.qvel  # the non-arm columns of jac are zero
     accel = kp * (p.error_gain * err) + kd * (xd - xdot) + xdd
     ti = _task_inertia(m, data, jac, p.singular_damping)
     force = ti.inertia @ accel
 
     # Posture torque τ₀ (a joint-space PD, treated as a torque as in mjctrl).
     tau0 = np.zeros(m.nv)
-    if p.null_stiffness is not None:
-        if np.ndim(p.null_stiffness) and len(p.null_stiffness) != arm.n:
-            raise InvalidInputError(
-                f"null_stiffness has {len(p.null_stiffness)} entries but the arm has {arm.n} "
-                f"joints (the default is mjctrl's 7-joint iiwa vector); pass a scalar or "
-                f"{arm.n} values, or None for no posture task"
-            )
-        knp = gains("null_stiffness", p.null_stiffness, arm.n)
-        knd = optional_gains("null_damping", p.null_damping, arm.n)
-        knd = p.damping_ratio * 2.0 * np.sqrt(knp) if knd is None else knd
+    null = p._null_gains(arm.n)
+    if null is not None:
+        knp, knd = null
         q0 = posture(arm, p.posture)
-        tau0[arm.dof_adr] = knp * (q0 - arm.q(data)) - knd * arm.qdot(data)
+        dofs = arm.dof_adr
+        tau0[dofs] = knp * (q0 - data.qpos[arm.qpos_adr]) - knd * data.qvel[dofs]
     if tau_extra is not None:
         tau0[arm.dof_adr] += tau_extra
 
-    n_proj = dynamic_nullspace(jac, ti.minv_jt, ti.inertia)
     h = (
         joint_bias(m, data, springs=p.compensate_springs, damping=p.compensate_damping)
         if p.gravity_compensation
@@ -430,8 +445,10 @@ def opspace(
     )
     bias_task = np.zeros(rows)
     jdq = np.zeros(rows)
+    # N x = x - Jᵀ J̄ᵀ x with J̄ᵀ = Λ J M⁻¹: applied without forming the nv x nv N.
+    tau_null = _project(jac, ti, tau0)
     if p.form == "bias":
-        tau = jac.T @ force + n_proj @ tau0
+        tau = jac.T @ force + tau_null
         if h is not None:
             tau = tau + h
     else:
@@ -441,7 +458,7 @@ def opspace(
             # μ + p: the task-space share of h, plus -Λ J̇ q̇.
             bias_task = bias_task + ti.inertia @ (ti.minv_jt.T @ h)
         force = force + bias_task
-        tau = jac.T @ force + n_proj @ (tau0 if h is None else tau0 + h)
+        tau = jac.T @ force + (tau_null if h is None else tau_null + _project(jac, ti, h))
     tau_arm = tau[arm.dof_adr]
     out = tau_arm
     clipped = False
@@ -457,7 +474,7 @@ def opspace(
         task_force=force,
         task_bias=bias_task,
         jdot_qdot=jdq,
-        nullspace_torque=(n_proj @ tau0)[arm.dof_adr],
+        nullspace_torque=tau_null[arm.dof_adr],
         inertia=ti.inertia,
         eig_min=ti.eig_min,
         near_singular=ti.damped,
