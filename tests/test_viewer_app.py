@@ -91,7 +91,9 @@ def test_lifecycle_cycles_leak_no_threads_or_ports():
         lab = labs.open("opspace")
         ports.append(lab.viewer.port)
     labs.stop_all()
-    time.sleep(0.3)
+    deadline = time.monotonic() + 5.0  # wait for the condition, not a fixed time
+    while threading.active_count() > before + 1 and time.monotonic() < deadline:
+        time.sleep(0.02)
     assert threading.active_count() <= before + 1, [t.name for t in threading.enumerate()]
     assert all(_port_free(p) for p in ports)
 
@@ -104,6 +106,21 @@ def test_reopen_stops_the_previous_lab():
         assert b.session.running
     finally:
         b.stop()
+
+
+def test_reopen_with_bad_input_leaves_the_open_lab_running():
+    from labkit.errors import InvalidInputError
+
+    a = labs.open("joint-pd")
+    try:
+        with pytest.raises(InvalidInputError, match="render_hz"):
+            labs.open("joint-pd", render_hz=0)
+        with pytest.raises(InvalidInputError, match="no option"):
+            labs.open("joint-pd", bogus=1)
+        assert a.session.running and a.viewer.running
+        assert not _port_free(a.viewer.port)
+    finally:
+        a.stop()
 
 
 def test_client_sees_frames_and_buttons_post_commands():

@@ -163,7 +163,6 @@ class Lab:
             kid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_KEY, spec.keyframe)
             if kid >= 0:
                 mujoco.mj_resetDataKeyframe(self.model, data, kid)
-                # Keep mocap targets where the scene puts them, not the keyframe's.
         self.session = Session(
             self.model,
             policy=spec.policy,
@@ -363,15 +362,17 @@ def open(  # noqa: A001 - the natural name: labkit.labs.open("opspace")
         raise InvalidInputError(
             f"lab {name!r} has no option {', '.join(sorted(unknown))}; its options: {valid}"
         )
-    with _OPEN_LOCK:
-        old = _OPEN.pop(name, None)
-    if old is not None:
-        old.stop()
-    spec = e.build(**{k: v for k, v in options.items() if v is not None})
     if not 1.0 <= float(render_hz) <= 240.0:
         from labkit.errors import InvalidInputError
 
         raise InvalidInputError(f"render_hz must be in [1, 240], got {render_hz}")
+    # Build first: bad input (an unknown task, a bad option value) raises here
+    # and leaves a lab that is already open running (rule 7).
+    spec = e.build(**{k: v for k, v in options.items() if v is not None})
+    with _OPEN_LOCK:
+        old = _OPEN.pop(name, None)
+    if old is not None:
+        old.stop()
     lab = Lab(name, spec, seed=seed, log=log, speed=speed, render_dt=1.0 / float(render_hz))
     with _OPEN_LOCK:
         _OPEN[name] = lab
