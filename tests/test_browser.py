@@ -81,11 +81,15 @@ def test_lab_page_renders_and_gui_reaches_the_session(browser):
 
         # Pause stops sim time.
         page.get_by_role("button", name="Pause").click()
-        _wait(lambda: lab.session.paused, 10, "the session to pause")
-        time.sleep(0.3)  # let the step batch in flight when the command arrived publish
-        t1 = lab.session.time
-        time.sleep(0.5)
-        assert lab.session.time == t1
+        # The first snapshot published as paused comes after the last step.
+        snap = _wait(
+            lambda: (lambda s: s if s.paused else None)(lab.session.snapshot()),
+            10,
+            "the session to pause",
+            poll=0.02,
+        )
+        later = lab.session.wait_snapshot(snap.version, timeout=0.5)  # any newer frame
+        assert later.time == snap.time and lab.session.time == snap.time
         page.get_by_role("button", name="Resume").wait_for(timeout=10_000)
 
         # A slider edit reaches the session (through its command buffer).
@@ -178,7 +182,7 @@ def test_notebook_in_jupyterlab_shows_a_connected_viewer(browser, tmp_path):
         frame.get_by_role("button", name="Pause").wait_for(timeout=60_000)
         src = page.locator(".jp-OutputArea-output iframe").first.get_attribute("src")
         assert src.startswith("http://127.0.0.1:")
-        assert frame.get_by_text("Connected").count() >= 1
+        frame.get_by_text("Connected").first.wait_for(timeout=20_000)
     except BaseException:
         page.screenshot(path=str(tmp_path / "jupyterlab.png"))
         print("screenshot:", tmp_path / "jupyterlab.png")
