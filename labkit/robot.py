@@ -284,15 +284,16 @@ class Arm:
         sid = self.site_id if site is None else site_id(self.model, site)
         return site_jacobian(self.model, data, sid)[:, self.dof_adr]
 
-    def bias(self, data: mujoco.MjData) -> np.ndarray:
-        """Bias forces the arm's actuators must supply, at the arm dofs.
+    def bias(self, data: mujoco.MjData, *, springs: bool = True) -> np.ndarray:
+        """Bias forces the arm's actuators must supply to hold still, at the arm dofs.
 
-        This is ``qfrc_bias`` (gravity, Coriolis, centrifugal) less the gravity
-        compensation the model already applies itself (``qfrc_gravcomp``,
-        non-zero only for bodies compiled with ``gravcomp``). Adding raw
-        ``qfrc_bias`` on such a model would compensate gravity twice.
+        :func:`joint_bias` at the arm's dofs: ``qfrc_bias`` (gravity, Coriolis,
+        centrifugal) less the gravity compensation the model already applies
+        itself (``qfrc_gravcomp``, non-zero only for bodies compiled with
+        ``gravcomp``; adding raw ``qfrc_bias`` would compensate gravity twice)
+        and, with ``springs=True``, less the joint and tendon spring forces.
         """
-        return (data.qfrc_bias - data.qfrc_gravcomp)[self.dof_adr]
+        return joint_bias(self.model, data, springs=springs)[self.dof_adr]
 
     def mass_matrix(self, data: mujoco.MjData) -> np.ndarray:
         """The arm's block of the joint-space inertia matrix (after ``mj_forward``)."""
@@ -420,3 +421,31 @@ def mass_matrix(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
     except TypeError:  # mujoco 3: mj_fullM(model, dst, qM)
         mujoco.mj_fullM(model, full, data.qM)
     return full
+
+
+def joint_bias(
+    model: mujoco.MjModel, data: mujoco.MjData, *, springs: bool = True, damping: bool = False
+) -> np.ndarray:
+    """The forces a controller must cancel, ``h`` (nv,), so that ``M q̈ ≈ τ`` at rest.
+
+    ``qfrc_bias`` (gravity, Coriolis, centrifugal), minus the passive forces
+    MuJoCo already applies or that the controller should cancel:
+
+    * always the gravity-compensation force ``qfrc_gravcomp`` (a model compiled
+      with gravcomp already cancels gravity, so adding all of ``qfrc_bias``
+      would compensate it twice);
+    * with ``springs=True`` the joint and tendon spring forces
+      ``qfrc_spring`` (potential forces, like gravity: the Menagerie iiwa14
+      copy used in the course has two spring tendons that pull the arm off a
+      static target otherwise);
+    * with ``damping=True`` the passive damping ``qfrc_damper`` (usually left
+      alone: it only helps, and the integrator treats it implicitly).
+    """
+    h = data.qfrc_bias.copy()
+    if model.ngravcomp:
+        h -= data.qfrc_gravcomp
+    if springs:
+        h -= data.qfrc_spring
+    if damping:
+        h -= data.qfrc_damper
+    return h

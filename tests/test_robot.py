@@ -524,3 +524,24 @@ def test_zero_gear_actuator_is_not_commandable() -> None:
     assert robot.actuator_map(model)[0].kind is ActuatorKind.OTHER
     with pytest.raises(ActuatorError, match="act_a"):
         Arm(model, joints=["a"], site=None).ctrl_for([1.0], Command.TORQUE, np.zeros(3))
+
+
+def test_bias_also_cancels_joint_springs() -> None:
+    """Springs are potential forces like gravity: holding still means cancelling both."""
+    model = mujoco.MjModel.from_xml_string(
+        """
+        <mujoco><worldbody><body name="link">
+          <joint name="a" axis="1 0 0" stiffness="5" springref="0.4"/>
+          <geom type="capsule" fromto="0 0 0 0 0.3 0" size="0.02" mass="1"/>
+        </body></worldbody>
+        <actuator><motor joint="a" gear="2"/></actuator></mujoco>"""
+    )
+    arm = Arm(model, site=None)
+    data = mujoco.MjData(model)
+    data.qpos[0] = -0.3
+    mujoco.mj_forward(model, data)
+    assert abs(data.qfrc_spring[0]) > 1.0 and abs(data.qfrc_bias[0]) > 0.1
+    data.ctrl[:] = arm.ctrl_for(arm.bias(data), Command.TORQUE, data.ctrl)
+    mujoco.mj_forward(model, data)
+    assert abs(data.qacc[0]) < 1e-9  # gravity and spring both held
+    np.testing.assert_allclose(arm.bias(data, springs=False), data.qfrc_bias[[0]])

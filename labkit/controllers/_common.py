@@ -135,31 +135,3 @@ def solve_m(model: mujoco.MjModel, data: mujoco.MjData, rhs: np.ndarray) -> np.n
     x = np.empty_like(y)
     mujoco.mj_solveM(model, data, x, y)
     return x.T
-
-
-def joint_bias(
-    model: mujoco.MjModel, data: mujoco.MjData, *, springs: bool = True, damping: bool = False
-) -> np.ndarray:
-    """The forces a controller must cancel, ``h`` (nv,), so that ``M q̈ ≈ τ`` at rest.
-
-    ``qfrc_bias`` (gravity, Coriolis, centrifugal), minus the passive forces
-    MuJoCo already applies or that the controller should cancel:
-
-    * always the gravity-compensation force ``qfrc_gravcomp`` (a model compiled
-      with gravcomp already cancels gravity, so adding all of ``qfrc_bias``
-      would compensate it twice);
-    * with ``springs=True`` the joint and tendon spring forces
-      ``qfrc_spring`` (potential forces, like gravity: the Menagerie iiwa14
-      copy used in the course has two spring tendons that pull the arm off a
-      static target otherwise);
-    * with ``damping=True`` the passive damping ``qfrc_damper`` (usually left
-      alone: it only helps, and the integrator treats it implicitly).
-    """
-    h = data.qfrc_bias.copy()
-    if model.ngravcomp:
-        h -= data.qfrc_gravcomp
-    if springs:
-        h -= data.qfrc_spring
-    if damping:
-        h -= data.qfrc_damper
-    return h

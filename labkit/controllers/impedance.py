@@ -32,14 +32,13 @@ import numpy as np
 from labkit.checks import finite_array, positive
 from labkit.controllers._common import (
     gains,
-    joint_bias,
     optional_gains,
     task_error,
     task_jacobian,
     torque_limits,
 )
 from labkit.controllers.opspace import _site_jacobian_full, _task_inertia
-from labkit.robot import Arm, Command
+from labkit.robot import Arm, Command, joint_bias
 
 
 @dataclass(frozen=True)

@@ -56,7 +56,6 @@ import numpy as np
 from labkit.checks import finite_array, positive
 from labkit.controllers._common import (
     gains,
-    joint_bias,
     optional_gains,
     posture,
     solve_m,
@@ -64,7 +63,7 @@ from labkit.controllers._common import (
     torque_limits,
 )
 from labkit.errors import InvalidInputError
-from labkit.robot import Arm, Command
+from labkit.robot import Arm, Command, joint_bias
 
 #: mjctrl's nullspace stiffness for the 7-joint iiwa14 (``opspace.py``).
 MJCTRL_KP_NULL = (75.0, 75.0, 50.0, 50.0, 40.0, 25.0, 25.0)

@@ -26,8 +26,8 @@ import mujoco
 import numpy as np
 
 from labkit.checks import finite_array, positive
-from labkit.controllers._common import gains, joint_bias, torque_limits
-from labkit.robot import Arm, Command, mass_matrix
+from labkit.controllers._common import gains, torque_limits
+from labkit.robot import Arm, Command, joint_bias, mass_matrix
 
 
 @dataclass(frozen=True)
