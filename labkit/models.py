@@ -95,7 +95,7 @@ def spec(name: str, *, gravcomp: bool | None = None) -> mujoco.MjSpec:
         Apply full gravity compensation to every body (``gravcomp = 1``).
         ``None`` uses the built-in model's own choice (off for Menagerie).
     """
-    if name.startswith(MENAGERIE_PREFIX):
+    if isinstance(name, str) and name.startswith(MENAGERIE_PREFIX):
         s = _menagerie_spec(name[len(MENAGERIE_PREFIX) :])
         want = bool(gravcomp)
     else:

@@ -70,6 +70,12 @@ def test_unknown_name_lists_valid_names(bad: str) -> None:
         assert name in msg
 
 
+@pytest.mark.parametrize("bad", [None, 3, Path("panda.xml")])
+def test_non_string_name_raises_labkit_error(bad) -> None:
+    with pytest.raises(UnknownNameError, match="built-in models are"):
+        models.load(bad)
+
+
 def test_unknown_menagerie_robot_raises() -> None:
     with pytest.raises(UnknownNameError, match="no_such_robot"):
         models.load("menagerie:no_such_robot")
