@@ -144,7 +144,10 @@ def test_ilqg_never_accepts_a_cost_increase(line_search):
 def test_ilqg_mu_schedule(line_search):
     """mu follows MJPC's rules: x2 on failure, z < 0.1 or s < 0.06; /2 on z > 0.5 or s > 0.3."""
     task = tasks.make("cartpole-balance")
-    pl = planners.make("ilqg", task, nthread=1, init_noise=0.0, line_search=line_search)
+    # tolerance=0: always search (the converged skip, labkit's addition, is tested apart).
+    pl = planners.make(
+        "ilqg", task, nthread=1, init_noise=0.0, line_search=line_search, tolerance=0.0
+    )
     x0 = _start(pl, task, perturb=[0.0, 0.2])
     assert pl.mu == 1.0
     seen = set()
@@ -152,7 +155,9 @@ def test_ilqg_mu_schedule(line_search):
         mu = pl.mu
         e = pl.iterate(x0, 0.0).stats.extra
         z, s = e["ratio"], e["step"]
-        if not e["accepted"] or z < 0.1 or s < 0.06:
+        if e["converged"]:  # labkit: no search was run, so mu stays
+            want, kind = mu, "converged"
+        elif not e["accepted"] or z < 0.1 or s < 0.06:
             want, kind = min(2 * mu, 1e6), "up"
         elif z > 0.5 or s > 0.3:
             want, kind = max(mu / 2, 1e-6), "down"
@@ -477,8 +482,10 @@ def test_ilqg_converged_skips_the_line_search():
     x0 = _start(pl, task)
     extras = [pl.iterate(x0, 0.0).stats.extra for _ in range(25)]
     assert extras[0]["accepted"] and extras[0]["rollouts"] >= 1
-    skipped = [e for e in extras if e["converged"]]
-    assert skipped and all(e["rollouts"] == 0 and not e["accepted"] for e in skipped)
+    skipped = [i for i, e in enumerate(extras) if e["converged"]]
+    assert skipped and all(extras[i]["rollouts"] == 0 for i in skipped)
+    assert not any(extras[i]["accepted"] for i in skipped)
+    assert all(extras[i]["mu"] == extras[i - 1]["mu"] for i in skipped)  # mu unchanged
     with pytest.raises(InvalidInputError):
         pl.set(line_search="golden")
 

@@ -14,7 +14,8 @@ One iteration:
    ``alpha = 1, 0.46, 0.22, ...`` one rollout at a time and stops at the first
    decrease; ``"parallel"`` is MJPC's: all log-spaced step sizes in one batched
    rollout, the best wins. When the LQ model predicts a negligible decrease
-   (``tolerance``), the iteration is converged and skips the search;
+   (``tolerance``), the iteration is converged and skips the search (``mu``
+   unchanged);
 6. ``mu`` update from the actual/expected decrease ratio ``z`` and step ``s``
    (MJPC: increase when ``z < 0.1`` or ``s < 0.06``, decrease when ``z > 0.5``
    or ``s > 0.3``).
@@ -214,8 +215,9 @@ class ILQG(Planner):
     tolerance
         Converged: when the LQ model predicts a decrease (at ``alpha = 1``)
         below ``tolerance * |cost|``, the line search is skipped (no
-        rollouts; the iteration counts as not accepted, so ``mu`` grows as
-        after a failed search). 0 always searches.
+        rollouts, not accepted, ``mu`` unchanged: a failed search would
+        double it, and a long converged stretch would push it to ``mu_max``
+        right before the next disturbance). 0 always searches.
     """
 
     name = "ilqg"
@@ -389,9 +391,8 @@ class ILQG(Planner):
         ev_best = traces = ev = None
         t_update = 0.0
         converged = k is not None and -(dV1 + dV2) / H <= self.settings["tolerance"] * abs(J0)
-        if converged:
+        if converged:  # nothing was tried, nothing failed: mu stays
             expected = -(dV1 + dV2) / H
-            self._increase()
         elif k is not None:
             ev, best, a, tried = self._line_search(x0, U, X, k, K, J0)
             t_roll += ev.t_rollout
