@@ -5,6 +5,9 @@ Planners talk to a *simulator* with four operations:
 * ``rollout(x0, U)``: batched open-loop rollouts, ``U`` of shape ``(B, H, nu)``,
   returning states ``(B, H + 1, nstate)`` (the first row is ``x0``) and sensor
   values ``(B, H, nsensordata)`` (``S[:, t]`` is measured at state ``t``);
+* ``rollout_feedback(x0, U, X_ref, K)``: closed-loop rollouts
+  ``u_t = clamp(U_t + K_t (x_t - X_ref_t))`` (iLQG's line search), returning
+  the states, sensors and the controls actually applied;
 * ``states(X, U, S)``: the :class:`~labkit.mpc.task.States` a task scores;
 * ``derivatives(X, U)``: ``A, B`` (and sensor Jacobians ``C, D``) per step, in
   the tangent space of the state (``ndx`` = 2 nv + na for MuJoCo);
