@@ -61,8 +61,21 @@ def session_rtf(model, policy, seconds: float, log: bool) -> float:
     return seconds / (time.perf_counter() - t0)
 
 
-def best_of(fn, repeats: int, *args) -> float:
-    return max(fn(*args) for _ in range(repeats))
+def interleaved_best(model, policy, seconds: float, repeats: int) -> list[float]:
+    """Best raw, session and logged RTF of ``repeats`` rounds, run in turn.
+
+    Interleaving makes machine noise hit the three measurements alike.
+    """
+    runs = [
+        lambda: raw_rtf(model, policy, seconds),
+        lambda: session_rtf(model, policy, seconds, False),
+        lambda: session_rtf(model, policy, seconds, True),
+    ]
+    best = [0.0] * len(runs)
+    for _ in range(repeats):
+        for i, run in enumerate(runs):
+            best[i] = max(best[i], run())
+    return best
 
 
 def main() -> None:
@@ -70,10 +83,10 @@ def main() -> None:
     ap.add_argument(
         "--seconds",
         type=float,
-        default=pick(full=20.0, fast=2.0),
+        default=pick(full=60.0, fast=2.0),
         help="sim seconds per measurement",
     )
-    ap.add_argument("--repeats", type=int, default=pick(full=3, fast=1))
+    ap.add_argument("--repeats", type=int, default=pick(full=5, fast=1))
     args = ap.parse_args()
     cases = [("cartpole", cartpole_policy), ("panda (7-dof, PD)", arm_policy)]
     names = {"cartpole": "cartpole", "panda (7-dof, PD)": "panda"}
@@ -85,9 +98,7 @@ def main() -> None:
         model = models.load(names[label])
         pol = make(model)
         secs = args.seconds
-        raw = best_of(raw_rtf, args.repeats, model, pol, secs)
-        plain = best_of(session_rtf, args.repeats, model, pol, secs, False)
-        logged = best_of(session_rtf, args.repeats, model, pol, secs, True)
+        raw, plain, logged = interleaved_best(model, pol, secs, args.repeats)
         print(
             f"{label:<20} {raw:9.1f} {plain:9.1f} {logged:9.1f} "
             f"{plain / raw:12.3f} {logged / plain:10.3f}"
