@@ -25,7 +25,7 @@ def finite_array(name: str, value, shape: Sequence[int] | int | None = None) -> 
         want = (shape,) if isinstance(shape, int) else tuple(shape)
         if arr.shape != want:
             raise InvalidInputError(f"{name} must have shape {want}, got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise InvalidInputError(f"{name} holds NaN or infinite values ({arr}); pass finite numbers")
     return arr
 

@@ -233,17 +233,17 @@ def _dls(j, v, lam2, damping_max, sigma_threshold, max_joint_speed, vn):
         # I - J^+ J = I - V_r V_r^T from the same SVD (exact pseudoinverse, rank r).
         vr = vt[rank]
         dq = dq + (vn - vr.T @ (vr @ vn))
-    raw = float(np.max(np.abs(dq))) if dq.size else 0.0
-    scaled = False
+    raw = float(np.abs(dq).max()) if dq.size else 0.0
+    speed, scaled = raw, False
     if max_joint_speed is not None and raw > max_joint_speed:
         dq = dq * (max_joint_speed / raw)
-        scaled = True
+        speed, scaled = float(max_joint_speed), True
     info = DLSInfo(
         sigma_min=smin,
         sigma_max=smax,
         condition=smax / smin if smin > 0 else float("inf"),
         damping=lam2,
-        max_joint_speed=float(np.max(np.abs(dq))) if dq.size else 0.0,
+        max_joint_speed=speed,
         max_joint_speed_raw=raw,
         scaled=scaled,
         near_singular=smin < sigma_threshold,
