@@ -706,6 +706,10 @@ class Session:
                     f"keyframe index {keyframe} out of range; the model has {self.model.nkey}"
                 )
             return int(keyframe)
+        if not isinstance(keyframe, str):
+            raise InvalidInputError(
+                f"reset takes a keyframe name or index, got {type(keyframe).__name__} {keyframe!r}"
+            )
         k = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_KEY, keyframe)
         if k < 0:
             names = [self.model.key(i).name for i in range(self.model.nkey)]

@@ -274,6 +274,8 @@ def test_bad_commands_raise_clear_errors_and_leave_state_untouched():
         s.set_mocap("pole", pos=(0, 0, 0))
     with pytest.raises(UnknownNameError):
         s.reset("no-such-key")
+    with pytest.raises(InvalidInputError, match="keyframe name or index"):
+        s.reset(1.5)
     with pytest.raises(InvalidInputError):
         s.push("pole", (1, 0, 0), duration=0)
     assert np.array_equal(s.data.qpos, q) and s.data.time == t and len(s.events) == n_ev

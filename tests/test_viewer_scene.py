@@ -179,6 +179,8 @@ def test_server_binds_loopback_and_frees_port(model):
     srv = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     port = srv.get_port()
     SceneBridge(srv, model)
+    with socket.socket() as s, pytest.raises(OSError):  # taken while the server runs
+        s.bind(("127.0.0.1", port))
     srv.stop()
     with socket.socket() as s:  # the port is free again
         s.bind(("127.0.0.1", port))
