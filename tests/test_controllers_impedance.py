@@ -78,8 +78,9 @@ def test_maps_through_the_arm_not_the_tail():
     mujoco.mj_jacSite(m, d, jacp, None, arm.site_id)
     tau_full = jacp.T @ r.force + d.qfrc_bias
     np.testing.assert_allclose(r.command, tau_full[arm.dof_adr])
-    chapter = tau_full[-m.nu :]
-    assert chapter.shape != r.command.shape or not np.allclose(chapter[:7], r.command)
+    chapter = tau_full[-m.nu :]  # dofs 1..8: joint2..joint7 and both fingers
+    assert chapter.shape == (8,) and r.command.shape == (7,)
+    assert not np.allclose(chapter[:7], r.command, atol=1e-3)
     with pytest.raises(ActuatorError):  # and these actuators are position servos
         arm.apply(d, r.command, r.kind)
 
