@@ -163,3 +163,29 @@ def test_bad_host_or_busy_port_is_a_one_line_error(capsys):
         assert main(["lab", "joint-pd", "--port", str(port), "--duration", "0.1"]) == 2
     err = capsys.readouterr().err.strip()
     assert "cannot listen" in err and len(err.splitlines()) == 1
+
+
+def test_timed_serve_stops_with_an_error_when_the_simulation_fails(capsys):
+    import argparse
+
+    from labkit import models
+    from labkit.labs import base
+    from labkit.labs.cli import lab_main
+    from labkit.params import ParamSet
+
+    def policy(m, d):
+        if d.time > 0.05:
+            raise RuntimeError("controller blew up")
+        return np.zeros(m.nu)
+
+    base.register("test-failing", "a lab whose controller fails")(
+        lambda: base.LabSpec(models.load("cartpole"), "cartpole", ParamSet(), policy=policy)
+    )
+    args = argparse.Namespace(
+        name="test-failing", duration=30.0, host=None, port=0, log=None, seed=0
+    )
+    try:
+        assert lab_main(args) == 1  # long before the 30 s of sim time
+    finally:
+        del base.LABS["test-failing"]
+    assert "controller blew up" in capsys.readouterr().out

@@ -102,16 +102,24 @@ def _serve(
     except OSError as exc:
         raise LabkitError(f"could not start the viewer server: {exc}") from exc
     _say(f"labkit lab {name}: open {lab.url} in a browser (Ctrl-C to stop)")
+    s = lab.session
+    failed = False
     try:
-        while duration is None or lab.session.time < duration:
-            time.sleep(0.2)
+        while duration is None or s.time < duration:
+            # A timed run whose simulation failed (and paused) would never reach
+            # its duration: stop with the reason instead of waiting forever.
+            if duration is not None and s.error and s.paused:
+                failed = True
+                _say(f"{name}: stopped at t = {s.time:.3f} s; error: {s.error}")
+                break
+            time.sleep(0.05)
     except KeyboardInterrupt:
         _say("stopping")
     finally:
         lab.stop()
         if log_path is not None:
             _say(f"log written to {lab.save_log(log_path)}")
-    return 0
+    return 1 if failed else 0
 
 
 def _native(name: str, options: dict[str, Any], seed: int) -> int:
