@@ -35,6 +35,13 @@ class Command(str, enum.Enum):
     POSITION = "position"
     VELOCITY = "velocity"
 
+    @classmethod
+    def _missing_(cls, value: object) -> Command:
+        # Command("tourque") raises a labkit error (a ValueError) naming the choices.
+        raise InvalidInputError(
+            f"unknown command kind {value!r}; use one of: {', '.join(c.value for c in cls)}"
+        )
+
 
 _FITS = {
     Command.TORQUE: ActuatorKind.TORQUE,
@@ -230,6 +237,8 @@ class Arm:
                     f"the model has no actuator on a hinge or slide joint (actuators: "
                     f"{others or 'none'}); joint-space controllers need joint actuators"
                 )
+        if isinstance(joints, str):  # one joint name, not a sequence of characters
+            joints = [joints]
         ids = [joint_id(model, j) for j in joints]
         if len(set(ids)) != len(ids):
             raise InvalidInputError(f"joints lists a joint twice: {list(joints)}")

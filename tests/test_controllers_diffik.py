@@ -283,6 +283,7 @@ def test_bad_input_raises_and_leaves_data_untouched():
         {"max_joint_speed": -1},
         {"nullspace_gain": -1.0},
         {"output": "torque"},
+        {"output": "joint angles"},
     ):
         with pytest.raises(InvalidInputError):
             DiffIKParams(**kw)

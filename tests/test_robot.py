@@ -318,6 +318,15 @@ def test_torque_command_on_panda_clips_at_torque_limits(panda: mujoco.MjModel) -
     np.testing.assert_array_equal(data.ctrl, [87, -87, 10, 0, 12, -12, 5])
 
 
+def test_unknown_command_kind_raises_labkit_error(panda: mujoco.MjModel) -> None:
+    arm = Arm(panda)
+    data = mujoco.MjData(panda)
+    with pytest.raises(InvalidInputError, match="torque, position, velocity"):
+        arm.apply(data, np.zeros(7), "tourque")
+    np.testing.assert_array_equal(data.ctrl, 0.0)
+    assert Arm(panda, joints="joint3").joint_names == ["joint3"]  # a name, not its letters
+
+
 def test_torque_to_position_servos_raises(panda_position: mujoco.MjModel) -> None:
     arm = Arm(panda_position)
     with pytest.raises(ActuatorError, match="position"):
