@@ -363,7 +363,9 @@ class Arm:
         data.ctrl[:] = self.ctrl_for(command, kind, data.ctrl)
 
 
-def site_pose(model: mujoco.MjModel, data: mujoco.MjData, site: int | str):
+def site_pose(
+    model: mujoco.MjModel, data: mujoco.MjData, site: int | str
+) -> tuple[np.ndarray, np.ndarray]:
     """Return a site's world position (3,) and quaternion (4, w x y z), as copies."""
     sid = site_id(model, site) if isinstance(site, str) else site
     quat = np.empty(4)
@@ -371,7 +373,9 @@ def site_pose(model: mujoco.MjModel, data: mujoco.MjData, site: int | str):
     return data.site_xpos[sid].copy(), quat
 
 
-def body_pose(model: mujoco.MjModel, data: mujoco.MjData, body: int | str):
+def body_pose(
+    model: mujoco.MjModel, data: mujoco.MjData, body: int | str
+) -> tuple[np.ndarray, np.ndarray]:
     """Return a body's world position (3,) and quaternion (4, w x y z), as copies."""
     bid = body_id(model, body) if isinstance(body, str) else body
     return data.xpos[bid].copy(), data.xquat[bid].copy()

@@ -392,7 +392,7 @@ def velocity_to_position_targets(
     return _integrate(arm, data, v, positive("dt", dt), clip)
 
 
-def _integrate(arm: Arm, data: mujoco.MjData, v: np.ndarray, step: float, clip: bool):
+def _integrate(arm: Arm, data: mujoco.MjData, v: np.ndarray, step: float, clip: bool) -> np.ndarray:
     """Unchecked :func:`velocity_to_position_targets`."""
     qpos = data.qpos.copy()
     qvel = np.zeros(arm.model.nv)

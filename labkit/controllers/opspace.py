@@ -284,7 +284,9 @@ def _site_jacobian_full(arm: Arm, data: mujoco.MjData, rows: int) -> np.ndarray:
     return out
 
 
-def jac_dot_qdot(arm: Arm, data: mujoco.MjData, rows: int = 6, method: str = "jacdot"):
+def jac_dot_qdot(
+    arm: Arm, data: mujoco.MjData, rows: int = 6, method: str = "jacdot"
+) -> np.ndarray:
     """``J̇ q̇`` of the arm's site (rows,), over the arm's dofs.
 
     ``method="jacdot"`` uses ``mj_jacDot`` (needs ``cvel``, i.e. data after
