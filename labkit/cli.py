@@ -2,8 +2,9 @@
 
 ``labkit lab NAME`` opens one interactive lab in the browser (no Jupyter),
 ``labkit course`` opens JupyterLab on the course notebooks, ``labkit replay``
-and ``labkit report`` turn an episode log into a replay or a report. Each subcommand lives in the
-module that owns its concept; this file only parses arguments.
+and ``labkit report`` turn an episode log into a replay or a report. Each
+subcommand lives in the module that owns its concept; this file only parses
+arguments. ``--host`` defaults to ``LABKIT_HOST``, else 127.0.0.1.
 """
 
 from __future__ import annotations
@@ -14,6 +15,8 @@ from collections.abc import Sequence
 
 from labkit import __version__
 from labkit.errors import LabkitError
+
+_HOST_HELP = "address to bind (default: LABKIT_HOST, else 127.0.0.1)"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -28,17 +31,22 @@ def build_parser() -> argparse.ArgumentParser:
     lab.add_argument("name", nargs="?", help="the lab to open (see --list)")
     lab.add_argument("--list", action="store_true", help="name every lab and exit")
     lab.add_argument("--headless", action="store_true", help="run without a server and exit")
-    lab.add_argument("--duration", type=float, default=None, help="sim seconds (headless)")
+    lab.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        help="exit after this many sim seconds (default: 5 headless, Ctrl-C when serving)",
+    )
     lab.add_argument("--log", default=None, help="write the episode log (.npz) here")
     lab.add_argument("--seed", type=int, default=0, help="random seed")
-    lab.add_argument("--host", default=None, help="address to bind (default 127.0.0.1)")
+    lab.add_argument("--host", default=None, help=_HOST_HELP)
     lab.add_argument("--port", type=int, default=None, help="port (default: a free one)")
     lab.add_argument("--task", default=None, help="MPC lab: the task name")
     lab.add_argument("--planner", default=None, help="MPC lab: the planner name")
     lab.add_argument("--native", action="store_true", help="MuJoCo's own desktop viewer")
 
     course = sub.add_parser("course", help="open JupyterLab on the course notebooks")
-    course.add_argument("--host", default=None, help="address to bind (default 127.0.0.1)")
+    course.add_argument("--host", default=None, help=_HOST_HELP)
     course.add_argument("--port", type=int, default=None, help="port (default: a free one)")
     course.add_argument("--no-browser", action="store_true", help="do not open a browser tab")
     course.add_argument("--dir", default=None, help="where to copy the notebooks")
@@ -50,8 +58,8 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument(
         "--allow-model-mismatch", action="store_true", help="replay on a changed model anyway"
     )
-    replay.add_argument("--host", default=None)
-    replay.add_argument("--port", type=int, default=None)
+    replay.add_argument("--host", default=None, help=_HOST_HELP)
+    replay.add_argument("--port", type=int, default=None, help="port (default: a free one)")
 
     report = sub.add_parser("report", help="metrics table and figure of an episode log")
     report.add_argument("log", help="the episode log (.npz)")
