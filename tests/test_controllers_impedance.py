@@ -62,6 +62,12 @@ def test_default_damping_is_critical_per_task_axis():
     mujoco.mj_jacSite(m, d, jac[:3], jac[3:], arm.site_id)
     lam = task_space_inertia(m, d, jac, 1e-3).inertia
     np.testing.assert_allclose(r.damping, 0.7 * 2 * np.sqrt(r.stiffness * np.diag(lam)))
+    # A damping given for one part overrides only that part.
+    default = 2 * np.sqrt(r.stiffness * np.diag(lam))  # ζ = 1
+    part = cartesian_impedance(arm, d, pos, quat, ImpedanceParams(pos_damping=[5.0, 6.0, 7.0]))
+    np.testing.assert_allclose(part.damping, np.r_[5.0, 6.0, 7.0, default[3:]])
+    part = cartesian_impedance(arm, d, pos, quat, ImpedanceParams(ori_damping=0.5))
+    np.testing.assert_allclose(part.damping, np.r_[default[:3], 0.5, 0.5, 0.5])
 
 
 @needs_menagerie_panda

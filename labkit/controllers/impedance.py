@@ -34,7 +34,6 @@ from labkit.controllers._common import (
     gains,
     optional_gains,
     task_error,
-    task_jacobian,
     torque_limits,
 )
 from labkit.controllers.opspace import _site_jacobian_full, _task_inertia
@@ -137,21 +136,24 @@ def cartesian_impedance(
     err = task_error(arm, data, target_pos, target_quat)
     rows = err.shape[0]
     vd = np.zeros(rows) if target_vel is None else finite_array("target velocity", target_vel, rows)
+    # One Jacobian for the law and the default damping (non-arm columns zero).
+    jac_full = _site_jacobian_full(arm, data, rows)
+    jac = jac_full[:, arm.dof_adr]
     k = gains("pos_stiffness", p.pos_stiffness, 3)
-    d = optional_gains("pos_damping", p.pos_damping, 3)
+    d_pos = optional_gains("pos_damping", p.pos_damping, 3)
+    d_ori = None
     if rows == 6:
         k = np.concatenate([k, gains("ori_stiffness", p.ori_stiffness, 3)])
-        dr = optional_gains("ori_damping", p.ori_damping, 3)
-        d = None if d is None or dr is None else np.concatenate([d, dr])
-        if d is None:  # fill only the axes left to the default
-            d = _default_damping(arm, data, rows, k, p.damping_ratio)
-            if p.pos_damping is not None:
-                d[:3] = gains("pos_damping", p.pos_damping, 3)
-            if p.ori_damping is not None:
-                d[3:] = gains("ori_damping", p.ori_damping, 3)
-    elif d is None:
-        d = _default_damping(arm, data, rows, k, p.damping_ratio)
-    jac = task_jacobian(arm, data, rows)
+        d_ori = optional_gains("ori_damping", p.ori_damping, 3)
+    if d_pos is None or (rows == 6 and d_ori is None):
+        d = _default_damping(arm, data, jac_full, k, p.damping_ratio)
+    else:
+        d = np.empty(rows)
+    # Given damping overrides the default axis by axis (position, orientation).
+    if d_pos is not None:
+        d[:3] = d_pos
+    if d_ori is not None:
+        d[3:] = d_ori
     force = k * err + d * (vd - jac @ arm.qdot(data))
     # Map through the arm's own dofs. The chapter's example takes
     # (J^T F + qfrc_bias)[-nu:], which silently picks the wrong entries as soon
@@ -175,7 +177,9 @@ def cartesian_impedance(
     )
 
 
-def _default_damping(arm: Arm, data, rows: int, k: np.ndarray, zeta: float) -> np.ndarray:
+def _default_damping(
+    arm: Arm, data: mujoco.MjData, jac_full: np.ndarray, k: np.ndarray, zeta: float
+) -> np.ndarray:
     """``2 ζ sqrt(K_i Λ_ii)``: critical damping of each task axis alone."""
-    ti = _task_inertia(arm.model, data, _site_jacobian_full(arm, data, rows), 1e-3)
-    return zeta * 2.0 * np.sqrt(k * np.clip(np.diag(ti.inertia), 0.0, None))
+    ti = _task_inertia(arm.model, data, jac_full, 1e-3)
+    return zeta * 2.0 * np.sqrt(k * np.maximum(np.diag(ti.inertia), 0.0))
