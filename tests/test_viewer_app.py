@@ -258,6 +258,14 @@ def test_widgets_and_html_export(tmp_path):
         while lab.params["kp"] != 150.0 and time.time() < deadline:
             time.sleep(0.02)
         assert lab.params["kp"] == 150.0
+        # Re-running the cell: the old panel stops following the parameters.
+        again = lab.widgets()
+        lab.session.set_param("kp", 120.0)  # applied by the sim thread
+        deadline = time.time() + 5
+        while again.controls["kp"].value != 120.0 and time.time() < deadline:
+            time.sleep(0.02)
+        assert again.controls["kp"].value == 120.0
+        assert panel.controls["kp"].value == 150.0
         page = lab.export_html(tmp_path / "lab.html", seconds=0.3)
         assert "__VISER_EMBED_DATA__" in page.read_text()
     finally:

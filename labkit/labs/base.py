@@ -181,6 +181,7 @@ class Lab:
         )
         self.viewer: Any = None
         self.plots: dict[str, Any] = {}
+        self._panel: Any = None  # the latest ipywidgets panel (widgets())
         self._stopped = False
 
     # -- running ------------------------------------------------------------
@@ -265,7 +266,17 @@ class Lab:
         """
         from labkit.params import ipywidgets_panel
 
-        return ipywidgets_panel(self.params, on_change=self.session.set_param)
+        # Re-running the cell replaces the panel: unbind the old one so its
+        # observer does not keep updating widgets nobody sees.
+        self._unbind_panel()
+        self._panel = ipywidgets_panel(self.params, on_change=self.session.set_param)
+        return self._panel
+
+    def _unbind_panel(self) -> None:
+        panel, self._panel = self._panel, None
+        if panel is not None:
+            with contextlib.suppress(Exception):
+                panel.unbind()
 
     def export_html(self, path: Any, seconds: float = 5.0) -> Any:
         """Record ``seconds`` of the running lab (blocks) into a standalone HTML page.
@@ -287,6 +298,7 @@ class Lab:
         if self._stopped:
             return
         self._stopped = True
+        self._unbind_panel()
         if self.viewer is not None:
             with contextlib.suppress(Exception):
                 self.viewer.stop()
