@@ -484,7 +484,8 @@ class _QPIKSettings:
                     raise UnknownNameError(
                         f"no geom named {nm!r}; named geoms: {', '.join(names) or 'none'}"
                     )
-            positive(f"{p.name} d_min", p.d_min, allow_zero=True)
+            finite_array(f"{p.name} d_min", p.d_min)
+            finite_array(f"{p.name} detection_distance", p.detection_distance)
             if not p.detection_distance > p.d_min:
                 raise InvalidInputError(
                     f"{p.name}: detection_distance ({p.detection_distance}) must exceed d_min "
