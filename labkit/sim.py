@@ -200,6 +200,22 @@ class Snapshot:
     error: str | None = None
 
 
+def contact_arrays(data: mujoco.MjData) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+    """Copies of the active contacts: count, positions, normals, distances.
+
+    Returns
+    -------
+    ncon, pos (ncon, 3), normal (ncon, 3), dist (ncon,)
+        The normal is the first axis of each contact frame; a negative
+        distance is a penetration.
+    """
+    ncon = int(data.ncon)
+    if not ncon:
+        return 0, np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0)
+    con = data.contact
+    return ncon, np.array(con.pos[:ncon]), np.array(con.frame[:ncon, :3]), np.array(con.dist[:ncon])
+
+
 @dataclass
 class _Command:
     id: int
@@ -1002,16 +1018,7 @@ class Session:
         r.mocap_pos[:] = d.mocap_pos
         r.mocap_quat[:] = d.mocap_quat
         mujoco.mj_kinematics(m, r)
-        ncon = int(d.ncon)
-        con = d.contact
-        if ncon:
-            cpos = np.array(con.pos[:ncon])
-            cnorm = np.array(con.frame[:ncon, :3])
-            cdist = np.array(con.dist[:ncon])
-        else:
-            cpos = np.zeros((0, 3))
-            cnorm = np.zeros((0, 3))
-            cdist = np.zeros(0)
+        ncon, cpos, cnorm, cdist = contact_arrays(d)
         q = {
             k: (np.array(v, copy=True) if isinstance(v, np.ndarray) else v)
             for k, v in self.last_quantities.items()

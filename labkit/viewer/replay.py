@@ -206,11 +206,10 @@ class ReplaySource:
             self._stop.wait(period)
 
     def _publish(self) -> None:
-        from labkit.sim import Snapshot
+        from labkit.sim import Snapshot, contact_arrays
 
         d, m = self.data, self.model
-        ncon = int(d.ncon)
-        con = d.contact
+        ncon, cpos, cnorm, cdist = contact_arrays(d)
         with self._cond:
             self._version += 1
             snap = Snapshot(
@@ -230,9 +229,9 @@ class ReplaySource:
                 mocap_quat=d.mocap_quat.copy(),
                 xfrc_applied=np.zeros((m.nbody, 6)),
                 ncon=ncon,
-                contact_pos=np.array(con.pos[:ncon]) if ncon else np.zeros((0, 3)),
-                contact_normal=np.array(con.frame[:ncon, :3]) if ncon else np.zeros((0, 3)),
-                contact_dist=np.array(con.dist[:ncon]) if ncon else np.zeros(0),
+                contact_pos=cpos,
+                contact_normal=cnorm,
+                contact_dist=cdist,
                 quantities={},
                 params=self.params.as_dict(),
                 paused=self._paused,
