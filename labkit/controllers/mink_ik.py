@@ -29,15 +29,13 @@ Notes
 from __future__ import annotations
 
 import copy
-import math
 
 import mink
 import mujoco
 import numpy as np
 
-from labkit.checks import finite_array, positive
-from labkit.controllers.qp_ik import QPIKResult, _QPIKSettings
-from labkit.errors import InfeasibleError, InvalidInputError
+from labkit.controllers.qp_ik import QPIKResult, _check_targets, _QPIKSettings
+from labkit.errors import InfeasibleError
 from labkit.robot import Command
 
 __all__ = ["MinkIK", "mink_ik"]
@@ -158,20 +156,13 @@ class MinkIK(_QPIKSettings):
         InfeasibleError
             mink's QP has no solution (``mink.NoSolutionFound``).
         """
-        tp = finite_array("target position", target_pos, 3)
+        tp, tq, dt = _check_targets(target_pos, target_quat, dt)
         cfg = self.configuration
         cfg.update(q=data.qpos)  # mink's own MjData; the caller's is only read
         frame = self.frame_task
-        if target_quat is None:
+        if tq is None:  # position-only: the current orientation, weight 0
             frame = self.position_task
             tq = cfg.get_transform_frame_to_world(self.frame.site, "site").wxyz_xyz[:4]
-        else:
-            tq = finite_array("target quaternion", target_quat, 4)
-            nrm = math.sqrt(float(tq @ tq))
-            if nrm < 1e-9:
-                raise InvalidInputError("target quaternion has zero norm; pass a unit quaternion")
-            tq = tq / nrm
-        dt = positive("dt", dt)
         frame.set_target(mink.SE3(np.concatenate([tq, tp])))
         tasks = [frame, *self.tasks[1:]]
         if len(self.tasks) > 1:

@@ -251,6 +251,38 @@ def _gain(name: str, value: float, *, allow_zero: bool = True) -> float:
     return g
 
 
+def _finite_fast(name: str, value, n: int) -> np.ndarray:
+    """``finite_array(name, value, n)`` with a cheap test first (the per-step path)."""
+    try:
+        arr = np.asarray(value, dtype=float)
+        if arr.shape == (n,) and math.isfinite(arr.sum()):
+            return arr
+    except (TypeError, ValueError):
+        pass
+    return finite_array(name, value, n)  # words the error (or passes a sum overflow)
+
+
+def _check_targets(target_pos, target_quat, dt) -> tuple[np.ndarray, np.ndarray | None, float]:
+    """A step's target position, unit target quaternion (or None) and dt, validated.
+
+    Raises
+    ------
+    InvalidInputError
+        NaN/inf, wrong shapes, a zero quaternion or a non-positive dt.
+    """
+    tp = _finite_fast("target position", target_pos, 3)
+    tq = None
+    if target_quat is not None:
+        tq = _finite_fast("target quaternion", target_quat, 4)
+        nrm = math.sqrt(float(tq @ tq))
+        if nrm < 1e-9:
+            raise InvalidInputError("target quaternion has zero norm; pass a unit quaternion")
+        tq = tq / nrm
+    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+        dt = positive("dt", dt)
+    return tp, tq, float(dt)
+
+
 # --------------------------------------------------------------------------- SE(3) helpers
 # Scalar Python on 3-vectors: for 3 x 3 work this beats NumPy's per-call overhead.
 
@@ -658,21 +690,7 @@ class QPIK(_QPIKSettings):
             The constraints admit no displacement (e.g. the arm starts further
             outside a joint range than its velocity limit recovers in one step).
         """
-        # Cheap finiteness test first; finite_array words the error when it fails.
-        tp = np.asarray(target_pos, dtype=float)
-        if tp.shape != (3,) or not math.isfinite(tp.sum()):
-            tp = finite_array("target position", target_pos, 3)
-        tq = None
-        if target_quat is not None:
-            tq = np.asarray(target_quat, dtype=float)
-            if tq.shape != (4,) or not math.isfinite(tq.sum()):
-                tq = finite_array("target quaternion", target_quat, 4)
-            nrm = math.sqrt(float(tq @ tq))
-            if nrm < 1e-9:
-                raise InvalidInputError("target quaternion has zero norm; pass a unit quaternion")
-            tq = tq / nrm
-        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
-            dt = positive("dt", dt)
+        tp, tq, dt = _check_targets(target_pos, target_quat, dt)
         n = self.n
 
         # Objective: H = A^T C^2 A + posture + damping, c = -gain (C^2 e)^T A.
