@@ -259,6 +259,16 @@ class Arm:
         self.dof_adr = model.jnt_dofadr[self.joint_ids].astype(int)
         self.actuator_ids = np.array([by_joint[j].id for j in ids], dtype=int)
         self.kinds = [by_joint[j].kind for j in ids]
+        # Per-joint actuator constants for ctrl_for (unlimited ctrl: +-inf).
+        acts = [by_joint[j] for j in ids]
+        self._gear = np.array([a.gear for a in acts])
+        self._gear_gain = np.array([a.gear * a.gain for a in acts])
+        self._ctrl_lo = np.array([a.ctrl_range[0] if a.ctrl_range else -np.inf for a in acts])
+        self._ctrl_hi = np.array([a.ctrl_range[1] if a.ctrl_range else np.inf for a in acts])
+        # The arm actuators each command kind does not fit, for ctrl_for's error.
+        self._misfits = {
+            c: [f"{a.name} ({a.kind.value})" for a in acts if a.kind != _FITS[c]] for c in Command
+        }
         self.site = site
         self.site_id = site_id(model, site) if site is not None else -1
         limited = model.jnt_limited[self.joint_ids].astype(bool)
@@ -332,30 +342,22 @@ class Arm:
         kind = Command(kind)
         cmd = finite_array(f"{kind.value} command", command, self.n)
         want = _FITS[kind]
-        wrong = [
-            f"{self.actuators[a].name} ({k.value})"
-            for a, k in zip(self.actuator_ids, self.kinds, strict=True)
-            if k != want
-        ]
+        wrong = self._misfits[kind]
         if wrong:
             raise ActuatorError(
                 f"a {kind.value} command needs {want.value} actuators, but these arm actuators "
                 f"are not: {', '.join(wrong)}; load the model variant with {want.value} "
                 f"actuators or use a controller that outputs what they take"
             )
+        if kind is Command.TORQUE:
+            # joint torque = gear * gain * ctrl (gain is 1 for a <motor>)
+            u = cmd / self._gear_gain
+        else:
+            # A servo acts on the actuator length gear * q, so its target
+            # (position or velocity) is in those units too.
+            u = cmd * self._gear
         out = np.array(ctrl, dtype=float, copy=True)
-        for a, value in zip(self.actuator_ids, cmd, strict=True):
-            info = self.actuators[a]
-            if kind is Command.TORQUE:
-                # joint torque = gear * gain * ctrl (gain is 1 for a <motor>)
-                u = value / (info.gear * info.gain)
-            else:
-                # A servo acts on the actuator length gear * q, so its target
-                # (position or velocity) is in those units too.
-                u = value * info.gear
-            if info.ctrl_range is not None:
-                u = min(max(u, info.ctrl_range[0]), info.ctrl_range[1])
-            out[a] = u
+        out[self.actuator_ids] = np.minimum(np.maximum(u, self._ctrl_lo), self._ctrl_hi)
         return out
 
     def apply(self, data: mujoco.MjData, command, kind: Command | str) -> None:
