@@ -212,7 +212,17 @@ class Arm:
     Attributes
     ----------
     joint_names, qpos_adr, dof_adr, actuator_ids
-        One entry per arm joint.
+        One entry per arm joint. A joint driven by several joint actuators
+        (say a position and a velocity servo) uses the first of them.
+
+    Raises
+    ------
+    UnknownNameError
+        A joint or site name does not exist.
+    ActuatorError
+        A joint is not a hinge/slide joint or has no joint-space actuator.
+    InvalidInputError
+        ``joints`` names a joint twice.
     """
 
     def __init__(
