@@ -40,13 +40,16 @@ def test_acrobot_swingup_and_hold():
     with predictive sampling and switches to iLQG (2 s horizon, keeping the
     nominal plan, as MJPC's planner menu does) once both joints are within
     1.5 rad of upright; iLQG's feedback then holds both joints within 0.1 rad of
-    upright over the last 2 s of a 12 s run (held from ~9 s with seed 0).
+    upright over the last 2 s of a 20 s run. With seed 0 here it switches at
+    6.2 s and holds from 8.8 s; the long run is margin for other machines,
+    where BLAS rounding can change the chaotic pumping phase (seeds 1, 3, 5 hold
+    from 9.8, 11.6, 16.5 s; seed 2 only from 19.1 s).
     """
     agent = Agent("acrobot-swingup", "sampling", nthread=1, seed=0, **ACROBOT_PUMP)
     model = agent.model
     assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER  # MJPC's integrator
     data = agent.task.make_data()
-    n, every = int(round(12.0 / model.opt.timestep)), 2  # plan at 50 Hz
+    n, every = int(round(20.0 / model.opt.timestep)), 2  # plan at 50 Hz
     qpos = np.empty((n, model.nq))
     times = np.empty(n)
     switched = None
@@ -63,7 +66,7 @@ def test_acrobot_swingup_and_hold():
     assert agent.planner_name == "ilqg" and switched is not None
     tip_up = np.cos(qpos[:, 0]) + np.cos(qpos[:, 0] + qpos[:, 1])
     assert tip_up[0] == pytest.approx(-2.0, abs=1e-5)  # starts hanging
-    hold = times >= 10.0 - 1e-9
+    hold = times >= 18.0 - 1e-9
     err = np.abs(_wrap(qpos[hold])).max()
     assert err < 0.1, (switched, err)
 
