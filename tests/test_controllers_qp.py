@@ -504,3 +504,29 @@ def test_range_override_on_an_unlimited_joint_binds_on_both_backends():
     assert a.dq[1] == pytest.approx(0.95 * (0.35 - 0.3), abs=1e-9)
     np.testing.assert_allclose(b.dq, a.dq, atol=1e-6)
     assert sorted(b.active) == sorted(a.active)
+
+
+def test_backends_agree_with_a_free_body_in_the_model():
+    """nq != nv: a free box beside the arm shifts nothing and is not a decision variable."""
+    spec = models.spec("panda_position")
+    box = spec.worldbody.add_body(name="box", pos=[1.0, 1.0, 0.5])
+    box.add_freejoint()
+    box.add_geom(size=[0.05, 0.05, 0.05], type=mujoco.mjtGeom.mjGEOM_BOX)
+    model = spec.compile()
+    assert (model.nq, model.nv) == (14, 13)
+    data = mujoco.MjData(model)
+    data.qpos[:7] = model.key_qpos[0][:7]
+    data.qpos[7:] = [1.0, 1.0, 0.5, 1.0, 0.0, 0.0, 0.0]
+    data.qvel[7:] = 0.3  # the box moves; the arm's step must not care
+    mujoco.mj_forward(model, data)
+    before = _snapshot(data)
+    settings = dict(joints=ARM, posture=PostureTask(1e-2), velocity_limits=1.0)
+    pos = data.site_xpos[model.site(SITE).id] + 0.05
+    a = QPIK(model, **settings).solve(data, pos, [0.0, 1.0, 0.0, 0.0], 0.01)
+    b = MinkIK(model, **settings).solve(data, pos, [0.0, 1.0, 0.0, 0.0], 0.01)
+    assert a.velocity.shape == (7,) and a.active
+    np.testing.assert_allclose(a.velocity, b.velocity, atol=1e-6)
+    assert sorted(a.active) == sorted(b.active)
+    np.testing.assert_allclose(a.command, data.qpos[:7] + a.dq)
+    for k, v in before.items():
+        np.testing.assert_array_equal(getattr(data, k), v, err_msg=k)
