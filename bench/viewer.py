@@ -170,13 +170,13 @@ def bench_lab_rtf(seconds: float, render_hz: float = 60.0) -> dict:
             page.get_by_role("button", name="Pause").wait_for(timeout=60_000)
             time.sleep(3.0)  # let the page finish loading assets
             lab.viewer.frame_times.clear()
-            s0, w0 = lab.session.time, time.perf_counter()
+            s0, w0, lost0 = lab.session.time, time.perf_counter(), lab.session.lost_time
             time.sleep(seconds)
-            s1, w1 = lab.session.time, time.perf_counter()
+            s1, w1, lost1 = lab.session.time, time.perf_counter(), lab.session.lost_time
             stats = lab.viewer.frame_stats()
             clients = len(lab.viewer.server.get_clients())
             browser.close()
-        return {"rtf": (s1 - s0) / (w1 - w0), "clients": clients, **stats}
+        return {"rtf": (s1 - s0) / (w1 - w0), "clients": clients, "lost_s": lost1 - lost0, **stats}
     finally:
         lab.stop()
 
@@ -225,7 +225,8 @@ def main() -> None:
         else:
             print(
                 f"opspace lab, {r['clients']} headless chromium tab: real-time factor "
-                f"{r['rtf']:.3f} over {args.seconds:.0f} s; viewer render "
+                f"{r['rtf']:.3f} over {args.seconds:.0f} s (pacing gave up "
+                f"{r['lost_s']:.2f} s after stalls); viewer render "
                 f"{r['median_s'] * 1e3:.2f} ms median ({r['fraction']:.1%} of its 1/60 s "
                 f"frame), p95 {r['p95_s'] * 1e3:.2f} ms, {int(r['frames'])} frames"
             )

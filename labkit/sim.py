@@ -242,6 +242,7 @@ class _Timing:
     wall0: float = 0.0
     sim0: float = 0.0
     last: float = 0.0  # wall time of the previous loop turn
+    lost: float = 0.0  # wall seconds of debt given up (stalls over CATCH_UP_S)
     window: deque = field(default_factory=deque)  # (wall, sim) over the last second
 
 
@@ -379,6 +380,11 @@ class Session:
     def rtf(self) -> float:
         """Live real-time factor: sim seconds per wall second (about ``speed``)."""
         return self._rtf
+
+    @property
+    def lost_time(self) -> float:
+        """Wall seconds the pacing gave up after stalls longer than ``CATCH_UP_S``."""
+        return self._timing.lost
 
     @property
     def time(self) -> float:
@@ -963,6 +969,7 @@ class Session:
             owed = (now - tm.wall0) * speed - (self.data.time - tm.sim0)  # sim seconds
             if owed > CATCH_UP_S * speed:
                 tm.wall0, tm.sim0 = now, self.data.time  # give up on lost time
+                tm.lost += owed / speed
                 owed = 0.0
             want = owed + PACE_LEAD_S * speed
             n = int(want / dt) + (1 if want > 0 else 0)

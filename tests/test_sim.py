@@ -452,6 +452,8 @@ def test_pacing_follows_wall_time_makes_up_a_stall_gradually_and_drops_a_long_on
     assert turns > 10  # gradually, not in one burst
     # A stall longer than CATCH_UP_S is given up: sim time does not jump ahead.
     t_before = s.data.time
+    assert s.lost_time == 0.0
     clock.now += 2.0
     s._paced_turn()
     assert s.data.time - t_before <= sim.PACE_LEAD_S + 2 * dt
+    assert 1.9 < s.lost_time < 2.1  # and reported
