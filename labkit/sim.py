@@ -39,7 +39,8 @@ Pacing
     background loop), ``rtf`` (live real-time factor: sim seconds per wall
     second), ``paused``. The loop runs a few ms ahead of wall time and sleeps;
     after a stall it makes up to ``CATCH_UP_S`` of lost time at no more than
-    ``CATCH_UP_RATE`` times real time (a longer stall is given up).
+    ``CATCH_UP_RATE`` times real time (a longer stall is given up and added
+    to ``lost_time``).
 Viewer side (never touch live ``MjData`` from another thread)
     ``snapshot()`` (latest :class:`Snapshot`), ``wait_snapshot(after_version,
     timeout)``, ``subscribe(fn) -> unsubscribe`` (``fn(snapshot)`` runs in the
