@@ -859,8 +859,16 @@ class Session:
         self._stepping = True
         try:
             step = self.step_count
-            if self.slow is not None and self.slow_rate.due(step):
-                self.slow(m, d)
+            rate, slow_rate = self.control_rate, self.slow_rate
+            # A failed step is retried as if it never started: both schedules
+            # are rolled back (accumulator mode; divider mode needs nothing).
+            k_before, slow_k_before = rate._next_k, slow_rate._next_k
+            if self.slow is not None and slow_rate.due(step):
+                try:
+                    self.slow(m, d)
+                except Exception:
+                    slow_rate._next_k = slow_k_before
+                    raise
             # Applied forces are cleared every step, then the active pushes added.
             xfrc, qfrc = d.xfrc_applied, d.qfrc_applied
             xfrc.fill(0.0)
@@ -871,8 +879,6 @@ class Session:
                     xfrc[p.index] += p.wrench
                 else:
                     qfrc[p.index] += p.wrench[0]
-            rate = self.control_rate
-            k_before = rate._next_k
             control_due = self.policy is not None and rate.due(step)
             if self.split_step:
                 mujoco.mj_step1(m, d)
@@ -880,7 +886,8 @@ class Session:
                 try:
                     self._control()
                 except Exception:
-                    rate._next_k = k_before  # as if this step never started
+                    rate._next_k = k_before
+                    slow_rate._next_k = slow_k_before
                     raise
             q = None
             if self.quantities is not None:

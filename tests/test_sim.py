@@ -457,3 +457,30 @@ def test_pacing_follows_wall_time_makes_up_a_stall_gradually_and_drops_a_long_on
     s._paced_turn()
     assert s.data.time - t_before <= sim.PACE_LEAD_S + 2 * dt
     assert 1.9 < s.lost_time < 2.1  # and reported
+
+
+def test_a_failed_step_is_retried_with_the_same_schedule():
+    # slow_dt = 0.025 is not a multiple of dt = 0.01: accumulator mode.
+    calls: list[int] = []
+    fail = {"at": 5}
+    holder = {}
+
+    def policy(m, d):
+        if holder["s"].step_count == fail["at"]:
+            fail["at"] = -1  # fail once
+            raise RuntimeError("transient")
+        return np.zeros(m.nu)
+
+    s = Session(
+        "cartpole",
+        policy=policy,
+        control_dt=0.025,
+        slow=lambda m, d: calls.append(holder["s"].step_count),
+        slow_dt=0.025,
+    )
+    holder["s"] = s
+    with pytest.raises(RuntimeError):
+        s.run_for(0.1)
+    s.run_for(0.1)  # retries step 5, then goes on
+    # Steps 0-4, then 5-14; step 5 runs its slow call again, as a divider would.
+    assert calls == [0, 3, 5, 5, 8, 10, 13]
