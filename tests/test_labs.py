@@ -189,3 +189,175 @@ def test_timed_serve_stops_with_an_error_when_the_simulation_fails(capsys):
     finally:
         del base.LABS["test-failing"]
     assert "controller blew up" in capsys.readouterr().out
+
+
+# ------------------------------------------------- mpc lab: planner settings as parameters
+
+# (planner the lab starts with, parameter, a new in-range value)
+PLANNER_SETTINGS = [
+    ("mppi", "n_samples", 8),
+    ("mppi", "exploration", 0.35),
+    ("mppi", "temperature", 0.5),
+    ("mppi", "knots", 3),
+    ("mppi", "spline", "linear"),
+    ("ilqg", "mu_init", 1e-2),
+    ("ilqg", "line_search", "parallel"),
+    ("ilqg", "horizon", 0.5),
+]
+
+# Out-of-range or ill-typed values for each new parameter.
+BAD_VALUES = {
+    "n_samples": [3, 1025, 8.5, math.nan],
+    "exploration": [0.0, 0.005, 1.5, math.inf],
+    "temperature": [0.0, 5e-4, 11.0, math.nan],
+    "knots": [1, 17, 2.5],
+    "spline": ["quintic"],
+    "mu_init": [0.0, 1e-7, 1e4],
+    "line_search": ["golden"],
+}
+
+
+def _wait_for(predicate, timeout=20.0):
+    import time
+
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(0.01)
+    return predicate()
+
+
+def test_lab_agent_is_the_mpc_agent_and_none_elsewhere():
+    lab = labs.open("mpc", serve=False, task="particle", planner="sampling")
+    try:
+        assert lab.agent is lab.spec.extra["agent"]
+        assert lab.agent.planner_name == "sampling"
+    finally:
+        lab.stop()
+    lab = labs.open("joint-pd", serve=False)
+    try:
+        assert lab.agent is None
+    finally:
+        lab.stop()
+
+
+def test_mpc_lab_declares_the_planner_settings():
+    from labkit.mpc import planners
+
+    lab = labs.open("mpc", serve=False, task="cartpole-swingup", planner="mppi")
+    try:
+        for name in BAD_VALUES:
+            assert name in lab.params
+        # The sliders start at what the planner uses (the task's recommendation).
+        for name in ("n_samples", "exploration", "temperature", "knots", "spline", "horizon"):
+            assert lab.params[name] == lab.agent.settings[name], name
+        spec = lab.params.spec
+        assert spec("temperature").log and spec("exploration").log and spec("mu_init").log
+        assert (spec("temperature").low, spec("temperature").high) == (1e-3, 10.0)
+        assert (spec("exploration").low, spec("exploration").high) == (0.01, 1.0)
+        assert (spec("n_samples").kind, spec("n_samples").low, spec("n_samples").high) == (
+            "int",
+            4,
+            1024,
+        )
+        assert (spec("knots").kind, spec("knots").low, spec("knots").high) == ("int", 2, 16)
+        assert set(spec("line_search").choices) == set(planners.PLANNERS["ilqg"].LINE_SEARCHES)
+        assert "ignored by" in spec("temperature").doc and "mppi" in spec("temperature").doc
+    finally:
+        lab.stop()
+
+
+@pytest.mark.parametrize("planner, name, value", PLANNER_SETTINGS)
+def test_planner_setting_reaches_the_agent_through_the_session(planner, name, value):
+    import threading
+
+    lab = labs.open("mpc", serve=False, task="cartpole-swingup", planner=planner)
+    seen = []
+    lab.params.observe(lambda n, v: seen.append((n, v, threading.current_thread().name)))
+    try:
+        assert lab.agent.settings[name] != value
+        lab.session.pause()
+        lab.session.start()  # the simulation thread, paused: it still applies commands
+        poster = threading.Thread(target=lab.session.set_param, args=(name, value))
+        poster.start()
+        poster.join()
+        assert _wait_for(lambda: any(e["name"] == name for e in lab.session.events))
+        assert lab.agent.settings[name] == value
+        assert lab.params[name] == value
+        assert seen == [(name, value, "labkit-session")]  # applied once, in the sim thread
+        events = [e for e in lab.session.events if e["kind"] == "param" and e["name"] == name]
+        assert [e["value"] for e in events] == [value]
+        assert lab.session.error is None
+        if name == "mu_init":
+            assert lab.agent.planner.mu == value  # the schedule restarts at the new value
+    finally:
+        lab.stop()
+
+
+@pytest.mark.parametrize("name", sorted(BAD_VALUES))
+def test_out_of_range_planner_settings_raise_and_change_nothing(name):
+    from labkit.errors import InvalidInputError
+
+    planner = "ilqg" if name in ("mu_init", "line_search") else "mppi"
+    lab = labs.open("mpc", serve=False, task="cartpole-swingup", planner=planner)
+    try:
+        settings, values = lab.agent.settings, lab.params.as_dict()
+        for bad in BAD_VALUES[name]:
+            with pytest.raises(InvalidInputError):
+                lab.session.set_param(name, bad)
+        assert lab.agent.settings == settings
+        assert lab.params.as_dict() == values
+        assert lab.session.events == []
+    finally:
+        lab.stop()
+
+
+def test_settings_of_another_planner_are_harmless_and_sliders_follow_a_switch():
+    lab = labs.open("mpc", serve=False, task="cartpole-swingup", planner="ilqg")
+    try:
+        before = lab.agent.settings
+        lab.session.set_param("temperature", 2.0)  # MPPI's: iLQG ignores it
+        lab.session.set_param("n_samples", 100)
+        assert lab.agent.settings == before
+        assert lab.session.error is None
+        assert lab.params["temperature"] == 2.0
+        lab.run(0.05)
+        assert lab.session.error is None
+        # Switching planner gives MPPI its own settings; the sliders follow,
+        # each as a logged change after the switch.
+        lab.session.set_param("planner", "mppi")
+        assert lab.agent.planner_name == "mppi"
+        for name in ("temperature", "n_samples", "exploration", "knots"):
+            assert lab.params[name] == lab.agent.settings[name], name
+        names = [e["name"] for e in lab.session.events if e["kind"] == "param"]
+        assert names[:3] == ["temperature", "n_samples", "planner"]
+        assert {"temperature", "n_samples"} <= set(names[3:])
+        # Now the sliders drive MPPI.
+        lab.session.set_param("temperature", 0.7)
+        assert lab.agent.settings["temperature"] == 0.7
+    finally:
+        lab.stop()
+
+
+def test_headless_mpc_run_with_changed_settings_writes_a_valid_log(tmp_path):
+    changes = {"n_samples": 8, "knots": 3, "temperature": 0.5, "exploration": 0.3}
+    lab = labs.open("mpc", serve=False, task="cartpole-swingup", planner="mppi", log=True)
+    try:
+        lab.run(0.05)
+        for name, value in changes.items():
+            lab.session.set_param(name, value)
+        lab.session.set_param("horizon", 0.4)
+        lab.run(0.15)
+        assert lab.agent.settings["n_samples"] == 8
+        assert lab.agent.stats is not None and np.isfinite(lab.agent.stats.cost)
+        path = lab.save_log(tmp_path / "mpc.npz")
+    finally:
+        lab.stop()
+    log = load_log(path)
+    assert log.meta["lab"] == "mpc"
+    assert np.all(np.isfinite(log.qpos)) and np.all(np.isfinite(log.ctrl))
+    assert log.time.shape[0] > 10 and log.time[-1] > 0.15
+    params = {e["name"]: e["value"] for e in log.events_of("param")}
+    assert params == {**changes, "horizon": 0.4}
+    assert all(e["time"] > 0.0 for e in log.events_of("param"))

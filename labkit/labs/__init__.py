@@ -10,7 +10,10 @@ log=False, speed=1.0, **options)``
     thread) and viewer server (127.0.0.1 and a free port unless ``host`` /
     ``LABKIT_HOST`` / ``port`` say otherwise). Re-opening a lab of the same
     name stops the old one first, so re-running a notebook cell leaks
-    nothing. Options: ``mpc`` takes ``task=`` and ``planner=``.
+    nothing. Options: ``mpc`` takes ``task=`` and ``planner=``; its parameters
+    include the planner settings ``n_samples``, ``exploration``,
+    ``temperature``, ``knots``, ``spline``, ``mu_init``, ``line_search`` and
+    ``horizon`` (see :func:`labkit.labs.builtin.mpc_lab`).
 ``lab.show(height=520, mode=None)``
     Returns a notebook display (never blocks): an IFrame on local Jupyter,
     the jupyter-server-proxy URL ``<prefix>proxy/PORT/`` behind
@@ -21,6 +24,8 @@ log=False, speed=1.0, **options)``
 ``step_once()``, ``reset()``, ``push()``, ``set_param()``, ``set_mocap()``,
 ``snapshot()``), ``lab.params`` (:class:`labkit.params.ParamSet`),
 ``lab.viewer`` (:class:`labkit.viewer.Viewer`), ``lab.plots``, ``lab.url``,
+``lab.agent`` (the :class:`labkit.mpc.Agent` of the ``mpc`` lab, ``None``
+otherwise),
 ``lab.run(seconds)`` (headless, deterministic; only when not serving),
 ``lab.save_log(path)`` (needs ``log=True``), ``lab.widgets()`` (an ipywidgets
 panel of the parameters, through ``session.set_param``),

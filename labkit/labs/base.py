@@ -54,6 +54,12 @@ class LabSpec:
         ``gui(lab, viewer)`` adds lab-specific GUI (after the standard panels).
     on_stop
         Called when the lab stops (free planner threads and the like).
+    bind
+        ``bind(lab)``, called once when the :class:`Lab` and its session
+        exist (e.g. to subscribe to the session's snapshots).
+    extra
+        Builder-specific objects; ``extra["agent"]`` is the MPC agent
+        (:attr:`Lab.agent`).
     """
 
     model: mujoco.MjModel
@@ -75,6 +81,7 @@ class LabSpec:
     gui: Callable | None = None
     on_stop: Callable[[], None] | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+    bind: Callable[[Any], None] | None = None
 
 
 @dataclass(frozen=True)
@@ -139,6 +146,12 @@ class Lab:
         The :class:`labkit.viewer.Viewer`, or ``None`` when headless.
     plots
         ``{title: LivePlot}`` once the viewer exists.
+    agent
+        The :class:`labkit.mpc.Agent` of an MPC lab (``None`` for the other
+        labs). Read it (``lab.agent.settings``, ``lab.agent.stats``,
+        ``lab.agent.history``); change its settings through the parameters
+        (``lab.session.set_param("n_samples", 64)``) so the change is applied
+        between steps and logged.
     """
 
     def __init__(
@@ -183,6 +196,13 @@ class Lab:
         self.plots: dict[str, Any] = {}
         self._panel: Any = None  # the latest ipywidgets panel (widgets())
         self._stopped = False
+        if spec.bind is not None:
+            spec.bind(self)
+
+    @property
+    def agent(self) -> Any:
+        """The MPC agent (:class:`labkit.mpc.Agent`), or ``None`` for a non-MPC lab."""
+        return self.spec.extra.get("agent")
 
     # -- running ------------------------------------------------------------
 

@@ -10,6 +10,7 @@ copies of what the controller already computed.
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Callable
 from typing import Any
 
@@ -17,8 +18,9 @@ import mujoco
 import numpy as np
 
 from labkit import models
+from labkit.errors import InvalidInputError
 from labkit.labs.base import LabSpec, PlotSpec, register
-from labkit.params import ParamSet, bool_param, choice_param, float_param
+from labkit.params import Param, ParamSet, bool_param, choice_param, float_param, int_param
 from labkit.robot import Arm
 
 TOOL = "attachment_site"
@@ -39,18 +41,29 @@ def _q_reader(*names: str) -> Callable[[Any], list[float] | None]:
 
 
 class _Cached:
-    """Rebuild a params object only when the lab's parameter values change."""
+    """Rebuild a params object only when the lab's parameter values change.
+
+    The :class:`ParamSet` tells us about every change (an observer sets a
+    flag), so the per-step cost is one attribute read instead of copying and
+    sorting every value.
+    """
 
     def __init__(self, params: ParamSet, make: Callable[[dict[str, Any]], Any]) -> None:
         self.params, self.make = params, make
-        self._key: tuple | None = None
+        self._stale = True
         self._value: Any = None
+        params.observe(self._invalidate)
+
+    def _invalidate(self, name: str, value: Any) -> None:
+        self._stale = True
 
     def get(self) -> Any:
-        values = self.params.as_dict()
-        key = tuple(sorted(values.items()))
-        if key != self._key:
-            self._value, self._key = self.make(values), key
+        """The object built from the current values (rebuilt after a change)."""
+        if self._stale:
+            # Clear first, then read: a change that lands in between sets the
+            # flag again, so it is never lost.
+            self._stale = False
+            self._value = self.make(self.params.as_dict())
         return self._value
 
 
@@ -402,13 +415,102 @@ def _mpc_trace_hook(agent: Any, max_samples: int = 24) -> Callable:
     return hook
 
 
+#: Planner settings the ``mpc`` lab puts on sliders, with their ranges. Each
+#: maps 1:1 onto the setting of the same name in ``planner.settings``.
+_PLANNER_SLIDERS: dict[str, dict[str, Any]] = {
+    "n_samples": dict(low=4, high=1024, doc="rollouts per iteration"),
+    "exploration": dict(
+        low=0.01, high=1.0, log=True, doc="sampling noise std, fraction of half the ctrl range"
+    ),
+    "temperature": dict(
+        low=1e-3, high=10.0, log=True, doc="MPPI's lambda: small = greedy, large = average"
+    ),
+    "knots": dict(low=2, high=16, doc="spline knots over the horizon"),
+    "spline": dict(doc="interpolation between the knots"),
+    "mu_init": dict(
+        low=1e-6, high=1e3, log=True, doc="iLQG regularisation Quu + mu I (restarts mu here)"
+    ),
+    "line_search": dict(doc="iLQG: backtrack (1 rollout) or parallel (MJPC's batch)"),
+}
+
+
+def _setting_value(agent: Any, task: Any, key: str) -> Any:
+    """What ``key`` is now: the current planner's value, else the task's or class default."""
+    from labkit.mpc import planners
+
+    current = agent.settings
+    if key in current:
+        return current[key]
+    for name in planners.names():
+        rec = task.settings.get(name, {})
+        if rec.get(key) is not None:
+            return rec[key]
+    for name in planners.names():
+        value = planners.PLANNERS[name].defaults.get(key)
+        if value is not None:
+            return value
+    return None
+
+
+def _planner_slider(agent: Any, task: Any, key: str) -> Param | None:
+    """The :class:`Param` of one planner setting (``None`` when no planner has it)."""
+    from labkit.mpc import planners
+    from labkit.mpc.trajectory import SPLINES
+
+    readers = [n for n in planners.names() if key in planners.PLANNERS[n].defaults]
+    value = _setting_value(agent, task, key)
+    if not readers or value is None:
+        return None
+    ignored = [n for n in planners.names() if n not in readers]
+    opts = dict(_PLANNER_SLIDERS[key])
+    doc = f"{opts.pop('doc')}; read by {', '.join(readers)}"
+    if ignored:
+        doc += f" (ignored by {', '.join(ignored)})"
+    if key == "spline":
+        return choice_param(key, value, SPLINES, doc=doc)
+    if key == "line_search":
+        return choice_param(key, value, planners.PLANNERS["ilqg"].LINE_SEARCHES, doc=doc)
+    # A task may recommend a value outside the slider's usual range: widen the
+    # range rather than show a value the planner does not use.
+    low, high = opts.pop("low"), opts.pop("high")
+    if isinstance(low, int):
+        v = int(value)
+        return int_param(key, v, min(low, v), max(high, v), doc=doc, **opts)
+    v = float(value)
+    if opts.get("log") and v <= 0:
+        v = float(low)
+    return float_param(key, v, min(low, v), max(high, v), doc=doc, **opts)
+
+
 @register(
     "mpc",
     "MJPC-style MPC: pick --task and --planner; plan / action toggles, cost plots (S2.1, S2.8-9)",
     options=("task", "planner"),
 )
 def mpc_lab(task: str = "cartpole-swingup", planner: str = "ilqg") -> LabSpec:
-    """A receding-horizon agent: ``plan`` in the slow period, ``action`` every step."""
+    """A receding-horizon agent: ``plan`` in the slow period, ``action`` every step.
+
+    Parameters (all reach the agent through the session's command buffer:
+    applied in the simulation thread between steps, logged as events):
+
+    ``planner``, ``plan``, ``action``, ``horizon``
+        Planner choice, MJPC's Plan / Action toggles, horizon in seconds.
+    ``n_samples``, ``exploration``, ``temperature``, ``knots``, ``spline``
+        Sampling-planner settings (``temperature``: MPPI only; ``knots`` and
+        ``spline`` also the gradient planner). Changing ``exploration`` under
+        CEM restarts its adapted std.
+    ``mu_init``, ``line_search``
+        iLQG's regularisation (a change also restarts the current ``mu`` at
+        that value) and line search.
+    ``w_<term>``, ``p_<parameter>``
+        Cost weights and scalar task parameters.
+
+    A planner setting the current planner does not have is harmless: the
+    value is kept (and logged) but the planner ignores it. Switching planner
+    keeps the nominal plan and the horizon, gives the new planner its own
+    (task-recommended) settings, and then moves the sliders to the values the
+    new planner uses, each as a logged parameter change after the switch.
+    """
     from labkit.mpc import Agent, planners, tasks
 
     t = tasks.make(task)  # unknown name -> UnknownNameError listing the tasks
@@ -427,6 +529,9 @@ def mpc_lab(task: str = "cartpole-swingup", planner: str = "ilqg") -> LabSpec:
         bool_param("action", True, doc="apply its controls (MJPC's Action toggle)"),
         float_param("horizon", horizon, 0.1, 3.0, unit="s"),
     ]
+    sliders = [p for p in (_planner_slider(agent, t, k) for k in _PLANNER_SLIDERS) if p]
+    decls.extend(sliders)
+    setting_names = ("horizon", *(p.name for p in sliders))
     for term in t.terms:
         w = float(term.weight)
         decls.append(
@@ -451,12 +556,24 @@ def mpc_lab(task: str = "cartpole-swingup", planner: str = "ilqg") -> LabSpec:
     for name in [*t.term_names, "total"]:
         out[f"cost_{name}"] = 0.0
 
+    switched = threading.Event()  # the planner changed: move the sliders after it
+
     def on_param(name: str, value: Any) -> None:
         # Runs in the thread that applies the change (the simulation thread).
         if name == "planner":
             agent.set_planner(str(value))
+            switched.set()
         elif name == "horizon":
             agent.set(horizon=float(value))
+        elif name in setting_names:
+            if name not in agent.settings:
+                return  # not a setting of the current planner: harmless, ignored
+            agent.set(**{name: value})
+            current = agent.planner
+            if name == "mu_init" and hasattr(current, "mu"):
+                current.mu = float(value)  # restart iLQG's schedule at the new value
+            elif name == "exploration" and getattr(current, "std", None) is not None:
+                current.std = None  # CEM: restart its adapted std from exploration
         elif name.startswith("w_"):
             t.set_weight(name[2:], float(value))
         elif name.startswith("p_"):
@@ -480,6 +597,26 @@ def mpc_lab(task: str = "cartpole-swingup", planner: str = "ilqg") -> LabSpec:
         for k, v in t.cost(m, d).items():
             out[f"cost_{k}"] = float(v)
         return dict(out)
+
+    def bind(lab: Any) -> None:
+        session = lab.session
+
+        def sync_sliders(_snapshot: Any) -> None:
+            # A snapshot is published after the commands of a turn are applied
+            # and logged, so these changes are logged after the planner switch.
+            if not switched.is_set():
+                return
+            switched.clear()
+            current = agent.settings
+            for key in setting_names:
+                if key not in current or current[key] == params[key]:
+                    continue
+                try:
+                    session.set_param(key, current[key])
+                except InvalidInputError:
+                    pass  # outside the slider's range: leave the slider where it is
+
+        session.subscribe(sync_sliders)
 
     act_names = [
         mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, i) or f"u{i}"
@@ -510,5 +647,6 @@ def mpc_lab(task: str = "cartpole-swingup", planner: str = "ilqg") -> LabSpec:
         ],
         frame_hooks=[_mpc_trace_hook(agent)],
         on_stop=agent.close,
+        bind=bind,
         extra={"agent": agent, "task": t},
     )
