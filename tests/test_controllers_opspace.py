@@ -268,3 +268,129 @@ def test_position_only_task():
     assert r.error.shape == (3,) and r.inertia.shape == (3, 3)
     acc = _task_accel(m, d, arm, r.command)[:3]
     np.testing.assert_allclose(acc, r.task_accel, atol=1e-6 * np.abs(r.task_accel).max())
+
+
+# ------------------------------------------ the fast path: same answers, same diagnostics
+
+
+def _osc_reference(m, d, arm, target_pos, target_quat, p):
+    """The bias form written out with dense matrices (np.linalg only): (tau, Λ⁻¹)."""
+    from labkit.controllers._common import posture
+    from labkit.robot import joint_bias, pose_error
+
+    pos, quat = site_pose(m, d, arm.site_id)
+    err = pose_error(pos, quat, target_pos, target_quat)
+    j = np.zeros((6, m.nv))
+    j[:, arm.dof_adr] = _jac(m, d, arm)[:, arm.dof_adr]
+    minv = np.linalg.inv(_dense_m(m, d))
+    lam_inv = j @ minv @ j.T
+    mu, v = np.linalg.eigh(lam_inv)
+    eps = p.singular_damping
+    lam = v @ np.diag(mu / (mu**2 + eps**2)) @ v.T
+    kp, kd = p.task_gains(6)
+    accel = kp * (p.error_gain * err) - kd * (j @ d.qvel)
+    knp, knd = p._null_gains(arm.n)
+    tau0 = np.zeros(m.nv)
+    tau0[arm.dof_adr] = knp * (posture(arm, p.posture) - arm.q(d)) - knd * arm.qdot(d)
+    n = np.eye(m.nv) - j.T @ (minv @ j.T @ lam).T
+    tau = j.T @ lam @ accel + n @ tau0 + joint_bias(m, d)
+    return tau[arm.dof_adr], lam_inv
+
+
+def _with_free_body(name="panda"):
+    """The arm plus a free-floating box: 6 extra dofs the arm does not drive."""
+    s = models.spec(name)
+    body = s.worldbody.add_body(name="loose", pos=[1.0, 1.0, 0.5])
+    body.add_freejoint()
+    body.add_geom(size=[0.05, 0.05, 0.05], type=mujoco.mjtGeom.mjGEOM_BOX, mass=1.0)
+    return s.compile()
+
+
+@pytest.mark.parametrize("extra_dofs", [False, True])
+def test_opspace_matches_the_dense_formula_and_eig_min_is_the_smallest_eigenvalue(extra_dofs):
+    m = _with_free_body() if extra_dofs else _load("panda")
+    d = mujoco.MjData(m)
+    arm = Arm(m)
+    assert (m.nv > arm.n) == extra_dofs
+    rng = np.random.default_rng(7)
+    p = OSCParams(clip=False)
+    for _ in range(5):
+        mujoco.mj_resetDataKeyframe(m, d, 0)
+        d.qpos[arm.qpos_adr] += rng.uniform(-0.4, 0.4, arm.n)
+        d.qvel[arm.dof_adr] = rng.uniform(-1, 1, arm.n)
+        mujoco.mj_forward(m, d)
+        pos, quat = site_pose(m, d, arm.site_id)
+        target = pos + rng.uniform(-0.05, 0.05, 3)
+        r = opspace(arm, d, target, quat, p)
+        tau, lam_inv = _osc_reference(m, d, arm, target, quat, p)
+        np.testing.assert_allclose(r.command, tau, rtol=1e-7, atol=1e-7 * np.abs(tau).max())
+        mu_min = np.linalg.eigvalsh(lam_inv)[0]
+        assert r.eig_min == pytest.approx(mu_min, rel=1e-7)
+        assert r.near_singular == (mu_min < 10 * p.singular_damping)
+
+
+def test_full_form_with_extra_dofs_gives_the_commanded_task_acceleration():
+    m = _with_free_body()
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    arm = Arm(m)
+    d.qpos[arm.qpos_adr] += 0.2
+    d.qvel[arm.dof_adr] = 0.5
+    mujoco.mj_forward(m, d)
+    pos, quat = site_pose(m, d, arm.site_id)
+    p = OSCParams(form="full", singular_damping=0.0, clip=False, compensate_damping=True)
+    r = opspace(arm, d, pos + [0.03, 0.02, -0.01], quat, p)
+    acc = _task_accel(m, d, arm, r.command)
+    np.testing.assert_allclose(acc, r.task_accel, atol=1e-6 * np.abs(r.task_accel).max())
+
+
+def test_results_are_fresh_arrays_and_calls_do_not_share_state():
+    import threading
+
+    m, d1, arm = _setup("panda", q_offset=0.3, qvel=0.5, seed=2)
+    _, d2, _ = _setup("panda", q_offset=0.3, qvel=0.5, seed=9)
+    pos, quat = site_pose(m, d1, arm.site_id)
+    first = opspace(arm, d1, pos + 0.02, quat)
+    kept = {k: np.copy(getattr(first, k)) for k in ("command", "error", "inertia", "task_force")}
+    opspace(arm, d2, pos - 0.02, quat)  # reuses the scratch arrays
+    opspace(arm, d2, pos - 0.02, None)  # position-only: other scratch shapes
+    for k, v in kept.items():
+        np.testing.assert_array_equal(getattr(first, k), v)
+    assert not np.shares_memory(first.command, first.unclipped)
+    # Threads each get their own scratch: the same answers as one at a time.
+    serial = [opspace(arm, d, pos, quat).command for d in (d1, d2)]
+    out: dict[int, list] = {0: [], 1: []}
+
+    def worker(i, d):
+        for _ in range(200):
+            out[i].append(opspace(arm, d, pos, quat).command)
+
+    threads = [threading.Thread(target=worker, args=(i, d)) for i, d in enumerate((d1, d2))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for i in (0, 1):
+        for c in out[i]:
+            np.testing.assert_array_equal(c, serial[i])
+
+
+@pytest.mark.parametrize(
+    "kwargs, words",
+    [
+        ({"target_pos": [0.1, 0.2]}, "target position"),
+        ({"target_pos": "abc"}, "target position"),
+        ({"target_quat": [0.0, 0.0, 0.0, 0.0]}, "zero norm"),
+        ({"target_quat": [1.0, 0.0, 0.0]}, "target quaternion"),
+        ({"target_vel": [0.0] * 5}, "target velocity"),
+        ({"target_vel": [0.0, 0.0, np.inf, 0.0, 0.0, 0.0]}, "target velocity"),
+        ({"target_acc": [np.nan] * 6}, "target acceleration"),
+        ({"null_torque": [0.0] * 3}, "null torque"),
+    ],
+)
+def test_each_bad_input_is_named(kwargs, words):
+    m, d, arm = _setup("panda")
+    pos, quat = site_pose(m, d, arm.site_id)
+    call = {"target_pos": pos, "target_quat": quat, **kwargs}
+    with pytest.raises(InvalidInputError, match=words):
+        opspace(arm, d, **call)

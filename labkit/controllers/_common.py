@@ -64,6 +64,36 @@ def task_error(arm: Arm, data: mujoco.MjData, target_pos, target_quat) -> np.nda
     return pose_error(pos, quat, target_pos, target_quat)
 
 
+def task_error_fast(
+    arm: Arm,
+    data: mujoco.MjData,
+    tp: np.ndarray,
+    tq: np.ndarray | None,
+    scratch: tuple[np.ndarray, np.ndarray, np.ndarray],
+) -> np.ndarray:
+    """:func:`task_error` for targets already checked (float, finite, right shape).
+
+    ``tq`` must be C-contiguous with a non-zero norm; ``scratch`` holds three
+    4-vectors the caller owns (current quaternion, its conjugate, the
+    difference). Same arithmetic as :func:`labkit.robot.pose_error`; the
+    returned error is a new array.
+    """
+    sid = arm.site_id
+    pos = data.site_xpos[sid]
+    if tq is None:
+        return tp - pos
+    quat, conj, diff = scratch
+    err = np.empty(6)
+    np.subtract(tp, pos, out=err[:3])
+    mujoco.mju_mat2Quat(quat, data.site_xmat[sid])
+    mujoco.mju_negQuat(conj, quat)
+    mujoco.mju_mulQuat(diff, tq, conj)
+    if diff[0] < 0:  # take the short way round
+        np.negative(diff, out=diff)
+    mujoco.mju_quat2Vel(err[3:], diff, 1.0)
+    return err
+
+
 def task_jacobian(arm: Arm, data: mujoco.MjData, rows: int, full: bool = False) -> np.ndarray:
     """The site Jacobian, 3 (position) or 6 rows, over the arm dofs or all ``nv`` dofs."""
     jac = np.zeros((6, arm.model.nv))

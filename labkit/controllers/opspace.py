@@ -47,6 +47,9 @@ damping, gravity compensation on. The controller is pure: it reads ``data``
 
 from __future__ import annotations
 
+import math
+import threading
+import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -59,7 +62,7 @@ from labkit.controllers._common import (
     optional_gains,
     posture,
     solve_m,
-    task_error,
+    task_error_fast,
     torque_limits,
 )
 from labkit.errors import InvalidInputError
@@ -233,12 +236,40 @@ def task_space_inertia(
     return _task_inertia(model, data, j, eps)
 
 
+try:  # NumPy's eigh kernel without the Python wrapper (~4 us of a 6x6 call's ~8 us)
+    from numpy.linalg import _umath_linalg as _ulinalg
+
+    _ulinalg.eigh_lo(np.eye(2), signature="d->dd")
+
+    def _eigh(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``numpy.linalg.eigh`` of a symmetric float matrix (same kernel, same bits)."""
+        mu, vecs = _ulinalg.eigh_lo(a, signature="d->dd")
+        if not mu[0] == mu[0]:  # NaN: no convergence; let NumPy raise its own error
+            return np.linalg.eigh(a)
+        return mu, vecs
+
+except Exception:  # pragma: no cover - another NumPy layout: the public function
+    _eigh = np.linalg.eigh
+
+
 def _task_inertia(model, data, j: np.ndarray, eps: float) -> TaskInertia:
     """Unchecked :func:`task_space_inertia`."""
     minv_jt = solve_m(model, data, j.T)
-    inv = j @ minv_jt
+    lam, inv, eig_min, damped = _damped_inverse(j @ minv_jt, eps)
+    return TaskInertia(lam, inv, minv_jt, eig_min, damped)
+
+
+def _damped_inverse(inv: np.ndarray, eps: float) -> tuple[np.ndarray, np.ndarray, float, bool]:
+    """``(Λ, Λ⁻¹ symmetrised, eig_min, damped)`` from ``Λ⁻¹ = J M⁻¹ Jᵀ`` (module docstring).
+
+    The eigen-decomposition gives the damped inverse and ``eig_min`` in one
+    go. A Cholesky route (``Λ = (Λ⁻² + ε² I)⁻¹ Λ⁻¹`` through ``mju_cholSolve``,
+    plus a Cholesky of ``Λ⁻¹ - 10 ε I`` for the ``damped`` flag) was measured
+    no faster on 6 x 6 once Λ is formed explicitly, and would have needed a
+    second computation for ``eig_min``.
+    """
     inv = 0.5 * (inv + inv.T)  # symmetric up to rounding; make eigh see it exactly
-    mu, vecs = np.linalg.eigh(inv)
+    mu, vecs = _eigh(inv)
     mu = np.maximum(mu, 0.0)  # PSD in exact arithmetic
     if eps > 0:
         filt = mu / (mu * mu + eps * eps)
@@ -252,7 +283,7 @@ def _task_inertia(model, data, j: np.ndarray, eps: float) -> TaskInertia:
         filt = 1.0 / mu
         damped = False
     lam = (vecs * filt) @ vecs.T
-    return TaskInertia(lam, inv, minv_jt, float(mu[0]), damped)
+    return lam, inv, float(mu[0]), damped
 
 
 def dynamic_nullspace(jac, minv_jt, inertia) -> np.ndarray:
@@ -269,6 +300,39 @@ def dynamic_nullspace(jac, minv_jt, inertia) -> np.ndarray:
 def _project(jac: np.ndarray, ti: TaskInertia, x: np.ndarray) -> np.ndarray:
     """``N x = x - Jᵀ Λ J M⁻¹ x`` (the dynamically consistent projection of a torque)."""
     return x - jac.T @ (ti.inertia @ (ti.minv_jt.T @ x))
+
+
+class _Work:
+    """Scratch arrays of one arm for :func:`opspace` (one per thread: the controller
+    stays pure and re-entrant; nothing in here is ever returned)."""
+
+    def __init__(self, arm: Arm) -> None:
+        nv = arm.model.nv
+        dofs = np.asarray(arm.dof_adr, dtype=int)
+        self.jac = np.zeros((6, nv))
+        # Columns that are not arm dofs get zeroed (none on a bare arm).
+        self.other = np.setdiff1d(np.arange(nv), dofs)
+        self.jminv = {3: np.empty((3, nv)), 6: np.empty((6, nv))}
+        self.quat = np.empty(4)
+        self.conj = np.empty(4)
+        self.diff = np.empty(4)
+        self.arm_is_all = self.other.size == 0 and np.array_equal(dofs, np.arange(nv))
+        self.lo, self.hi = torque_limits(arm)
+        self.clips = bool(np.isfinite(self.lo).any() or np.isfinite(self.hi).any())
+        self.home = posture(arm, None)  # the default posture target (cached there too)
+
+
+_LOCAL = threading.local()
+
+
+def _work(arm: Arm) -> _Work:
+    cache = getattr(_LOCAL, "cache", None)
+    if cache is None:
+        cache = _LOCAL.cache = weakref.WeakKeyDictionary()
+    w = cache.get(arm)
+    if w is None:
+        w = cache[arm] = _Work(arm)
+    return w
 
 
 def _site_jacobian_full(arm: Arm, data: mujoco.MjData, rows: int) -> np.ndarray:
@@ -411,78 +475,163 @@ def opspace(
     """
     p = params or _DEFAULT
     m = arm.model
-    err = task_error(arm, data, target_pos, target_quat)
+    if arm.site_id < 0:
+        raise InvalidInputError("this controller needs a tool site: build the Arm with site=...")
+    tp, tq, xd, xdd, tau_extra = _checked_inputs(
+        arm, target_pos, target_quat, target_vel, target_acc, null_torque
+    )
+    w = _work(arm)
+    err = task_error_fast(arm, data, tp, tq, (w.quat, w.conj, w.diff))
     rows = err.shape[0]
     kp, kd = p._gains[rows]
-    xd = np.zeros(rows) if target_vel is None else finite_array("target velocity", target_vel, rows)
-    xdd = (
-        np.zeros(rows)
-        if target_acc is None
-        else finite_array("target acceleration", target_acc, rows)
-    )
-    tau_extra = None if null_torque is None else finite_array("null torque", null_torque, arm.n)
 
-    jac = _site_jacobian_full(arm, data, rows)
+    # The site Jacobian over all nv dofs, non-arm columns zero (scratch, reused).
+    jac6 = w.jac
+    mujoco.mj_jacSite(m, data, jac6[:3], jac6[3:] if rows == 6 else None, arm.site_id)
+    if w.other.size:
+        jac6[:, w.other] = 0.0
+    jac = jac6[:rows]
     xdot = jac @ data.qvel  # the non-arm columns of jac are zero
-    accel = kp * (p.error_gain * err) + kd * (xd - xdot) + xdd
-    ti = _task_inertia(m, data, jac, p.singular_damping)
-    force = ti.inertia @ accel
+    accel = kp * (p.error_gain * err)
+    accel = accel - kd * xdot if xd is None else accel + kd * (xd - xdot)
+    if xdd is not None:
+        accel = accel + xdd
+    # J M⁻¹ (rows x nv) from mj_solveM on J's rows; M⁻¹ Jᵀ is its transpose.
+    jminv = w.jminv[rows]
+    mujoco.mj_solveM(m, data, jminv, jac)
+    lam, _, eig_min, damped = _damped_inverse(jac @ jminv.T, p.singular_damping)
+    force = lam @ accel
 
     # Posture torque τ₀ (a joint-space PD, treated as a torque as in mjctrl).
-    tau0 = np.zeros(m.nv)
+    dofs = arm.dof_adr
     null = p._null_gains(arm.n)
-    if null is not None:
-        knp, knd = null
-        q0 = posture(arm, p.posture)
-        dofs = arm.dof_adr
-        tau0[dofs] = knp * (q0 - data.qpos[arm.qpos_adr]) - knd * data.qvel[dofs]
-    if tau_extra is not None:
-        tau0[arm.dof_adr] += tau_extra
+    if null is None and tau_extra is None:
+        tau_null = np.zeros(m.nv)  # N 0 = 0
+    else:
+        tau0 = np.zeros(m.nv)
+        if null is not None:
+            knp, knd = null
+            q0 = _posture(arm, p, w)
+            tau0[dofs] = knp * (q0 - data.qpos[arm.qpos_adr]) - knd * data.qvel[dofs]
+        if tau_extra is not None:
+            tau0[dofs] += tau_extra
+        # N x = x - Jᵀ Λ J M⁻¹ x: applied without forming the nv x nv N.
+        tau_null = tau0 - jac.T @ (lam @ (jminv @ tau0))
 
     h = (
         joint_bias(m, data, springs=p.compensate_springs, damping=p.compensate_damping)
         if p.gravity_compensation
         else None
     )
-    bias_task = np.zeros(rows)
-    jdq = np.zeros(rows)
-    # N x = x - Jᵀ J̄ᵀ x with J̄ᵀ = Λ J M⁻¹: applied without forming the nv x nv N.
-    tau_null = _project(jac, ti, tau0)
     if p.form == "bias":
+        bias_task = np.zeros(rows)
+        jdq = np.zeros(rows)
         tau = jac.T @ force + tau_null
         if h is not None:
             tau = tau + h
     else:
         jdq = jac_dot_qdot(arm, data, rows, p.jdot)
-        bias_task = -ti.inertia @ jdq
+        bias_task = -lam @ jdq
         if h is not None:
             # μ + p: the task-space share of h, plus -Λ J̇ q̇.
-            bias_task = bias_task + ti.inertia @ (ti.minv_jt.T @ h)
+            jminv_h = jminv @ h
+            bias_task = bias_task + lam @ jminv_h
         force = force + bias_task
-        tau = jac.T @ force + (tau_null if h is None else tau_null + _project(jac, ti, h))
-    tau_arm = tau[arm.dof_adr]
-    out = tau_arm
+        if h is None:
+            tau = jac.T @ force + tau_null
+        else:
+            tau = jac.T @ force + (tau_null + (h - jac.T @ (lam @ jminv_h)))
+    tau_arm = tau if w.arm_is_all else tau[dofs]  # a new array either way
     clipped = False
-    if p.clip:
-        lo, hi = torque_limits(arm)
-        out = np.clip(tau_arm, lo, hi)
-        clipped = bool(np.any(out != tau_arm))
+    if p.clip and w.clips:
+        out = np.minimum(np.maximum(tau_arm, w.lo), w.hi)  # np.clip, without its overhead
+        clipped = bool((out != tau_arm).any())
+        unclipped = tau_arm
+    else:
+        out, unclipped = tau_arm, tau_arm.copy()
     return OSCResult(
-        command=out.copy(),
+        command=out,
         kind=Command.TORQUE,
         error=err,
         task_accel=accel,
         task_force=force,
         task_bias=bias_task,
         jdot_qdot=jdq,
-        nullspace_torque=tau_null[arm.dof_adr],
-        inertia=ti.inertia,
-        eig_min=ti.eig_min,
-        near_singular=ti.damped,
-        unclipped=tau_arm.copy(),
+        nullspace_torque=tau_null if w.arm_is_all else tau_null[dofs],
+        inertia=lam,
+        eig_min=eig_min,
+        near_singular=damped,
+        unclipped=unclipped,
         clipped=clipped,
         form=p.form,
     )
+
+
+def _posture(arm: Arm, p: OSCParams, w: _Work) -> np.ndarray:
+    """The posture target ``q₀`` for this arm, checked once per (params, arm size)."""
+    if p.posture is None:
+        return w.home
+    key = ("posture", arm.n)
+    q0 = p._null.get(key)
+    if q0 is None:
+        q0 = p._null[key] = posture(arm, p.posture)
+    return q0
+
+
+def _checked_inputs(arm: Arm, target_pos, target_quat, target_vel, target_acc, null_torque):
+    """The targets as float arrays, checked with one ``isfinite`` over all of them.
+
+    Returns ``(target_pos, target_quat | None, target_vel | None,
+    target_acc | None, null_torque | None)``. Anything unusual (a wrong
+    shape, NaN/inf, a zero quaternion, a non-number) goes to
+    :func:`_checked_inputs_slow`, which raises the usual per-input message.
+    """
+    try:
+        tp = np.asarray(target_pos, dtype=float)
+        ok = tp.shape == (3,)
+        parts = [tp]
+        tq = None
+        if target_quat is not None:
+            tq = np.ascontiguousarray(target_quat, dtype=float)
+            ok = ok and tq.shape == (4,)
+            parts.append(tq)
+        rows = 3 if tq is None else 6
+        xd = xdd = extra = None
+        if target_vel is not None:
+            xd = np.asarray(target_vel, dtype=float)
+            ok = ok and xd.shape == (rows,)
+            parts.append(xd)
+        if target_acc is not None:
+            xdd = np.asarray(target_acc, dtype=float)
+            ok = ok and xdd.shape == (rows,)
+            parts.append(xdd)
+        if null_torque is not None:
+            extra = np.asarray(null_torque, dtype=float)
+            ok = ok and extra.shape == (arm.n,)
+            parts.append(extra)
+        ok = ok and bool(np.isfinite(np.concatenate(parts)).all())
+        if ok and tq is not None:
+            ok = math.sqrt(float(tq @ tq)) >= 1e-9  # np.linalg.norm's arithmetic
+    except (TypeError, ValueError):
+        ok = False
+    if ok:
+        return tp, tq, xd, xdd, extra
+    return _checked_inputs_slow(arm, target_pos, target_quat, target_vel, target_acc, null_torque)
+
+
+def _checked_inputs_slow(arm: Arm, target_pos, target_quat, target_vel, target_acc, null_torque):
+    """The per-input checks, in order, with their messages (raises on bad input)."""
+    tp = finite_array("target position", target_pos, 3)
+    tq = None
+    if target_quat is not None:
+        tq = np.ascontiguousarray(finite_array("target quaternion", target_quat, 4))
+        if np.linalg.norm(tq) < 1e-9:
+            raise InvalidInputError("target quaternion has zero norm; pass a unit quaternion")
+    rows = 3 if tq is None else 6
+    xd = None if target_vel is None else finite_array("target velocity", target_vel, rows)
+    xdd = None if target_acc is None else finite_array("target acceleration", target_acc, rows)
+    extra = None if null_torque is None else finite_array("null torque", null_torque, arm.n)
+    return tp, tq, xd, xdd, extra
 
 
 def repulsion_torque(
