@@ -140,14 +140,18 @@ def joint_pd_lab() -> LabSpec:
 def _pose_quantities(arm: Arm, mocap: int, out: dict[str, float]) -> Callable:
     """Position / orientation error of the tool against the mocap target, per step."""
 
-    def quantities(m: mujoco.MjModel, d: mujoco.MjData) -> dict[str, float]:
-        from labkit.robot import orientation_error, site_pose
+    from labkit.robot import orientation_error
 
-        pos, quat = site_pose(m, d, arm.site_id)
-        out["pos_err_mm"] = 1e3 * float(np.linalg.norm(d.mocap_pos[mocap] - pos))
-        out["ori_err_deg"] = math.degrees(
-            float(np.linalg.norm(orientation_error(quat, d.mocap_quat[mocap])))
-        )
+    sid = arm.site_id
+    quat = np.empty(4)
+
+    def quantities(m: mujoco.MjModel, d: mujoco.MjData) -> dict[str, float]:
+        # |x| as sqrt(x . x): np.linalg.norm's arithmetic without its overhead.
+        dp = d.mocap_pos[mocap] - d.site_xpos[sid]
+        out["pos_err_mm"] = 1e3 * math.sqrt(float(dp @ dp))
+        mujoco.mju_mat2Quat(quat, d.site_xmat[sid])
+        eo = orientation_error(quat, d.mocap_quat[mocap])
+        out["ori_err_deg"] = math.degrees(math.sqrt(float(eo @ eo)))
         return dict(out)
 
     return quantities
@@ -192,7 +196,7 @@ def opspace_lab() -> LabSpec:
 
     def policy(m: mujoco.MjModel, d: mujoco.MjData) -> np.ndarray:
         res = opspace(arm, d, d.mocap_pos[mocap], d.mocap_quat[mocap], cached.get())
-        out["tau_norm"] = float(np.linalg.norm(res.command))
+        out["tau_norm"] = math.sqrt(float(res.command @ res.command))
         return arm.ctrl_for(res.command, res.kind, d.ctrl)
 
     return LabSpec(
