@@ -2,7 +2,8 @@
 
 ``labkit lab NAME`` opens one interactive lab in the browser (no Jupyter),
 ``labkit course`` opens JupyterLab on the course notebooks, ``labkit replay``
-and ``labkit report`` turn an episode log into a replay or a report. Each
+and ``labkit report`` turn an episode log into a replay or a report, and
+``labkit grade`` grades submitted exercise notebooks. Each
 subcommand lives in the module that owns its concept; this file only parses
 arguments. ``--host`` defaults to ``LABKIT_HOST``, else 127.0.0.1.
 """
@@ -65,6 +66,11 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("log", help="the episode log (.npz)")
     report.add_argument("--out", default=None, help="figure path (default: LOG with .png)")
 
+    grade = sub.add_parser("grade", help="grade submitted exercise notebooks")
+    from labkit.grading.cli import add_grade_arguments
+
+    add_grade_arguments(grade)
+
     return parser
 
 
@@ -89,6 +95,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             from labkit.log.cli import report_main
 
             return report_main(args)
+        if args.command == "grade":
+            from labkit.grading.cli import grade_main
+
+            return grade_main(args)
     except LabkitError as exc:
         print(f"labkit: error: {exc}", file=sys.stderr)
         return 2
