@@ -236,20 +236,9 @@ def task_space_inertia(
     return _task_inertia(model, data, j, eps)
 
 
-try:  # NumPy's eigh kernel without the Python wrapper (~4 us of a 6x6 call's ~8 us)
-    from numpy.linalg import _umath_linalg as _ulinalg
-
-    _ulinalg.eigh_lo(np.eye(2), signature="d->dd")
-
-    def _eigh(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``numpy.linalg.eigh`` of a symmetric float matrix (same kernel, same bits)."""
-        mu, vecs = _ulinalg.eigh_lo(a, signature="d->dd")
-        if not mu[0] == mu[0]:  # NaN: no convergence; let NumPy raise its own error
-            return np.linalg.eigh(a)
-        return mu, vecs
-
-except Exception:  # pragma: no cover - another NumPy layout: the public function
-    _eigh = np.linalg.eigh
+# Public NumPy only: its private eigh kernel would save ~4 us a call but can
+# move between releases.
+_eigh = np.linalg.eigh
 
 
 def _task_inertia(model, data, j: np.ndarray, eps: float) -> TaskInertia:
