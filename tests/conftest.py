@@ -7,14 +7,9 @@ from pathlib import Path
 
 import pytest
 
-# Fast mode for every test and for notebook kernels started by nbmake.
-os.environ["LABKIT_FAST"] = "1"
-
+# The root conftest.py sets LABKIT_FAST and the MENAGERIE_ROOT default.
 REPO = Path(__file__).resolve().parents[1]
 _DEFAULT_MENAGERIE = REPO.parent / "shared" / "menagerie"
-if "MENAGERIE_ROOT" not in os.environ and _DEFAULT_MENAGERIE.is_dir():
-    os.environ["MENAGERIE_ROOT"] = str(_DEFAULT_MENAGERIE)
-
 MENAGERIE_ROOT = Path(os.environ.get("MENAGERIE_ROOT", _DEFAULT_MENAGERIE))
 
 
