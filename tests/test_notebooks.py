@@ -41,6 +41,7 @@ def _notebooks(folders=CLEAN_FOLDERS) -> list[Path]:
 
 ALL = _notebooks()
 COURSE = _notebooks(("notebooks",))
+SECTIONS = [p for p in COURSE if p.name.startswith("S2_")]
 
 
 def _ids(paths: list[Path]) -> list[str]:
@@ -119,11 +120,9 @@ def test_first_cell_is_setup(path: Path) -> None:
     )
 
 
-@pytest.mark.parametrize("path", COURSE, ids=_ids(COURSE))
+@pytest.mark.parametrize("path", SECTIONS, ids=_ids(SECTIONS))
 def test_lesson_has_its_parts(path: Path) -> None:
     """Section notebooks read as lessons: goals, maths, pitfalls, self-check, glossary."""
-    if not path.name.startswith("S2_"):
-        pytest.skip("not a section notebook")
     nb = nbformat.read(path, as_version=4)
     text = "\n".join(c.source for c in nb.cells if c.cell_type == "markdown").lower()
     for part in ("goals", "pitfall", "self-check", "glossary"):
