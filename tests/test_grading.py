@@ -180,6 +180,12 @@ def test_exercises_are_up_to_date_and_generation_is_idempotent(tmp_path: Path) -
     assert not (out / "ex99_gone.ipynb").exists()
     assert (out / EX05).read_bytes() == (EXERCISES / EX05).read_bytes()
     assert generate(SOLUTIONS, out) == []  # nothing changes the second time
+    # `python -m labkit.grading generate --check` fails on a hand-edited exercise.
+    from labkit.grading.cli import main as grading_main
+
+    (out / EX05).write_text((out / EX05).read_text().replace("write this part", "edited"))
+    argv = ["generate", "--check", "--solutions", str(SOLUTIONS), "--exercises", str(out)]
+    assert grading_main(argv) == 1
 
 
 def test_generate_without_solutions_is_an_error(tmp_path: Path) -> None:

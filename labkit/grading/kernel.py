@@ -43,6 +43,7 @@ def execute(
         nb,
         timeout=int(timeout),
         kernel_name=KERNEL_NAME,
+        extra_arguments=["--IPKernelApp.log_level=ERROR"],  # no transport warnings per run
         allow_errors=True,
         interrupt_on_timeout=True,
         error_on_timeout={
