@@ -106,7 +106,9 @@ def test_lm_accept_reject_bookkeeping():
             want = h.lam[k] / 10.0 if h.accepted[k] else h.lam[k] * 10.0
             assert h.lam[k + 1] == pytest.approx(np.clip(want, p.lm_lambda_min, p.lm_lambda_max))
     assert r.converged
-    assert r.max_joint_velocity == pytest.approx(max(h.max_step))
+    # Rejected trial steps never moved the arm: the speed counts accepted steps only.
+    accepted_steps = [s for s, ok in zip(h.max_step, h.accepted, strict=True) if ok]
+    assert r.max_joint_velocity == pytest.approx(max(accepted_steps) / p.dt)
     np.testing.assert_allclose(h.max_joint_velocity(0.002), np.asarray(h.max_step) / 0.002)
 
 
@@ -163,3 +165,27 @@ def test_bad_input_raises_and_leaves_data_untouched():
             IKParams(**kw)
     for a, b in zip(before, (d.qpos, d.qvel, d.ctrl), strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_lm_stops_when_the_largest_damping_is_rejected():
+    """An unreachable target: LM settles at the least-squares optimum and stops.
+
+    Once a step is rejected at ``lm_lambda_max`` no damping can help, so the
+    solve ends there instead of spending the iteration budget on rejections.
+    """
+    m, d, arm = _panda()
+    p0, q0 = site_pose(m, d, arm.site_id)
+    far = p0 + np.array([3.0, 0.0, 0.0])  # 3 m away: out of the Panda's reach
+    p = IKParams(max_iters=500, lm_lambda_max=1e6)
+    r = solve_ik(arm, d, far, q0, "lm", p)
+    h = r.history
+    assert not r.converged
+    assert r.iterations < p.max_iters
+    assert not h.accepted[-1] and h.lam[-1] == pytest.approx(p.lm_lambda_max)
+    # The final iterate is a stationary point of 0.5 |e|^2: J^T e ~ 0.
+    d2 = mujoco.MjData(m)
+    d2.qpos[:] = r.qpos
+    mujoco.mj_forward(m, d2)
+    jac = arm.jacobian(d2)
+    grad = jac.T @ pose_error(*site_pose(m, d2, arm.site_id), far, q0)
+    assert np.linalg.norm(grad) < 1e-3 * np.linalg.norm(jac.T) * r.error_norm + 1e-6

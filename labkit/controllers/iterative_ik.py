@@ -49,7 +49,8 @@ class IKParams:
     tol
         Converged when ``‖e‖ < tol`` (metres and radians mixed, as in ``e``).
     step_tol
-        Stop when an accepted step is shorter than this (stalled).
+        Stop when an accepted step is shorter than this (stalled). LM also
+        stops when a step is rejected at ``lm_lambda_max``.
     step_size
         α of gradient descent (> 0).
     damping
@@ -151,7 +152,8 @@ class IKResult:
     evaluations
         Forward-kinematics evaluations (LM's rejected steps cost one each).
     max_joint_velocity
-        ``max(history.max_step) / params.dt``.
+        Largest accepted joint step over ``params.dt`` (rejected trial steps
+        never moved the arm).
     """
 
     q: np.ndarray
@@ -313,6 +315,8 @@ def solve_ik(
         converged = hist.error_norm[-1] < p.tol
         if accept and hist.step_norm[-1] < p.step_tol:
             break
+        if not accept and lam_used >= p.lm_lambda_max:
+            break  # rejected at the largest damping: no step can lower the error
     return IKResult(
         q=q.copy(),
         qpos=prob.scratch.qpos.copy(),
@@ -323,7 +327,11 @@ def solve_ik(
         history=hist,
         method=method,
         evaluations=prob.evaluations,
-        max_joint_velocity=(max(hist.max_step) if hist.max_step else 0.0) / p.dt,
+        # Rejected trial steps never moved the arm: only accepted ones count.
+        max_joint_velocity=max(
+            (m for m, ok in zip(hist.max_step, hist.accepted, strict=True) if ok), default=0.0
+        )
+        / p.dt,
     )
 
 
