@@ -530,3 +530,37 @@ def test_backends_agree_with_a_free_body_in_the_model():
     np.testing.assert_allclose(a.command, data.qpos[:7] + a.dq)
     for k, v in before.items():
         np.testing.assert_array_equal(getattr(data, k), v, err_msg=k)
+
+
+def test_mink_collision_rows_for_a_visual_obstacle_that_moves():
+    """A named pair counts whatever its contact bits, and mink sees mocap moves.
+
+    The scene's obstacle is visual only (contype = conaffinity = 0), which
+    mink's own pair filter would drop without a word; MinkIK keeps it and
+    leaves the caller's model unchanged. Moving the (mocap) obstacle next to
+    the hand must change the step, so mink's private data follows the caller's
+    mocap poses.
+    """
+    from labkit.controllers import CollisionPair, MinkIK
+    from labkit.robot import body_pose, mocap_id
+
+    model = models.load("panda_position_scene")
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
+    mujoco.mj_forward(model, data)
+    obstacle = model.geom("obstacle").id
+    bits = (model.geom_contype[obstacle], model.geom_conaffinity[obstacle])
+    pair = CollisionPair("hand_body", "obstacle", d_min=0.02, detection_distance=0.3)
+    ik = MinkIK(model, collision_pairs=[pair])
+    assert (model.geom_contype[obstacle], model.geom_conaffinity[obstacle]) == bits == (0, 0)
+    hand, _ = body_pose(model, data, model.geom_bodyid[model.geom("hand_body").id])
+    target = hand + np.array([0.0, 0.0, -0.2])  # straight down from the hand
+    far = ik.solve(data, target, dt=0.01)
+    assert pair.name not in far.active
+    # Put the obstacle just below the hand, in the way of the motion.
+    ob_body = model.body(model.geom_bodyid[obstacle]).name
+    data.mocap_pos[mocap_id(model, ob_body)] = hand + np.array([0.0, 0.0, -0.08])
+    mujoco.mj_forward(model, data)
+    near = ik.solve(data, target, dt=0.01)
+    assert pair.name in near.active
+    assert not np.allclose(near.velocity, far.velocity)

@@ -35,7 +35,7 @@ import mujoco
 import numpy as np
 
 from labkit.controllers.qp_ik import QPIKResult, _check_targets, _QPIKSettings
-from labkit.errors import InfeasibleError
+from labkit.errors import InfeasibleError, InvalidInputError
 from labkit.robot import Command
 
 __all__ = ["MinkIK", "mink_ik"]
@@ -129,14 +129,27 @@ class MinkIK(_QPIKSettings):
             freeze = mink.VelocityLimit(model, {j: 0.0 for j in others})
             self.limits.append(freeze)
             self._names.append((freeze, [None] * (2 * len(others))))
+        # mink keeps only geom pairs whose contype/conaffinity bits let them
+        # collide; a named pair is meant to count whatever its bits (as in
+        # QPIK), so hand mink a copy in which the named geoms can collide.
+        col_model = copy.copy(model) if self.collision_pairs else model
+        for g1, g2, _, _ in self._pair_ids:  # names validated by _QPIKSettings
+            col_model.geom_contype[[g1, g2]] |= 1
+            col_model.geom_conaffinity[[g1, g2]] |= 1
         for p in self.collision_pairs:
             col = mink.CollisionAvoidanceLimit(
-                model,
+                col_model,
                 [([p.geom1], [p.geom2])],
                 gain=p.gain,
                 minimum_distance_from_collisions=p.d_min,
                 collision_detection_distance=p.detection_distance,
             )
+            if col.max_num_contacts == 0:
+                raise InvalidInputError(
+                    f"mink builds no collision rows for {p.name} (the geoms are on one "
+                    f"body or on a parent and its child); pick geoms on other bodies or "
+                    f"use labkit's QPIK"
+                )
             self.limits.append(col)
             self._names.append((col, [p.name] * col.max_num_contacts))
 
@@ -158,7 +171,11 @@ class MinkIK(_QPIKSettings):
         """
         tp, tq, dt = _check_targets(target_pos, target_quat, dt)
         cfg = self.configuration
-        cfg.update(q=data.qpos)  # mink's own MjData; the caller's is only read
+        # mink's own MjData; the caller's is only read. Mocap bodies (a moving
+        # obstacle) are part of the state its collision rows see.
+        cfg.data.mocap_pos[:] = data.mocap_pos
+        cfg.data.mocap_quat[:] = data.mocap_quat
+        cfg.update(q=data.qpos)
         frame = self.frame_task
         if tq is None:  # position-only: the current orientation, weight 0
             frame = self.position_task
