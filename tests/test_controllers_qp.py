@@ -14,9 +14,9 @@ import mujoco
 import numpy as np
 import pytest
 import scipy.linalg
+from conftest import needs_menagerie_panda
 from scipy.spatial.transform import Rotation
 
-from conftest import needs_menagerie_panda
 from labkit import models
 from labkit.controllers.mink_ik import MinkIK
 from labkit.controllers.qp_ik import (
