@@ -116,19 +116,23 @@ def _free_port() -> int:
 
 
 def test_notebook_in_jupyterlab_shows_a_connected_viewer(browser, tmp_path):
+    """S2.2 run through JupyterLab in chromium embeds a viewer that connects."""
     nbformat = pytest.importorskip("nbformat")
     if shutil.which("jupyter") is None:
         pytest.skip("jupyter is not installed")
-    nb = nbformat.v4.new_notebook()
+    # The course's S2.2 notebook, up to and including its first live-lab cell:
+    # what a student runs first when they open the section.
+    source = Path(__file__).resolve().parents[1] / "notebooks" / "S2_02_mjctrl_controllers.ipynb"
+    nb = nbformat.read(source, as_version=4)
+    first_lab = next(
+        i for i, c in enumerate(nb.cells) if c.cell_type == "code" and "labs.open(" in c.source
+    )
+    nb.cells = nb.cells[: first_lab + 1]
     nb.metadata["kernelspec"] = {
         "name": "python3",
         "display_name": "Python 3 (ipykernel)",
         "language": "python",
     }
-    nb.cells = [
-        nbformat.v4.new_code_cell("import labkit.labs\nlab = labkit.labs.open('joint-pd')"),
-        nbformat.v4.new_code_cell("lab.show(height=420)"),
-    ]
     nbformat.write(nb, tmp_path / "lab.ipynb")
     port, token = _free_port(), "labkit-test-token"
     env = dict(os.environ)
