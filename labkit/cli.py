@@ -45,6 +45,12 @@ def build_parser() -> argparse.ArgumentParser:
     lab.add_argument("--task", default=None, help="MPC lab: the task name")
     lab.add_argument("--planner", default=None, help="MPC lab: the planner name")
     lab.add_argument("--native", action="store_true", help="MuJoCo's own desktop viewer")
+    lab.add_argument(
+        "--control-dt",
+        type=float,
+        default=None,
+        help="control period in sim seconds (default: the lab's own; >= the physics step)",
+    )
 
     course = sub.add_parser("course", help="open JupyterLab on the course notebooks")
     course.add_argument("--host", default=None, help=_HOST_HELP)

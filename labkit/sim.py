@@ -4,7 +4,8 @@ API summary
 -----------
 ``Session(model, *, policy=None, control_dt=None, slow=None, slow_dt=None,
 render_dt=1/30, params=None, quantities=None, control_quantities=None,
-speed=1.0, paced=True, log=False, lab="", model_name=None, seed=0, data=None)``
+speed=1.0, paced=True, log=False, lab="", model_name=None, seed=0, data=None,
+on_reset=None)``
     ``model`` is an ``MjModel`` or a model name for :func:`labkit.models.load`.
     ``policy(model, data) -> ctrl (nu,) | None`` runs every control period
     (zero-order hold in between; ``None`` keeps ``data.ctrl``; a policy with
@@ -14,7 +15,8 @@ speed=1.0, paced=True, log=False, lab="", model_name=None, seed=0, data=None)``
     mocap bodies). ``quantities(model, data) -> dict`` runs every step (task
     errors, cost terms: logged per step as ``q_<name>`` and put in snapshots);
     ``control_quantities`` runs after each policy call (logged as
-    ``c_<name>``).
+    ``c_<name>``). ``on_reset(model, data)`` runs after every reset (e.g. to
+    put a target back at the tool), before the new state is logged.
 Lifecycle
     ``start()`` (background thread, paced to wall time), ``stop()`` (joins it),
     ``with session.background(): ...``; ``with Session(...) as s`` stops on exit.
@@ -32,7 +34,11 @@ logged as an event with its sim time)
     ``call(fn, name="call")`` (``fn(model, data)`` in the simulation thread).
     Inputs are validated in the caller's thread: a bad name or a NaN raises
     there and nothing is posted. Each returns the command's id (the ``id`` of
-    its event). ``reset()`` goes to ``qpos0`` (``mj_resetData``) or the named
+    its event; ids increase in the order the loop applies the commands).
+    ``wait_applied(id, timeout=None) -> bool`` blocks until the loop has
+    applied that command and published a snapshot after it (a ``step_once``
+    command: until its steps are taken); it returns at once for an id already
+    applied. ``reset()`` goes to ``qpos0`` (``mj_resetData``) or the named
     keyframe.
 Pacing
     ``speed`` (slow motion < 1), ``set_speed(f)``, ``paced=False`` (free-running
@@ -47,7 +53,9 @@ Viewer side (never touch live ``MjData`` from another thread)
     simulation thread: keep it short).
 Logging
     ``log=True`` (or ``attach_logger(EpisodeLogger(...))``) taps an
-    :class:`labkit.log.EpisodeLogger`; ``save_log(path)`` writes the episode.
+    :class:`labkit.log.EpisodeLogger`; ``episode(timeout=10) -> EpisodeLog``
+    is the episode so far (copies; taken by the simulation thread between
+    steps while the session runs); ``save_log(path)`` writes it.
     ``events`` lists every applied command. State
     ``step_count`` (steps since the last reset), ``total_steps``, ``time``
     (of the latest snapshot), ``params``, ``rng`` (seeded with ``seed``).
@@ -276,6 +284,10 @@ class Session:
         Recorded in the log's metadata. ``seed`` also seeds :attr:`rng`.
     data
         Use this ``MjData`` instead of a fresh one (the session then owns it).
+    on_reset
+        ``on_reset(model, data)`` runs in the simulation thread after every
+        :meth:`reset` (after ``mj_forward``, before the new state is logged),
+        e.g. to put a target back at the tool. Not called at construction.
     """
 
     def __init__(
@@ -297,6 +309,7 @@ class Session:
         model_name: str | None = None,
         seed: int = 0,
         data: mujoco.MjData | None = None,
+        on_reset: Hook | None = None,
     ) -> None:
         # Whether model_name names a labkit model (replay may load it by name).
         self.model_named = isinstance(model, str) or model_name is not None
@@ -316,6 +329,7 @@ class Session:
         self.slow = slow
         self.quantities = quantities
         self.control_quantities = control_quantities
+        self.on_reset = on_reset
         self.params = params if params is not None else ParamSet()
         dt = float(model.opt.timestep)
         self.timestep = dt
@@ -335,6 +349,17 @@ class Session:
         self.last_quantities: dict[str, Any] = {}
 
         self._ids = itertools.count(1)
+        self._last_id = 0  # the latest id handed out (under _cmd_lock)
+        # wait_applied: ids up to _applied_upto are applied and published, except
+        # step commands whose steps are still to come (_steps_waiting). Both change
+        # only in _publish, under _applied_cond. Sim-thread bookkeeping in between:
+        self._applied_cond = threading.Condition()
+        self._applied_upto = 0
+        self._steps_waiting: set[int] = set()
+        self._taken_upto = 0  # highest id taken off the queue
+        self._new_steps: list[int] = []  # step commands taken since the last publish
+        self._step_ids: list[int] = []  # step commands whose steps are pending
+        self._done_steps: list[int] = []  # finished (or cancelled) since the last publish
         self._cmd_lock = threading.Lock()
         self._cmds: deque[_Command] = deque()
         self._wake = threading.Event()
@@ -464,34 +489,167 @@ class Session:
             raise LabkitError("this session has no logger; create it with log=True")
         from labkit.log.format import save_log
 
-        with self._run_lock:  # a consistent copy; compress outside the lock
-            episode = self.logger.to_log(self)
-        return save_log(episode, path)
+        # A consistent copy taken between steps; compressed outside the loop.
+        return save_log(self.episode(), path)
 
-    # ------------------------------------------------------------------
-    # commands (any thread)
-    def _post(self, cmd: _Command) -> int:
-        with self._cmd_lock:
-            self._cmds.append(cmd)
-        self._wake.set()
-        # Apply at once only when no step is under way: a command posted from a
-        # callback inside a step (the lock is reentrant) waits for the next one.
+    def episode(self, timeout: float = 10.0) -> Any:
+        """The episode recorded so far, as a :class:`labkit.log.EpisodeLog` of copies.
+
+        Safe while the session runs: the copy is then taken by the simulation
+        thread between two steps (through the command buffer, without an
+        event), so no array is read while ``MjData`` changes. Not running, it
+        is taken in the caller's thread under the loop's lock.
+
+        Parameters
+        ----------
+        timeout
+            Wall seconds to wait for a running loop to take the copy.
+
+        Returns
+        -------
+        labkit.log.EpisodeLog
+            Arrays, events and metadata; nothing aliases the session's memory.
+
+        Raises
+        ------
+        LabkitError
+            The session records no episode (create it with ``log=True``, or
+            :meth:`attach_logger`), or a running loop did not take the copy
+            within ``timeout`` (a blocked policy or callback).
+        """
+        logger = self.logger
+        if logger is None:
+            raise LabkitError(
+                "this session records no episode; create it with log=True "
+                "(labkit.labs.open(name, log=True)) or call attach_logger(EpisodeLogger()) first"
+            )
+        timeout = self._check_timeout(timeout)
+        if self.running and threading.current_thread() is not self._thread:
+            box: dict[str, Any] = {}
+
+            def take() -> None:
+                try:
+                    box["log"] = logger.to_log(self)
+                except BaseException as exc:  # re-raised in the caller's thread
+                    box["error"] = exc
+
+            cid = self._post(_Command(0, "_sync", fn=take))
+            if not self.wait_applied(cid, timeout=timeout):
+                raise LabkitError(
+                    f"the simulation thread did not copy the episode within {timeout} s; "
+                    f"a policy or callback is probably blocked (or pass a larger timeout)"
+                )
+            if "error" in box:
+                raise box["error"]
+            if "log" in box:
+                return box["log"]
+        with self._run_lock:  # not running (or in the sim thread): no step under way
+            return logger.to_log(self)
+
+    def wait_applied(self, command_id: int, timeout: float | None = None) -> bool:
+        """Block until the loop has applied command ``command_id``; ``False`` on timeout.
+
+        ``command_id`` is what a command method returned (:meth:`push`,
+        :meth:`set_param`, :meth:`set_mocap`, :meth:`reset`, :meth:`pause`,
+        :meth:`resume`, :meth:`step_once`, :meth:`call`). "Applied" means the
+        command was taken between two steps and acted on (a failing command
+        counts: its ``error`` event is in :attr:`events`), and a snapshot
+        published after it: :meth:`snapshot` then shows its effect. A
+        :meth:`step_once` command is applied once its steps are taken (or
+        cancelled by a :meth:`resume`, or the loop stopped first). Returns at
+        once for an id already applied, and for ``0`` (what ``step_once``
+        returns when it stepped at once).
+
+        Parameters
+        ----------
+        command_id
+            The id (``> 0``), or ``0``.
+        timeout
+            Wall seconds to wait; ``None`` waits as long as it takes.
+
+        Returns
+        -------
+        bool
+            ``True`` when applied, ``False`` when ``timeout`` passed first.
+
+        Raises
+        ------
+        InvalidInputError
+            Not an id this session handed out, or a negative / NaN timeout.
+        LabkitError
+            Called from the simulation thread (a policy, hook or subscriber)
+            for a command not yet applied: it would wait for itself.
+        """
+        if isinstance(command_id, bool) or not isinstance(command_id, int | np.integer):
+            raise InvalidInputError(
+                f"wait_applied takes the int id a command returned, got {command_id!r}"
+            )
+        cid = int(command_id)
+        if cid < 0 or cid > self._last_id:
+            raise InvalidInputError(
+                f"no command with id {cid} was posted to this session "
+                f"(ids run from 1 to {self._last_id}; 0 means applied at once)"
+            )
+        timeout = None if timeout is None else self._check_timeout(timeout)
+        cond = self._applied_cond
+
+        def done() -> bool:
+            return cid <= self._applied_upto and cid not in self._steps_waiting
+
+        with cond:
+            if cid == 0 or done():
+                return True
+        owns = getattr(self._run_lock, "_is_owned", lambda: False)
+        if threading.current_thread() is self._thread or owns():
+            raise LabkitError(
+                "wait_applied was called from the simulation thread (a policy, hook or "
+                "subscriber): the command is applied after it returns; do not wait there"
+            )
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            if not self.running and self._cmds:
+                self._drain()  # nobody else applies commands: act as the sim thread
+            with cond:
+                if done():
+                    return True
+                left = 0.05 if deadline is None else deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                # Short waits: re-check whether the loop stopped with the command queued.
+                cond.wait(min(left, 0.05))
+
+    def _drain(self) -> None:
+        """Apply queued commands in the caller's thread when no loop or step is running."""
         if not self.running and not self._stepping and self._run_lock.acquire(blocking=False):
-            # No loop is stepping: the caller's thread acts as the sim thread.
             try:
                 self._apply_commands()
                 self._publish()
             finally:
                 self._run_lock.release()
+
+    # ------------------------------------------------------------------
+    # commands (any thread)
+    def _post(self, cmd: _Command) -> int:
+        # The id is drawn under the lock that orders the queue, so ids increase
+        # in the order the loop applies the commands (wait_applied relies on it).
+        with self._cmd_lock:
+            cmd.id = next(self._ids)
+            self._last_id = cmd.id
+            self._cmds.append(cmd)
+        self._wake.set()
+        # Apply at once only when no step is under way: a command posted from a
+        # callback inside a step (the lock is reentrant) waits for the next one.
+        # No loop is stepping: the caller's thread acts as the sim thread.
+        self._drain()
         return cmd.id
 
     def pause(self) -> int:
         """Hold the simulation still (commands are still applied)."""
-        return self._post(_Command(next(self._ids), "pause"))
+        return self._post(_Command(0, "pause"))
 
     def resume(self) -> int:
         """Continue after :meth:`pause`."""
-        return self._post(_Command(next(self._ids), "resume"))
+        return self._post(_Command(0, "resume"))
 
     def toggle_pause(self) -> int:
         """Pause when running, resume when paused."""
@@ -503,7 +661,7 @@ class Session:
         if n < 1:
             raise InvalidInputError(f"step_once needs n >= 1, got {n}")
         if self.running:
-            return self._post(_Command(next(self._ids), "step", value=n, steps=n))
+            return self._post(_Command(0, "step", value=n, steps=n))
         with self._run_lock:
             self._apply_commands()
             for _ in range(n):
@@ -515,7 +673,7 @@ class Session:
         """Reset the simulation (to a keyframe by name or index)."""
         if keyframe is not None:
             self._keyframe_id(keyframe)  # validate now
-        return self._post(_Command(next(self._ids), "reset", value=keyframe))
+        return self._post(_Command(0, "reset", value=keyframe))
 
     def push(
         self,
@@ -563,7 +721,7 @@ class Session:
         wrench = np.concatenate([f, t])
         return self._post(
             _Command(
-                next(self._ids),
+                0,
                 "push",
                 name=body,
                 value={"force": f.tolist(), "torque": t.tolist(), "duration": float(duration)},
@@ -586,7 +744,7 @@ class Session:
         steps = self._duration_steps(duration)
         return self._post(
             _Command(
-                next(self._ids),
+                0,
                 "push_joint",
                 name=joint,
                 value={"torque": tau, "duration": float(duration)},
@@ -597,7 +755,7 @@ class Session:
     def set_param(self, name: str, value: Any) -> int:
         """Change a parameter between steps (validated now; logged when applied)."""
         v = self.params.validate(name, value)
-        return self._post(_Command(next(self._ids), "param", name=name, value=v))
+        return self._post(_Command(0, "param", name=name, value=v))
 
     def set_mocap(self, body: str, pos: Any = None, quat: Any = None) -> int:
         """Move a mocap body (a target); the quaternion is normalised."""
@@ -616,9 +774,7 @@ class Session:
             "pos": None if p is None else p.tolist(),
             "quat": None if q is None else q.tolist(),
         }
-        return self._post(
-            _Command(next(self._ids), "mocap", name=body, value=value, fn=lambda: (mid, p, q))
-        )
+        return self._post(_Command(0, "mocap", name=body, value=value, fn=lambda: (mid, p, q)))
 
     def call(self, fn: Callable[[mujoco.MjModel, mujoco.MjData], Any], name: str = "call") -> int:
         """Run ``fn(model, data)`` in the simulation thread between steps.
@@ -629,7 +785,7 @@ class Session:
         """
         if not callable(fn):
             raise InvalidInputError(f"call needs a callable, got {fn!r}")
-        return self._post(_Command(next(self._ids), "call", name=name, fn=fn))
+        return self._post(_Command(0, "call", name=name, fn=fn))
 
     def set_speed(self, speed: float) -> None:
         """Change the pacing factor (wall time only; physics is unaffected)."""
@@ -716,6 +872,12 @@ class Session:
             raise InvalidInputError(f"speed must be in (0, 1000], got {s}")
         return s
 
+    def _check_timeout(self, timeout: float) -> float:
+        t = float(finite_array("timeout", timeout))
+        if t < 0:
+            raise InvalidInputError(f"timeout must be >= 0 s, got {t}")
+        return t
+
     def _duration_steps(self, duration: float) -> int:
         d = float(finite_array("duration", duration))
         if d <= 0:
@@ -776,6 +938,14 @@ class Session:
             except Exception as exc:  # a bad custom callable must not kill the loop
                 self.error = f"{cmd.kind} command failed: {exc!r}"
                 self._event("error", cmd.kind, repr(exc), cmd.id)
+        if cmds:
+            self._taken_upto = max(self._taken_upto, cmds[-1].id)
+
+    def _finish_steps(self) -> None:
+        """The pending single steps are done or cancelled (released at the next publish)."""
+        if self._step_ids:
+            self._done_steps.extend(self._step_ids)
+            self._step_ids = []
 
     def _apply(self, cmd: _Command) -> None:
         m, d = self.model, self.data
@@ -786,12 +956,15 @@ class Session:
         elif k == "resume":
             self._paused = False
             self._pending_steps = 0
+            self._finish_steps()  # a resume cancels single steps not yet taken
             self.error = None
             self._timing.wall0 = 0.0
             self._event("resume", cid=cmd.id)
         elif k == "step":
             self._paused = True
             self._pending_steps += cmd.steps
+            self._new_steps.append(cmd.id)
+            self._step_ids.append(cmd.id)
             self._event("step", value=cmd.steps, cid=cmd.id)
         elif k == "reset":
             if cmd.value is None:
@@ -799,6 +972,8 @@ class Session:
             else:
                 mujoco.mj_resetDataKeyframe(m, d, self._keyframe_id(cmd.value))
             mujoco.mj_forward(m, d)
+            if self.on_reset is not None:
+                self.on_reset(m, d)
             self.step_count = 0
             for r in (self.control_rate, self.slow_rate):
                 r.reset()
@@ -825,6 +1000,8 @@ class Session:
             if q is not None:
                 d.mocap_quat[mid] = q
             self._event("mocap", cmd.name, cmd.value, cmd.id)
+        elif k == "_sync":  # internal: read in the sim thread (episode()); not an input
+            cmd.fn()  # type: ignore[misc]
         elif k == "call":
             try:
                 cmd.fn(m, d)  # type: ignore[misc]
@@ -928,8 +1105,12 @@ class Session:
             with self._run_lock:
                 self._apply_commands()
                 if self._pending_steps > 0:
-                    self._guarded_steps(self._pending_steps, honour_pause=False)
-                    self._pending_steps = 0
+                    # Take the steps owed now; a step command applied during them
+                    # adds to the (cleared) count and runs at the next turn.
+                    n, self._pending_steps = self._pending_steps, 0
+                    ids, self._step_ids = self._step_ids, []
+                    self._guarded_steps(n, honour_pause=False)
+                    self._done_steps.extend(ids)
                     self._publish()
                 elif not self._paused:
                     self._paced_turn()
@@ -951,6 +1132,7 @@ class Session:
         self._rtf = 0.0
         with self._run_lock:
             self._apply_commands()
+            self._finish_steps()  # the loop is done: nobody waits for these steps
             self._publish()
 
     def _paced_turn(self) -> None:
@@ -1073,6 +1255,14 @@ class Session:
             self._snap_cond.notify_all()
         self._last_publish_wall = time.perf_counter()
         self._dirty = False
+        if self._taken_upto > self._applied_upto or self._new_steps or self._done_steps:
+            with self._applied_cond:
+                self._steps_waiting.update(self._new_steps)
+                self._steps_waiting.difference_update(self._done_steps)
+                self._applied_upto = max(self._applied_upto, self._taken_upto)
+                self._applied_cond.notify_all()
+            self._new_steps.clear()
+            self._done_steps.clear()
         for fn in subs:
             try:
                 fn(snap)

@@ -361,3 +361,125 @@ def test_headless_mpc_run_with_changed_settings_writes_a_valid_log(tmp_path):
     params = {e["name"]: e["value"] for e in log.events_of("param")}
     assert params == {**changes, "horizon": 0.4}
     assert all(e["time"] > 0.0 for e in log.events_of("param"))
+
+
+# ------------------------------------------------- period overrides and the impedance target
+def _count_calls(session, attr):
+    calls: list[int] = []
+    inner = getattr(session, attr)
+
+    def counted(m, d):
+        calls.append(session.step_count)
+        return inner(m, d)
+
+    setattr(session, attr, counted)
+    return calls
+
+
+@pytest.mark.parametrize("control_dt, expected", [(0.01, list(range(0, 100, 5))), (0.002, None)])
+def test_open_with_control_dt_runs_the_policy_at_that_rate(control_dt, expected):
+    lab = labs.open("joint-pd", serve=False, log=True, control_dt=control_dt)
+    try:
+        s = lab.session
+        assert s.timestep == 0.002 and s.control_rate.period == control_dt
+        calls = _count_calls(s, "policy")
+        lab.run(0.2)
+        assert calls == (expected if expected is not None else list(range(100)))
+        ctrl = s.episode().ctrl
+        for i, step in enumerate(calls):  # zero-order hold between control steps
+            end = calls[i + 1] if i + 1 < len(calls) else 100
+            assert np.all(ctrl[step:end] == ctrl[step])
+        assert s.error is None
+    finally:
+        lab.stop()
+
+
+def test_open_with_a_non_multiple_control_dt_keeps_the_average_rate():
+    lab = labs.open("opspace", serve=False, control_dt=0.005)  # 2.5 physics steps
+    try:
+        calls = _count_calls(lab.session, "policy")
+        lab.run(0.5)
+        assert abs(len(calls) - 100) <= 1
+        assert set(np.diff(calls).tolist()) == {2, 3}
+    finally:
+        lab.stop()
+
+
+def test_open_with_slow_dt_runs_the_slow_layer_at_that_rate():
+    lab = labs.open("joint-pd", serve=False, slow_dt=0.05)
+    try:
+        calls = _count_calls(lab.session, "slow")
+        lab.run(0.2)
+        assert calls == [0, 25, 50, 75]
+    finally:
+        lab.stop()
+    if "mpc" in labs.names():
+        lab = labs.open("mpc", serve=False, task="particle", planner="sampling", slow_dt=0.04)
+        try:
+            assert lab.session.slow_rate.period == 0.04 and lab.agent.plan_period == 0.04
+        finally:
+            lab.stop()
+
+
+@pytest.mark.parametrize(
+    "kw",
+    [{"control_dt": v} for v in (0.0, -0.01, math.nan, math.inf, "fast", True, 0.001)]
+    + [{"slow_dt": 0.0}, {"slow_dt": 0.001}],
+)
+def test_bad_periods_raise_and_leave_the_open_lab_running(kw):
+    from labkit.errors import InvalidInputError
+    from labkit.labs import base
+
+    old = labs.open("joint-pd", serve=False)
+    try:
+        old.session.start()
+        with pytest.raises(InvalidInputError, match="control_dt|slow_dt"):
+            labs.open("joint-pd", serve=False, **kw)
+        assert old.session.running and base._OPEN["joint-pd"] is old
+        assert old.session.control_rate.period == 0.002
+    finally:
+        old.stop()
+
+
+def test_slow_dt_for_a_lab_without_a_slow_layer_is_refused():
+    from labkit.errors import InvalidInputError
+
+    with pytest.raises(InvalidInputError, match="no slow"):
+        labs.open("opspace", serve=False, slow_dt=0.01)
+
+
+def test_cli_control_dt(tmp_path, capsys):
+    path = tmp_path / "pd.npz"
+    argv = ["lab", "joint-pd", "--headless", "--duration", "0.1", "--control-dt", "0.01"]
+    assert main([*argv, "--log", str(path)]) == 0
+    log = load_log(path)
+    assert log.meta["control_dt"] == pytest.approx(0.01)
+    changes = np.flatnonzero(np.any(np.diff(log.ctrl, axis=0) != 0, axis=1)) + 1
+    assert changes.size and np.all(changes % 5 == 0)  # held over 5-step (10 ms) periods
+    capsys.readouterr()
+    assert main(["lab", "joint-pd", "--headless", "--control-dt", "-1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "control_dt" in err and len(err.splitlines()) == 1
+
+
+@pytest.mark.skipif("impedance-push" not in labs.names(), reason="impedance controller missing")
+def test_impedance_push_target_starts_and_resets_at_the_tool():
+    from labkit.log import control_replay
+
+    assert "starts" in labs.LABS["impedance-push"].doc  # the decision, in the lab's doc line
+    lab = labs.open("impedance-push", serve=False, log=True)
+    try:
+        s = lab.session
+        lab.run(0.5)
+        lg = s.episode()
+        assert lg.quantities()["pos_err_mm"].max() < 1e-6  # still until pushed
+        assert np.abs(lg.qvel).max() < 1e-6
+        s.set_mocap("target", pos=(0.5, 0.0, 0.5))  # the scene's default target
+        lab.run(0.3)
+        assert s.snapshot().quantities["pos_err_mm"] > 10.0
+        s.reset("home")
+        lab.run(0.2)
+        assert s.snapshot().quantities["pos_err_mm"] < 1e-6
+        assert control_replay(s.episode()).exact
+    finally:
+        lab.stop()

@@ -484,3 +484,151 @@ def test_a_failed_step_is_retried_with_the_same_schedule():
     s.run_for(0.1)  # retries step 5, then goes on
     # Steps 0-4, then 5-14; step 5 runs its slow call again, as a divider would.
     assert calls == [0, 3, 5, 5, 8, 10, 13]
+
+
+# ---------------------------------------------------------------- episode()
+def test_episode_while_running_is_copied_between_steps_and_replays_exactly():
+    from labkit.log import EpisodeLog, control_replay
+
+    s = Session("cartpole", policy=lambda m, d: np.array([np.sin(d.time)]), log=True, speed=4.0)
+    where: list[tuple[str, bool]] = []
+    to_log = s.logger.to_log
+
+    def spy(session):
+        where.append((threading.current_thread().name, session._stepping))
+        return to_log(session)
+
+    s.logger.to_log = spy
+    with s.background():
+        assert _wait(lambda: s.snapshot().time > 0.1)
+        s.push("pole", (1.0, 0.0, 0.0), duration=0.05)
+        first = s.episode()
+        assert _wait(lambda: s.snapshot().time > first.time[-1] + 0.1)
+        second = s.episode()
+    assert isinstance(first, EpisodeLog) and second.T > first.T > 0
+    # Taken by the simulation thread, never in the middle of a step.
+    assert where == [("labkit-session", False)] * 2
+    # A consistent copy: rows one step apart, the final state after the last row.
+    assert np.allclose(np.diff(first.time), s.timestep)
+    assert control_replay(first).exact and control_replay(second).exact
+    assert np.array_equal(second.qpos[: first.T], first.qpos)  # copies: later steps change nothing
+    assert not np.shares_memory(second.qpos, s.data.qpos)
+    after = s.episode()  # stopped: taken in the caller's thread, same content as save_log's
+    assert after.T >= second.T and control_replay(after).exact
+
+
+def test_episode_of_a_free_running_session_does_not_starve():
+    s = Session("cartpole", paced=False, log=True)
+    with s.background():
+        assert _wait(lambda: s.snapshot().time > 0.5)
+        lg = s.episode(timeout=5.0)
+    assert lg.T > 50
+
+
+def test_episode_without_logging_is_a_clear_error():
+    s = Session("cartpole")
+    with pytest.raises(LabkitError, match="log=True"):
+        s.episode()
+    with pytest.raises(LabkitError, match="log=True"):
+        s.save_log("/tmp/apifix_never_written.npz")
+
+
+# ---------------------------------------------------------------- wait_applied()
+def test_wait_applied_from_another_thread_while_the_session_runs():
+    ps = ParamSet([float_param("kp", 1.0, 0.0, 10.0)])
+    s = Session("cartpole", params=ps, speed=2.0)
+    results: list[tuple[str, bool, object]] = []
+
+    def worker() -> None:
+        cid = s.set_param("kp", 7.5)
+        ok = s.wait_applied(cid, timeout=5.0)
+        results.append(("param", ok, s.snapshot().params["kp"]))
+        cid = s.set_mocap("goal", pos=(0.3, 0.0, 1.0))
+        ok = s.wait_applied(cid, timeout=5.0)
+        results.append(("mocap", ok, s.snapshot().mocap_pos[0].tolist()))
+        cid = s.push("pole", (1.0, 0.0, 0.0), duration=0.05)
+        ok = s.wait_applied(cid, timeout=5.0)
+        results.append(("push", ok, [e["id"] for e in s.events if e["kind"] == "push"] == [cid]))
+
+    with s.background():
+        t = threading.Thread(target=worker)
+        t.start()
+        t.join(10.0)
+        # Paused: a single-step command counts as applied once its steps are taken.
+        assert s.wait_applied(s.pause(), timeout=5.0) and s.snapshot().paused
+        t0 = s.snapshot().time
+        assert s.wait_applied(s.step_once(3), timeout=5.0)
+        assert s.snapshot().time == pytest.approx(t0 + 3 * s.timestep, abs=1e-12)
+    assert results == [("param", True, 7.5), ("mocap", True, [0.3, 0.0, 1.0]), ("push", True, True)]
+    ids = [e["id"] for e in s.events if e["id"]]
+    assert ids == sorted(ids)  # ids increase in the order the loop applied them
+
+
+def test_wait_applied_returns_at_once_for_applied_ids_and_rejects_unknown_ones():
+    s = Session("cartpole")
+    cid = s.push("pole", (1.0, 0.0, 0.0))  # not running: applied at once
+    t0 = time.monotonic()
+    assert s.wait_applied(cid, timeout=0) is True
+    assert s.wait_applied(s.step_once(2)) is True  # 0: stepped at once
+    assert time.monotonic() - t0 < 0.5
+    with s.background():
+        cid2 = s.resume()
+        assert s.wait_applied(cid2, timeout=5.0)
+        t1 = time.monotonic()
+        assert s.wait_applied(cid2, timeout=0) and s.wait_applied(cid, timeout=0)
+        assert time.monotonic() - t1 < 0.5
+    for bad in (cid2 + 100, -1, "1", 1.0, True):
+        with pytest.raises(InvalidInputError):
+            s.wait_applied(bad)
+    with pytest.raises(InvalidInputError):
+        s.wait_applied(cid, timeout=float("nan"))
+
+
+def test_wait_applied_times_out_while_the_loop_is_blocked_and_not_in_the_sim_thread():
+    gate = threading.Event()
+    entered = threading.Event()
+
+    def policy(m, d):
+        if d.time > 0.05:
+            entered.set()
+            gate.wait(10.0)
+        return np.zeros(m.nu)
+
+    s = Session("cartpole", policy=policy, speed=4.0)
+    with s.background():
+        assert entered.wait(5.0)
+        cid = s.reset()
+        assert s.wait_applied(cid, timeout=0.2) is False  # the loop is stuck in the policy
+        gate.set()
+        assert s.wait_applied(cid, timeout=5.0) is True
+    # From the simulation thread a wait would wait for itself: refused.
+    seen: list[str] = []
+
+    def waiting_policy(m, d):
+        if not seen:
+            try:
+                s2.wait_applied(s2.push("pole", (1.0, 0.0, 0.0)), timeout=1.0)
+            except LabkitError as exc:
+                seen.append(str(exc))
+        return np.zeros(m.nu)
+
+    s2 = Session("cartpole", policy=waiting_policy)
+    s2.run_for(0.03)
+    assert seen and "simulation thread" in seen[0]
+    assert [e["kind"] for e in s2.events] == ["push"]  # applied between the next steps
+
+
+def test_on_reset_hook_runs_after_every_reset_and_replays_exactly():
+    from labkit.log import control_replay
+
+    def to_goal(m, d):
+        d.mocap_pos[0] = (0.0, 0.0, d.qpos[0] + 2.0)
+
+    s = Session("cartpole", policy=lambda m, d: np.array([0.5]), log=True, on_reset=to_goal)
+    before = s.data.mocap_pos.copy()
+    s.run_for(0.2)
+    assert np.array_equal(s.data.mocap_pos, before)  # not called at construction
+    s.reset()
+    assert s.data.mocap_pos[0].tolist() == [0.0, 0.0, 2.0]
+    s.run_for(0.1)
+    assert control_replay(s.episode()).exact

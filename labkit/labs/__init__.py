@@ -5,7 +5,7 @@ API summary
 ``labkit.labs.names() -> list[str]``; ``labkit.labs.LABS`` (name -> entry with
 ``.doc``, one line).
 ``lab = labkit.labs.open(name, *, serve=True, host=None, port=None, seed=0,
-log=False, speed=1.0, **options)``
+log=False, speed=1.0, render_hz=60.0, control_dt=None, slow_dt=None, **options)``
     Builds the lab and, with ``serve=True``, starts its session (background
     thread) and viewer server (127.0.0.1 and a free port unless ``host`` /
     ``LABKIT_HOST`` / ``port`` say otherwise). Re-opening a lab of the same
@@ -13,7 +13,10 @@ log=False, speed=1.0, **options)``
     nothing. Options: ``mpc`` takes ``task=`` and ``planner=``; its parameters
     include the planner settings ``n_samples``, ``exploration``,
     ``temperature``, ``knots``, ``spline``, ``mu_init``, ``line_search`` and
-    ``horizon`` (see :func:`labkit.labs.builtin.mpc_lab`).
+    ``horizon`` (see :func:`labkit.labs.builtin.mpc_lab`). ``control_dt`` /
+    ``slow_dt`` override the lab's control and slow (planner) periods in sim
+    seconds (finite, at least the model's timestep; ``InvalidInputError``
+    otherwise, and a lab already open keeps running).
 ``lab.show(height=520, mode=None)``
     Returns a notebook display (never blocks): an IFrame on local Jupyter,
     the jupyter-server-proxy URL ``<prefix>proxy/PORT/`` behind
@@ -22,7 +25,8 @@ log=False, speed=1.0, **options)``
     ``stop_recording()``, or ``lab.viewer.record(seconds)``).
 ``lab.session`` (:class:`labkit.sim.Session`: ``pause()``, ``resume()``,
 ``step_once()``, ``reset()``, ``push()``, ``set_param()``, ``set_mocap()``,
-``snapshot()``), ``lab.params`` (:class:`labkit.params.ParamSet`),
+``snapshot()``, ``wait_applied(id)``, ``episode()``), ``lab.params``
+(:class:`labkit.params.ParamSet`),
 ``lab.viewer`` (:class:`labkit.viewer.Viewer`), ``lab.plots``, ``lab.url``,
 ``lab.agent`` (the :class:`labkit.mpc.Agent` of the ``mpc`` lab, ``None``
 otherwise),

@@ -10,6 +10,8 @@ with :func:`register`; the builder returns a :class:`LabSpec`.
 from __future__ import annotations
 
 import contextlib
+import math
+import numbers
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -60,6 +62,10 @@ class LabSpec:
     extra
         Builder-specific objects; ``extra["agent"]`` is the MPC agent
         (:attr:`Lab.agent`).
+    on_reset
+        ``on_reset(model, data)`` after the keyframe, at the start and after
+        every reset, in the simulation thread (e.g. the ``impedance-push``
+        lab puts its target at the tool). Logged like any state change.
     """
 
     model: mujoco.MjModel
@@ -82,6 +88,7 @@ class LabSpec:
     on_stop: Callable[[], None] | None = None
     extra: dict[str, Any] = field(default_factory=dict)
     bind: Callable[[Any], None] | None = None
+    on_reset: Callable[[mujoco.MjModel, mujoco.MjData], None] | None = None
 
 
 @dataclass(frozen=True)
@@ -176,6 +183,9 @@ class Lab:
             kid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_KEY, spec.keyframe)
             if kid >= 0:
                 mujoco.mj_resetDataKeyframe(self.model, data, kid)
+        if spec.on_reset is not None:
+            mujoco.mj_forward(self.model, data)
+            spec.on_reset(self.model, data)
         self.session = Session(
             self.model,
             policy=spec.policy,
@@ -191,6 +201,7 @@ class Lab:
             model_name=spec.model_name,
             seed=seed,
             data=data,
+            on_reset=spec.on_reset,
         )
         self.viewer: Any = None
         self.plots: dict[str, Any] = {}
@@ -357,6 +368,8 @@ def open(  # noqa: A001 - the natural name: labkit.labs.open("opspace")
     log: bool = False,
     speed: float = 1.0,
     render_hz: float = 60.0,
+    control_dt: float | None = None,
+    slow_dt: float | None = None,
     **options: Any,
 ) -> Lab:
     """Build a lab and (by default) start its simulation and viewer server.
@@ -382,6 +395,12 @@ def open(  # noqa: A001 - the natural name: labkit.labs.open("opspace")
     render_hz
         Frames per second sent to browsers (30 halves the browser's work on
         slow machines; 60 is smoother).
+    control_dt, slow_dt
+        Override the lab's control period (the policy runs every
+        ``control_dt`` of sim time, zero-order hold in between) and its slow
+        (planner / target) period; ``None`` keeps the lab's own. Each must be
+        a finite number of seconds, at least the model's timestep; a lab
+        without a slow layer takes no ``slow_dt``.
     options
         Lab-specific options (e.g. ``task=``, ``planner=`` for ``mpc``).
     """
@@ -398,9 +417,19 @@ def open(  # noqa: A001 - the natural name: labkit.labs.open("opspace")
         from labkit.errors import InvalidInputError
 
         raise InvalidInputError(f"render_hz must be in [1, 240], got {render_hz}")
+    periods = {
+        k: _check_period(k, v) for k, v in (("control_dt", control_dt), ("slow_dt", slow_dt))
+    }
     # Build first: bad input (an unknown task, a bad option value) raises here
     # and leaves a lab that is already open running (rule 7).
     spec = e.build(**{k: v for k, v in options.items() if v is not None})
+    try:
+        _apply_periods(name, spec, periods)
+    except BaseException:
+        if spec.on_stop is not None:  # free what the builder started (planner threads)
+            with contextlib.suppress(Exception):
+                spec.on_stop()
+        raise
     with _OPEN_LOCK:
         old = _OPEN.pop(name, None)
     if old is not None:
@@ -415,6 +444,43 @@ def open(  # noqa: A001 - the natural name: labkit.labs.open("opspace")
             lab.stop()
             raise
     return lab
+
+
+def _check_period(name: str, value: Any) -> float | None:
+    """A period override: ``None`` or a positive, finite number of seconds."""
+    from labkit.errors import InvalidInputError
+
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise InvalidInputError(f"{name} must be a number of seconds, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v) or v <= 0:
+        raise InvalidInputError(f"{name} must be a positive, finite number of seconds, got {v}")
+    return v
+
+
+def _apply_periods(lab: str, spec: LabSpec, periods: dict[str, float | None]) -> None:
+    """Write validated period overrides into ``spec`` (checked against the timestep)."""
+    from labkit.errors import InvalidInputError
+
+    dt = float(spec.model.opt.timestep)
+    for key, value in periods.items():
+        if value is None:
+            continue
+        if value < dt * (1 - 1e-9):
+            raise InvalidInputError(
+                f"{key} = {value:g} s is shorter than the model's timestep {dt:g} s; "
+                f"use a period of at least {dt:g} s (one physics step)"
+            )
+        if key == "slow_dt" and spec.slow is None:
+            raise InvalidInputError(
+                f"lab {lab!r} has no slow (planner / target) layer, so it takes no slow_dt"
+            )
+    if periods.get("control_dt") is not None:
+        spec.control_dt = periods["control_dt"]
+    if periods.get("slow_dt") is not None:
+        spec.slow_dt = periods["slow_dt"]
 
 
 def stop_all() -> None:

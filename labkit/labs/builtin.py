@@ -289,9 +289,19 @@ def diffik_nullspace_lab() -> LabSpec:
 # ------------------------------------------------------------ impedance + pushes
 
 
-@register("impedance-push", "Cartesian impedance (torque Panda): push it, watch it recover (S2.6)")
+@register(
+    "impedance-push",
+    "Cartesian impedance (torque Panda): push it, watch it recover; the target starts "
+    "(and resets) at the tool, so it holds still until you drag or push (S2.6)",
+)
 def impedance_push_lab() -> LabSpec:
-    """``tau = J^T (K e - D J qdot) + h``: a spring-damper at the tool, pushed from outside."""
+    """``tau = J^T (K e - D J qdot) + h``: a spring-damper at the tool, pushed from outside.
+
+    The mocap target is put at the tool's pose at the start and after every
+    reset (:attr:`LabSpec.on_reset`): the scene's default target sits about
+    90 mm from the home tool pose, which made the lab open with a transient
+    that hid the push response. Drag the target for a step response.
+    """
     from labkit.controllers.impedance import ImpedanceParams, cartesian_impedance
 
     model = models.load("panda_scene")
@@ -323,6 +333,15 @@ def impedance_push_lab() -> LabSpec:
         out["force_N"] = float(np.linalg.norm(res.force[:3]))
         return arm.ctrl_for(res.command, res.kind, d.ctrl)
 
+    tool_quat = np.empty(4)
+
+    def target_at_tool(m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        # Runs after mj_forward of the reset state (the session's on_reset hook).
+        mujoco.mju_mat2Quat(tool_quat, d.site_xmat[arm.site_id])
+        d.mocap_pos[mocap] = d.site_xpos[arm.site_id]
+        d.mocap_quat[mocap] = tool_quat
+        mujoco.mj_forward(m, d)
+
     spec = LabSpec(
         model=model,
         model_name="panda_scene",
@@ -331,6 +350,7 @@ def impedance_push_lab() -> LabSpec:
         control_dt=0.002,
         quantities=_pose_quantities(arm, mocap, out),
         keyframe="home",
+        on_reset=target_at_tool,
         target="target",
         sites=[TOOL],
         push={"body": "hand", "magnitude": 40.0, "direction": (0.0, 1.0, 0.0), "duration": 0.15},
@@ -369,6 +389,7 @@ def mink_ik_lab() -> LabSpec:
         ]
     )
     dt = 0.01
+    period = {"dt": dt}  # the session's control period (labs.open may override it)
 
     def make(v: dict[str, Any]) -> MinkIK:
         return MinkIK(
@@ -384,7 +405,7 @@ def mink_ik_lab() -> LabSpec:
     out = {"pos_err_mm": 0.0, "ori_err_deg": 0.0, "active": 0.0}
 
     def policy(m: mujoco.MjModel, d: mujoco.MjData) -> np.ndarray:
-        res = cached.get().solve(d, d.mocap_pos[mocap], d.mocap_quat[mocap], dt)
+        res = cached.get().solve(d, d.mocap_pos[mocap], d.mocap_quat[mocap], period["dt"])
         out["active"] = float(len(res.active))
         return arm.ctrl_for(res.command, res.kind, d.ctrl)
 
@@ -400,6 +421,7 @@ def mink_ik_lab() -> LabSpec:
         sites=[TOOL],
         push={"body": "hand", "magnitude": 40.0, "direction": (0.0, 1.0, 0.0), "duration": 0.1},
         plots=[_ERR_PLOT, PlotSpec("active limit rows", ["rows"], _q_reader("active"))],
+        bind=lambda lab: period.update(dt=lab.session.control_rate.period),
     )
 
 
@@ -604,6 +626,8 @@ def mpc_lab(task: str = "cartpole-swingup", planner: str = "ilqg") -> LabSpec:
 
     def bind(lab: Any) -> None:
         session = lab.session
+        if abs(session.slow_rate.period - agent.plan_period) > 1e-12 and lab.spec.slow_dt:
+            agent.set(plan_period=session.slow_rate.period)  # labs.open(..., slow_dt=...)
 
         def sync_sliders(_snapshot: Any) -> None:
             # A snapshot is published after the commands of a turn are applied

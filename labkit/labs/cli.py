@@ -48,6 +48,9 @@ def lab_main(args: Any) -> int:
         raise InvalidInputError(f"--duration must be a positive number of seconds, got {duration}")
     seed = int(getattr(args, "seed", 0) or 0)
     log_path = getattr(args, "log", None)
+    control_dt = getattr(args, "control_dt", None)
+    if control_dt is not None:  # validated (with the lab's timestep) by labs.open
+        options["control_dt"] = control_dt
     if getattr(args, "native", False):
         return _native(name, options, seed)
     if getattr(args, "headless", False):
