@@ -6,7 +6,7 @@ ratios (DESIGN section 6):
 1. Per-frame scene sync time of labkit's :class:`~labkit.viewer.SceneBridge`
    and of mjviser's ``ViserMujocoScene.update_from_mjdata`` on the built-in
    Panda scene and on the Menagerie Panda (``MENAGERIE_ROOT``, default
-   ``/work/shared/menagerie``), without a client and with a connected
+   ``../shared/menagerie`` beside the checkout), without a client and with a connected
    headless client (a websocket that drains every message), as a fraction
    of the 1/60 s frame period and as the ratio mjviser / labkit. The two
    are measured in alternating blocks so machine noise hits both alike.
@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
-import threading
 import time
 from pathlib import Path
 
@@ -35,44 +34,10 @@ import mujoco
 import numpy as np
 import viser
 
+from labkit.viewer.headless import CHROMIUM, CHROMIUM_ARGS, HeadlessClient
+
 FRAME = 1.0 / 60.0
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
-
-
-class DrainClient:
-    """A headless viser client: connects with the right subprotocol and reads everything."""
-
-    def __init__(self, port: int) -> None:
-        from websockets.sync.client import connect
-
-        self.ws = connect(
-            f"ws://127.0.0.1:{port}", subprotocols=[f"viser-v{viser.__version__}"], max_size=None
-        )
-        self.bytes = 0
-        self._stop = threading.Event()
-        self._t = threading.Thread(target=self._run, daemon=True)
-        self._t.start()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                self.bytes += len(self.ws.recv(timeout=0.2))
-            except TimeoutError:
-                continue
-            except Exception:
-                return
-
-    def close(self) -> None:
-        self._stop.set()
-        self.ws.close()
-        self._t.join(2)
+REPO = Path(__file__).resolve().parents[1]
 
 
 def _server() -> viser.ViserServer:
@@ -114,7 +79,7 @@ def bench_sync(name: str, model: mujoco.MjModel, frames: int, blocks: int) -> di
         for label in ("no client", "client"):
             clients = []
             if label == "client":
-                clients = [DrainClient(s_lab.get_port()), DrainClient(s_mjv.get_port())]
+                clients = [HeadlessClient(s_lab.get_port()), HeadlessClient(s_mjv.get_port())]
                 time.sleep(1.0)  # initial scene transfer
             t_lab, t_mjv = [], []
             for _ in range(blocks):
@@ -161,7 +126,7 @@ def bench_lab_rtf(seconds: float, render_hz: float = 60.0) -> dict:
     try:
         with sync_playwright() as p:
             browser = p.chromium.launch(
-                executable_path=os.environ.get("LABKIT_CHROMIUM", "/usr/bin/chromium"),
+                executable_path=CHROMIUM,
                 headless=True,
                 args=CHROMIUM_ARGS,
             )
@@ -192,7 +157,7 @@ def main() -> None:
     from labkit import models
 
     scenes = [("built-in panda_scene", models.load("panda_scene"))]
-    root = Path(os.environ.get("MENAGERIE_ROOT", "/work/shared/menagerie"))
+    root = Path(os.environ.get("MENAGERIE_ROOT", REPO.parent / "shared" / "menagerie"))
     xml = root / "franka_emika_panda" / "scene.xml"
     if xml.exists():
         scenes.append(("Menagerie franka_emika_panda", mujoco.MjModel.from_xml_path(str(xml))))

@@ -14,6 +14,7 @@ viser = pytest.importorskip("viser")
 
 from labkit import labs  # noqa: E402
 from labkit.viewer import embed  # noqa: E402
+from labkit.viewer.headless import HeadlessClient  # noqa: E402
 
 
 def _port_free(port: int) -> bool:
@@ -35,36 +36,6 @@ def _outside_ip() -> str | None:
         except OSError:
             return None
     return None if ip.startswith("127.") else ip
-
-
-class WsClient:
-    """A headless viser client: a websocket that drains every message."""
-
-    def __init__(self, port: int) -> None:
-        from websockets.sync.client import connect
-
-        self.ws = connect(
-            f"ws://127.0.0.1:{port}", subprotocols=[f"viser-v{viser.__version__}"], max_size=None
-        )
-        self.messages = 0
-        self._stop = threading.Event()
-        self.thread = threading.Thread(target=self._run, daemon=True)
-        self.thread.start()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                self.ws.recv(timeout=0.2)
-                self.messages += 1
-            except TimeoutError:
-                continue
-            except Exception:
-                return
-
-    def close(self) -> None:
-        self._stop.set()
-        self.ws.close()
-        self.thread.join(2)
 
 
 def test_binds_loopback_and_port_freed_after_stop():
@@ -126,7 +97,7 @@ def test_reopen_with_bad_input_leaves_the_open_lab_running():
 def test_client_sees_frames_and_buttons_post_commands():
     lab = labs.open("opspace")
     try:
-        clients = [WsClient(lab.viewer.port), WsClient(lab.viewer.port)]  # two tabs
+        clients = [HeadlessClient(lab.viewer.port), HeadlessClient(lab.viewer.port)]  # two tabs
         t0 = lab.session.time
         deadline = time.time() + 10
         while lab.session.time < t0 + 0.3 and time.time() < deadline:
@@ -200,7 +171,7 @@ def test_host_from_environment(monkeypatch):
 def test_mpc_lab_draws_traces_and_plots():
     lab = labs.open("mpc", task="cartpole-swingup", planner="sampling")
     try:
-        client = WsClient(lab.viewer.port)
+        client = HeadlessClient(lab.viewer.port)
         deadline = time.time() + 15
         while lab.session.time < 0.5 and time.time() < deadline:
             time.sleep(0.05)
@@ -282,7 +253,7 @@ def test_replay_log_in_the_viewer(tmp_path):
     viewer = replay_log(path, block=False, control=True)
     src = viewer.session
     try:
-        client = WsClient(viewer.port)
+        client = HeadlessClient(viewer.port)
         deadline = time.time() + 10
         while src.time < 0.2 and time.time() < deadline:
             time.sleep(0.05)

@@ -7,6 +7,7 @@ import socket
 import mujoco
 import numpy as np
 import pytest
+from conftest import MENAGERIE_ROOT, needs_menagerie_panda
 
 viser = pytest.importorskip("viser")
 
@@ -186,14 +187,9 @@ def test_server_binds_loopback_and_frees_port(model):
         s.bind(("127.0.0.1", port))
 
 
+@needs_menagerie_panda
 def test_menagerie_panda_meshes(server):
-    import os
-    from pathlib import Path
-
-    root = Path(os.environ.get("MENAGERIE_ROOT", "/work/shared/menagerie"))
-    xml = root / "franka_emika_panda" / "scene.xml"
-    if not xml.exists():
-        pytest.skip(f"Menagerie Panda not found at {xml}")
+    xml = MENAGERIE_ROOT / "franka_emika_panda" / "scene.xml"
     m = mujoco.MjModel.from_xml_path(str(xml))
     bridge = SceneBridge(server, m, groups_visible=[True] * 6)
 
