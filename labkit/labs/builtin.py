@@ -26,6 +26,11 @@ from labkit.robot import Arm
 TOOL = "attachment_site"
 
 
+def _side_push(body: str) -> dict:
+    """The arm labs' Push button: 40 N sideways (+y) on ``body`` for 0.1 s."""
+    return {"body": body, "magnitude": 40.0, "direction": (0.0, 1.0, 0.0), "duration": 0.1}
+
+
 def _mocap(model: mujoco.MjModel, body: str) -> int:
     return int(model.body_mocapid[model.body(body).id])
 
@@ -125,7 +130,7 @@ def joint_pd_lab() -> LabSpec:
         quantities=lambda m, d: dict(out),
         keyframe="home",
         target=None,
-        push={"body": "link7", "magnitude": 40.0, "direction": (0.0, 1.0, 0.0), "duration": 0.1},
+        push=_side_push("link7"),
         gain_param="kp",
         plots=[
             PlotSpec("joint error [rad]", ["joint1", "joint4"], _q_reader("err_j1", "err_j4")),
@@ -209,7 +214,7 @@ def opspace_lab() -> LabSpec:
         keyframe="home",
         target="target",
         sites=[TOOL],
-        push={"body": "link7", "magnitude": 40.0, "direction": (0.0, 1.0, 0.0), "duration": 0.1},
+        push=_side_push("link7"),
         gain_param="pos_stiffness",
         plots=[_ERR_PLOT, PlotSpec("torque norm [N m]", ["|tau|"], _q_reader("tau_norm"))],
     )
@@ -262,7 +267,7 @@ def _diffik_spec(nullspace: bool) -> LabSpec:
         keyframe="home",
         target="target",
         sites=[TOOL],
-        push={"body": "link7", "magnitude": 40.0, "direction": (0.0, 1.0, 0.0), "duration": 0.1},
+        push=_side_push("link7"),
         plots=[_ERR_PLOT],
     )
 
@@ -419,7 +424,7 @@ def mink_ik_lab() -> LabSpec:
         keyframe="home",
         target="target",
         sites=[TOOL],
-        push={"body": "hand", "magnitude": 40.0, "direction": (0.0, 1.0, 0.0), "duration": 0.1},
+        push=_side_push("hand"),
         plots=[_ERR_PLOT, PlotSpec("active limit rows", ["rows"], _q_reader("active"))],
         bind=lambda lab: period.update(dt=lab.session.control_rate.period),
     )
