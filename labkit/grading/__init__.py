@@ -1,64 +1,63 @@
-"""Grading: hidden checks, exercise generation from solutions, and the grader.
+"""Grading: checks that instructors can trust, self-checks for students, the grader.
 
-* **Checks** live here, not in notebooks: ``labkit.grading.checks.exNN``
-  registers functions of a notebook's namespace with their points
-  (:func:`register`). A notebook's check cell only *calls* one::
+A *check* is a **probe** and a **judge** (see ``docs/grading.md``):
 
-      from labkit.grading import check
-      check("ex05.linearize", namespace=globals())
+* the probe runs in the student's kernel and only calls the student's own
+  functions on inputs the grader sends, returning plain data as JSON;
+* the judge runs in the grader's process, computes its own references and
+  gives points that come from the grader's registry only.
 
-* **Generation**: :func:`generate` turns ``solutions/exNN_*.ipynb`` (with
-  ``# BEGIN SOLUTION`` / ``# END SOLUTION`` markers) into the student
-  notebooks in ``exercises/``; run ``python -m labkit.grading generate``
-  after editing a solution (``--check`` tells whether exercises/ is stale).
-* **Grading**: :func:`grade` (``labkit grade PATH [--csv FILE]``) executes
-  each submission in a fresh kernel, ignores its check cells, re-applies the
-  registered checks and gives points per check.
+An exercise's checks live in ``labkit.grading.checks.exNN``::
+
+    EX = Exercise("ex05", "iLQG from scratch")
+
+    @EX.probe(draw_states)                       # inputs drawn at grading time
+    def linearize_at(student, points):
+        return [student.call("linearize", np.array(x), np.array(u)) for x, u in points]
+
+    @EX.check("linearize", points=2, probe=linearize_at)
+    def linearize(j: Judge) -> None:
+        ...  # j.inputs, j.output, j.close(...), j.fail(...)
+
+Students run ``self_check("ex05.linearize")`` (public inputs, in their
+notebook); instructors run ``labkit grade SUBMISSIONS/ --csv grades.csv``
+(hidden inputs, judged in the grader) and regenerate the handed-out
+notebooks with ``python -m labkit.grading generate``.
 """
 
-from labkit.grading.generate import generate, student_notebook
-from labkit.grading.grader import (
-    NotebookGrade,
-    format_table,
-    grade,
-    grade_notebook,
-    write_csv,
-)
+from labkit.grading.judge import CheckResult, Judge
+from labkit.grading.probe import ProbeError, Student
 from labkit.grading.registry import (
     Check,
     CheckFailed,
-    CheckResult,
+    Exercise,
     GradingError,
-    Namespace,
-    check,
+    Probe,
+    Written,
     checks_for,
     exercise_id_from_path,
     exercises,
     get_check,
-    register,
-    run_check,
-    run_checks,
+    get_exercise,
 )
+from labkit.grading.selfcheck import SelfCheckFailed, self_check
 
 __all__ = [
     "Check",
     "CheckFailed",
     "CheckResult",
+    "Exercise",
     "GradingError",
-    "Namespace",
-    "NotebookGrade",
-    "check",
+    "Judge",
+    "Probe",
+    "ProbeError",
+    "SelfCheckFailed",
+    "Student",
+    "Written",
     "checks_for",
     "exercise_id_from_path",
     "exercises",
-    "format_table",
-    "generate",
     "get_check",
-    "grade",
-    "grade_notebook",
-    "register",
-    "run_check",
-    "run_checks",
-    "student_notebook",
-    "write_csv",
+    "get_exercise",
+    "self_check",
 ]

@@ -1,10 +1,12 @@
-"""``labkit grade PATH... [--csv FILE]`` and ``python -m labkit.grading generate [--check]``."""
+"""``labkit grade DIR --csv grades.csv`` and ``python -m labkit.grading COMMAND``."""
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from labkit.errors import LabkitError
 
@@ -12,33 +14,83 @@ from labkit.errors import LabkitError
 def add_grade_arguments(parser: argparse.ArgumentParser) -> None:
     """The arguments of ``labkit grade``."""
     parser.add_argument("path", nargs="+", help="submitted notebooks or folders of them")
-    parser.add_argument("--csv", default=None, help="write a gradebook (one row per notebook)")
     parser.add_argument(
-        "--exercise", default=None, help="exercise id (default: from each file name, exNN_...)"
+        "--csv", default=None, help="write the gradebook here, and feedback pages next to it"
     )
     parser.add_argument(
-        "--timeout", type=float, default=None, help="per-cell seconds (default 300; fast: 120)"
+        "--exercise", default=None, help="exercise id of all of them (default: from file names)"
     )
+    parser.add_argument(
+        "--exercises", default=None, help="the handed-out exercises (default: exercises/)"
+    )
+    parser.add_argument(
+        "--workers", type=int, default=None, help="submissions at once (default: one per core)"
+    )
+    parser.add_argument(
+        "--timeout", type=float, default=None, help="per-cell seconds (default 120)"
+    )
+    parser.add_argument(
+        "--time-limit",
+        type=float,
+        default=None,
+        help="hard wall-clock seconds per submission (default 600)",
+    )
+    parser.add_argument("--seed", type=int, default=None, help="batch seed (default: random)")
+    box = parser.add_mutually_exclusive_group()
+    box.add_argument("--sandbox", action="store_true", help="require the bubblewrap sandbox")
+    box.add_argument("--no-sandbox", action="store_true", help="never use the sandbox")
     parser.add_argument(
         "--fast", action="store_true", help="run the notebooks with LABKIT_FAST=1 (short runs)"
     )
 
 
-def grade_main(args: argparse.Namespace) -> int:
-    """Grade, print the table, write the CSV; 0 when every notebook was graded, else 2."""
-    from labkit.grading.grader import format_table, grade, write_csv
+def _positive(value: float | None, flag: str) -> None:
+    if value is not None and not value > 0:
+        raise LabkitError(f"{flag} must be > 0, got {value:g}")
 
-    if args.timeout is not None and not args.timeout > 0:
-        raise LabkitError(f"--timeout must be > 0 seconds, got {args.timeout:g}")
+
+def grade_main(args: argparse.Namespace) -> int:
+    """Grade, print the table, write CSV + feedback; 0 when every submission was scored, else 2."""
+    import secrets
+
+    from labkit.grading.grader import (
+        DEFAULT_CELL_TIMEOUT,
+        DEFAULT_TIME_LIMIT,
+        SCORED,
+        Options,
+        grade,
+    )
+    from labkit.grading.report import format_table, write_answers, write_csv, write_feedback
+
+    _positive(args.timeout, "--timeout")
+    _positive(args.time_limit, "--time-limit")
+    _positive(args.workers, "--workers")
+    options = Options(
+        cell_timeout=args.timeout or DEFAULT_CELL_TIMEOUT,
+        time_limit=args.time_limit or DEFAULT_TIME_LIMIT,
+        fast=True if args.fast else None,
+        sandbox=True if args.sandbox else (False if args.no_sandbox else None),
+        seed=args.seed if args.seed is not None else secrets.randbits(32),
+    )
     grades = grade(
-        args.path, exercise=args.exercise, timeout=args.timeout, fast=True if args.fast else None
+        args.path,
+        exercise=args.exercise,
+        exercises_dir=args.exercises,
+        options=options,
+        workers=args.workers,
     )
     print(format_table(grades), end="")
     if args.csv:
-        print(f"gradebook: {write_csv(grades, args.csv)}")
-    bad = [g for g in grades if g.problem]
+        csv_path = write_csv(grades, args.csv)
+        folder = csv_path.with_name(csv_path.stem + "-feedback")
+        write_feedback(grades, folder)
+        answers = write_answers(grades, csv_path.with_name(csv_path.stem + "-answers.md"))
+        print(f"gradebook: {csv_path}; feedback pages: {folder}{os.sep}")
+        if answers:
+            print(f"written answers with rubric, to mark by hand: {answers}")
+    bad = [g for g in grades if g.status not in SCORED]
     for g in bad:
-        print(f"labkit: error: {g.problem}", file=sys.stderr)
+        print(f"labkit: {g.name or g.path}: {g.status}", file=sys.stderr)
     return 2 if bad else 0
 
 
@@ -46,32 +98,63 @@ def generate_main(args: argparse.Namespace) -> int:
     """Regenerate exercises/ (or, with ``--check``, exit 1 when it is out of date)."""
     from labkit.grading.generate import generate
 
-    changed = generate(args.solutions, args.exercises, check=args.check)
+    done = generate(args.solutions, args.exercises, check=args.check, force=args.force)
     if args.check:
-        if changed:
-            names = ", ".join(str(p) for p in changed)
+        if done.stale:
+            names = ", ".join(str(p) for p in done.stale)
             print(f"out of date: {names}; run `python -m labkit.grading generate`", file=sys.stderr)
             return 1
         print("exercises are up to date")
         return 0
-    print("\n".join(f"wrote {p}" if p.exists() else f"removed {p}" for p in changed) or "no change")
+    for p in done.written:
+        print(f"wrote {p}")
+    for p in done.removed:
+        print(f"removed {p} (its solution is gone)")
+    for p, why in done.left_alone:
+        print(f"left {p} alone: {why}", file=sys.stderr)
+    if not (done.written or done.removed or done.left_alone):
+        print("no change")
+    return (
+        1
+        if any(
+            p.name in {s.name for s in Path(args.solutions).glob("*.ipynb")}
+            for p, _ in done.left_alone
+        )
+        else 0
+    )
+
+
+def export_main(args: argparse.Namespace) -> int:
+    """Write an nbgrader course from the solutions."""
+    from labkit.grading.nbgrader import export
+
+    course = export(args.dir, args.solutions)
+    print(f"nbgrader course: {course} (run `nbgrader generate_assignment` there)")
     return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m labkit.grading {generate,grade} ...``."""
+    """``python -m labkit.grading {generate,grade,export-nbgrader} ...``."""
     parser = argparse.ArgumentParser(
-        prog="python -m labkit.grading", description="Generate exercises; grade submissions."
+        prog="python -m labkit.grading",
+        description="Generate exercises, grade submissions, export to nbgrader.",
     )
     sub = parser.add_subparsers(dest="command", required=True)
     gen = sub.add_parser("generate", help="write exercises/ from solutions/")
     gen.add_argument("--solutions", default="solutions", help="master notebooks (solutions)")
     gen.add_argument("--exercises", default="exercises", help="where the exercises go")
     gen.add_argument("--check", action="store_true", help="write nothing; exit 1 when stale")
+    gen.add_argument(
+        "--force", action="store_true", help="overwrite exercises edited since generation"
+    )
     add_grade_arguments(sub.add_parser("grade", help="grade submitted notebooks"))
+    exp = sub.add_parser("export-nbgrader", help="write an nbgrader course from the solutions")
+    exp.add_argument("dir", help="the course folder to write (source/<assignment>/ inside)")
+    exp.add_argument("--solutions", default="solutions", help="master notebooks (solutions)")
     args = parser.parse_args(argv)
+    run = {"generate": generate_main, "grade": grade_main, "export-nbgrader": export_main}
     try:
-        return generate_main(args) if args.command == "generate" else grade_main(args)
+        return run[args.command](args)
     except LabkitError as exc:
         print(f"labkit: error: {exc}", file=sys.stderr)
         return 2

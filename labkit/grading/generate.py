@@ -1,22 +1,25 @@
 """Student notebooks from the worked solutions: ``solutions/exNN_*.ipynb`` -> ``exercises/``.
 
-Rules (nbgrader / otter-grader style):
+Authoring markers in a solution notebook:
 
 * In code cells, the lines between ``# BEGIN SOLUTION`` and ``# END SOLUTION``
   become one ``raise NotImplementedError(...)`` at the marker's indentation.
 * In markdown cells, text between ``<!-- BEGIN SOLUTION -->`` and
   ``<!-- END SOLUTION -->`` (worked answers) is removed.
 * Cells tagged ``solution-only`` are left out.
-* Check cells (tagged ``labkit-check``, or calling ``labkit.grading``) are
-  kept as they are and tagged ``labkit-check``; the grader ignores them and
-  re-applies the checks from labkit.
-* The generated notebook is run once in a kernel (fast mode) and every cell
-  that raises there (the stubs, and what depends on them) is tagged
-  ``raises-exception``, so the unmodified exercise passes under nbmake while
-  its other cells are still tested.
-* Outputs are stripped; a header cell says how to work the exercise.
+* Self-check cells are tagged ``labkit-check``; they are copied as they are,
+  with their cell id, and marked ``metadata.labkit.role = "check"``.
+* Written-answer cells are markdown cells tagged ``labkit-answer:qN``; in the
+  exercise they get the id ``exNN-answer-qN`` and ``metadata.labkit.answer``.
 
-Exercises are generated, never edited by hand::
+The generated notebook is run once in a kernel (fast mode) and every cell that
+raises there (the stubs, and what depends on them) is tagged
+``raises-exception``, so the unmodified exercise passes under nbmake.
+
+Every generated file carries a checksum of its own content and name
+(``metadata.labkit.checksum``). :func:`generate` overwrites or deletes only
+files whose checksum still matches, so a student's edited copy, a renamed
+attempt or a hand-edited exercise is left alone (``force=True`` overrides)::
 
     python -m labkit.grading generate          # rewrite exercises/
     python -m labkit.grading generate --check  # exit 1 when exercises/ is stale
@@ -25,20 +28,30 @@ Exercises are generated, never edited by hand::
 from __future__ import annotations
 
 import copy
+import hashlib
 import json
 import re
+import tempfile
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import nbformat
 
 from labkit.grading.kernel import cell_error, execute
-from labkit.grading.registry import GradingError, exercise_id_from_path, get_check
+from labkit.grading.registry import (
+    GradingError,
+    exercise_id_from_path,
+    get_check,
+    get_exercise,
+)
 
 SOLUTION_ONLY_TAG = "solution-only"
 CHECK_TAG = "labkit-check"
+ANSWER_TAG = "labkit-answer:"
 RAISES_TAG = "raises-exception"
 HEADER_ID = "labkit-exercise-header"
 COMMAND = "python -m labkit.grading generate"
+ANSWER_PLACEHOLDER = "*Your answer:*"
 
 _CODE_BEGIN = re.compile(r"^(?P<indent>[ \t]*)#+\s*BEGIN SOLUTION\b.*$")
 _CODE_END = re.compile(r"^[ \t]*#+\s*END SOLUTION\b.*$")
@@ -47,14 +60,16 @@ _MD_END = re.compile(r"<!--\s*END SOLUTION\s*-->")
 _MD_BLOCK = re.compile(
     r"[ \t]*<!--\s*BEGIN SOLUTION\s*-->.*?<!--\s*END SOLUTION\s*-->[ \t]*\n?", re.S
 )
-_CHECK_CALL = re.compile(r"""\bcheck\(\s*["']([^"']+)["']""")
+_SELF_CHECK_CALL = re.compile(r"""\bself_check\(([^)]*)\)""")
+_QUOTED = re.compile(r"""["']([^"']+)["']""")
 
 HEADER = """\
 > **Exercise notebook.** Replace every `raise NotImplementedError(...)` with your code and run
-> the notebook from the top. Each check cell (`check("{ex}.<part>", ...)`) prints your points or
-> says what is wrong; the grader (`labkit grade`) re-runs the same checks from labkit on your
-> executed notebook, so editing a check cell changes nothing. *(Generated from `{source}` by
-> `{command}`; instructors regenerate it, never edit it by hand.)*
+> the notebook from the top. The self-check cells (`self_check("{ex}.<part>")`) test your
+> functions on public inputs and say what is wrong; the grade comes from the same checks on
+> hidden inputs, judged by the grader (`labkit grade`) outside your notebook, so editing a
+> check cell changes nothing. Write the answers to the questions in the *Your answer* cells.
+> *(Generated from `{source}` by `{command}`; instructors regenerate it, never edit it by hand.)*
 """
 
 
@@ -72,9 +87,12 @@ def set_tags(cell: nbformat.NotebookNode, new: list[str]) -> None:
         meta.pop("tags", None)
 
 
-def is_check_cell(cell: nbformat.NotebookNode) -> bool:
-    """A code cell that calls the hidden checks (tagged, or importing ``labkit.grading``)."""
-    return cell.cell_type == "code" and (CHECK_TAG in tags(cell) or "labkit.grading" in cell.source)
+def role(cell: nbformat.NotebookNode) -> str | None:
+    """``"check"`` or ``"answer"`` for the cells generation marked, else ``None``."""
+    meta = cell.get("metadata", {}).get("labkit", {})
+    if meta.get("role") in ("check", "answer"):
+        return meta["role"]
+    return None
 
 
 def _stub_code(source: str, exercise: str, where: str) -> tuple[str, int]:
@@ -115,41 +133,61 @@ def _strip_markdown(source: str, where: str) -> tuple[str, int]:
     return new, blocks
 
 
+def _validate_check_cell(cell: nbformat.NotebookNode, exercise: str, where: str) -> None:
+    names = [n for call in _SELF_CHECK_CALL.findall(cell.source) for n in _QUOTED.findall(call)]
+    if not names:
+        raise GradingError(
+            f"{where}: a '{CHECK_TAG}' cell should call self_check(\"{exercise}...\")"
+        )
+    for name in names:
+        if name != exercise:
+            get_check(name)  # an unknown check is the author's error: say so now
+
+
+def _answer_cell(cell: nbformat.NotebookNode, exercise: str, part: str, where: str) -> None:
+    ex = get_exercise(exercise)
+    name = f"{exercise}.{part}"
+    if name not in ex.questions:
+        known = ", ".join(ex.questions) or "none"
+        raise GradingError(f"{where}: {name} is not a written question of {exercise} ({known})")
+    if cell.cell_type != "markdown":
+        raise GradingError(f"{where}: the answer cell of {name} should be a markdown cell")
+    cell["id"] = f"{exercise}-answer-{part}"
+    cell.metadata["labkit"] = {"role": "answer", "answer": name}
+
+
 def student_notebook(
     solution: nbformat.NotebookNode, exercise: str, source: str = "the solution"
 ) -> nbformat.NotebookNode:
-    """The student version of a solution notebook (no execution, no ``raises-exception`` tags).
-
-    Parameters
-    ----------
-    solution
-        The master notebook with solution markers.
-    exercise
-        Its exercise id, ``exNN``.
-    source
-        How to name the master in the header and in errors.
+    """The student version of a solution notebook (no execution, no checksum yet).
 
     Raises
     ------
     GradingError
-        For unbalanced markers, a notebook without any solution block, or a
-        check cell naming an unknown check.
+        For unbalanced markers, a notebook without any solution block, a
+        check cell calling no or an unknown check, an answer cell for an
+        unregistered question, or a question without an answer cell.
+    UnknownNameError
+        For an exercise labkit has no checks for.
     """
+    ex = get_exercise(exercise)
     nb = copy.deepcopy(solution)
     cells = []
     blocks = 0
+    answered: set[str] = set()
     for i, cell in enumerate(nb.cells):
         where = f"{source}, cell {i}"
         if cell.get("id") == HEADER_ID:
             continue  # generating from an exercise again keeps one header
-        cell_tags = [t for t in tags(cell) if t != RAISES_TAG or cell.cell_type != "code"]
+        cell_tags = [t for t in tags(cell) if t != RAISES_TAG]
         if SOLUTION_ONLY_TAG in cell_tags:
             continue
+        answer = [t[len(ANSWER_TAG) :] for t in cell_tags if t.startswith(ANSWER_TAG)]
+        cell.get("metadata", {}).pop("labkit", None)
         if cell.cell_type == "code":
-            for name in _CHECK_CALL.findall(cell.source):
-                get_check(name)  # an unknown check is the author's error: say so now
-            if is_check_cell(cell):
-                cell_tags.append(CHECK_TAG)
+            if CHECK_TAG in cell_tags:
+                _validate_check_cell(cell, exercise, where)
+                cell.metadata["labkit"] = {"role": "check"}
             else:
                 cell.source, n = _stub_code(cell.source, exercise, where)
                 blocks += n
@@ -158,8 +196,17 @@ def student_notebook(
         elif cell.cell_type == "markdown":
             cell.source, n = _strip_markdown(cell.source, where)
             blocks += n
+        if answer:
+            _answer_cell(cell, exercise, answer[0], where)
+            answered.add(f"{exercise}.{answer[0]}")
+            cell.source = cell.source or ANSWER_PLACEHOLDER
         set_tags(cell, cell_tags)
         cells.append(cell)
+    missing = sorted(set(ex.questions) - answered)
+    if missing:
+        raise GradingError(
+            f"{source}: no answer cell (markdown, tagged '{ANSWER_TAG}qN') for {', '.join(missing)}"
+        )
     regenerating = "generated_from" in solution.metadata.get("labkit", {})
     if blocks == 0 and not regenerating:
         raise GradingError(f"{source} has no '# BEGIN SOLUTION' block: nothing for a student to do")
@@ -169,6 +216,7 @@ def student_notebook(
     header["id"] = HEADER_ID
     nb.cells = [header, *cells]
     meta = nb.metadata.setdefault("labkit", {})
+    meta.pop("checksum", None)
     meta.update({"exercise": exercise, "generated_from": source, "generated_by": COMMAND})
     return nb
 
@@ -184,13 +232,10 @@ def tag_raising_cells(
         When the kernel dies or a cell times out (generation must be reproducible).
     """
     run = copy.deepcopy(nb)
-    for cell in run.cells:
-        if cell.cell_type == "code":
-            set_tags(cell, [t for t in tags(cell) if t != RAISES_TAG])
-    run, fatal = execute(run, cwd, timeout, fast=True)
-    if fatal:
-        raise GradingError(f"running the generated exercise failed: {fatal}")
-    for cell, ran in zip(nb.cells, run.cells, strict=True):
+    result = execute(run, cwd, timeout, fast=True)
+    if result.fatal:
+        raise GradingError(f"running the generated exercise failed: {result.fatal}")
+    for cell, ran in zip(nb.cells, result.nb.cells, strict=True):
         if cell.cell_type != "code":
             continue
         err = cell_error(ran)
@@ -201,10 +246,31 @@ def tag_raising_cells(
     return nb
 
 
-def _text(nb: nbformat.NotebookNode) -> str:
+def checksum(nb: nbformat.NotebookNode, name: str) -> str:
+    """The checksum of a generated notebook called ``name`` (its own checksum left out)."""
+    bare = copy.deepcopy(nb)
+    bare.metadata.get("labkit", {}).pop("checksum", None)
+    text = nbformat.writes(bare)
+    return hashlib.sha256(f"{name}\n{text}".encode()).hexdigest()
+
+
+def with_checksum(nb: nbformat.NotebookNode, name: str) -> str:
+    """The text of ``nb`` to write as ``name``, with its checksum."""
+    nb = copy.deepcopy(nb)
+    nb.metadata.setdefault("labkit", {})["checksum"] = checksum(nb, name)
     nbformat.validate(nb)
     text = nbformat.writes(nb)
     return text if text.endswith("\n") else text + "\n"
+
+
+def untouched(path: Path) -> bool:
+    """True when ``path`` is a notebook generation wrote, unchanged and under its own name."""
+    try:
+        nb = nbformat.reads(path.read_text(encoding="utf-8"), as_version=4)
+    except Exception:  # not a notebook at all: certainly not ours to touch
+        return False
+    recorded = nb.metadata.get("labkit", {}).get("checksum")
+    return isinstance(recorded, str) and recorded == checksum(nb, path.name)
 
 
 def read_notebook(path: Path) -> nbformat.NotebookNode:
@@ -214,27 +280,55 @@ def read_notebook(path: Path) -> nbformat.NotebookNode:
         raise GradingError(f"{path}: no such notebook")
     if path.suffix != ".ipynb":
         raise GradingError(f"{path}: not a notebook (want a .ipynb file)")
+    return parse_notebook(path.read_bytes(), str(path))
+
+
+def parse_notebook(data: bytes, where: str) -> nbformat.NotebookNode:
+    """Parse notebook bytes; :class:`GradingError` (``corrupt``/``not a valid``) otherwise."""
     try:
-        nb = nbformat.read(path, as_version=4)
+        nb = nbformat.reads(data.decode("utf-8"), as_version=4)
         nbformat.validate(nb)
-    except (json.JSONDecodeError, nbformat.reader.NotJSONError):
-        raise GradingError(f"{path}: corrupt notebook, not valid JSON") from None
     except UnicodeDecodeError:
-        raise GradingError(f"{path}: corrupt notebook, not UTF-8 text") from None
+        raise GradingError(f"{where}: corrupt notebook, not UTF-8 text") from None
+    except (json.JSONDecodeError, nbformat.reader.NotJSONError):
+        raise GradingError(f"{where}: corrupt notebook, not valid JSON") from None
     except Exception as exc:  # nbformat's validation and reader errors
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise GradingError(f"{path}: not a valid Jupyter notebook ({first})") from None
+        raise GradingError(
+            f"{where}: corrupt notebook, not a valid Jupyter notebook ({first})"
+        ) from None
     return nb
 
 
-def exercise_text(solution_path: Path, exercise_dir: Path, timeout: float = 300.0) -> str:
-    """The generated exercise notebook of one solution, as the text to write."""
+def exercise_notebook(solution_path: Path, cwd: Path, timeout: float = 300.0):
+    """The generated exercise of one solution (executed once to tag its raising cells)."""
     solution_path = Path(solution_path)
     ex = exercise_id_from_path(solution_path)
     source = f"{solution_path.parent.name}/{solution_path.name}"
     nb = student_notebook(read_notebook(solution_path), ex, source)
-    exercise_dir.mkdir(parents=True, exist_ok=True)
-    return _text(tag_raising_cells(nb, exercise_dir.resolve(), timeout))
+    return tag_raising_cells(nb, cwd, timeout)
+
+
+@dataclass
+class Generated:
+    """What :func:`generate` did (or, with ``check``, would do).
+
+    Attributes
+    ----------
+    written, removed
+        Exercises (re)written, and generated exercises removed because
+        their solution is gone.
+    stale
+        Exercises that differ from what generation gives (with ``check``).
+    left_alone
+        ``(path, why)`` for files generation did not touch because it did not
+        write them as they are now.
+    """
+
+    written: list[Path] = field(default_factory=list)
+    removed: list[Path] = field(default_factory=list)
+    stale: list[Path] = field(default_factory=list)
+    left_alone: list[tuple[Path, str]] = field(default_factory=list)
 
 
 def generate(
@@ -242,8 +336,9 @@ def generate(
     exercises_dir: str | Path = "exercises",
     *,
     check: bool = False,
+    force: bool = False,
     timeout: float = 300.0,
-) -> list[Path]:
+) -> Generated:
     """Generate ``exercises_dir/exNN_*.ipynb`` from every ``solutions_dir/exNN_*.ipynb``.
 
     Parameters
@@ -251,15 +346,13 @@ def generate(
     solutions_dir, exercises_dir
         The master notebooks and where their student versions go.
     check
-        Write nothing; return what is out of date (changed, missing, or a
-        generated exercise whose solution is gone).
+        Write nothing; report what is stale (changed, missing, or a generated
+        exercise whose solution is gone).
+    force
+        Overwrite exercises even when edited since generation (never deletes
+        files it did not generate).
     timeout
         Per-cell seconds for the run that tags the raising cells.
-
-    Returns
-    -------
-    list of Path
-        The exercise notebooks written, removed or (``check=True``) out of date.
 
     Raises
     ------
@@ -270,25 +363,38 @@ def generate(
     masters = sorted(p for p in sol.glob("ex[0-9][0-9]_*.ipynb") if p.is_file())
     if not masters:
         raise GradingError(f"{sol}: no solution notebooks (exNN_*.ipynb) to generate from")
-    changed: list[Path] = []
+    if not check:
+        exd.mkdir(parents=True, exist_ok=True)
+    out = Generated()
     for master in masters:
         target = exd / master.name
-        text = exercise_text(master, exd, timeout)
+        with tempfile.TemporaryDirectory(prefix="labkit-generate-") as cwd:
+            text = with_checksum(exercise_notebook(master, Path(cwd), timeout), target.name)
         old = target.read_text(encoding="utf-8") if target.is_file() else None
-        if old != text:
-            changed.append(target)
-            if not check:
-                target.write_text(text, encoding="utf-8")
-    names = {m.name for m in masters}
-    for stale in sorted(exd.glob("*.ipynb")) if exd.is_dir() else []:
-        if stale.name in names:
+        if old == text:
             continue
-        try:
-            generated = "labkit" in json.loads(stale.read_text(encoding="utf-8"))["metadata"]
-        except (ValueError, KeyError, TypeError):
-            generated = False
-        if generated:
-            changed.append(stale)
-            if not check:
-                stale.unlink()
-    return changed
+        if check:
+            out.stale.append(target)
+        elif old is not None and not force and not untouched(target):
+            out.left_alone.append(
+                (
+                    target,
+                    "edited since generation (its checksum does not match); --force overwrites",
+                )
+            )
+        else:
+            target.write_text(text, encoding="utf-8")
+            out.written.append(target)
+    names = {m.name for m in masters}
+    for other in sorted(exd.glob("*.ipynb")) if exd.is_dir() else []:
+        if other.name in names:
+            continue
+        if untouched(other):  # generated here under this name; its solution is gone
+            if check:
+                out.stale.append(other)
+            else:
+                other.unlink()
+                out.removed.append(other)
+        elif not check:
+            out.left_alone.append((other, "not a generated exercise (a copy, renamed or edited)"))
+    return out

@@ -1,193 +1,365 @@
-"""The grader: run each submitted notebook in a real kernel, re-apply labkit's checks.
+"""The grader: run each submission in its own kernel, probe it, judge it here.
 
-For a submission ``exNN_*.ipynb`` the grader
+For one submission the grader
 
-1. reads and validates it (a corrupt file is a clear :class:`GradingError`);
-2. drops its check cells (tag ``labkit-check`` or a call into
-   ``labkit.grading``): editing or deleting them changes nothing;
-3. appends its own cells: one that re-imports ``labkit.grading`` fresh (so
-   student code cannot have patched it), then one per registered check that
-   runs it on the kernel's namespace and prints the result as JSON behind a
-   per-run random token;
-4. executes the notebook with nbclient in a fresh kernel (cwd = the
-   notebook's folder, per-cell timeout, ``LABKIT_FAST`` passed through),
-   running on after cells that raise, so the checks that can run still do;
-5. reads the results of its own cells only, giving each check's points
-   (partial credit per check); a check whose cell produced no result (a
-   timeout, a dead kernel) scores 0 with the reason.
+1. parses it (a file that is not a notebook gets a status, not an exception);
+2. finds the check cells and answer cells by the cell ids generation wrote
+   into the handed-out exercise (never by their text), drops the check cells
+   (reporting any that were edited or removed) and keeps every other cell;
+3. appends one cell per probe of the exercise, with inputs drawn now from a
+   seed of this submission;
+4. copies the notebook into a fresh temporary folder and executes it there in
+   a fresh kernel (per-cell timeout, a hard wall-clock limit on the kernel's
+   process group, a sandbox when :mod:`labkit.grading.sandbox` finds one);
+5. reads each probe's JSON output and judges it in this process against
+   references computed here; points and maxima come from the registry only.
 
-Trust model: the checks run inside the student's kernel, so they see the
-student's functions. Edited check cells, deleted check cells, faked result
-variables (the checks re-run the student's functions and re-simulate their
-plans) and patched ``labkit.grading`` modules do not change a grade; code
-written to attack the interpreter itself can, so grade untrusted work in a
-throw-away container.
+:func:`grade` does this for a whole class in parallel (one worker per core by
+default); any failure of one submission becomes its status.
 """
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import copy
-import csv
+import hashlib
 import json
+import multiprocessing
+import os
 import secrets
+import shutil
 import sys
+import tempfile
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import nbformat
 
-from labkit.fast import pick
-from labkit.grading.generate import is_check_cell, read_notebook
+from labkit.errors import UnknownNameError
+from labkit.grading import sandbox
+from labkit.grading.generate import parse_notebook, role, untouched
+from labkit.grading.judge import CheckResult, judge
 from labkit.grading.kernel import cell_error, execute, stream_text
 from labkit.grading.registry import (
-    CheckResult,
+    Exercise,
     GradingError,
-    checks_for,
+    Probe,
     exercise_id_from_path,
+    get_exercise,
 )
+from labkit.grading.selfcheck import GRADING_ENV
 
 #: Default per-cell timeout of a graded notebook, seconds.
-DEFAULT_TIMEOUT = 300.0
+DEFAULT_CELL_TIMEOUT = 120.0
+#: Default hard wall-clock limit per submission, seconds.
+DEFAULT_TIME_LIMIT = 600.0
 
-_PURGE = """\
-import sys as _labkit_grader_sys
-for _labkit_grader_m in [m for m in list(_labkit_grader_sys.modules)
-                         if m == "labkit.grading" or m.startswith("labkit.grading.")]:
-    del _labkit_grader_sys.modules[_labkit_grader_m]
-import labkit.grading.report as _labkit_grader_report
-"""
-_RUN = "_labkit_grader_report.report({name!r}, globals(), {token!r})"
+GRADED = "graded"
+EDITED = "check cells edited"
+TIMED_OUT = "timed out"
+DIED = "kernel died"
+NOT_A_NOTEBOOK = "not a notebook"
+CORRUPT = "corrupt"
+UNKNOWN = "unknown exercise"
+#: Statuses whose points are meaningful (the notebook ran to its probes).
+SCORED = (GRADED, EDITED)
 
 
 @dataclass
 class NotebookGrade:
-    """The grade of one notebook.
+    """The grade of one submission.
 
     Attributes
     ----------
     path
-        The notebook graded.
+        The submitted file.
     exercise
         Its exercise id (``""`` when it could not be told).
+    status
+        One of ``graded``, ``check cells edited``, ``timed out``,
+        ``kernel died``, ``not a notebook``, ``corrupt``, ``unknown exercise``.
     results
-        One :class:`CheckResult` per registered check.
-    cell_errors
-        ``"cell N: Ename: message"`` for every submitted cell that raised.
-    problem
-        Why the notebook could not be graded at all (then ``results`` is empty).
+        One :class:`CheckResult` per registered check (all 0 when it did not run).
+    answers
+        Written answers by question name (``exNN.qN``), for manual marking.
+    notes
+        What else the instructor should know: edited or removed check cells,
+        cells that raised, why the run stopped.
+    seed
+        The seed its hidden inputs were drawn from (to re-grade it the same way).
+    seconds
+        Wall time of grading it.
+    name
+        Its name within the batch (its path below the folder graded).
     """
 
     path: Path
     exercise: str
+    status: str
     results: list[CheckResult] = field(default_factory=list)
-    cell_errors: list[str] = field(default_factory=list)
-    problem: str | None = None
+    answers: dict[str, str] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+    seed: int = 0
+    seconds: float = 0.0
+    name: str = ""
 
     @property
     def points(self) -> float:
-        """Points earned."""
+        """Points earned (from the grader's registry)."""
         return round(sum(r.points for r in self.results), 6)
 
     @property
     def max_points(self) -> float:
-        """Points available."""
+        """Points available (from the grader's registry)."""
         return round(sum(r.max_points for r in self.results), 6)
 
 
-def grading_notebook(
-    nb: nbformat.NotebookNode, exercise: str, token: str
-) -> tuple[nbformat.NotebookNode, list[int], dict[str, int]]:
-    """The notebook the grader runs: submission minus check cells, plus the grader's cells.
+@dataclass(frozen=True)
+class Handout:
+    """The grader's own copy of an exercise's check and answer cells (by cell id).
 
-    Returns
-    -------
-    nb, kept, check_cells
-        The notebook to execute, the submission's index of each kept cell,
-        and the index (in the returned notebook) of each check's cell.
-    """
-    out = copy.deepcopy(nb)
-    kept = [i for i, c in enumerate(nb.cells) if not is_check_cell(c)]
-    out.cells = [out.cells[i] for i in kept]
-    for cell in out.cells:
-        if cell.cell_type == "code":
-            cell.outputs = []
-            cell.execution_count = None
-    purge = nbformat.v4.new_code_cell(_PURGE)
-    purge["id"] = "labkit-grader-import"
-    out.cells.append(purge)
-    check_cells = {}
-    for i, chk in enumerate(checks_for(exercise)):
-        cell = nbformat.v4.new_code_cell(_RUN.format(name=chk.name, token=token))
-        cell["id"] = f"labkit-grader-{i}"
-        check_cells[chk.name] = len(out.cells)
-        out.cells.append(cell)
-    return out, kept, check_cells
-
-
-def _result(cell: nbformat.NotebookNode, name: str, max_points: float, token: str) -> CheckResult:
-    # The last token line is the grader's own (printed after the check returned).
-    for line in reversed(stream_text(cell).splitlines()):
-        if line.startswith(token):
-            return CheckResult.from_dict(json.loads(line[len(token) :]))
-    err = cell_error(cell)
-    why = f"{err[0]}: {err[1]}" if err else "the check printed no result"
-    return CheckResult(name, 0.0, max_points, "error", why)
-
-
-def grade_notebook(
-    path: str | Path,
-    *,
-    exercise: str | None = None,
-    timeout: float | None = None,
-    fast: bool | None = None,
-) -> NotebookGrade:
-    """Execute one submission and grade it with labkit's checks.
-
-    Parameters
+    Attributes
     ----------
-    path
-        The submitted ``.ipynb``.
     exercise
-        The exercise id; by default taken from the file name (``exNN_...``).
-    timeout
-        Per-cell seconds (default 300, 120 in fast mode).
-    fast
-        Run the kernel with ``LABKIT_FAST`` on/off; ``None`` inherits it.
+        ``exNN``.
+    checks
+        Check-cell id -> its source as handed out.
+    answers
+        Answer-cell id -> the question name.
+    """
+
+    exercise: str
+    checks: dict[str, str]
+    answers: dict[str, str]
+
+    @classmethod
+    def from_notebook(cls, nb: nbformat.NotebookNode, exercise: str) -> Handout:
+        """Read the marked cells of a generated exercise."""
+        checks = {c["id"]: c.source for c in nb.cells if role(c) == "check"}
+        answers = {c["id"]: c.metadata["labkit"]["answer"] for c in nb.cells if role(c) == "answer"}
+        return cls(exercise, checks, answers)
+
+
+def default_exercises_dir() -> Path:
+    """``exercises/`` of the labkit checkout (next to the package)."""
+    return Path(__file__).resolve().parents[2] / "exercises"
+
+
+def find_handout(exercise: str, exercises_dir: str | Path | None = None) -> Handout:
+    """The handed-out exercise ``exNN`` from ``exercises_dir`` (a generated, unedited file).
 
     Raises
     ------
     GradingError
-        For a missing, non-notebook or corrupt file, or a name without an exercise id.
-    UnknownNameError
-        For an exercise labkit has no checks for.
+        When no generated exercise for ``exercise`` is there.
     """
-    path = Path(path)
-    nb = read_notebook(path)
-    ex = (exercise or exercise_id_from_path(path)).lower()
-    checks = checks_for(ex)
-    token = f"@@labkit-grade-{secrets.token_hex(8)}@@"
-    run, kept, check_cells = grading_notebook(nb, ex, token)
-    limit = float(timeout) if timeout is not None else pick(DEFAULT_TIMEOUT, 120.0)
-    run, fatal = execute(run, path.parent.resolve(), limit, fast=fast)
-    grade = NotebookGrade(path, ex)
-    for pos, original in enumerate(kept):
-        err = cell_error(run.cells[pos]) if run.cells[pos].cell_type == "code" else None
-        if err and err[0] in ("KeyboardInterrupt", "CellTimeoutError"):
-            grade.cell_errors.append(f"cell {original}: timed out after {limit:g} s (interrupted)")
-        elif err:
-            grade.cell_errors.append(f"cell {original}: {err[0]}: {err[1]}".strip().rstrip(":"))
-    for chk in checks:
-        res = _result(run.cells[check_cells[chk.name]], chk.name, chk.points, token)
-        if fatal and res.status == "error" and res.message == "the check printed no result":
-            res.message = fatal
-        grade.results.append(res)
-    if fatal:
-        grade.cell_errors.append(fatal)
+    folder = Path(exercises_dir) if exercises_dir else default_exercises_dir()
+    for path in sorted(folder.glob(f"{exercise}_*.ipynb")):
+        if untouched(path):
+            return Handout.from_notebook(nbformat.read(path, as_version=4), exercise)
+    raise GradingError(
+        f"{folder}: no generated exercise for {exercise} (an unedited {exercise}_*.ipynb); "
+        f"run `python -m labkit.grading generate` or pass --exercises DIR"
+    )
+
+
+def _seed(*parts: object) -> int:
+    digest = hashlib.sha256(":".join(map(str, parts)).encode()).hexdigest()
+    return int(digest[:15], 16)
+
+
+_PROBE_CELL = """\
+import labkit.grading.probe as _labkit_probe
+_labkit_probe.report({ex!r}, {probe!r}, {inputs!r}, {token!r}, globals())"""
+
+
+def probes_of(exercise: Exercise) -> list[Probe]:
+    """The probes the exercise's checks use, in order, each once."""
+    found: dict[str, Probe] = {}
+    for chk in exercise.checks.values():
+        found.setdefault(chk.probe.name, chk.probe)
+    return list(found.values())
+
+
+def grading_notebook(
+    nb: nbformat.NotebookNode, handout: Handout, probes: list[tuple[Probe, dict]], token: str
+) -> tuple[nbformat.NotebookNode, dict[str, int], list[str], dict[str, str]]:
+    """The notebook the grader runs: the submission minus its check cells, plus probe cells.
+
+    Returns
+    -------
+    run, probe_cells, notes, answers
+        The notebook to execute, the index of each probe's cell in it, notes
+        on edited or removed check/answer cells, and the written answers.
+    """
+    run = copy.deepcopy(nb)
+    kept, notes, answers = [], [], {}
+    seen = set()
+    for i, cell in enumerate(run.cells):
+        cid = cell.get("id")
+        if cid in handout.checks:
+            seen.add(cid)
+            if cell.source != handout.checks[cid]:
+                notes.append(f"check cell {cid} (cell {i}) was edited; the grader ignores it")
+            continue
+        if cid in handout.answers:
+            answers[handout.answers[cid]] = cell.source.strip()
+        if cell.cell_type == "code":
+            cell.outputs = []
+            cell.execution_count = None
+        kept.append(cell)
+    for cid in handout.checks:
+        if cid not in seen:
+            notes.append(f"check cell {cid} was removed; the grader runs its own checks anyway")
+    for cid, name in handout.answers.items():
+        if name not in answers:
+            answers[name] = ""
+            notes.append(f"the answer cell of {name} ({cid}) is missing")
+    run.cells = kept
+    probe_cells = {}
+    for probe, inputs in probes:
+        src = _PROBE_CELL.format(
+            ex=handout.exercise, probe=probe.name, inputs=json.dumps(inputs), token=token
+        )
+        cell = nbformat.v4.new_code_cell(src)
+        cell["id"] = f"labkit-probe-{len(probe_cells)}"
+        probe_cells[probe.name] = len(run.cells)
+        run.cells.append(cell)
+    return run, probe_cells, notes, answers
+
+
+def _probe_result(cell: nbformat.NotebookNode, token: str) -> dict:
+    """The probe's JSON result from its cell's output (untrusted data), or an error."""
+    for line in reversed(stream_text(cell).splitlines()):
+        if line.startswith(token):
+            try:
+                data = json.loads(line[len(token) :])
+            except ValueError:
+                break
+            return data if isinstance(data, dict) else {"error": "the probe gave no result"}
+    err = cell_error(cell)
+    return {"error": f"{err[0]}: {err[1]}" if err else "the probe gave no result"}
+
+
+@dataclass(frozen=True)
+class Options:
+    """How to grade: limits, sandbox, seed.
+
+    Attributes
+    ----------
+    cell_timeout
+        Per-cell seconds (interrupts the cell).
+    time_limit
+        Hard wall-clock seconds per submission (kills the kernel's process group).
+    fast
+        ``LABKIT_FAST`` for the kernels (``None``: inherited).
+    sandbox
+        ``True``: require one; ``False``: never; ``None``: use it when available.
+    seed
+        The batch seed the submissions' seeds derive from.
+    hide
+        Folders the sandboxed kernel must not see (submissions, gradebook).
+    """
+
+    cell_timeout: float = DEFAULT_CELL_TIMEOUT
+    time_limit: float = DEFAULT_TIME_LIMIT
+    fast: bool | None = None
+    sandbox: bool | None = None
+    seed: int = 0
+    hide: tuple[str, ...] = ()
+
+
+def grade_submission(
+    path: Path,
+    data: bytes | None,
+    exercise: str | None,
+    handout: Handout | None,
+    options: Options,
+    name: str | None = None,
+) -> NotebookGrade:
+    """Grade one submission (its bytes read beforehand); never raises for a bad submission.
+
+    Parameters
+    ----------
+    path
+        Where it was submitted (for reports only; the kernel never sees it).
+    data
+        Its bytes; ``None`` when it was not a readable ``.ipynb`` file.
+    exercise
+        Its exercise id.
+    handout
+        The grader's copy of the exercise's marked cells.
+    options
+        Limits, sandbox and the batch seed.
+    name
+        Its name within the batch (the per-submission seed derives from it).
+    """
+    start = time.perf_counter()
+    seed = _seed(options.seed, name or path.name)
+    grade = NotebookGrade(Path(path), exercise or "", NOT_A_NOTEBOOK, seed=seed)
+    ex = get_exercise(exercise) if exercise else None
+    if ex is not None:
+        grade.results = [
+            CheckResult(c.name, 0.0, c.points, "fail", "not run") for c in ex.checks.values()
+        ]
+    if data is None:
+        grade.notes.append("not a readable .ipynb file")
+        return grade
+    try:
+        nb = parse_notebook(data, str(path))
+    except GradingError as exc:
+        grade.status, grade.notes = CORRUPT, [str(exc)]
+        return grade
+    if ex is None or handout is None:
+        grade.status = UNKNOWN
+        grade.notes.append("cannot tell the exercise: name the file exNN_... or pass --exercise")
+        return grade
+    token = f"@@labkit-probe-{secrets.token_hex(8)}@@"
+    probes = [(p, p.inputs(_seed(seed, p.name))) for p in probes_of(ex)]
+    run, probe_cells, notes, grade.answers = grading_notebook(nb, handout, probes, token)
+    grade.notes += notes
+    work = Path(tempfile.mkdtemp(prefix="labkit-grade-"))
+    try:
+        (work / "submission.ipynb").write_bytes(data)
+        wrapper = sandbox.wrapper(work, options.sandbox, [Path(h) for h in options.hide])
+        done = execute(
+            run,
+            work,
+            options.cell_timeout,
+            options.fast,
+            limit=options.time_limit,
+            env={GRADING_ENV: "1", "HOME": str(work), "IPYTHONDIR": str(work / ".ipython")},
+            wrapper=wrapper,
+        )
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    n_student = len(run.cells) - len(probe_cells)
+    for cell in done.nb.cells[:n_student]:
+        err = cell_error(cell) if cell.cell_type == "code" else None
+        if err:
+            grade.notes.append(f"cell {cell.get('id')} raised {err[0]}: {err[1]}"[:300])
+    results = {}
+    for probe, inputs in probes:
+        probed = _probe_result(done.nb.cells[probe_cells[probe.name]], token)
+        if done.fatal and probed.get("error") == "the probe gave no result":
+            probed = {"error": done.fatal}
+        results[probe.name] = (inputs, probed)
+    grade.results = [judge(c, *results[c.probe.name]) for c in ex.checks.values()]
+    if done.timed_out:
+        grade.status = TIMED_OUT
+    elif done.fatal:
+        grade.status = DIED
+    else:
+        grade.status = EDITED if any("check cell" in n for n in notes) else GRADED
+    if done.fatal:
+        grade.notes.append(done.fatal)
+    grade.seconds = time.perf_counter() - start
     return grade
 
 
 def find_notebooks(paths: list[str | Path]) -> list[Path]:
-    """Notebooks under ``paths`` (files as given, folders searched recursively).
+    """Submissions under ``paths``: files as given, folders searched for ``*.ipynb``.
 
     Raises
     ------
@@ -210,110 +382,131 @@ def find_notebooks(paths: list[str | Path]) -> list[Path]:
     return found
 
 
+def _batch_names(paths: list[Path], roots: list[Path]) -> list[str]:
+    """Each submission's unique name in the batch: its path below the folder given."""
+    names: list[str] = []
+    for path in paths:
+        name = next(
+            (
+                path.relative_to(r).as_posix()
+                for r in roots
+                if r.is_dir() and path.is_relative_to(r)
+            ),
+            None,
+        )
+        if name is None:
+            try:
+                name = path.resolve().relative_to(Path.cwd().resolve()).as_posix()
+            except ValueError:
+                name = path.resolve().as_posix()
+        base, n = name, 2
+        while name in names:
+            name, n = f"{base}#{n}", n + 1
+        names.append(name)
+    return names
+
+
+def _read(path: Path) -> bytes | None:
+    if path.suffix != ".ipynb" or not path.is_file():
+        return None
+    try:
+        return path.read_bytes()
+    except OSError:
+        return None
+
+
+def _grade_one(job: tuple) -> NotebookGrade:
+    """One worker's task (module level so that worker processes can run it)."""
+    path, data, exercise, handout, options, name = job
+    start = time.perf_counter()
+    try:
+        g = grade_submission(path, data, exercise, handout, options, name)
+    except Exception as exc:  # a grader bug must not stop the batch either
+        g = NotebookGrade(path, exercise or "", DIED, notes=[f"grader error: {exc!r}"[:300]])
+    g.seconds = time.perf_counter() - start
+    g.name = name
+    return g
+
+
 def grade(
     paths: str | Path | list[str | Path],
     *,
     exercise: str | None = None,
-    timeout: float | None = None,
-    fast: bool | None = None,
+    exercises_dir: str | Path | None = None,
+    options: Options | None = None,
+    workers: int | None = None,
     progress: bool | None = None,
 ) -> list[NotebookGrade]:
-    """Grade every notebook under ``paths``; a bad notebook gets a ``problem``, not an exception.
+    """Grade every submission under ``paths``; one bad submission is a status, never an error.
 
     Parameters
     ----------
     paths
         Notebooks and/or folders of submissions.
-    exercise, timeout, fast
-        As in :func:`grade_notebook`.
+    exercise
+        The exercise id of all of them; by default each file name's ``exNN``.
+    exercises_dir
+        Where the handed-out exercises are (default: the checkout's ``exercises/``).
+    options
+        Limits, sandbox and seed (default :class:`Options` with a random seed).
+    workers
+        Submissions graded at once (default: one per core; 1: in this process).
     progress
-        Show a tqdm bar (default: when grading several notebooks on a terminal).
+        Show a tqdm bar (default: on a terminal).
+
+    Returns
+    -------
+    list of NotebookGrade
+        In the order of the paths (folders sorted).
 
     Raises
     ------
     GradingError
-        When ``paths`` name nothing gradable at all.
+        When ``paths`` name nothing at all, or no exercise can be found.
     """
     from tqdm.auto import tqdm
 
     if isinstance(paths, str | Path):
         paths = [paths]
+    roots = [Path(p) for p in paths]
     notebooks = find_notebooks(list(paths))
-    show = (len(notebooks) > 1 and sys.stderr.isatty()) if progress is None else progress
-    grades = []
-    for nb_path in tqdm(notebooks, desc="grading", unit="notebook", disable=not show):
+    options = options or Options(seed=secrets.randbits(32))
+    hide = {str(r.resolve()) for r in roots if r.is_dir()}
+    hide |= {str(p.resolve().parent) for p in notebooks}
+    options = Options(**{**options.__dict__, "hide": tuple(sorted(set(options.hide) | hide))})
+    handouts: dict[str, Handout] = {}
+    jobs = []
+    for path, name in zip(notebooks, _batch_names(notebooks, roots), strict=True):
+        # everything is read before any kernel runs
         try:
-            grades.append(grade_notebook(nb_path, exercise=exercise, timeout=timeout, fast=fast))
-        except GradingError as exc:
-            grades.append(NotebookGrade(nb_path, "", problem=str(exc)))
-        except KeyError as exc:  # UnknownNameError: no checks for this exercise
-            ex = exercise or exercise_id_from_path(nb_path)
-            grades.append(NotebookGrade(nb_path, ex, problem=f"{nb_path}: {exc}"))
-    return grades
-
-
-def _rel(path: Path) -> str:
+            ex = (exercise or exercise_id_from_path(path)).lower()
+            get_exercise(ex)
+        except (GradingError, UnknownNameError):
+            ex = None
+        if ex and ex not in handouts:
+            handouts[ex] = find_handout(ex, exercises_dir)
+        jobs.append((path, _read(path), ex, handouts.get(ex), options, name))
+    workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
+    show = sys.stderr.isatty() if progress is None else progress
+    bar = tqdm(total=len(jobs), desc="grading", unit="notebook", disable=not show)
+    grades: list[NotebookGrade | None] = [None] * len(jobs)
     try:
-        return str(path.resolve().relative_to(Path.cwd().resolve()))
-    except ValueError:
-        return str(path)
-
-
-def _pts(x: float) -> str:
-    return f"{x:g}"
-
-
-def format_table(grades: list[NotebookGrade]) -> str:
-    """A plain-text report: one block per notebook, then a summary when there are several."""
-    lines: list[str] = []
-    for g in grades:
-        if g.problem:
-            lines += [f"{_rel(g.path)}: NOT GRADED - {g.problem}", ""]
-            continue
-        lines.append(f"{_rel(g.path)} ({g.exercise}): {_pts(g.points)}/{_pts(g.max_points)} points")
-        width = max(len(r.name) for r in g.results)
-        lines.append(f"  {'check':<{width}}  points  status   note")
-        for r in g.results:
-            score = f"{_pts(r.points)}/{_pts(r.max_points)}"
-            lines.append(f"  {r.name:<{width}}  {score:<6}  {r.status:<7}  {r.message}".rstrip())
-        if g.cell_errors:
-            lines.append(f"  cells that raised: {'; '.join(g.cell_errors)}")
-        lines.append("")
-    if len(grades) > 1:
-        width = max(len(_rel(g.path)) for g in grades)
-        lines.append(f"{'notebook':<{width}}  exercise  points")
-        for g in grades:
-            score = "not graded" if g.problem else f"{_pts(g.points)}/{_pts(g.max_points)}"
-            lines.append(f"{_rel(g.path):<{width}}  {g.exercise or '-':<8}  {score}")
-    return "\n".join(lines).rstrip() + "\n"
-
-
-def write_csv(grades: list[NotebookGrade], path: str | Path) -> Path:
-    """Write a gradebook: one row per notebook, one column per check (points earned).
-
-    Columns: ``notebook, exercise, points, max_points``, then every check
-    seen (``exNN.what``), then ``problems`` (why a notebook was not graded,
-    or which of its cells raised).
-    """
-    names: list[str] = []
-    for g in grades:
-        names += [r.name for r in g.results if r.name not in names]
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="", encoding="utf-8") as f:
-        w = csv.writer(f)
-        w.writerow(["notebook", "exercise", "points", "max_points", *names, "problems"])
-        for g in grades:
-            by_name = {r.name: _pts(r.points) for r in g.results}
-            problems = g.problem or "; ".join(g.cell_errors)
-            w.writerow(
-                [
-                    _rel(g.path),
-                    g.exercise,
-                    "" if g.problem else _pts(g.points),
-                    "" if g.problem else _pts(g.max_points),
-                    *[by_name.get(n, "") for n in names],
-                    problems,
-                ]
-            )
-    return path
+        if workers == 1 or len(jobs) == 1:
+            for i, job in enumerate(jobs):
+                grades[i] = _grade_one(job)
+                bar.update()
+        else:
+            ctx = multiprocessing.get_context("spawn")
+            with cf.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+                futures = {pool.submit(_grade_one, job): i for i, job in enumerate(jobs)}
+                for fut in cf.as_completed(futures):
+                    i = futures[fut]
+                    try:
+                        grades[i] = fut.result()
+                    except Exception as exc:  # a worker process died
+                        path, _, ex, *_ = jobs[i]
+                        grades[i] = NotebookGrade(path, ex or "", DIED, notes=[repr(exc)[:300]])
+                    bar.update()
+    finally:
+        bar.close()
+    return [g for g in grades if g is not None]

@@ -1,8 +1,19 @@
-"""Running a notebook in a real Jupyter kernel (nbclient), shared by generation and grading."""
+"""Running a notebook in a real Jupyter kernel (nbclient), shared by generation and grading.
+
+The kernel is started in its own process group (jupyter_client does this on
+POSIX), optionally inside a sandbox (:mod:`labkit.grading.sandbox`), and a
+watchdog kills that whole group at a hard wall-clock limit: a loop that
+ignores signals costs at most the limit, once.
+"""
 
 from __future__ import annotations
 
+import asyncio
 import os
+import signal
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import nbformat
@@ -13,36 +24,112 @@ from labkit.grading.registry import GradingError
 KERNEL_NAME = "python3"
 
 
-def kernel_env(fast: bool | None) -> dict[str, str]:
+@dataclass
+class Execution:
+    """The outcome of running a notebook.
+
+    Attributes
+    ----------
+    nb
+        The notebook with the outputs so far.
+    fatal
+        ``None``, or why the run stopped early (kernel died, timed out).
+    timed_out
+        True when the hard wall-clock limit killed the kernel.
+    seconds
+        Wall time of the run.
+    """
+
+    nb: nbformat.NotebookNode
+    fatal: str | None
+    timed_out: bool
+    seconds: float
+
+
+def kernel_env(fast: bool | None, extra: dict[str, str] | None = None) -> dict[str, str]:
     """The kernel's environment: this process's, ``LABKIT_FAST`` set when ``fast`` is given."""
     env = dict(os.environ)
     if fast is not None:
         env["LABKIT_FAST"] = "1" if fast else "0"
     env.setdefault("MPLBACKEND", "Agg")  # figures are not needed, only the namespace
+    env.update(extra or {})
     return env
 
 
+def _kill_group(km) -> None:
+    """SIGKILL the kernel's whole process group (the kernel and anything it started)."""
+    pgid = getattr(getattr(km, "provisioner", None), "pgid", None)
+    try:
+        if pgid:
+            os.killpg(pgid, signal.SIGKILL)
+        elif km.has_kernel:
+            km.provisioner.process.kill()
+    except (ProcessLookupError, PermissionError, AttributeError):
+        pass  # already gone
+
+
 def execute(
-    nb: nbformat.NotebookNode, cwd: Path, timeout: float, fast: bool | None = None
-) -> tuple[nbformat.NotebookNode, str | None]:
+    nb: nbformat.NotebookNode,
+    cwd: Path,
+    timeout: float,
+    fast: bool | None = None,
+    *,
+    limit: float | None = None,
+    env: dict[str, str] | None = None,
+    wrapper: Sequence[str] = (),
+) -> Execution:
     """Execute ``nb`` in place in a fresh kernel, running on after cells that raise.
 
-    A cell that runs past ``timeout`` seconds is interrupted and recorded as
-    an error (``CellTimeoutError``); the next cells still run.
-
-    Returns
-    -------
-    nb, fatal
-        The executed notebook and ``None``, or a one-line reason when the
-        kernel died or could not start (the outputs so far are kept).
+    Parameters
+    ----------
+    nb
+        The notebook (its outputs are replaced).
+    cwd
+        The kernel's working directory.
+    timeout
+        Per-cell seconds: a cell past it is interrupted (``CellTimeoutError``)
+        and the next cells still run.
+    fast
+        ``LABKIT_FAST`` for the kernel (``None``: inherited).
+    limit
+        Hard wall-clock seconds for the whole run; past it the kernel's
+        process group is killed.
+    env
+        Extra environment variables for the kernel.
+    wrapper
+        A command prefix for the kernel (the sandbox); the kernel then talks
+        over Unix sockets in ``cwd`` instead of TCP.
     """
+    from jupyter_client.manager import AsyncKernelManager
+
+    class _Manager(AsyncKernelManager):
+        def format_kernel_cmd(self, extra_arguments=None):
+            return [*wrapper, *super().format_kernel_cmd(extra_arguments)]
+
+    km = _Manager(kernel_name=KERNEL_NAME)
+    if wrapper:
+        km.transport = "ipc"
+        km.ip = str(Path(cwd) / ".kernel")
+        km.connection_file = str(Path(cwd) / ".kernel.json")
+        # A SIGINT to the process group would reach bubblewrap and end the sandbox: ask the
+        # kernel to interrupt itself instead.
+        km.kernel_spec.interrupt_mode = "message"
+    start = time.perf_counter()
+    fatal, expired = asyncio.run(_execute(nb, km, cwd, timeout, kernel_env(fast, env), limit))
+    if expired:
+        fatal = f"timed out after {limit:g} s"
+    return Execution(nb, fatal, expired, time.perf_counter() - start)
+
+
+async def _execute(nb, km, cwd: Path, timeout: float, env: dict, limit: float | None):
+    """Run the notebook; past ``limit`` kill the kernel's group and cancel. -> (fatal, expired)."""
     from nbclient import NotebookClient
     from nbclient.exceptions import DeadKernelError
 
     client = NotebookClient(
         nb,
+        km=km,
         timeout=int(timeout),
-        kernel_name=KERNEL_NAME,
         extra_arguments=["--IPKernelApp.log_level=ERROR"],  # no transport warnings per run
         allow_errors=True,
         interrupt_on_timeout=True,
@@ -53,17 +140,26 @@ def execute(
         },
         resources={"metadata": {"path": str(cwd)}},
     )
+    task = asyncio.ensure_future(client.async_execute(env=env))
+    done, _ = await asyncio.wait({task}, timeout=limit)
+    expired = not done
+    if expired:
+        _kill_group(km)
+        task.cancel()
+        await asyncio.wait({task}, timeout=10.0)
+    fatal = None
     try:
-        client.execute(env=kernel_env(fast))
+        if task.done() and not task.cancelled():
+            task.result()
     except DeadKernelError as exc:
-        return nb, f"the kernel died ({str(exc).strip() or 'DeadKernelError'})"
-    except RuntimeError as exc:  # e.g. the kernel did not start
-        return nb, f"the kernel failed ({exc})"
-    except Exception as exc:  # pragma: no cover - nbclient internals
-        if type(exc).__name__ in ("NoSuchKernel",):
+        fatal = f"the kernel died ({str(exc).strip() or 'DeadKernelError'})"
+    except Exception as exc:
+        if type(exc).__name__ == "NoSuchKernel":
             raise GradingError(f"no Jupyter kernel {KERNEL_NAME!r}: install ipykernel") from exc
-        return nb, f"{type(exc).__name__}: {exc}"
-    return nb, None
+        fatal = f"the kernel failed ({type(exc).__name__}: {str(exc).strip()[:200]})"
+    finally:
+        _kill_group(km)  # nothing the kernel started outlives the run
+    return fatal, expired
 
 
 def cell_error(cell: nbformat.NotebookNode) -> tuple[str, str] | None:

@@ -1,34 +1,31 @@
-"""Hidden checks: registration, the namespace they read, and running them.
+"""The grader's registry: exercises, their probes, checks and written questions.
 
-A check is a function of the executed notebook's namespace, registered with
-its points under a dotted name ``exNN.what``::
+An exercise module ``labkit.grading.checks.exNN`` builds one :class:`Exercise`
+and registers on it
 
-    @register("ex05.linearize", points=2)
-    def linearize(ns: Namespace) -> None:
-        A, B = ns.function("linearize")(x, u)
-        assert ..., "A is not df/dx"
+* **probes** (:meth:`Exercise.probe`): code that runs in the student's kernel,
+  calls the student's functions on inputs it is sent and returns plain data
+  (numbers, strings, lists, dicts, arrays); each probe draws its inputs from a
+  random generator (hidden inputs at grading time, a fixed public draw for the
+  students' self-checks);
+* **checks** (:meth:`Exercise.check`): a *judge* run in the grader's process on
+  one probe's inputs and output, worth a number of points that only this
+  registry knows;
+* **written questions** (:meth:`Exercise.written`): "explain why" answers,
+  collected for manual marking with the rubric, never scored.
 
-It passes by returning ``None`` (full points) or a fraction in ``[0, 1]``
-(partial points), and fails by raising :class:`CheckFailed` (or a plain
-``AssertionError``) with a message the student can act on. Checks live in
-``labkit.grading.checks.exNN`` and compare the student's work with
-independent references (labkit's own planners, closed forms); notebooks only
-*call* them, so the grader can re-apply the same code whatever a submission's
-check cells say.
+Probes are shared: several checks may judge one probe's output, which the
+grader computes once per submission.
 """
 
 from __future__ import annotations
 
-import contextlib
 import importlib
+import json
 import pkgutil
 import re
-import signal
-import threading
-import time
-import traceback
-from collections.abc import Callable, Iterator, Mapping
-from dataclasses import asdict, dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -36,11 +33,14 @@ import numpy as np
 
 from labkit.errors import LabkitError, UnknownNameError
 
-#: Seconds one check may run before it fails (student code can loop forever).
-DEFAULT_CHECK_TIMEOUT = 120.0
+#: Seed of the public inputs every student sees in the self-checks.
+PUBLIC_SEED = 20260
+#: Seconds one probe may run in the student's kernel before it fails.
+DEFAULT_PROBE_TIMEOUT = 120.0
 
 _EXERCISE_RE = re.compile(r"(?<![A-Za-z0-9])ex(\d{2})(?![0-9])", re.IGNORECASE)
-_NAME_RE = re.compile(r"^ex\d{2}\.[A-Za-z0-9_.-]+$")
+_ID_RE = re.compile(r"^ex\d{2}$")
+_PART_RE = re.compile(r"^[a-z][a-z0-9_]*$")
 
 
 class GradingError(LabkitError):
@@ -48,168 +48,285 @@ class GradingError(LabkitError):
 
 
 class CheckFailed(AssertionError):
-    """A check found the student's work wrong; the message says what and why."""
+    """A judge found the student's work wrong; the message says what and by how much."""
 
 
-class CheckTimeout(CheckFailed):
-    """A check (or the student code it called) ran past its time limit."""
+Inputs = dict[str, Any]
+ProbeFunc = Callable[..., Any]
 
 
 @dataclass(frozen=True)
-class Check:
-    """One registered check.
+class Probe:
+    """Code run in the student's kernel: ``func(student, **inputs) -> plain data``.
 
     Attributes
     ----------
     name
-        ``exNN.what``, unique.
-    points
-        Points it is worth (> 0).
+        ``exNN.probe_name``.
     func
-        ``func(ns) -> None | float``; see the module docstring.
-    doc
-        One line saying what it checks (the first docstring line by default).
+        Called with a :class:`labkit.grading.probe.Student` and the inputs.
+    draw
+        ``draw(rng) -> dict`` of JSON-able inputs; ``None``: no inputs.
+    public
+        The self-check's inputs; by default ``draw`` on the public seed.
     timeout
-        Seconds before it fails with :class:`CheckTimeout`.
+        Seconds the probe may run in the kernel.
     """
 
     name: str
-    points: float
-    func: Callable[[Namespace], float | None]
-    doc: str
-    timeout: float = DEFAULT_CHECK_TIMEOUT
+    func: ProbeFunc
+    draw: Callable[[np.random.Generator], Inputs] | None = None
+    public: Inputs | None = None
+    timeout: float = DEFAULT_PROBE_TIMEOUT
 
-    @property
-    def exercise(self) -> str:
-        """The exercise id, ``exNN``."""
-        return self.name.split(".", 1)[0]
-
-
-@dataclass
-class CheckResult:
-    """The outcome of one check on one notebook.
-
-    ``status`` is ``"pass"`` (full points), ``"partial"``, ``"fail"`` (the
-    work is wrong, missing or not implemented) or ``"error"`` (student code
-    raised something other than an assertion, or the check could not run).
-    """
-
-    name: str
-    points: float
-    max_points: float
-    status: str
-    message: str = ""
-    seconds: float = 0.0
-
-    def to_dict(self) -> dict[str, Any]:
-        """A JSON-ready dict."""
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> CheckResult:
-        """Inverse of :meth:`to_dict`."""
-        return cls(**{k: data[k] for k in cls.__dataclass_fields__ if k in data})
-
-    def line(self) -> str:
-        """One human-readable line, e.g. for a notebook's check cell."""
-        mark = {"pass": "PASS", "partial": "PARTIAL"}.get(self.status, "FAIL")
-        text = f"{mark} {self.name}: {_fmt(self.points)}/{_fmt(self.max_points)} points"
-        return f"{text} - {self.message}" if self.message else text
+    def inputs(self, seed: int | None) -> Inputs:
+        """The inputs for ``seed`` (``None``: the public ones), JSON round-tripped."""
+        if seed is None and self.public is not None:
+            raw = self.public
+        elif self.draw is None:
+            raw = {}
+        else:
+            raw = self.draw(np.random.default_rng(PUBLIC_SEED if seed is None else seed))
+        return json.loads(json.dumps(to_plain(raw)))
 
 
-def _fmt(x: float) -> str:
-    return f"{x:g}"
+@dataclass(frozen=True)
+class Check:
+    """One graded check: a judge of a probe's output, worth ``points``.
 
-
-_REGISTRY: dict[str, dict[str, Check]] = {}
-
-
-def register(
-    name: str, points: float, doc: str | None = None, timeout: float = DEFAULT_CHECK_TIMEOUT
-) -> Callable[[Callable[[Namespace], float | None]], Callable[[Namespace], float | None]]:
-    """Decorator: register ``func`` as the check ``name`` worth ``points``.
-
-    Parameters
+    Attributes
     ----------
     name
         ``exNN.what``.
     points
-        Points (> 0).
+        Points it is worth (> 0), known only to the grader.
+    probe
+        The probe whose inputs and output it judges.
+    judge
+        ``judge(j: Judge) -> None | float``: ``None`` is full points, a
+        fraction in [0, 1] partial points; raise :class:`CheckFailed` to fail.
     doc
-        One line for reports; defaults to the first line of the docstring.
-    timeout
-        Seconds the check may run.
+        One line saying what it checks.
+    """
+
+    name: str
+    points: float
+    probe: Probe
+    judge: Callable[..., float | None]
+    doc: str
+
+
+@dataclass(frozen=True)
+class Written:
+    """A written ("explain why") question: collected for manual marking, never scored.
+
+    Attributes
+    ----------
+    name
+        ``exNN.qN``.
+    question
+        The question as the student reads it.
+    rubric
+        What a good answer says, for the instructor.
+    """
+
+    name: str
+    question: str
+    rubric: str
+
+
+@dataclass
+class Exercise:
+    """The checks of one exercise notebook.
+
+    Parameters
+    ----------
+    id
+        ``exNN``.
+    title
+        One line for reports.
+
+    Examples
+    --------
+    >>> EX = Exercise("ex42", "a toy")  # doctest: +SKIP
+    >>> @EX.probe(draw=lambda rng: {"x": rng.normal()})  # doctest: +SKIP
+    ... def square_at(student, x):
+    ...     return student.call("square", x)
+    >>> @EX.check("square", points=1, probe=square_at)  # doctest: +SKIP
+    ... def square(j):
+    ...     j.close("square(x)", j.output, j.inputs["x"] ** 2)
+    """
+
+    id: str
+    title: str
+    probes: dict[str, Probe] = field(default_factory=dict)
+    checks: dict[str, Check] = field(default_factory=dict)
+    questions: dict[str, Written] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not _ID_RE.match(self.id):
+            raise GradingError(f"exercise id {self.id!r} must look like 'ex05'")
+        if self.id in _EXERCISES and _EXERCISES[self.id] is not self:
+            raise GradingError(f"exercise {self.id} is defined twice")
+        _EXERCISES[self.id] = self
+
+    def _name(self, part: str, kind: str) -> str:
+        if not _PART_RE.match(part):
+            raise GradingError(f"{kind} name {part!r} of {self.id}: use lower_case_words")
+        return f"{self.id}.{part}"
+
+    def probe(
+        self,
+        draw: Callable[[np.random.Generator], Inputs] | None = None,
+        *,
+        public: Inputs | None = None,
+        timeout: float = DEFAULT_PROBE_TIMEOUT,
+    ) -> Callable[[ProbeFunc], Probe]:
+        """Decorator: register ``func(student, **inputs)`` as a probe (named after it).
+
+        Parameters
+        ----------
+        draw
+            ``draw(rng) -> dict`` of JSON-able inputs (hidden when grading).
+        public
+            The self-check's inputs (default: ``draw`` on the public seed).
+        timeout
+            Seconds it may run in the student's kernel.
+        """
+
+        def deco(func: ProbeFunc) -> Probe:
+            name = self._name(func.__name__, "probe")
+            if not timeout > 0:
+                raise GradingError(f"probe {name}: timeout must be > 0 s, got {timeout!r}")
+            made = Probe(name, func, draw, public, float(timeout))
+            self.probes[name] = made
+            return made
+
+        return deco
+
+    def check(
+        self, part: str, points: float, probe: Probe, doc: str | None = None
+    ) -> Callable[[Callable[..., float | None]], Callable[..., float | None]]:
+        """Decorator: register ``judge(j)`` as the check ``exNN.part`` worth ``points``.
+
+        Parameters
+        ----------
+        part
+            The check's short name (``linearize`` gives ``ex05.linearize``).
+        points
+            Points (> 0).
+        probe
+            The probe (of this exercise) whose output the judge reads.
+        doc
+            One line for reports; default: the judge's docstring's first line.
+        """
+        name = self._name(part, "check")
+        if name in self.checks:
+            raise GradingError(f"check {name} is registered twice")
+        if not (isinstance(points, int | float) and points > 0):
+            raise GradingError(f"check {name}: points must be > 0, got {points!r}")
+        if not isinstance(probe, Probe) or self.probes.get(probe.name) is not probe:
+            raise GradingError(f"check {name}: probe= must be a probe of {self.id}")
+
+        def deco(judge: Callable[..., float | None]) -> Callable[..., float | None]:
+            line = doc or (judge.__doc__ or name).strip().splitlines()[0]
+            self.checks[name] = Check(name, float(points), probe, judge, line)
+            return judge
+
+        return deco
+
+    def written(self, part: str, question: str, rubric: str) -> Written:
+        """Register a written question ``exNN.part`` (manual marking, never scored)."""
+        name = self._name(part, "question")
+        made = Written(name, question.strip(), rubric.strip())
+        self.questions[name] = made
+        return made
+
+    @property
+    def max_points(self) -> float:
+        """The exercise's total points."""
+        return float(sum(c.points for c in self.checks.values()))
+
+
+_EXERCISES: dict[str, Exercise] = {}
+
+
+def to_plain(value: Any, what: str = "the value") -> Any:
+    """``value`` as JSON-able plain data (arrays become nested lists).
 
     Raises
     ------
-    GradingError
-        For a malformed name, non-positive points or a duplicate name.
+    TypeError
+        For anything that is not a number, string, bool, None, array, list,
+        tuple or dict with string keys.
     """
-    if not _NAME_RE.match(name):
-        raise GradingError(f"check name {name!r} must look like 'ex05.what'")
-    if not points > 0:
-        raise GradingError(f"check {name!r}: points must be > 0, got {points!r}")
-
-    def deco(func: Callable[[Namespace], float | None]) -> Callable[[Namespace], float | None]:
-        ex = name.split(".", 1)[0]
-        table = _REGISTRY.setdefault(ex, {})
-        if name in table and table[name].func.__qualname__ != func.__qualname__:
-            raise GradingError(f"check {name!r} is registered twice")
-        line = doc or (func.__doc__ or name).strip().splitlines()[0]
-        table[name] = Check(name, float(points), func, line, float(timeout))
-        return func
-
-    return deco
+    if value is None or isinstance(value, bool | str):
+        return value
+    if isinstance(value, int | float):
+        return value
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind not in "biuf":
+            raise TypeError(f"{what} is an array of {value.dtype}, not numbers")
+        return value.tolist()
+    if isinstance(value, list | tuple):
+        return [to_plain(v, what) for v in value]
+    if isinstance(value, dict):
+        if not all(isinstance(k, str) for k in value):
+            raise TypeError(f"{what} is a dict with non-string keys")
+        return {k: to_plain(v, what) for k, v in value.items()}
+    raise TypeError(f"{what} is a {type(value).__name__}; return numbers, arrays or lists")
 
 
 def exercise_modules() -> list[str]:
     """Exercise ids that have a checks module (``labkit.grading.checks.exNN``)."""
     from labkit.grading import checks
 
-    return sorted(
-        m.name for m in pkgutil.iter_modules(checks.__path__) if re.fullmatch(r"ex\d{2}", m.name)
-    )
+    return sorted(m.name for m in pkgutil.iter_modules(checks.__path__) if _ID_RE.match(m.name))
 
 
-def exercises() -> list[str]:
-    """Exercise ids with registered checks, sorted."""
-    for ex in exercise_modules():
-        checks_for(ex)
-    return sorted(ex for ex, table in _REGISTRY.items() if table)
-
-
-def checks_for(exercise: str) -> list[Check]:
-    """The checks of one exercise, in registration order.
+def get_exercise(exercise: str) -> Exercise:
+    """The registered exercise ``exNN`` (its checks module imported on demand).
 
     Raises
     ------
     UnknownNameError
         When labkit has no checks for ``exercise``.
     """
-    ex = exercise.lower()
-    if ex not in _REGISTRY:
-        if ex in exercise_modules():
-            importlib.import_module(f"labkit.grading.checks.{ex}")
-    if not _REGISTRY.get(ex):
+    ex = str(exercise).lower()
+    if ex not in _EXERCISES and ex in exercise_modules():
+        importlib.import_module(f"labkit.grading.checks.{ex}")
+    if ex not in _EXERCISES:
         known = ", ".join(exercise_modules()) or "none"
         raise UnknownNameError(f"labkit has no checks for exercise {exercise!r}; it has: {known}")
-    return list(_REGISTRY[ex].values())
+    return _EXERCISES[ex]
+
+
+def exercises() -> list[str]:
+    """Exercise ids with a checks module, sorted."""
+    return [e for e in exercise_modules() if get_exercise(e).checks]
+
+
+def checks_for(exercise: str) -> list[Check]:
+    """The checks of one exercise, in registration order."""
+    return list(get_exercise(exercise).checks.values())
 
 
 def get_check(name: str) -> Check:
-    """The check called ``name`` (``exNN.what``).
+    """The check ``exNN.what``.
 
     Raises
     ------
     UnknownNameError
-        For an unknown exercise or check name.
+        For a malformed, unknown or misspelt name.
     """
-    if not isinstance(name, str) or not _NAME_RE.match(name):
+    if not isinstance(name, str) or "." not in name:
         raise UnknownNameError(f"check names look like 'ex05.linearize', got {name!r}")
-    table = {c.name: c for c in checks_for(name.split(".", 1)[0])}
-    if name not in table:
-        raise UnknownNameError(f"unknown check {name!r}; checks are: {', '.join(table)}")
-    return table[name]
+    ex = get_exercise(name.split(".", 1)[0])
+    if name not in ex.checks:
+        raise UnknownNameError(f"unknown check {name!r}; {ex.id} has: {', '.join(ex.checks)}")
+    return ex.checks[name]
 
 
 def exercise_id_from_path(path: str | Path) -> str:
@@ -228,151 +345,3 @@ def exercise_id_from_path(path: str | Path) -> str:
             f"'ex05_ilqg_from_scratch.ipynb' (exNN first) or pass --exercise"
         )
     return f"ex{found.group(1)}"
-
-
-class Namespace:
-    """Read-only access to a notebook's variables with check-friendly errors.
-
-    Parameters
-    ----------
-    mapping
-        The notebook's ``globals()``.
-    """
-
-    def __init__(self, mapping: Mapping[str, Any]):
-        self._ns = mapping
-
-    def __contains__(self, name: str) -> bool:
-        return name in self._ns
-
-    def value(self, name: str) -> Any:
-        """The variable ``name``; :class:`CheckFailed` when the notebook lacks it."""
-        if name not in self._ns:
-            raise CheckFailed(
-                f"the notebook defines no `{name}`; run the cells above (they must not raise)"
-            )
-        return self._ns[name]
-
-    def get(self, name: str, default: Any = None) -> Any:
-        """The variable ``name``, or ``default`` when the notebook lacks it."""
-        return self._ns.get(name, default)
-
-    def function(self, name: str) -> Callable[..., Any]:
-        """The function ``name``; :class:`CheckFailed` when missing or not callable."""
-        f = self.value(name)
-        if not callable(f):
-            raise CheckFailed(f"`{name}` should be a function, it is a {type(f).__name__}")
-        return f
-
-    def array(self, name: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
-        """``name`` as a float array, of ``shape`` when given (``-1`` matches any length)."""
-        return as_array(self.value(name), name, shape)
-
-
-def as_array(value: Any, what: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
-    """``value`` as a finite float array of ``shape``; :class:`CheckFailed` otherwise."""
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise CheckFailed(f"{what} should be a numeric array ({exc})") from None
-    if shape is not None:
-        ok = arr.ndim == len(shape) and all(
-            s in (-1, a) for s, a in zip(shape, arr.shape, strict=True)
-        )
-        if not ok:
-            want = "(" + ", ".join("any" if s == -1 else str(s) for s in shape) + ")"
-            raise CheckFailed(f"{what} should have shape {want}, it has {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise CheckFailed(f"{what} holds NaN or infinite values")
-    return arr
-
-
-@contextlib.contextmanager
-def _time_limit(seconds: float, name: str) -> Iterator[None]:
-    """Raise :class:`CheckTimeout` after ``seconds`` (main thread on POSIX; else no limit)."""
-    usable = (
-        hasattr(signal, "setitimer")
-        and threading.current_thread() is threading.main_thread()
-        and seconds > 0
-    )
-    if not usable:
-        yield
-        return
-
-    def on_alarm(signum, frame):
-        raise CheckTimeout(f"ran past its {seconds:g} s limit (an endless loop?)")
-
-    old = signal.signal(signal.SIGALRM, on_alarm)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
-    try:
-        yield
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, old)
-
-
-def _short(exc: BaseException) -> str:
-    text = str(exc).strip().splitlines()
-    return text[0] if text else ""
-
-
-def _where(exc: BaseException) -> str:
-    """`` (in func, line N)`` of the innermost frame, to point at the student's code."""
-    tb = traceback.extract_tb(exc.__traceback__)
-    if not tb:
-        return ""
-    frame = tb[-1]
-    return f" (in {frame.name}, line {frame.lineno})"
-
-
-def run_check(check: Check, namespace: Mapping[str, Any]) -> CheckResult:
-    """Run one check on a namespace; never raises for a wrong or broken submission."""
-    ns = Namespace(namespace)
-    start = time.perf_counter()
-    points, status, message = 0.0, "fail", ""
-    try:
-        with _time_limit(check.timeout, check.name), np.errstate(all="ignore"):
-            fraction = check.func(ns)
-        fraction = 1.0 if fraction is None else float(fraction)
-        if not 0.0 <= fraction <= 1.0:
-            raise GradingError(f"check {check.name} returned {fraction}, want 0..1")
-        points = round(check.points * fraction, 6)
-        status = "pass" if fraction == 1.0 else ("partial" if fraction > 0 else "fail")
-        message = "" if status == "pass" else check.doc
-    except AssertionError as exc:  # CheckFailed and plain asserts
-        message = _short(exc) or f"{check.doc}: an assertion failed{_where(exc)}"
-    except NotImplementedError as exc:
-        message = f"not implemented yet (NotImplementedError{_where(exc)}: {_short(exc)})"
-    except GradingError:
-        raise
-    except Exception as exc:  # the student's code raised
-        status = "error"
-        message = f"{type(exc).__name__}{_where(exc)}: {_short(exc)}"
-    return CheckResult(
-        check.name, points, check.points, status, message, time.perf_counter() - start
-    )
-
-
-def run_checks(exercise: str, namespace: Mapping[str, Any]) -> list[CheckResult]:
-    """Run every check of ``exercise`` on ``namespace`` (the grader's entry point)."""
-    return [run_check(c, namespace) for c in checks_for(exercise)]
-
-
-def check(name: str, namespace: Mapping[str, Any]) -> CheckResult:
-    """Run one check from a notebook's check cell and print the outcome.
-
-    ``from labkit.grading import check; check("ex05.linearize", namespace=globals())``
-
-    Raises
-    ------
-    CheckFailed
-        When the check does not give full points, so that a failing check
-        cell shows as an error (and a solution notebook fails under nbmake).
-    UnknownNameError
-        For an unknown check name.
-    """
-    result = run_check(get_check(name), namespace)
-    if result.status != "pass":
-        raise CheckFailed(result.line())
-    print(result.line())
-    return result

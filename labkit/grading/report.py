@@ -1,19 +1,156 @@
-"""The grader's in-kernel side: run one check and print its result for the grader to read."""
+"""What the grader writes: the table it prints, the CSV gradebook, feedback pages, answers.
+
+* :func:`format_table`: one line per submission (status, points, time).
+* :func:`write_csv`: one row per submission; a status column; one column per
+  check (points); per written question the answer and an empty column for
+  the instructor's manual mark; the seed (to re-grade the same way) and notes.
+* :func:`write_feedback`: one Markdown page per submission, in a folder next
+  to the CSV: which checks passed, points, the message of each failed check,
+  timing, the written answers, and notes.
+* :func:`write_answers`: for the instructor, every question with its rubric
+  and each student's answer, for manual marking.
+"""
 
 from __future__ import annotations
 
-import json
-from collections.abc import Mapping
-from typing import Any
+import csv
+import re
+from pathlib import Path
 
-from labkit.grading.registry import CheckResult, get_check, run_check
+from labkit.grading.grader import SCORED, NotebookGrade
+from labkit.grading.registry import get_exercise
 
 
-def report(name: str, namespace: Mapping[str, Any], token: str) -> CheckResult:
-    """Run check ``name`` on ``namespace`` and print ``token`` + its result as JSON (one line)."""
-    try:
-        result = run_check(get_check(name), namespace)
-    except Exception as exc:  # a grader-side problem: still report, as an error
-        result = CheckResult(name, 0.0, 0.0, "error", f"{type(exc).__name__}: {exc}")
-    print(token + json.dumps(result.to_dict()), flush=True)
-    return result
+def _pts(x: float) -> str:
+    return f"{x:g}"
+
+
+def _label(g: NotebookGrade) -> str:
+    return g.name or g.path.name
+
+
+def format_table(grades: list[NotebookGrade]) -> str:
+    """A plain-text summary: one line per submission, then the failed checks' messages."""
+    width = max([len(_label(g)) for g in grades] + [10])
+    lines = [f"{'submission':<{width}}  {'status':<18}  {'points':>9}  seconds"]
+    for g in grades:
+        score = f"{_pts(g.points)}/{_pts(g.max_points)}" if g.results else "-"
+        lines.append(f"{_label(g):<{width}}  {g.status:<18}  {score:>9}  {g.seconds:7.1f}")
+    for g in grades:
+        bad = [r for r in g.results if r.status != "pass" and g.status in SCORED]
+        if bad or (g.status not in SCORED and g.notes):
+            lines.append(f"\n{_label(g)}:")
+            lines += [f"  {r.line()}" for r in bad]
+            if g.status not in SCORED:
+                lines += [f"  {n}" for n in g.notes]
+    return "\n".join(lines) + "\n"
+
+
+def _columns(grades: list[NotebookGrade]) -> tuple[list[str], list[str]]:
+    checks: list[str] = []
+    questions: list[str] = []
+    for g in grades:
+        checks += [r.name for r in g.results if r.name not in checks]
+        if g.exercise:
+            questions += [q for q in get_exercise(g.exercise).questions if q not in questions]
+    return checks, questions
+
+
+def write_csv(grades: list[NotebookGrade], path: str | Path) -> Path:
+    """Write the gradebook CSV (see the module docstring); return its path."""
+    checks, questions = _columns(grades)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f)
+        w.writerow(
+            [
+                "submission",
+                "exercise",
+                "status",
+                "points",
+                "max_points",
+                *checks,
+                *[c for q in questions for c in (f"{q} answer", f"{q} manual mark")],
+                "seconds",
+                "seed",
+                "notes",
+            ]
+        )
+        for g in grades:
+            by_name = {r.name: _pts(r.points) for r in g.results}
+            w.writerow(
+                [
+                    _label(g),
+                    g.exercise,
+                    g.status,
+                    _pts(g.points),
+                    _pts(g.max_points) if g.results else "",
+                    *[by_name.get(n, "") for n in checks],
+                    *[c for q in questions for c in (g.answers.get(q, ""), "")],
+                    f"{g.seconds:.1f}",
+                    g.seed,
+                    "; ".join(g.notes),
+                ]
+            )
+    return path
+
+
+def feedback_name(g: NotebookGrade) -> str:
+    """The feedback page's file name: the submission's batch path, flattened, ``.md``."""
+    stem = re.sub(r"[^A-Za-z0-9._-]+", "_", _label(g).removesuffix(".ipynb"))
+    return f"{stem}.md"
+
+
+def feedback_page(g: NotebookGrade) -> str:
+    """One submission's feedback as Markdown."""
+    head = f"{_pts(g.points)}/{_pts(g.max_points)} points" if g.results else "not graded"
+    lines = [f"# {_label(g)}", "", f"**{g.exercise or 'unknown exercise'}: {head}** ({g.status})"]
+    lines += ["", f"Graded in {g.seconds:.1f} s (seed {g.seed}).", ""]
+    if g.results:
+        lines += ["| check | points | result | what is wrong |", "|---|---|---|---|"]
+        for r in g.results:
+            msg = r.message.replace("|", "\\|").replace("\n", " ")
+            lines.append(
+                f"| `{r.name}` | {_pts(r.points)}/{_pts(r.max_points)} | {r.status} | {msg} |"
+            )
+        lines.append("")
+    if g.answers:
+        lines += ["## Written answers (marked by hand)", ""]
+        questions = get_exercise(g.exercise).questions if g.exercise else {}
+        for name, text in g.answers.items():
+            q = questions.get(name)
+            lines += [f"**{name}.** {q.question if q else ''}", "", text or "*(no answer)*", ""]
+    if g.notes:
+        lines += ["## Notes", "", *[f"- {n}" for n in g.notes], ""]
+    return "\n".join(lines)
+
+
+def write_feedback(grades: list[NotebookGrade], folder: str | Path) -> list[Path]:
+    """Write one feedback page per submission into ``folder``; return their paths."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    out = []
+    for g in grades:
+        page = folder / feedback_name(g)
+        page.write_text(feedback_page(g), encoding="utf-8")
+        out.append(page)
+    return out
+
+
+def write_answers(grades: list[NotebookGrade], path: str | Path) -> Path | None:
+    """Write the instructor's marking page (question, rubric, every answer); ``None`` if none."""
+    _, questions = _columns(grades)
+    if not questions:
+        return None
+    lines = ["# Written answers for manual marking", ""]
+    for name in questions:
+        q = get_exercise(name.split(".")[0]).questions[name]
+        lines += [f"## {name}: {q.question}", "", f"*Rubric.* {q.rubric}", ""]
+        for g in grades:
+            if name in g.answers:
+                lines += [f"### {_label(g)}", "", g.answers[name] or "*(no answer)*", ""]
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(lines), encoding="utf-8")
+    return path

@@ -1,5 +1,6 @@
-"""Hidden checks, one module per exercise: ``labkit.grading.checks.exNN``.
+"""The checks of each exercise, one module per exercise: ``labkit.grading.checks.exNN``.
 
-Each module registers its checks with :func:`labkit.grading.register` when
-imported; :func:`labkit.grading.checks_for` imports it on demand.
+Each module builds one :class:`labkit.grading.Exercise` and registers its
+probes, checks and written questions when imported;
+:func:`labkit.grading.get_exercise` imports it on demand.
 """

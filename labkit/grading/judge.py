@@ -1,0 +1,165 @@
+"""The grader's side of a check: judge a probe's output against references computed here.
+
+A judge is ``judge(j: Judge) -> None | float``. It reads ``j.inputs`` (what
+the probe was sent) and ``j.output`` (what came back, untrusted JSON data),
+computes its own references and fails with a message the student can act on
+(``j.fail``, or the helpers :meth:`Judge.array`, :meth:`Judge.close`,
+:meth:`Judge.items`, which say *what* is wrong: shape, sign, transposition,
+a scale factor, off by how much). The same judge serves the self-check
+(public inputs, in the student's kernel) and the grade (hidden inputs, in
+the grader), so its messages never print a reference value.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from labkit.grading.registry import Check, CheckFailed
+
+
+@dataclass
+class CheckResult:
+    """The outcome of one check on one submission.
+
+    Attributes
+    ----------
+    name
+        ``exNN.what``.
+    points, max_points
+        Points earned and available (from the grader's registry).
+    status
+        ``"pass"``, ``"partial"``, ``"fail"`` (wrong work) or ``"error"``
+        (the student's code raised, or its output could not be judged).
+    message
+        What is wrong; empty on a pass.
+    seconds
+        Time the judge took.
+    """
+
+    name: str
+    points: float
+    max_points: float
+    status: str
+    message: str = ""
+    seconds: float = 0.0
+
+    def line(self) -> str:
+        """``PASS ex05.gains: 2/2 points`` / ``FAIL ...: 0/2 points - why``."""
+        text = f"{self.status.upper()} {self.name}: {self.points:g}/{self.max_points:g} points"
+        return f"{text} - {self.message}" if self.message else text
+
+
+@dataclass
+class Judge:
+    """What a judge gets: the probe's inputs and output, and helpers to compare them.
+
+    Attributes
+    ----------
+    inputs
+        The inputs the probe was sent (JSON data: lists, not arrays).
+    output
+        What the probe returned (JSON data; untrusted).
+    public
+        True in a self-check (public inputs), False when grading.
+    """
+
+    inputs: dict[str, Any]
+    output: Any
+    public: bool = False
+
+    def fail(self, message: str) -> None:
+        """Fail the check with ``message``."""
+        raise CheckFailed(message)
+
+    def items(self, value: Any, n: int, what: str) -> list[Any]:
+        """``value`` as a list of exactly ``n`` items (a returned tuple), else fail."""
+        if not isinstance(value, list) or len(value) != n:
+            got = f"{len(value)} values" if isinstance(value, list) else type(value).__name__
+            raise CheckFailed(f"{what} should return {n} values, it returned {got}")
+        return value
+
+    def array(self, value: Any, what: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
+        """``value`` as a finite float array of ``shape`` (``-1``: any length), else fail."""
+        try:
+            arr = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise CheckFailed(f"{what} should be numbers (an array), got something else") from None
+        if shape is not None:
+            ok = arr.ndim == len(shape) and all(
+                s in (-1, a) for s, a in zip(shape, arr.shape, strict=True)
+            )
+            if not ok:
+                want = "(" + ", ".join("any" if s == -1 else str(s) for s in shape) + ")"
+                hint = ""
+                if arr.ndim == 2 and len(shape) == 2 and arr.shape == tuple(shape)[::-1]:
+                    hint = " (transposed?)"
+                raise CheckFailed(f"{what} should have shape {want}, it has {arr.shape}{hint}")
+        if not np.all(np.isfinite(arr)):
+            raise CheckFailed(f"{what} holds NaN or infinite values")
+        return arr
+
+    def close(
+        self, what: str, got: Any, want: Any, rtol: float = 1e-6, atol: float = 1e-9
+    ) -> np.ndarray:
+        """Fail unless ``got`` equals the reference ``want`` within tolerance; say how it differs.
+
+        Returns ``got`` as an array of ``want``'s shape.
+        """
+        want = np.asarray(want, dtype=float)
+        got = self.array(got, what, want.shape)
+        if np.allclose(got, want, rtol=rtol, atol=atol):
+            return got
+        tol = dict(rtol=rtol, atol=atol)
+        scale = float(np.max(np.abs(want))) if want.size else 0.0
+        if want.ndim == 2 and want.shape[0] == want.shape[1] and np.allclose(got, want.T, **tol):
+            raise CheckFailed(f"{what} is transposed")
+        if scale > atol and np.allclose(got, -want, **tol):
+            raise CheckFailed(f"{what} has the wrong sign")
+        denom = float(np.vdot(want, want))
+        if denom > 0:
+            factor = float(np.vdot(got, want)) / denom
+            if abs(factor) > 1e-9 and np.allclose(got, factor * want, **tol):
+                raise CheckFailed(f"{what} is {factor:.4g} times the right value (a factor off?)")
+        err = np.abs(got - want)
+        where = np.unravel_index(int(np.argmax(err)), err.shape) if err.ndim else ()
+        at = f" at index {tuple(int(i) for i in where)}" if where else ""
+        rel = f" ({float(err.max()) / scale:.2g} of its size)" if scale > 0 else ""
+        raise CheckFailed(f"{what} is off by up to {float(err.max()):.3g}{rel}{at}")
+
+
+def judge(check: Check, inputs: dict[str, Any], probed: Any, public: bool = False) -> CheckResult:
+    """Judge one probe result (``{"output": ...}`` or ``{"error": ...}``) for ``check``.
+
+    Points come from ``check`` only. Never raises: a judge that chokes on
+    malformed output gives 0 points with the reason.
+    """
+    start = time.perf_counter()
+    points, status, message = 0.0, "fail", ""
+    if not isinstance(probed, dict) or not ("output" in probed or "error" in probed):
+        status, message = "error", "the probe gave no result"
+    elif "error" in probed:
+        text = str(probed["error"])[:500]
+        status = "fail" if text.startswith("not implemented") else "error"
+        message = text
+    else:
+        try:
+            with np.errstate(all="ignore"):
+                fraction = check.judge(Judge(inputs, probed["output"], public))
+            fraction = 1.0 if fraction is None else float(fraction)
+            if not 0.0 <= fraction <= 1.0:
+                raise ValueError(f"judge of {check.name} returned {fraction}, want 0..1")
+            points = round(check.points * fraction, 6)
+            status = "pass" if fraction == 1.0 else ("partial" if fraction > 0 else "fail")
+            message = "" if status == "pass" else check.doc
+        except CheckFailed as exc:
+            message = str(exc).strip() or check.doc
+        except Exception as exc:  # malformed output the judge did not foresee
+            status = "error"
+            message = f"the output could not be judged ({type(exc).__name__}: {exc})"[:500]
+    return CheckResult(
+        check.name, points, check.points, status, message, time.perf_counter() - start
+    )
