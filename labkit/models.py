@@ -71,6 +71,14 @@ BUILTIN: dict[str, BuiltinModel] = {
         "position-servo Panda on a floor with mocap `target` and `obstacle`",
         gravcomp=True,
     ),
+    # Free-floating base: no gravcomp (the standing controller balances gravity
+    # through the feet; gravcomp would hold the trunk up by magic).
+    "quadruped": BuiltinModel(
+        "quadruped.xml", "12-joint quadruped from Unitree Go2 figures, 12 torque motors, no floor"
+    ),
+    "quadruped_scene": BuiltinModel(
+        "quadruped_scene.xml", "the quadruped standing on a floor (keyframe `home`)"
+    ),
 }
 
 

@@ -131,7 +131,7 @@ def entry(name: str) -> LabEntry:
 
 
 def _load_builtin() -> None:
-    from labkit.labs import builtin  # noqa: F401  (registers the labs)
+    from labkit.labs import builtin, quadruped  # noqa: F401  (registers the labs)
 
 
 class Lab:

@@ -1,0 +1,137 @@
+"""The ``quadruped-push`` lab: a standing quadruped, pushed sideways (chapter-end exercise 5).
+
+The built-in quadruped (Unitree Go2 figures, ``quadruped_scene``) stands on
+joint PD with gravity compensation through the feet, optionally with the
+trunk height / attitude layer (:mod:`labkit.controllers.stance`). The Push
+button (or P) pushes the trunk sideways (+y) with ``push_force`` for
+``push_duration``; both are sliders, and the push is logged with its force
+and duration like every push.
+
+Per-step quantities (viewer plots and the log's ``q_<name>`` keys):
+``height`` (m), ``tilt_deg``, ``roll_deg``, ``body_contact`` (1 while a robot
+geom other than a foot touches the ground), ``feet_contact`` (feet on the
+ground) and ``tau_max`` (largest joint torque, N m).
+:func:`labkit.log.quadruped_metrics.log_push_recovery` judges each push of
+such a log.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from labkit import models
+from labkit.controllers.stance import Legs, StanceParams, stance_control
+from labkit.labs.base import LabSpec, PlotSpec, register
+from labkit.params import ParamSet, bool_param, float_param
+
+MODEL = "quadruped_scene"
+#: Trunk height the base layer holds: where the home keyframe settles on the floor.
+STAND_HEIGHT = 0.285
+#: The Push button's default: 100 N for 0.1 s (10 N s), a push the robot recovers from.
+PUSH_FORCE = 100.0
+PUSH_DURATION = 0.1
+
+
+def _reader(*names: str) -> Any:
+    def read(snap: Any) -> list[float] | None:
+        q = snap.quantities
+        if not q or names[0] not in q:
+            return None
+        return [float(q[n]) for n in names]
+
+    return read
+
+
+@register(
+    "quadruped-push",
+    "a standing quadruped (Go2 figures): joint PD + gravity compensation through the feet, "
+    "an optional height/attitude layer; push it sideways (chapter-end exercise 5)",
+)
+def quadruped_push_lab() -> LabSpec:
+    """Joint PD + ``h_l - J_l^T f`` (+ base layer) on the quadruped; sideways pushes."""
+    model = models.load(MODEL)
+    legs = Legs(model)
+    home = model.key("home").qpos[legs.arm.qpos_adr].copy()
+    params = ParamSet(
+        [
+            float_param("kp", 60.0, 5.0, 300.0, log=True, unit="N m/rad", doc="joint stiffness"),
+            float_param("kd", 1.5, 0.0, 10.0, unit="N m s/rad", doc="joint damping"),
+            bool_param("gravity_comp", True, doc="feed forward h_l - J_l^T f (feet carry weight)"),
+            bool_param("base_layer", True, doc="trunk height / roll-pitch spring-damper"),
+            float_param("push_force", PUSH_FORCE, 5.0, 600.0, unit="N", doc="sideways (+y)"),
+            float_param("push_duration", PUSH_DURATION, 0.02, 0.5, unit="s", doc="push length"),
+        ]
+    )
+
+    def make() -> StanceParams:
+        return StanceParams(
+            kp=params["kp"],
+            kd=params["kd"],
+            gravity_compensation=params["gravity_comp"],
+            base_layer=params["base_layer"],
+            height=STAND_HEIGHT,
+        )
+
+    # Rebuilt only when a parameter changes (the observer runs where the
+    # change is applied: the simulation thread, between steps).
+    current = {"params": make()}
+    out = {"tau_max": 0.0}
+
+    def policy(m: mujoco.MjModel, d: mujoco.MjData) -> np.ndarray:
+        res = stance_control(legs, d, home, current["params"])
+        out["tau_max"] = float(np.max(np.abs(res.command)))
+        return legs.arm.ctrl_for(res.command, res.kind, d.ctrl)
+
+    def quantities(m: mujoco.MjModel, d: mujoco.MjData) -> dict[str, float]:
+        u = legs.up_in_trunk(d)  # world up in trunk axes: (0, sin r cos p, cos r cos p)
+        feet, body = legs.ground_contacts(d)
+        return {
+            "height": legs.height(d),
+            "tilt_deg": math.degrees(math.acos(max(-1.0, min(1.0, float(u[2]))))),
+            "roll_deg": math.degrees(math.atan2(float(u[1]), float(u[2]))),
+            "body_contact": float(body),
+            "feet_contact": float(feet),
+            "tau_max": out["tau_max"],
+        }
+
+    push = {
+        "body": "trunk",
+        "magnitude": PUSH_FORCE,
+        "direction": (0.0, 1.0, 0.0),
+        "duration": PUSH_DURATION,
+    }
+    spec = LabSpec(
+        model=model,
+        model_name=MODEL,
+        params=params,
+        policy=policy,
+        control_dt=0.002,
+        quantities=quantities,
+        keyframe="home",
+        target=None,
+        push=push,
+        gain_param="kp",
+        plots=[
+            PlotSpec("trunk height [m]", ["height"], _reader("height")),
+            PlotSpec("trunk tilt [deg]", ["tilt", "roll"], _reader("tilt_deg", "roll_deg")),
+            PlotSpec("contacts", ["feet", "body"], _reader("feet_contact", "body_contact")),
+        ],
+    )
+    opened: dict[str, Any] = {}  # the Lab, once it exists (bind)
+
+    def on_param(name: str, value: Any) -> None:
+        current["params"] = make()
+        key = {"push_force": "magnitude", "push_duration": "duration"}.get(name)
+        if key is not None:
+            push[key] = float(value)  # the native viewer's P key reads spec.push
+            viewer = getattr(opened.get("lab"), "viewer", None)
+            if viewer is not None:  # the browser's Push button reads its own copy
+                viewer.push_spec = dict(push)
+
+    params.observe(on_param)
+    spec.bind = lambda lab: opened.update(lab=lab)
+    return spec
