@@ -1,15 +1,16 @@
 """The quadruped: model against the published Go2 figures, standing, pushes, metrics, lab.
 
-Push levels (sideways, +y, on the trunk's centre of mass, for 0.1 s, with
-the lab's default controller: kp 60, kd 1.5, gravity compensation and the
-base layer on):
+Push levels (sideways, +y, on the trunk's centre of mass, for the chapter's
+0.15 s pulse, with the lab's default controller: kp 60, kd 1.5, gravity
+compensation and the base layer on):
 
-* moderate: 100 N (10 N s, 0.67 m/s of trunk-sized momentum): recovers;
-* hard: 500 N (50 N s): falls (rolls over).
+* moderate: 100 N (15 N s, 1 m/s for the 15 kg robot): recovers in ~0.8 s;
+* hard: 400 N (60 N s): falls (rolls over).
 
-With the base layer the robot still recovers from 300 N and falls at 400 N;
-without it, it falls at 200 N, which :func:`test_base_layer_turns_a_fall_into_a_recovery`
-checks.
+Measured boundaries: with the base layer it recovers from 200 N (30 N s) and
+falls at 250 N (37.5 N s); without it, it recovers from 100 N and falls at
+133 N (20 N s). :func:`test_base_layer_turns_a_fall_into_a_recovery` pushes
+150 N between the two.
 """
 
 from __future__ import annotations
@@ -43,8 +44,9 @@ GO2_LINK = 0.213
 GO2_TORQUE = {"hip": 23.7, "thigh": 23.7, "calf": 35.55}
 GO2_PRODUCT_MASS = 15.0  # Unitree's product page: "about 15 kg" with the battery
 
-MODERATE_PUSH = 100.0  # N, for 0.1 s
-HARD_PUSH = 500.0  # N, for 0.1 s
+MODERATE_PUSH = 100.0  # N
+HARD_PUSH = 400.0  # N
+PULSE = 0.15  # s
 PUSH_AT = 0.5  # s of standing before the push
 
 
@@ -164,7 +166,7 @@ def _pushed(force: float, *, base_layer: bool = True, after: float | None = None
     s = lab.session
     s.set_param("base_layer", base_layer)
     lab.run(PUSH_AT)
-    s.push("trunk", magnitude=force, direction=(0.0, 1.0, 0.0), duration=0.1)
+    s.push("trunk", magnitude=force, direction=(0.0, 1.0, 0.0), duration=PULSE)
     lab.run(after if after is not None else pick(full=3.0, fast=2.0))
     log = s.episode()
     lab.stop()
@@ -176,8 +178,8 @@ def test_recovers_from_a_moderate_side_push():
     r, log = _pushed(MODERATE_PUSH)
     assert r.success and np.isnan(r.fell_at)
     assert r.push_time == pytest.approx(PUSH_AT, abs=0.003)
-    assert 0.0 < r.recovery_time < 1.5
-    assert math.radians(0.5) < r.peak_tilt < math.radians(10)
+    assert 0.2 < r.recovery_time < 1.5
+    assert math.radians(1.0) < r.peak_tilt < math.radians(10)
     q = log.quantities()
     # The uphill feet may unload for a moment; all four stand again at the end.
     assert not q["body_contact"].any() and q["feet_contact"][-200:].min() == 4
@@ -191,8 +193,8 @@ def test_falls_from_a_hard_side_push():
 
 
 def test_base_layer_turns_a_fall_into_a_recovery():
-    with_layer, _ = _pushed(200.0, base_layer=True)
-    without, _ = _pushed(200.0, base_layer=False)
+    with_layer, _ = _pushed(150.0, base_layer=True)
+    without, _ = _pushed(150.0, base_layer=False)
     assert with_layer.success and not without.success
 
 
@@ -216,7 +218,9 @@ def test_tilt_and_roll_pitch_of_known_rotations():
     # ZYX: q = qz(yaw) qy(pitch) qx(roll), composed with MuJoCo's quaternion product.
     roll, pitch, yaw = 0.3, -0.2, 1.1
     q1, q = np.empty(4), np.empty(4)
-    qz, qy, qx = (_quat_about(ax, np.array([v]))[0] for ax, v in zip("zyx", (yaw, pitch, roll), strict=True))
+    qz = _quat_about("z", np.array([yaw]))[0]
+    qy = _quat_about("y", np.array([pitch]))[0]
+    qx = _quat_about("x", np.array([roll]))[0]
     mujoco.mju_mulQuat(q1, qz, qy)
     mujoco.mju_mulQuat(q, q1, qx)
     assert roll_pitch(q[None])[0] == pytest.approx([roll, pitch])

@@ -31,9 +31,10 @@ from labkit.params import ParamSet, bool_param, float_param
 MODEL = "quadruped_scene"
 #: Trunk height the base layer holds: where the home keyframe settles on the floor.
 STAND_HEIGHT = 0.285
-#: The Push button's default: 100 N for 0.1 s (10 N s), a push the robot recovers from.
+#: The Push button's default: 100 N for 0.15 s (15 N s; the chapter's 0.15 s pulse),
+#: a push the default controller recovers from (it falls from about 250 N).
 PUSH_FORCE = 100.0
-PUSH_DURATION = 0.1
+PUSH_DURATION = 0.15
 
 
 def _reader(*names: str) -> Any:

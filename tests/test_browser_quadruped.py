@@ -1,0 +1,56 @@
+"""The quadruped-push lab in a real browser (chromium through Playwright, on loopback).
+
+The page connects, the canvas shows the robot (not a blank page), the lab's
+panels and plots are there, the robot stands, and GUI input reaches the
+simulation: the push-force slider changes the parameter and the Push button
+then pushes the trunk with that force. Skipped, with the reason, when
+chromium or Playwright is missing (the helpers' module skips itself).
+"""
+
+from __future__ import annotations
+
+import pytest
+from test_browser import _canvas_std, _wait, browser  # noqa: F401  (browser: a fixture)
+
+from labkit import labs
+
+pytestmark = pytest.mark.timeout(120)
+
+
+def test_quadruped_lab_renders_stands_and_pushes_with_the_slider_force(browser):  # noqa: F811
+    lab = labs.open("quadruped-push")
+    page = browser.new_page(viewport={"width": 960, "height": 640})
+    try:
+        page.goto(lab.url)
+        page.get_by_role("button", name="Pause").wait_for(timeout=40_000)
+        _wait(lambda: _canvas_std(page) > 10.0, 20, "a non-blank canvas", poll=0.5)
+        for name in ("Step", "Reset", "Push"):
+            assert page.get_by_role("button", name=name, exact=True).count() == 1
+        assert page.get_by_role("slider").count() >= 4  # kp, kd, push force and duration
+        for title in ("trunk height", "trunk tilt", "contacts"):
+            assert page.get_by_text(title).count() >= 1
+
+        # It stands while the page watches.
+        _wait(lambda: lab.session.time > 0.5, 20, "half a second of sim time")
+        q = lab.session.snapshot().quantities
+        assert 0.27 < q["height"] < 0.30 and q["body_contact"] == 0.0
+
+        # The push-force slider (the only one at 100) reaches the session ...
+        thumb = page.locator('[role="slider"][aria-valuenow="100"]').first
+        thumb.focus()
+        for _ in range(5):
+            page.keyboard.press("ArrowRight")
+        _wait(lambda: lab.params["push_force"] > 100.0, 10, "the push force to change")
+        force = float(lab.params["push_force"])
+        # ... and the Push button then pushes sideways with that force.
+        page.get_by_role("button", name="Push", exact=True).click()
+        pushes = _wait(lambda: _pushes(lab), 10, "the push to be applied")
+        assert pushes[-1]["name"] == "trunk"
+        assert pushes[-1]["value"]["force"] == pytest.approx([0.0, force, 0.0])
+    finally:
+        page.close()
+        lab.stop()
+
+
+def _pushes(lab) -> list:
+    return [e for e in lab.session.events if e["kind"] == "push"]
