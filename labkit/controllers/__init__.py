@@ -39,6 +39,11 @@ QP IK (``qp_ik``: labkit's own QP, mink's formulation; ``mink_ik``: through mink
     ``MinkIK(...)`` with the same arguments; ``.solve(data, target_pos,
     target_quat, dt) -> QPIKResult`` (velocity, active constraints by name,
     QP sizes); one-shot ``qp_ik(...)`` / ``mink_ik(...)``; ``installed_solvers()``.
+Standing control of a floating base (``stance``)
+    ``Legs(model, feet=QUADRUPED_FEET)``; ``stance_control(legs, data, q_des,
+    params=StanceParams()) -> StanceResult``: joint PD with gravity
+    compensation through the feet (``h_l - J_l^T f``) and an optional trunk
+    height / attitude layer (``base_wrench``).
 """
 
 from labkit.controllers.diffik import (
@@ -87,8 +92,22 @@ from labkit.controllers.qp_ik import (
     installed_solvers,
     qp_ik,
 )
+from labkit.controllers.stance import (
+    QUADRUPED_FEET,
+    Legs,
+    StanceParams,
+    StanceResult,
+    base_wrench,
+    stance_control,
+)
 
 __all__ = [
+    "QUADRUPED_FEET",
+    "Legs",
+    "StanceParams",
+    "StanceResult",
+    "base_wrench",
+    "stance_control",
     "QPIK",
     "CollisionPair",
     "FrameTask",

@@ -18,6 +18,9 @@ API summary
 ``episode_metrics(log)``, ``rms_error``, ``peak_error``, ``saturation_rate``,
 ``recovery_time``, ``hf_energy``, ``contact_anomalies``
     S2.7's tuning metrics.
+``push_recovery(time, height, tilt, push_time, ...) -> PushRecovery``, ``log_push_recovery(log)``
+    Push recovery of a floating base (:mod:`labkit.log.quadruped_metrics`):
+    fallen / success, recovery time, peak tilt, roll overshoot.
 ``metrics_table``, ``plot_episode``, ``compare``, ``plot_compare``
     What ``labkit report`` prints and draws; two episodes side by side.
 
@@ -36,6 +39,7 @@ from labkit.log.metrics import (
     rms_error,
     saturation_rate,
 )
+from labkit.log.quadruped_metrics import PushRecovery, log_push_recovery, push_recovery
 from labkit.log.replay import ReplayResult, StateReplay, control_replay, model_for_log
 from labkit.log.report import compare, metrics_table, plot_compare, plot_episode
 
@@ -43,6 +47,7 @@ __all__ = [
     "SCHEMA_VERSION",
     "EpisodeLog",
     "EpisodeLogger",
+    "PushRecovery",
     "ReplayResult",
     "StateReplay",
     "compare",
@@ -52,12 +57,14 @@ __all__ = [
     "get_state",
     "hf_energy",
     "load_log",
+    "log_push_recovery",
     "metrics_table",
     "model_for_log",
     "model_hash",
     "peak_error",
     "plot_compare",
     "plot_episode",
+    "push_recovery",
     "recovery_time",
     "rms_error",
     "save_log",
