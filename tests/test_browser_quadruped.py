@@ -18,7 +18,7 @@ pytestmark = pytest.mark.timeout(120)
 
 
 def test_quadruped_lab_renders_stands_and_pushes_with_the_slider_force(browser):  # noqa: F811
-    lab = labs.open("quadruped-push")
+    lab = labs.open("quadruped-push", render_hz=30.0)  # half the frames: kinder to 2 cores
     page = browser.new_page(viewport={"width": 960, "height": 640})
     try:
         page.goto(lab.url)

@@ -88,7 +88,7 @@ def quadruped_push_lab() -> LabSpec:
         return legs.arm.ctrl_for(res.command, res.kind, d.ctrl)
 
     def quantities(m: mujoco.MjModel, d: mujoco.MjData) -> dict[str, float]:
-        u = legs.up_in_trunk(d)  # world up in trunk axes: (0, sin r cos p, cos r cos p)
+        u = legs.up_in_trunk(d)  # world up in trunk axes: (-sin p, sin r cos p, cos r cos p)
         feet, body = legs.ground_contacts(d)
         return {
             "height": legs.height(d),
