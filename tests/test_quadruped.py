@@ -122,6 +122,9 @@ def test_gravity_compensation_carries_the_weight_through_the_feet():
     assert res.command == pytest.approx(expect, abs=1e-9)
     with pytest.raises(InvalidInputError):
         stance_control(legs, data, np.full(12, np.nan))
+    # Kinematics never computed: every foot sits at the origin, a clear error.
+    with pytest.raises(InvalidInputError, match="mj_forward"):
+        stance_control(legs, mujoco.MjData(model), legs.arm.q(data))
 
 
 def _stand(params: StanceParams, seconds: float) -> dict[str, np.ndarray]:

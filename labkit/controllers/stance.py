@@ -41,7 +41,7 @@ import numpy as np
 
 from labkit.checks import finite_array, positive
 from labkit.controllers.pd import PDParams, PDResult, joint_pd
-from labkit.errors import ActuatorError
+from labkit.errors import ActuatorError, InvalidInputError
 from labkit.robot import Arm, Command, body_id, joint_bias
 
 #: The feet of the built-in quadruped.
@@ -261,7 +261,8 @@ def stance_control(
     Raises
     ------
     InvalidInputError
-        NaN/inf or wrong-length ``q_des``; ``data`` is untouched.
+        NaN/inf or wrong-length ``q_des``, or feet that cannot carry the trunk
+        (kinematics not computed, feet on one line); ``data`` is untouched.
     """
     p = params or StanceParams()
     q_des = finite_array("desired joint positions", q_des, legs.arm.n)
@@ -275,7 +276,14 @@ def stance_control(
         # f = A^T (A A^T)^-1 (h_b + w) with A = J_b^T (6 x 3 n_feet, full row
         # rank for three or more feet not on one line).
         a = jac[:, b].T
-        f = a.T @ np.linalg.solve(a @ a.T, h_b + w)
+        try:
+            f = a.T @ np.linalg.solve(a @ a.T, h_b + w)
+        except np.linalg.LinAlgError:
+            raise InvalidInputError(
+                "the feet cannot carry the trunk: their Jacobians are rank-deficient; "
+                "run mj_forward before the controller, and use at least three feet "
+                "not on one line"
+            ) from None
         tau_ff = -jac[:, legs.arm.dof_adr].T @ f
     else:
         f = np.zeros(3 * n_feet)
