@@ -35,14 +35,15 @@ def test_quadruped_lab_renders_stands_and_pushes_with_the_slider_force(browser):
         q = lab.session.snapshot().quantities
         assert 0.27 < q["height"] < 0.30 and q["body_contact"] == 0.0
 
-        # The push-force slider (the only one at 100) reaches the session ...
-        thumb = page.locator('[role="slider"][aria-valuenow="100"]').first
+        # The push-force slider (the third: kp, kd, push_force, push_duration) ...
+        thumb = page.get_by_role("slider").nth(2)
+        assert float(thumb.get_attribute("aria-valuenow")) == lab.params["push_force"]
         thumb.focus()
         for _ in range(5):
             page.keyboard.press("ArrowRight")
         _wait(lambda: lab.params["push_force"] > 100.0, 10, "the push force to change")
         force = float(lab.params["push_force"])
-        # ... and the Push button then pushes sideways with that force.
+        # ... reaches the session, and the Push button then pushes sideways with it.
         page.get_by_role("button", name="Push", exact=True).click()
         pushes = _wait(lambda: _pushes(lab), 10, "the push to be applied")
         assert pushes[-1]["name"] == "trunk"
