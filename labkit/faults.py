@@ -94,8 +94,8 @@ FAULTS: dict[str, Fault] = {
             "torque_to_position",
             1,
             "actuator write",
-            "torques written into position servos become joint-angle targets: each joint "
-            "settles at its 'torque' value and the tool ends far away",
+            "torques written into position servos are read as joint angles: ctrl flips "
+            "between two extremes every step and every servo's force sits at its limit",
         ),
         Fault(
             "stale_state",
