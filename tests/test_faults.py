@@ -104,7 +104,8 @@ def test_push_not_cleared(runs):
     _, r = runs["push_not_cleared"]
     assert r.metrics["force_after_push"] == pytest.approx(np.linalg.norm(faults.PUSH))
     # the tool rests displaced by about F / K
-    assert r.metrics["final_error"] == pytest.approx(np.linalg.norm(faults.PUSH) / faults.KP, rel=0.2)
+    offset = np.linalg.norm(faults.PUSH) / faults.KP
+    assert r.metrics["final_error"] == pytest.approx(offset, rel=0.2)
 
 
 def test_log_views(runs):

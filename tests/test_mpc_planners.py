@@ -141,12 +141,18 @@ def test_ilqg_never_accepts_a_cost_increase(line_search):
 
 
 @pytest.mark.parametrize("line_search", ["backtrack", "parallel"])
-def test_ilqg_mu_schedule(line_search):
-    """mu follows MJPC's rules: x2 on failure, z < 0.1 or s < 0.06; /2 on z > 0.5 or s > 0.3."""
+def test_ilqg_mu_schedule_labkit(line_search):
+    """labkit's rule: x2 on failure, z < 0.1 or s < 0.06 (first); /2 on z > 0.5 or s > 0.3."""
     task = tasks.make("cartpole-balance")
     # tolerance=0: always search (the converged skip, labkit's addition, is tested apart).
     pl = planners.make(
-        "ilqg", task, nthread=1, init_noise=0.0, line_search=line_search, tolerance=0.0
+        "ilqg",
+        task,
+        nthread=1,
+        init_noise=0.0,
+        line_search=line_search,
+        tolerance=0.0,
+        mu_schedule="labkit",
     )
     x0 = _start(pl, task, perturb=[0.0, 0.2])
     assert pl.mu == 1.0
@@ -166,6 +172,59 @@ def test_ilqg_mu_schedule(line_search):
         assert e["mu"] == pytest.approx(want)
         seen.add(kind)
     assert {"up", "down"} <= seen
+
+
+def _mjpc_scale(mu, rate, factor):
+    """MJPC's ScaleRegularization (mjpc/planners/ilqg/backward_pass.cc), written out."""
+    rate = max(rate * factor, factor) if factor > 1 else min(rate * factor, factor)
+    return min(max(mu * rate, 1e-6), 1e6), rate
+
+
+@pytest.mark.parametrize("line_search", ["backtrack", "parallel"])
+def test_ilqg_mu_schedule_mjpc(line_search):
+    """The default is MJPC's UpdateRegularization: decrease tested first, compounding rate."""
+    task = tasks.make("cartpole-balance")
+    pl = planners.make(
+        "ilqg", task, nthread=1, init_noise=0.0, line_search=line_search, tolerance=0.0
+    )
+    assert pl.settings["mu_schedule"] == "mjpc"
+    x0 = _start(pl, task, perturb=[0.0, 0.2])
+    mu, rate = 1.0, 1.0
+    seen = set()
+    for _ in range(40):
+        e = pl.iterate(x0, 0.0).stats.extra
+        assert e["backward_failures"] == 0  # (a failure would scale mu before the search)
+        if e["converged"]:
+            seen.add("converged")
+            continue
+        z = min(max(e["ratio"], 0.0), 2.0) if e["accepted"] else 0.0
+        s = e["step"] if e["accepted"] else 0.0
+        if z > 0.5 or s > 0.3:
+            mu, rate = _mjpc_scale(mu, rate, 0.5)
+            seen.add("down")
+        elif z < 0.1 or s < 0.06:
+            mu, rate = _mjpc_scale(mu, rate, 2.0)
+            seen.add("up")
+        assert e["mu"] == pytest.approx(mu)
+    assert "down" in seen
+    # compounding: after k consecutive decreases mu fell by 2^(1+2+...+k), not 2^k
+    pl.reset()
+    pl.mu, pl.mu_rate = 1.0, 1.0
+    for _ in range(3):
+        pl.update_mu(ratio=1.0, step=1.0, accepted=True)
+    assert pl.mu == pytest.approx(2.0 ** -(1 + 2 + 3))
+
+
+def test_ilqg_mu_schedules_differ_where_the_order_matters():
+    """A full step that delivers too little (s = 1, z = 0.05): MJPC shrinks mu, labkit grows it."""
+    task = tasks.make("cartpole-balance")
+    for schedule, want in (("mjpc", 0.5), ("labkit", 2.0)):
+        pl = planners.make("ilqg", task, nthread=1, mu_schedule=schedule)
+        pl.update_mu(ratio=0.05, step=1.0, accepted=True)
+        assert pl.mu == pytest.approx(want)
+        pl.close()
+    with pytest.raises(InvalidInputError, match="mu_schedule"):
+        planners.make("ilqg", task, nthread=1, mu_schedule="tassa")
 
 
 def test_dynamics_derivatives_match_finite_differences():

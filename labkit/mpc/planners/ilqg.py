@@ -6,7 +6,7 @@ One iteration:
 2. ``A, B`` (and sensor Jacobians ``C, D``) with ``mjd_transitionFD`` along it;
 3. Gauss-Newton cost derivatives (:mod:`labkit.mpc.derivatives`);
 4. backward pass: ``Qxx, Qux, Quu`` and ``k, K``, with ``Quu + mu I``
-   (``mu`` doubles and the pass restarts when ``Quu + mu I`` is not positive
+   (``mu`` grows and the pass restarts when ``Quu + mu I`` is not positive
    definite); controls at their bounds are clamped (one active-set pass);
 5. line search over *closed-loop* rollouts ``u = clamp(u_nom + alpha k +
    K (x - x_nom))`` (the standard iLQR forward pass); a step is accepted
@@ -16,9 +16,23 @@ One iteration:
    rollout, the best wins. When the LQ model predicts a negligible decrease
    (``tolerance``), the iteration is converged and skips the search (``mu``
    unchanged);
-6. ``mu`` update from the actual/expected decrease ratio ``z`` and step ``s``
-   (MJPC: increase when ``z < 0.1`` or ``s < 0.06``, decrease when ``z > 0.5``
-   or ``s > 0.3``).
+6. ``mu`` update from the actual/expected decrease ratio ``z`` and step ``s``.
+   ``mu_schedule="mjpc"`` (default) is MJPC's rule (``iLQGBackwardPass::
+   UpdateRegularization`` / ``ScaleRegularization`` in
+   ``mjpc/planners/ilqg/backward_pass.cc``, after Tassa's ``muScale``): ``z``
+   clamped to ``[0, 2]``; NaN ``z`` or ``s``: grow by ``f^2``; else
+   ``z > 0.5 or s > 0.3``: shrink by ``1/f`` (tested first); else ``z < 0.1 or
+   s < 0.06``: grow by ``f``; in between: unchanged. Growing and shrinking
+   go through a compounding *rate*: growing sets ``rate = max(rate f, f)``,
+   shrinking ``rate = min(rate f, f)``, then ``mu = clamp(mu rate)``, so a
+   run of failures (or successes) accelerates. A failed backward pass grows
+   by ``f`` the same way. ``mu_schedule="labkit"`` is labkit's earlier rule:
+   increase first (rejected step, ``z < 0.1`` or ``s < 0.06``: ``mu *= f``),
+   then decrease (``z > 0.5`` or ``s > 0.3``: ``mu /= f``), no rate. The two
+   differ, e.g., for a full step that delivers too little (``s = 1, z =
+   0.05``): MJPC shrinks ``mu``, labkit's rule grows it. A rejected search
+   (no step lowers the cost: labkit keeps the nominal, which is what MJPC's
+   zero step in its line search does) counts as ``s = 0``, ``z = 0``.
 
 Why backtracking is the default: MJPC evaluates its ~10 line-search rollouts
 in parallel threads, so they cost about one rollout of wall time; labkit
@@ -196,7 +210,11 @@ class ILQG(Planner):
     horizon
         Seconds.
     mu_init, mu_factor, mu_min, mu_max
-        Regularisation ``Quu + mu I``: start, factor, bounds (1, 2, 1e-6, 1e6).
+        Regularisation ``Quu + mu I``: start, factor, bounds (1, 2, 1e-6, 1e6:
+        MJPC's values).
+    mu_schedule
+        ``"mjpc"`` (default): MJPC's decrease-first rule with a compounding
+        rate; ``"labkit"``: increase-first, plain factor (module docstring).
     line_search
         ``"backtrack"`` (default): try ``alpha = 1`` first, then the next
         smaller step size, one closed-loop rollout at a time, and stop at the
@@ -226,6 +244,7 @@ class ILQG(Planner):
         "mu_factor": 2.0,
         "mu_min": 1e-6,
         "mu_max": 1e6,
+        "mu_schedule": "mjpc",
         "line_search": "backtrack",
         "line_search_points": 10,
         "step_min": 1e-3,
@@ -234,16 +253,24 @@ class ILQG(Planner):
         "tolerance": 1e-10,
     }
     LINE_SEARCHES = ("backtrack", "parallel")
+    MU_SCHEDULES = ("mjpc", "labkit")
 
     def __init__(self, task, **kwargs: Any):
         super().__init__(task, **kwargs)
         self.mu = float(self.settings["mu_init"])
+        self.mu_rate = 1.0  # MJPC's compounding rate (regularization_rate)
 
     def _validate(self, key, value):
         if key == "line_search":
             if value not in self.LINE_SEARCHES:
                 raise InvalidInputError(
                     f"line_search must be one of {', '.join(self.LINE_SEARCHES)}, got {value!r}"
+                )
+            return value
+        if key == "mu_schedule":
+            if value not in self.MU_SCHEDULES:
+                raise InvalidInputError(
+                    f"mu_schedule must be one of {', '.join(self.MU_SCHEDULES)}, got {value!r}"
                 )
             return value
         if key == "init_noise":
@@ -278,19 +305,57 @@ class ILQG(Planner):
         """Forget the plan and reset ``mu``."""
         super().reset()
         self.mu = float(self.settings["mu_init"])
+        self.mu_rate = 1.0
 
     def steps_sizes(self) -> np.ndarray:
         """The line search's step sizes, largest first."""
         n = self.settings["line_search_points"]
         return np.logspace(0.0, np.log10(self.settings["step_min"]), n) if n > 1 else np.ones(1)
 
-    def _increase(self) -> None:
+    def _scale(self, factor: float) -> None:
+        """MJPC's ``ScaleRegularization``: compound the rate, then scale and clamp ``mu``."""
         s = self.settings
-        self.mu = min(max(self.mu * s["mu_factor"], s["mu_min"]), s["mu_max"])
+        if factor > 1:
+            self.mu_rate = max(self.mu_rate * factor, factor)
+        else:
+            self.mu_rate = min(self.mu_rate * factor, factor)
+        self.mu = min(max(self.mu * self.mu_rate, s["mu_min"]), s["mu_max"])
+
+    def _increase(self) -> None:
+        """Grow ``mu`` by one factor (a failed backward pass, or a poor step)."""
+        s = self.settings
+        if s["mu_schedule"] == "mjpc":
+            self._scale(s["mu_factor"])
+        else:
+            self.mu = min(max(self.mu * s["mu_factor"], s["mu_min"]), s["mu_max"])
 
     def _decrease(self) -> None:
+        """Shrink ``mu`` by one factor (a good step)."""
         s = self.settings
-        self.mu = max(self.mu / s["mu_factor"], s["mu_min"])
+        if s["mu_schedule"] == "mjpc":
+            self._scale(1.0 / s["mu_factor"])
+        else:
+            self.mu = max(self.mu / s["mu_factor"], s["mu_min"])
+
+    def update_mu(self, ratio: float, step: float, accepted: bool) -> None:
+        """Update ``mu`` after a line search (``ratio`` z, accepted ``step`` s).
+
+        ``mjpc``: MJPC's ``UpdateRegularization`` (decrease tested first);
+        ``labkit``: increase tested first (module docstring).
+        """
+        if self.settings["mu_schedule"] == "mjpc":
+            z = min(max(ratio, 0.0), 2.0) if accepted else 0.0  # MJPC's clamped "surprise"
+            s = step if accepted else 0.0
+            if not (np.isfinite(z) and np.isfinite(s)):
+                self._scale(self.settings["mu_factor"] ** 2)
+            elif z > 0.5 or s > 0.3:
+                self._decrease()
+            elif z < 0.1 or s < 0.06:
+                self._increase()
+        elif not accepted or ratio < 0.1 or step < 0.06:
+            self._increase()
+        elif ratio > 0.5 or step > 0.3:
+            self._decrease()
 
     def _forward(self, x0, U, X, k, K, alphas) -> Evaluated:
         """Closed-loop rollouts ``u = clamp(u_nom + alpha k + K (x - x_nom))``, scored."""
@@ -409,10 +474,7 @@ class ILQG(Planner):
             # Expected decrease of the summed cost, in the reported (mean) units.
             expected = -(a * dV1 + a * a * dV2) / H
             ratio = (J0 - float(costs[best])) / expected if expected > 0 else float("nan")
-            if not accepted or ratio < 0.1 or step < 0.06:
-                self._increase()
-            elif ratio > 0.5 or step > 0.3:
-                self._decrease()
+            self.update_mu(ratio, step, accepted)
             t_update = time.perf_counter() - t
         t = time.perf_counter()
         # Feedback about the new nominal (zero when the backward pass failed).
