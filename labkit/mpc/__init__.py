@@ -58,20 +58,35 @@ protocol) can replace MuJoCo: ``planners.make("ilqg", task, dynamics=dyn)``;
 
 Conventions: the plan has H = round(horizon / dt) controls ``u_0..u_{H-1}``
 and states ``x_0..x_H``; step t's cost pairs ``x_t`` with ``u_t``; the
-reported cost is the mean over the H steps (+ terminal terms / H). iLQG works
-on the summed cost internally (H times the mean).
+reported cost is the mean over the H steps (+ terminal terms / H; MJPC
+averages H + 1 points, see Decisions). iLQG works on the summed cost
+internally (H times the mean).
 
 Decisions (where labkit departs from, or fills gaps in, MJPC)
 -------------------------------------------------------------
-* iLQG's line search runs *closed-loop* rollouts, ``u = clamp(u_nom +
-  alpha k + K (x - x_nom))`` (standard iLQR; an open-loop replay drifts off
-  on unstable systems such as the acrobot). Default ``line_search=
-  "backtrack"``: alpha = 1 first, then smaller, one rollout at a time, stop at
-  the first decrease (usually 1 rollout); ``"parallel"`` is MJPC's
-  log-spaced batch (MJPC runs it on parallel threads; labkit often plans on
-  one core, where it costs ~10 rollouts). No accepted step raises the cost;
-  a converged iteration (predicted decrease below ``tolerance``) skips the
-  search.
+Full list with sources: ``docs/decisions.md`` (D-mpc1, D-mpc2).
+
+* iLQG's ``mu`` schedule is MJPC's by default (``mu_schedule="mjpc"``:
+  ``UpdateRegularization`` in ``mjpc/planners/ilqg/backward_pass.cc``, the
+  decrease test first, every change compounded through a rate);
+  ``mu_schedule="labkit"`` is labkit's earlier increase-first, plain-factor
+  rule. Both use MJPC's constants (start 1, factor 2, bounds 1e-6, 1e6).
+* iLQG's line search runs closed-loop rollouts, ``u = clamp(u_nom +
+  alpha k + K (x - x_nom))``, as MJPC's does (its ``ActionRollouts`` add
+  the feedback term). Default ``line_search="backtrack"``: alpha = 1 first,
+  then smaller, one rollout at a time, stop at the first decrease (usually 1
+  rollout); ``"parallel"`` is MJPC's log-spaced batch (MJPC runs it on
+  parallel threads; labkit often plans on one core, where it costs ~10
+  rollouts) without MJPC's extra ``alpha = 0`` candidate: when no step
+  lowers the cost labkit keeps the nominal, which is what that candidate
+  does. No accepted step raises the cost; a converged iteration (predicted
+  decrease below ``tolerance``) skips the search (MJPC has no such skip).
+* The reported cost is the mean over the H steps that pair a state with its
+  control (+ terminal terms / H); MJPC's return is the mean over all H + 1
+  points, the final state included (its control a copy of the last one).
+  Spline knots span the horizon, H dt = MJPC's (T - 1) dt with T = H + 1
+  points; MJPC's zero-order spline spaces its knots (T - 1) dt / n apart,
+  labkit spaces every spline kind (T - 1) dt / (n - 1) apart.
 * ``cartpole-swingup`` adds a ``swing`` term (wrapped angle, quadratic, w=1)
   to MJPC's four: their cost is flat at hanging, where local methods stall.
   iLQG also perturbs its very first nominal slightly (``init_noise``) to

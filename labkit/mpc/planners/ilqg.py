@@ -39,7 +39,12 @@ in parallel threads, so they cost about one rollout of wall time; labkit
 plans on few cores (often one), where they cost ten. Near the optimum the
 full step ``alpha = 1`` is almost always accepted, so backtracking usually
 costs one rollout (two when it backs off), and it passes the same
-convergence tests (the ex05 comparison, the closed-loop swing-ups).
+convergence tests (the ex05 comparison, the closed-loop swing-ups). The
+pairing has a cost on long fixed problems: MJPC's decrease-first rule
+assumes the search returned the best step of a batch; with backtracking
+the first (often short, well predicted) step shrinks ``mu`` every time and
+the cartpole swing-up from hanging stalls on a plateau (S2.8, experiment 1).
+There choose ``line_search="parallel"`` or ``mu_schedule="labkit"``.
 
 Why closed-loop rollouts: on an unstable system over a long horizon (the
 acrobot, 2 s) an open-loop replay of ``u_nom + alpha du`` drifts away from the
