@@ -59,7 +59,12 @@ def _cartpole_terms() -> list[ResidualTerm]:
 
 
 def cartpole_balance() -> Task:
-    """Keep the pole upright over the cart at the goal (MJPC's shipped start)."""
+    """Keep the pole upright over the cart at the goal.
+
+    MJPC's shipped start (keyframe ``home``, qpos (1, 0)) is upright too, but
+    with the cart 1 m off the goal; here the cart starts at the goal (move
+    ``goal`` for MJPC's start). Differences: ``docs/decisions.md``, D-mpc2.
+    """
     return Task(
         name="cartpole-balance",
         model=_compile("cartpole", {"trace": "tip"}),
