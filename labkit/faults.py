@@ -294,6 +294,47 @@ class FaultLab:
             "force_after_push": float(np.abs(xfrc[after_push]).max()) if after_push.any() else 0.0,
         }
 
+    def plot(self, result: Result, title: str = "") -> Any:
+        """Four panels of evidence, one per question the chains ask; returns the figure.
+
+        Errors (true, from the log, and the controller's own), controls as a
+        fraction of their range, the applied push force, and the tool
+        position the controller recorded against the true one.
+        """
+        import matplotlib.pyplot as plt
+
+        log, trace = result.log, result.trace
+        t = log.time
+        pos, _ = self.tool_poses(log)
+        mid = self.model.body_mocapid[self.model.body(TARGET).id]
+        fig, ax = plt.subplots(2, 2, figsize=(12, 6), sharex=True)
+        ax[0, 0].plot(t, 1e3 * np.linalg.norm(log.mocap_pos[:, mid] - pos, axis=1), label="true")
+        if len(trace["time"]):
+            own = 1e3 * np.linalg.norm(trace["error"][:, :3], axis=1)
+            ax[0, 0].plot(trace["time"], own, "--", label="controller's own")
+        ax[0, 0].set(ylabel="position error [mm]", title="chain 1: target -> error")
+        ax[0, 0].legend(fontsize=8)
+        lo, hi = self.model.actuator_ctrlrange.T
+        ax[0, 1].plot(t, (log.ctrl - lo) / (hi - lo) * 2 - 1, lw=0.8)
+        ax[0, 1].set(ylabel="ctrl / range (+-1: saturated)", title="chain 1-2: what reached ctrl")
+        force = np.linalg.norm(log.xfrc_applied[:, self.model.body("hand").id, :3], axis=1)
+        ax[1, 0].plot(t, force)
+        ax[1, 0].axvspan(T_PUSH, T_PUSH + PUSH_S, color="0.9", label="push window")
+        ax[1, 0].set(xlabel="time [s]", ylabel="|xfrc_applied| on hand [N]", title="chain 3")
+        ax[1, 0].legend(fontsize=8)
+        ax[1, 1].plot(t, pos, lw=2, alpha=0.4)
+        if len(trace["time"]):
+            ax[1, 1].plot(trace["time"], trace["tool_pos"], "k:", lw=1)
+        ax[1, 1].set(
+            xlabel="time [s]",
+            ylabel="tool x, y, z [m]",
+            title="chain 4: true (thick) vs recorded (dotted)",
+        )
+        if title:
+            fig.suptitle(title)
+        fig.tight_layout()
+        return fig
+
     # ------------------------------------------------------------------
     # the controller, one stage at a time; _build swaps in one faulty stage
     def _target(self, model: mujoco.MjModel, data: mujoco.MjData):

@@ -136,7 +136,7 @@ def test_index_lists_every_notebook() -> None:
     linked = set(re.findall(r"\(([\w./-]+\.ipynb)\)", text))
     missing = [p.name for p in COURSE if p.name != course.INDEX_NOTEBOOK and p.name not in linked]
     assert not missing, f"00_index.ipynb does not link {missing}"
-    for section in range(1, 13):
+    for section in range(1, 14):
         assert f"S2.{section}" in text, f"00_index.ipynb does not mention S2.{section}"
 
 
