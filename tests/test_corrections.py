@@ -18,7 +18,6 @@ import pytest
 import labkit.models
 from labkit import faults
 from labkit.mpc import planners, tasks
-from labkit.mpc.trajectory import knot_times
 from labkit.robot import Arm, joint_bias
 
 NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
@@ -137,12 +136,20 @@ def test_trajectory_cost_is_the_mean_over_h_steps_not_h_plus_1_points():
     pl.close()
 
 
-def test_knots_span_the_horizon_like_mjpc():
-    """Knots span H dt = MJPC's (T - 1) dt, spaced (T - 1) dt / (n - 1) apart."""
-    dt, H, n = 0.01, 100, 5
-    kt = knot_times(0.0, H * dt, n)
-    assert kt[-1] - kt[0] == pytest.approx(H * dt)
-    assert np.allclose(np.diff(kt), H * dt / (n - 1))
+def test_knots_span_the_controls_not_mjpcs_final_point():
+    """D-mpc1: labkit's knots span (H - 1) dt (first to last control); MJPC's span H dt."""
+    task = tasks.make("particle")
+    pl = planners.make("sampling", task, nthread=1, horizon=0.5, knots=5)
+    d = task.make_data()
+    full = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    x0 = np.empty(mujoco.mj_stateSize(task.model, full))
+    mujoco.mj_getState(task.model, d, x0, full)
+    kt = pl.iterate(x0).policy.knot_times
+    H, dt = pl.steps, pl.sim.dt
+    assert kt[-1] - kt[0] == pytest.approx((H - 1) * dt)
+    assert np.allclose(np.diff(kt), (H - 1) * dt / 4)
+    assert kt[-1] - kt[0] != pytest.approx(H * dt)  # MJPC's span, recorded as a difference
+    pl.close()
 
 
 def test_ilqg_line_search_sizes_match_mjpc_without_the_zero_step():

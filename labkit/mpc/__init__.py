@@ -84,9 +84,9 @@ Full list with sources: ``docs/decisions.md`` (D-mpc1, D-mpc2).
 * The reported cost is the mean over the H steps that pair a state with its
   control (+ terminal terms / H); MJPC's return is the mean over all H + 1
   points, the final state included (its control a copy of the last one).
-  Spline knots span the horizon, H dt = MJPC's (T - 1) dt with T = H + 1
-  points; MJPC's zero-order spline spaces its knots (T - 1) dt / n apart,
-  labkit spaces every spline kind (T - 1) dt / (n - 1) apart.
+  Spline knots span the controls, (H - 1) dt; MJPC's span (T - 1) dt = H dt
+  (to the final state, T = H + 1 points), with zero-order knots
+  (T - 1) dt / n apart; labkit spaces every kind (H - 1) dt / (n - 1).
 * ``cartpole-swingup`` adds a ``swing`` term (wrapped angle, quadratic, w=1)
   to MJPC's four: their cost is flat at hanging, where local methods stall.
   iLQG also perturbs its very first nominal slightly (``init_noise``) to
