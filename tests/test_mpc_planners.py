@@ -215,6 +215,19 @@ def test_ilqg_mu_schedule_mjpc(line_search):
     assert pl.mu == pytest.approx(2.0 ** -(1 + 2 + 3))
 
 
+def test_ilqg_new_mu_init_restarts_the_schedule():
+    """set(mu_init=...) restarts mu and MJPC's compounding rate (the lab's mu_init slider)."""
+    pl = planners.make("ilqg", tasks.make("cartpole-balance"), nthread=1)
+    for _ in range(4):
+        pl.update_mu(ratio=1.0, step=1.0, accepted=True)
+    assert pl.mu_rate < 0.1
+    pl.set(mu_init=1000.0)
+    assert (pl.mu, pl.mu_rate) == (1000.0, 1.0)
+    pl.update_mu(ratio=1.0, step=1.0, accepted=True)
+    assert pl.mu == pytest.approx(500.0)  # one plain halving, not the old rate
+    pl.close()
+
+
 def test_ilqg_mu_schedules_differ_where_the_order_matters():
     """A full step that delivers too little (s = 1, z = 0.05): MJPC shrinks mu, labkit grows it."""
     task = tasks.make("cartpole-balance")

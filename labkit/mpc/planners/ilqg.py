@@ -306,6 +306,13 @@ class ILQG(Planner):
             self._sensor_flag = uses_sensors(self.task, self.sim)
         return self._sensor_flag
 
+    def set(self, **settings: Any) -> None:
+        """Change settings; a new ``mu_init`` restarts the schedule there (``mu`` and its rate)."""
+        super().set(**settings)
+        if "mu_init" in settings:
+            self.mu = float(self.settings["mu_init"])
+            self.mu_rate = 1.0
+
     def reset(self):
         """Forget the plan and reset ``mu``."""
         super().reset()
