@@ -9,13 +9,15 @@ One iteration:
    (``mu`` grows and the pass restarts when ``Quu + mu I`` is not positive
    definite); controls at their bounds are clamped (one active-set pass);
 5. line search over *closed-loop* rollouts ``u = clamp(u_nom + alpha k +
-   K (x - x_nom))`` (the standard iLQR forward pass); a step is accepted
+   K (x - x_nom))`` (the standard iLQR forward pass, and MJPC's:
+   ``iLQGPlanner::ActionRollouts`` adds the feedback term); a step is accepted
    *only if it lowers the cost*. ``line_search="backtrack"`` (default) tries
    ``alpha = 1, 0.46, 0.22, ...`` one rollout at a time and stops at the first
    decrease; ``"parallel"`` is MJPC's: all log-spaced step sizes in one batched
-   rollout, the best wins. When the LQ model predicts a negligible decrease
-   (``tolerance``), the iteration is converged and skips the search (``mu``
-   unchanged);
+   rollout, the best wins (MJPC also tries ``alpha = 0``, the nominal; labkit
+   keeps the nominal when no step helps, the same outcome). When the LQ model
+   predicts a negligible decrease (``tolerance``), the iteration is converged
+   and skips the search (``mu`` unchanged);
 6. ``mu`` update from the actual/expected decrease ratio ``z`` and step ``s``.
    ``mu_schedule="mjpc"`` (default) is MJPC's rule (``iLQGBackwardPass::
    UpdateRegularization`` / ``ScaleRegularization`` in
