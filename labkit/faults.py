@@ -357,7 +357,7 @@ class FaultLab:
 
     def _build(self, fault: str):
         """Return ``(policy, push duration, control_dt)`` with ``fault`` built in."""
-        arm, trace = self.arm, self
+        arm, lab = self.arm, self
         site = SITE
         target = self._target
         error = self._error
@@ -407,13 +407,13 @@ class FaultLab:
             tp, tq = target(model, data)
             e = error(pos, quat, tp, tq)
             tau = self._force(arm, src, e, jac, qdot) + arm.bias(src)
-            trace.trace["time"].append(data.time)
+            lab.trace["time"].append(data.time)
             # The trace records what the controller saw: copies, or (fault) views.
-            trace.trace["tool_pos"].append(
+            lab.trace["tool_pos"].append(
                 src.site_xpos[sid_tool].copy() if copy_log else src.site_xpos[sid_tool]
             )
-            trace.trace["target_pos"].append(tp)
-            trace.trace["error"].append(e)
+            lab.trace["target_pos"].append(tp)
+            lab.trace["error"].append(e)
             if write_raw:  # the torque goes straight into ctrl, whatever the actuator
                 return np.clip(tau, *model.actuator_ctrlrange.T)
             return arm.ctrl_for(tau, "torque", data.ctrl)
