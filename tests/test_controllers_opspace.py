@@ -275,7 +275,7 @@ def test_position_only_task():
 
 def _osc_reference(m, d, arm, target_pos, target_quat, p):
     """The bias form written out with dense matrices (np.linalg only): (tau, Λ⁻¹)."""
-    from labkit.controllers._common import posture
+    from labkit.controllers.joint_space import posture
     from labkit.robot import joint_bias, pose_error
 
     pos, quat = site_pose(m, d, arm.site_id)
@@ -289,7 +289,7 @@ def _osc_reference(m, d, arm, target_pos, target_quat, p):
     lam = v @ np.diag(mu / (mu**2 + eps**2)) @ v.T
     kp, kd = p.task_gains(6)
     accel = kp * (p.error_gain * err) - kd * (j @ d.qvel)
-    knp, knd = p._null_gains(arm.n)
+    knp, knd = p.null_gains(arm.n)
     tau0 = np.zeros(m.nv)
     tau0[arm.dof_adr] = knp * (posture(arm, p.posture) - arm.q(d)) - knd * arm.qdot(d)
     n = np.eye(m.nv) - j.T @ (minv @ j.T @ lam).T

@@ -132,7 +132,7 @@ def test_bad_input_raises_and_leaves_data_untouched():
 
 def test_torque_limits_scale_with_gear_and_gain():
     """Joint torque = gear * clamp(gain * ctrl, forcerange): limits follow both."""
-    from labkit.controllers._common import compute_torque_limits
+    from labkit.controllers.joint_space import compute_torque_limits
 
     xml = """
     <mujoco>
@@ -165,7 +165,7 @@ def test_torque_limits_scale_with_gear_and_gain():
 
 def test_torque_limits_ignore_a_servo_ctrlrange():
     """A position servo's ctrlrange bounds its target, not its torque."""
-    from labkit.controllers._common import compute_torque_limits
+    from labkit.controllers.joint_space import compute_torque_limits
 
     model = models.load("panda_position")
     lo, hi = compute_torque_limits(Arm(model))

@@ -6,39 +6,13 @@ result dataclass whose ``command`` (one value per arm joint) and ``kind``
 (:class:`labkit.robot.Command`) go straight into
 ``arm.apply(data, res.command, res.kind)`` on the simulation thread.
 
-API summary
------------
-Joint PD (``pd``)
-    ``joint_pd(arm, data, q_des, params=PDParams(), *, qd_des=None, tau_ff=None) -> PDResult``
-Cartesian impedance (``impedance``)
-    ``cartesian_impedance(arm, data, target_pos, target_quat=None,
-    params=ImpedanceParams(), *, target_vel=None) -> ImpedanceResult``
-Differential IK (``diffik``)
-    ``diffik(arm, data, target_pos, target_quat=None, params=DiffIKParams()) -> DiffIKResult``
-    (position targets by default; ``DiffIKParams(output="velocity")`` for q̇);
-    ``DiffIKParams.mjctrl_diffik()`` / ``.mjctrl_nullspace()`` presets;
-    linear algebra: ``damped_pinv``, ``damped_pinv_left``, ``damped_pinv_right``,
-    ``nullspace_projector``, ``adaptive_damping``, ``dls_velocity(J, twist, ...)``;
-    ``velocity_to_position_targets(arm, data, qdot, dt)``.
-Iterative IK (``iterative_ik``)
-    ``solve_ik(arm, data, target_pos, target_quat=None, method="lm",
-    params=IKParams(), *, q0=None) -> IKResult`` with ``method`` in ``"gradient"``,
-    ``"gauss_newton"``, ``"lm"``; ``IKResult.history`` holds per-iteration
-    error norm, step norm, λ, largest step and acceptance; shortcuts
-    ``ik_gradient``, ``ik_gauss_newton``, ``ik_levenberg_marquardt``.
-Operational-space control (``opspace``)
-    ``opspace(arm, data, target_pos, target_quat=None, params=OSCParams(), *,
-    target_vel=None, target_acc=None, null_torque=None) -> OSCResult``
-    (``form="bias"`` mjctrl, ``form="full"`` with task-space bias and J̇q̇);
-    ``task_space_inertia``, ``dynamic_nullspace``, ``jac_dot_qdot``;
-    ``repulsion_torque(arm, data, site, obstacle_pos, influence=0.3, gain=10)``
-    for the elbow-avoidance exercise (pass it as ``null_torque``).
-QP IK (``qp_ik``: labkit's own QP, mink's formulation; ``mink_ik``: through mink)
-    ``QPIK(model, frame=FrameTask(...), posture=PostureTask(...), velocity_limits=...,
-    joint_ranges=..., collision_pairs=[CollisionPair(...)], solver="daqp")``,
-    ``MinkIK(...)`` with the same arguments; ``.solve(data, target_pos,
-    target_quat, dt) -> QPIKResult`` (velocity, active constraints by name,
-    QP sizes); one-shot ``qp_ik(...)`` / ``mink_ik(...)``; ``installed_solvers()``.
+The shared pieces have their own public modules: :mod:`~labkit.controllers.task_space`
+(task error, site Jacobian, task-space inertia Λ, dynamically consistent
+nullspace, J̇q̇), :mod:`~labkit.controllers.joint_space` (gain vectors, torque
+limits, posture target), and for QP IK :mod:`~labkit.controllers.qp_tasks`,
+:mod:`~labkit.controllers.qp_limits`, :mod:`~labkit.controllers.qp_solver` and
+:mod:`~labkit.controllers.qp_settings` (what :class:`QPIK` and :class:`MinkIK` share).
+SE(3)/SO(3) maths is in :mod:`labkit.spatial`.
 """
 
 from labkit.controllers.diffik import (
@@ -70,22 +44,20 @@ from labkit.controllers.opspace import (
     MJCTRL_KP_NULL,
     OSCParams,
     OSCResult,
+    opspace,
+    repulsion_torque,
+)
+from labkit.controllers.pd import PDParams, PDResult, joint_pd
+from labkit.controllers.qp_ik import QPIK, qp_ik
+from labkit.controllers.qp_limits import CollisionPair
+from labkit.controllers.qp_settings import QPIKResult
+from labkit.controllers.qp_solver import installed_solvers
+from labkit.controllers.qp_tasks import FrameTask, PostureTask
+from labkit.controllers.task_space import (
     TaskInertia,
     dynamic_nullspace,
     jac_dot_qdot,
-    opspace,
-    repulsion_torque,
     task_space_inertia,
-)
-from labkit.controllers.pd import PDParams, PDResult, joint_pd
-from labkit.controllers.qp_ik import (
-    QPIK,
-    CollisionPair,
-    FrameTask,
-    PostureTask,
-    QPIKResult,
-    installed_solvers,
-    qp_ik,
 )
 
 __all__ = [

@@ -50,7 +50,8 @@ import mujoco
 import numpy as np
 
 from labkit.checks import finite_array, positive
-from labkit.controllers._common import gains, posture, task_error, task_jacobian
+from labkit.controllers.joint_space import gains, posture
+from labkit.controllers.task_space import site_jacobian, task_error
 from labkit.errors import InvalidInputError
 from labkit.robot import Arm, Command
 
@@ -200,55 +201,43 @@ def dls_velocity(
     qdot, info
         The joint velocity and its :class:`DLSInfo`.
     """
-    j = _check_jac(jac)
-    v = finite_array("task twist", twist, j.shape[0])
+    J = _check_jac(jac)
+    v = finite_array("task twist", twist, J.shape[0])
     lam2 = positive("damping", damping, allow_zero=True)
-    vn = None
-    if nullspace_velocity is not None:
-        vn = finite_array("nullspace velocity", nullspace_velocity, j.shape[1])
     if max_joint_speed is not None:
         positive("max_joint_speed", max_joint_speed)
-    return _dls(j, v, lam2, float(damping_max), float(sigma_threshold), max_joint_speed, vn)
-
-
-def _dls(j, v, lam2, damping_max, sigma_threshold, max_joint_speed, vn):
-    """Unchecked :func:`dls_velocity`.
-
-    One thin SVD ``J = U diag(σ) Vᵀ`` serves everything: the diagnostics
-    (σ_min, condition), the damped inverse in its SVD form
-    ``V diag(σ/(σ² + λ²)) Uᵀ`` (equal to the normal-equation forms, and
-    better conditioned) and the exact nullspace projector ``I - V_r V_rᵀ``.
-    """
-    u, sv, vt = np.linalg.svd(j, full_matrices=False)
-    smin = float(sv[-1])  # the min(m, n)-th value: 0 at a singularity
-    smax = float(sv[0])
-    lam2 = adaptive_damping(smin, lam2, damping_max, sigma_threshold)
-    rank = sv > max(j.shape) * np.finfo(float).eps * smax  # numerically nonzero σ
+    # One thin SVD J = U diag(σ) Vᵀ serves everything: the diagnostics, the
+    # damped inverse V diag(σ/(σ² + λ²)) Uᵀ (equal to the normal-equation
+    # forms, better conditioned) and the exact nullspace projector I - V_r V_rᵀ.
+    U, sigma, Vt = np.linalg.svd(J, full_matrices=False)
+    s_min, s_max = float(sigma[-1]), float(sigma[0])  # σ_min is 0 at a singularity
+    lam2 = adaptive_damping(s_min, lam2, damping_max, sigma_threshold)
+    rank = sigma > max(J.shape) * np.finfo(float).eps * s_max  # numerically nonzero σ
     if lam2 > 0:
-        filt = sv / (sv * sv + lam2)
+        filt = sigma / (sigma * sigma + lam2)
     else:  # λ = 0: the Moore-Penrose inverse (1/σ on the numerical range)
-        filt = np.divide(1.0, sv, out=np.zeros_like(sv), where=rank)
-    dq = vt.T @ (filt * (u.T @ v))
-    if vn is not None:
-        # I - J^+ J = I - V_r V_r^T from the same SVD (exact pseudoinverse, rank r).
-        vr = vt[rank]
-        dq = dq + (vn - vr.T @ (vr @ vn))
-    raw = float(np.abs(dq).max()) if dq.size else 0.0
+        filt = np.divide(1.0, sigma, out=np.zeros_like(sigma), where=rank)
+    qdot = Vt.T @ (filt * (U.T @ v))
+    if nullspace_velocity is not None:
+        vn = finite_array("nullspace velocity", nullspace_velocity, J.shape[1])
+        Vr = Vt[rank]
+        qdot = qdot + (vn - Vr.T @ (Vr @ vn))  # (I - J⁺J) vn with J⁺J = V_r V_rᵀ
+    raw = float(np.abs(qdot).max()) if qdot.size else 0.0
     speed, scaled = raw, False
     if max_joint_speed is not None and raw > max_joint_speed:
-        dq = dq * (max_joint_speed / raw)
+        qdot = qdot * (max_joint_speed / raw)  # uniform rescale: the direction is kept
         speed, scaled = float(max_joint_speed), True
     info = DLSInfo(
-        sigma_min=smin,
-        sigma_max=smax,
-        condition=smax / smin if smin > 0 else float("inf"),
+        sigma_min=s_min,
+        sigma_max=s_max,
+        condition=s_max / s_min if s_min > 0 else float("inf"),
         damping=lam2,
         max_joint_speed=speed,
         max_joint_speed_raw=raw,
         scaled=scaled,
-        near_singular=smin < sigma_threshold,
+        near_singular=s_min < sigma_threshold,
     )
-    return dq, info
+    return qdot, info
 
 
 # ---------------------------------------------------------------- the controller
@@ -328,9 +317,6 @@ class DiffIKParams:
         return replace(cls(nullspace_gain=MJCTRL_KN), **overrides)
 
 
-_DEFAULT = DiffIKParams()
-
-
 @dataclass(frozen=True)
 class DiffIKResult:
     """One differential-IK step.
@@ -389,15 +375,10 @@ def velocity_to_position_targets(
     the joint ranges. ``data`` is not modified.
     """
     v = finite_array("joint velocity", qdot, arm.n)
-    return _integrate(arm, data, v, positive("dt", dt), clip)
-
-
-def _integrate(arm: Arm, data: mujoco.MjData, v: np.ndarray, step: float, clip: bool) -> np.ndarray:
-    """Unchecked :func:`velocity_to_position_targets`."""
     qpos = data.qpos.copy()
     qvel = np.zeros(arm.model.nv)
     qvel[arm.dof_adr] = v
-    mujoco.mj_integratePos(arm.model, qpos, qvel, step)
+    mujoco.mj_integratePos(arm.model, qpos, qvel, positive("dt", dt))
     q = qpos[arm.qpos_adr]
     if clip:
         q = np.clip(q, arm.joint_range[:, 0], arm.joint_range[:, 1])
@@ -437,31 +418,25 @@ def diffik(
         NaN/inf target or a nullspace gain / posture of the wrong length;
         ``data`` is untouched.
     """
-    p = params or _DEFAULT
-    err = task_error(arm, data, target_pos, target_quat)
-    rows = err.shape[0]
-    twist = np.empty(rows)
-    twist[:3] = p.pos_gain * err[:3] / p.integration_dt
-    if rows == 6:
-        twist[3:] = p.ori_gain * err[3:] / p.integration_dt
-    jac = task_jacobian(arm, data, rows)
+    p = params or DiffIKParams()
+    e = task_error(arm, data, target_pos, target_quat)
+    rows = len(e)
+    K = np.array([p.pos_gain] * 3 + [p.ori_gain] * 3)[:rows]
+    twist = K * e / p.integration_dt  # v = K e / integration_dt
+    J = site_jacobian(arm, data, rows)
     null = None
-    if p.nullspace_gain is not None:
-        kn = gains("nullspace_gain", p.nullspace_gain, arm.n)
-        null = kn * (posture(arm, p.posture) - arm.q(data))
-    # Params were validated when built and the target by task_error: the
-    # unchecked inner functions keep the step cheap.
-    qdot, info = _dls(
-        jac, twist, p.damping, p.damping_max, p.sigma_threshold, p.max_joint_speed, null
+    if p.nullspace_gain is not None:  # K_n (q₀ - q), projected by dls_velocity
+        Kn = gains("nullspace_gain", p.nullspace_gain, arm.n)
+        null = Kn * (posture(arm, p.posture) - arm.q(data))
+    qdot, info = dls_velocity(
+        J,
+        twist,
+        damping=p.damping,
+        damping_max=p.damping_max,
+        sigma_threshold=p.sigma_threshold,
+        max_joint_speed=p.max_joint_speed,
+        nullspace_velocity=null,
     )
-    q_target = _integrate(arm, data, qdot, p.integration_dt, True)
-    cmd = q_target if p.output is Command.POSITION else qdot
-    return DiffIKResult(
-        command=cmd.copy(),
-        kind=Command(p.output),
-        qdot=qdot,
-        q_target=q_target,
-        error=err,
-        twist=twist,
-        info=info,
-    )
+    q_target = velocity_to_position_targets(arm, data, qdot, p.integration_dt)
+    command = q_target if p.output is Command.POSITION else qdot
+    return DiffIKResult(command.copy(), p.output, qdot, q_target, e, twist, info)

@@ -30,13 +30,8 @@ import mujoco
 import numpy as np
 
 from labkit.checks import finite_array, positive
-from labkit.controllers._common import (
-    gains,
-    optional_gains,
-    task_error,
-    torque_limits,
-)
-from labkit.controllers.opspace import _site_jacobian_full, _task_inertia
+from labkit.controllers.joint_space import gains, torque_limits
+from labkit.controllers.task_space import site_jacobian, task_error, task_space_inertia
 from labkit.robot import Arm, Command, joint_bias
 
 
@@ -133,53 +128,50 @@ def cartesian_impedance(
         NaN/inf target or wrong-length inputs; ``data`` is untouched.
     """
     p = params or ImpedanceParams()
-    err = task_error(arm, data, target_pos, target_quat)
-    rows = err.shape[0]
-    vd = np.zeros(rows) if target_vel is None else finite_array("target velocity", target_vel, rows)
-    # One Jacobian for the law and the default damping (non-arm columns zero).
-    jac_full = _site_jacobian_full(arm, data, rows)
-    jac = jac_full[:, arm.dof_adr]
-    k = gains("pos_stiffness", p.pos_stiffness, 3)
-    d_pos = optional_gains("pos_damping", p.pos_damping, 3)
-    d_ori = None
-    if rows == 6:
-        k = np.concatenate([k, gains("ori_stiffness", p.ori_stiffness, 3)])
-        d_ori = optional_gains("ori_damping", p.ori_damping, 3)
-    if d_pos is None or (rows == 6 and d_ori is None):
-        d = _default_damping(arm, data, jac_full, k, p.damping_ratio)
-    else:
-        d = np.empty(rows)
-    # Given damping overrides the default axis by axis (position, orientation).
-    if d_pos is not None:
-        d[:3] = d_pos
-    if d_ori is not None:
-        d[3:] = d_ori
-    force = k * err + d * (vd - jac @ arm.qdot(data))
+    e = task_error(arm, data, target_pos, target_quat)
+    rows = len(e)
+    xd_d = (
+        np.zeros(rows) if target_vel is None else finite_array("target velocity", target_vel, rows)
+    )
+    J = site_jacobian(arm, data, rows)
+    K, D = impedance_gains(arm, data, p, rows)
+    F = K * e + D * (xd_d - J @ arm.qdot(data))
     # Map through the arm's own dofs. The chapter's example takes
     # (J^T F + qfrc_bias)[-nu:], which silently picks the wrong entries as soon
     # as nv != nu (the Menagerie Panda: 9 dofs, 8 actuators, one a tendon).
-    tau = jac.T @ force
+    tau = J.T @ F
     if p.bias_compensation:
         tau = tau + joint_bias(arm.model, data)[arm.dof_adr]
-    out = tau
-    if p.clip:
-        lo, hi = torque_limits(arm)
-        out = np.clip(tau, lo, hi)
+    command = np.clip(tau, *torque_limits(arm)) if p.clip else tau.copy()
     return ImpedanceResult(
-        command=out.copy(),
+        command=command,
         kind=Command.TORQUE,
-        error=err,
-        force=force,
-        stiffness=k,
-        damping=d,
+        error=e,
+        force=F,
+        stiffness=K,
+        damping=D,
         unclipped=tau,
-        clipped=bool(np.any(out != tau)),
+        clipped=bool(np.any(command != tau)),
     )
 
 
-def _default_damping(
-    arm: Arm, data: mujoco.MjData, jac_full: np.ndarray, k: np.ndarray, zeta: float
-) -> np.ndarray:
-    """``2 ζ sqrt(K_i Λ_ii)``: critical damping of each task axis alone."""
-    ti = _task_inertia(arm.model, data, jac_full, 1e-3)
-    return zeta * 2.0 * np.sqrt(k * np.maximum(np.diag(ti.inertia), 0.0))
+def impedance_gains(
+    arm: Arm, data: mujoco.MjData, p: ImpedanceParams, rows: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Stiffness ``K`` and damping ``D`` (3 or 6 entries) of :func:`cartesian_impedance`.
+
+    A damping left ``None`` is ``2 ζ sqrt(K_i Λ_ii)``: critical damping of
+    each task axis alone, with ``Λ`` from :func:`task_space_inertia`.
+    """
+    blocks = [("pos", p.pos_stiffness, p.pos_damping), ("ori", p.ori_stiffness, p.ori_damping)]
+    blocks = blocks[: rows // 3]
+    K = np.concatenate([gains(f"{name}_stiffness", k, 3) for name, k, _ in blocks])
+    D = np.empty(rows)
+    if any(d is None for _, _, d in blocks):
+        jac = site_jacobian(arm, data, rows, full=True)
+        lam = task_space_inertia(arm.model, data, jac, 1e-3).inertia
+        D[:] = p.damping_ratio * 2.0 * np.sqrt(K * np.maximum(np.diag(lam), 0.0))
+    for k, (name, _, d) in enumerate(blocks):
+        if d is not None:  # given damping overrides the default block by block
+            D[3 * k : 3 * k + 3] = gains(f"{name}_damping", d, 3)
+    return K, D

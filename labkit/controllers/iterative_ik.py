@@ -31,7 +31,7 @@ import mujoco
 import numpy as np
 
 from labkit.checks import finite_array, positive
-from labkit.controllers._common import task_error, task_jacobian
+from labkit.controllers.task_space import site_jacobian, task_error
 from labkit.errors import InvalidInputError
 from labkit.robot import Arm, Command
 
@@ -201,7 +201,7 @@ class _Problem:
         return task_error(self.arm, self.scratch, self.target_pos, self.target_quat)
 
     def jacobian(self, rows: int) -> np.ndarray:
-        return task_jacobian(self.arm, self.scratch, rows)
+        return site_jacobian(self.arm, self.scratch, rows)
 
     def step(self, q: np.ndarray, dq: np.ndarray, clip: bool) -> np.ndarray:
         # Integrate on the full qpos so the update is right for any joint type.

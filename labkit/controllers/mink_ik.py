@@ -1,28 +1,21 @@
 """QP IK through mink: the same settings and result as :mod:`labkit.controllers.qp_ik`.
 
-A thin layer over mink 1.3 (``Configuration``, ``FrameTask``, ``PostureTask``,
-``ConfigurationLimit``, ``VelocityLimit``, ``CollisionAvoidanceLimit``,
-``solve_ik``) so a notebook can switch between labkit's own QP and mink by
-changing one class name.
-
-API summary
------------
-``MinkIK(model, *, joints, frame, posture, joint_limits, limit_gain, joint_ranges,
-velocity_limits, collision_pairs, damping, solver)``
-    Same keyword arguments as :class:`~labkit.controllers.qp_ik.QPIK`.
-    ``MinkIK.solve(data, target_pos, target_quat, dt) -> QPIKResult``.
-``mink_ik(model, data, target_pos, target_quat, dt, **settings) -> QPIKResult``
-    One-shot convenience.
+A thin translator onto mink (``Configuration``, ``FrameTask``,
+``PostureTask``, ``ConfigurationLimit``, ``VelocityLimit``,
+``CollisionAvoidanceLimit``, ``DofFreezingTask``, ``solve_ik``) so a notebook
+can switch between labkit's own QP and mink by changing one class name.
 
 Notes
 -----
-* mink's decision variable spans every dof of the model; dofs outside the arm
-  (e.g. the Panda's fingers) are frozen here with a zero velocity limit, so
-  both back ends solve over the arm joints only.
+* mink's decision variable spans every dof of the model. Every dof outside
+  the arm (fingers, a free-floating object, a ball joint) is frozen by a
+  ``DofFreezingTask`` passed as an equality constraint (held exactly), and the
+  same task as a unit-cost task keeps mink's Hessian well conditioned there.
+  Both back ends therefore solve over the arm joints only and agree.
 * mink keeps its own ``MjData`` (inside ``Configuration``): ``solve`` copies
-  ``data.qpos`` into it and never writes the caller's ``data``.
+  ``data.qpos`` and the mocap poses into it and never writes the caller's ``data``.
 * mink's collision rows bound the displacement by ``gain (d - d_min) / dt``;
-  labkit's own QP uses ``gain (d - d_min)`` (see :mod:`~labkit.controllers.qp_ik`),
+  labkit's own QP uses ``gain (d - d_min)`` (see :mod:`~labkit.controllers.qp_limits`),
   so the two back ends differ when a collision row is active.
 """
 
@@ -34,74 +27,78 @@ import mink
 import mujoco
 import numpy as np
 
-from labkit.controllers.qp_ik import QPIKResult, _check_targets, _QPIKSettings
+from labkit.controllers.qp_settings import QPIKResult, QPIKSettings, check_targets
+from labkit.controllers.qp_solver import active_rows
 from labkit.errors import InfeasibleError, InvalidInputError
 from labkit.robot import Command
 
 __all__ = ["MinkIK", "mink_ik"]
 
 
-class MinkIK(_QPIKSettings):
+class MinkIK(QPIKSettings):
     """QP IK solved by ``mink.solve_ik``; see :class:`~labkit.controllers.qp_ik.QPIK`.
 
-    Parameters
+    Takes the keyword arguments of
+    :class:`~labkit.controllers.qp_settings.QPIKSettings`, validated the same
+    way (bad settings raise :mod:`labkit.errors`, not mink's exceptions).
+
+    Attributes
     ----------
-    model
-        The compiled model.
-    joints, frame, posture, joint_limits, limit_gain, joint_ranges,
-    velocity_limits, collision_pairs, damping, solver, output
-        As for :class:`~labkit.controllers.qp_ik.QPIK` (validated the same way,
-        so bad settings raise :mod:`labkit.errors`, not mink's exceptions).
+    configuration, tasks, limits, constraints
+        The mink objects handed to ``mink.solve_ik`` (``tasks[0]`` is the
+        frame task; collision limits come last, in the order given).
     """
 
-    def _build(self) -> None:
-        model, arm = self.model, self.arm
-        names = set(self.joint_names)
+    def __init__(self, model: mujoco.MjModel, **settings) -> None:
+        super().__init__(model, **settings)
         self.configuration = mink.Configuration(model)
-        self._dofs = arm.dof_adr
-        pos_cost, ori_cost = self._cost[:3], self._cost[3:]
-        frame = dict(gain=self._frame_gain, lm_damping=self._lm)
+        costs = dict(gain=self.frame.gain, lm_damping=self.frame.lm_damping)
+        pos_cost, ori_cost = np.split(self.frame.cost(orientation=True), 2)
         site = self.frame.site
         self.frame_task = mink.FrameTask(
-            site, "site", position_cost=pos_cost, orientation_cost=ori_cost, **frame
+            site, "site", position_cost=pos_cost, orientation_cost=ori_cost, **costs
         )
         # target_quat=None means position-only: the same task, orientation weight 0.
         self.position_task = mink.FrameTask(
-            site, "site", position_cost=pos_cost, orientation_cost=0.0, **frame
+            site, "site", position_cost=pos_cost, orientation_cost=0.0, **costs
         )
         self.tasks: list = [self.frame_task]
-        # A posture task is always there: arm dofs get the posture cost (0 when
-        # posture is None), the frozen dofs outside the arm a unit cost towards
-        # their current value, which keeps mink's Hessian well conditioned (with
-        # only the 1e-12 damping there, DAQP loses ~1e-6 of accuracy).
-        cost = np.ones(model.nv)
-        cost[self._dofs] = 0.0 if self._posture_cost is None else self._posture_cost
-        self.posture_task = mink.PostureTask(model, cost=cost, gain=self._posture_gain)
-        if self.posture is not None or arm.n < model.nv:
+        self.posture_task = None
+        if self.posture is not None:
+            cost = np.zeros(model.nv)
+            cost[self.arm.dof_adr] = self.posture.cost
+            self.posture_task = mink.PostureTask(model, cost=cost, gain=self.posture.gain)
             self.tasks.append(self.posture_task)
+        self.constraints: list = []
+        others = sorted(set(range(model.nv)) - set(self.arm.dof_adr.tolist()))
+        if others:
+            freeze = mink.DofFreezingTask(model, dof_indices=others)
+            self.tasks.append(freeze)  # unit cost: conditions H on the frozen dofs
+            self.constraints.append(freeze)  # equality: holds them exactly
+        self.limits, self._row_names = self._mink_limits()
 
-        # Limits, with a row-name table for the active-constraint report.
-        self.limits: list = []
-        self._names: list[tuple[object, list[str | None]]] = []
+    def _mink_limits(self) -> tuple[list, list[list[str]]]:
+        """mink limit objects and the name of each of their rows."""
+        model, arm = self.model, self.arm
+        limits, names = [], []
         jname = [model.joint(int(model.dof_jntid[d])).name for d in range(model.nv)]
         if self.joint_limits:
             # mink reads limits from the model: hand it a copy holding the arm's
-            # effective ranges (overrides included, so an override on a joint the
-            # model leaves unlimited counts too) and no limits on the joints
-            # outside the arm (frozen below; a finger resting outside its range
-            # must not make the QP infeasible).
+            # effective ranges (overrides included) and none outside the arm
+            # (frozen anyway; a finger resting outside its range must not make
+            # the QP infeasible).
             lim_model = copy.copy(model)
             lim_model.jnt_limited[:] = 0
             for j, (lo, hi) in zip(arm.joint_ids, self.joint_range, strict=True):
                 if np.isfinite(lo) and np.isfinite(hi):
                     lim_model.jnt_limited[j] = 1
                     lim_model.jnt_range[j] = (lo, hi)
-            lim = mink.ConfigurationLimit(lim_model, gain=self._limit_gain)
+            lim = mink.ConfigurationLimit(lim_model, gain=self.limit_gain)
             idx = lim.indices.tolist()
             if idx:
-                self.limits.append(lim)
-                self._names.append(
-                    (lim, [f"{jname[d]}:upper" for d in idx] + [f"{jname[d]}:lower" for d in idx])
+                limits.append(lim)
+                names.append(
+                    [f"{jname[d]}:upper" for d in idx] + [f"{jname[d]}:lower" for d in idx]
                 )
         vel = {
             j: float(v)
@@ -111,29 +108,15 @@ class MinkIK(_QPIKSettings):
         if vel:
             vlim = mink.VelocityLimit(model, vel)
             idx = vlim.indices.tolist()
-            self.limits.append(vlim)
-            self._names.append(
-                (
-                    vlim,
-                    [f"{jname[d]}:velocity+" for d in idx] + [f"{jname[d]}:velocity-" for d in idx],
-                )
+            limits.append(vlim)
+            names.append(
+                [f"{jname[d]}:velocity+" for d in idx] + [f"{jname[d]}:velocity-" for d in idx]
             )
-        # Freeze scalar dofs outside the arm (fingers): a zero velocity limit.
-        scalar = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
-        others = [
-            model.joint(j).name
-            for j in range(model.njnt)
-            if model.joint(j).name not in names and int(model.jnt_type[j]) in scalar
-        ]
-        if others:
-            freeze = mink.VelocityLimit(model, {j: 0.0 for j in others})
-            self.limits.append(freeze)
-            self._names.append((freeze, [None] * (2 * len(others))))
         # mink keeps only geom pairs whose contype/conaffinity bits let them
-        # collide; a named pair is meant to count whatever its bits (as in
-        # QPIK), so hand mink a copy in which the named geoms can collide.
+        # collide; a named pair counts whatever its bits (as in QPIK).
         col_model = copy.copy(model) if self.collision_pairs else model
-        for g1, g2, _, _ in self._pair_ids:  # names validated by _QPIKSettings
+        for p in self.collision_pairs:
+            g1, g2 = p.geom_ids(model)
             col_model.geom_contype[[g1, g2]] |= 1
             col_model.geom_conaffinity[[g1, g2]] |= 1
         for p in self.collision_pairs:
@@ -150,8 +133,9 @@ class MinkIK(_QPIKSettings):
                     f"body or on a parent and its child); pick geoms on other bodies or "
                     f"use labkit's QPIK"
                 )
-            self.limits.append(col)
-            self._names.append((col, [p.name] * col.max_num_contacts))
+            limits.append(col)
+            names.append([p.name] * col.max_num_contacts)
+        return limits, names
 
     def solve(
         self,
@@ -169,25 +153,32 @@ class MinkIK(_QPIKSettings):
         InfeasibleError
             mink's QP has no solution (``mink.NoSolutionFound``).
         """
-        tp, tq, dt = _check_targets(target_pos, target_quat, dt)
+        tp, tq, dt = check_targets(target_pos, target_quat, dt)
         cfg = self.configuration
         # mink's own MjData; the caller's is only read. Mocap bodies (a moving
         # obstacle) are part of the state its collision rows see.
         cfg.data.mocap_pos[:] = data.mocap_pos
         cfg.data.mocap_quat[:] = data.mocap_quat
         cfg.update(q=data.qpos)
-        frame = self.frame_task
+        frame = self.frame_task if tq is not None else self.position_task
         if tq is None:  # position-only: the current orientation, weight 0
-            frame = self.position_task
             tq = cfg.get_transform_frame_to_world(self.frame.site, "site").wxyz_xyz[:4]
         frame.set_target(mink.SE3(np.concatenate([tq, tp])))
-        tasks = [frame, *self.tasks[1:]]
-        if len(self.tasks) > 1:
+        if self.posture_task is not None:
             target = data.qpos.copy()
-            target[self.arm.qpos_adr] = self._posture_target
+            target[self.arm.qpos_adr] = self.posture_target
             self.posture_task.set_target(target)
+        tasks = [frame, *self.tasks[1:]]
         try:
-            v = mink.solve_ik(cfg, tasks, dt, self.solver, damping=self.damping, limits=self.limits)
+            v = mink.solve_ik(
+                cfg,
+                tasks,
+                dt,
+                self.solver,
+                damping=self.damping,
+                limits=self.limits,
+                constraints=self.constraints,
+            )
         except mink.NoSolutionFound as exc:
             raise InfeasibleError(
                 f"mink found no QP IK solution ({exc}); the limits leave no admissible "
@@ -195,27 +186,15 @@ class MinkIK(_QPIKSettings):
                 f"or relax the collision pairs"
             ) from exc
         dq = v * dt
-        active: list[str] = []
-        n_rows = 0
-        for limit, names in self._names:
-            con = limit.compute_qp_inequalities(cfg, dt)
-            if con.inactive:
-                continue
-            n_rows += len(con.h)
-            slack = con.h - con.G @ dq
-            tight = np.isfinite(con.h) & (slack <= 1e-7 * (1.0 + np.abs(con.h)))
-            active += [names[i] for i in np.flatnonzero(tight) if names[i] is not None]
-        velocity, dq_arm = v[self._dofs], dq[self._dofs]
+        active, n_rows = self._active(cfg, dt, dq)
+        dofs = self.arm.dof_adr
+        q = data.qpos[self.arm.qpos_adr]
         return QPIKResult(
-            command=(
-                data.qpos[self.arm.qpos_adr] + dq_arm
-                if self.output is Command.POSITION
-                else velocity
-            ),
+            command=q + dq[dofs] if self.output is Command.POSITION else v[dofs],
             kind=self.output,
-            velocity=velocity,
-            dq=dq_arm,
-            active=tuple(dict.fromkeys(active)),
+            velocity=v[dofs],
+            dq=dq[dofs],
+            active=active,
             solver=self.solver,
             n_variables=self.model.nv,
             n_inequalities=n_rows,
@@ -224,6 +203,18 @@ class MinkIK(_QPIKSettings):
             task_error=frame.compute_error(cfg),
             joint_names=self.joint_names,
         )
+
+    def _active(self, cfg, dt: float, dq: np.ndarray) -> tuple[tuple[str, ...], int]:
+        """Names of the limit rows that hold with equality, and the rows handed to mink."""
+        active: list[str] = []
+        n_rows = 0
+        for limit, names in zip(self.limits, self._row_names, strict=True):
+            con = limit.compute_qp_inequalities(cfg, dt)
+            if con.inactive:
+                continue
+            n_rows += len(con.h)
+            active += [names[i] for i in active_rows(con.G, con.h, dq)]
+        return tuple(dict.fromkeys(active)), n_rows
 
 
 def mink_ik(

@@ -26,7 +26,8 @@ import mujoco
 import numpy as np
 
 from labkit.checks import finite_array, positive
-from labkit.controllers._common import gains, torque_limits
+from labkit.controllers.joint_space import gains, torque_limits
+from labkit.errors import InvalidInputError
 from labkit.robot import Arm, Command, joint_bias, mass_matrix
 
 
@@ -60,8 +61,6 @@ class PDParams:
             if value is not None:
                 arr = finite_array(name, value)
                 if np.any(arr < 0):
-                    from labkit.errors import InvalidInputError
-
                     raise InvalidInputError(f"{name} must be >= 0, got {arr}")
         positive("damping_ratio", self.damping_ratio, allow_zero=True)
 
@@ -141,12 +140,9 @@ def joint_pd(
     fb = kp * err + kd * (vd - arm.qdot(data))
     bias = joint_bias(arm.model, data)[arm.dof_adr] if p.bias_compensation else np.zeros(arm.n)
     tau = fb + bias + ff
-    out = tau
-    if p.clip:
-        lo, hi = torque_limits(arm)
-        out = np.clip(tau, lo, hi)
+    out = np.clip(tau, *torque_limits(arm)) if p.clip else tau.copy()
     return PDResult(
-        command=out.copy(),
+        command=out,
         kind=Command.TORQUE,
         error=err,
         feedback=fb,
