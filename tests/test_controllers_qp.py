@@ -564,3 +564,53 @@ def test_mink_collision_rows_for_a_visual_obstacle_that_moves():
     near = ik.solve(data, target, dt=0.01)
     assert pair.name in near.active
     assert not np.allclose(near.velocity, far.velocity)
+
+
+def _arm_on_a_moving_mount(joint):
+    """The Panda with a free or ball joint at its base: dofs outside the arm that move the hand."""
+    spec = models.spec("panda_position")
+    for key in list(spec.keys):  # the keyframes no longer fit the longer qpos
+        spec.delete(key)
+    root = spec.worldbody.first_body()
+    if joint == "free":
+        root.add_freejoint()
+    else:
+        root.add_joint(
+            name="mount",
+            type=mujoco.mjtJoint.mjJNT_BALL,
+            range=[0, 0],
+            limited=mujoco.mjtLimited.mjLIMITED_FALSE,
+        )
+    return spec.compile()
+
+
+@pytest.mark.parametrize("joint", ["free", "ball"])
+def test_backends_freeze_every_dof_outside_the_arm(joint):
+    """A free or ball joint outside the arm is no decision variable on either back end.
+
+    The mount's dofs move the hand, so a back end that let them move would
+    reach the target with the base instead of the arm (mink would, left alone:
+    its posture task gives a free joint no cost at all).
+    """
+    model = _arm_on_a_moving_mount(joint)
+    assert model.nv == 7 + (6 if joint == "free" else 3)
+    data = mujoco.MjData(model)
+    data.qpos[:] = model.qpos0
+    qadr = [model.jnt_qposadr[model.joint(j).id] for j in ARM]
+    data.qpos[qadr] = [0.0, 0.3, 0.0, -1.57, 0.0, 2.0, -0.78]
+    mujoco.mj_forward(model, data)
+    settings = dict(joints=ARM, posture=PostureTask(1e-2), velocity_limits=1.0)
+    pos = data.site_xpos[model.site(SITE).id] + np.array([0.1, 0.05, -0.05])
+    ours, theirs = QPIK(model, **settings), MinkIK(model, **settings)
+    a = ours.solve(data, pos, [0.0, 1.0, 0.0, 0.0], 0.01)
+    b = theirs.solve(data, pos, [0.0, 1.0, 0.0, 0.0], 0.01)
+    assert a.active  # the velocity limits bind: the arm alone has to work for it
+    np.testing.assert_allclose(a.velocity, b.velocity, atol=1e-6)
+    assert sorted(a.active) == sorted(b.active)
+    # mink's full velocity is exactly zero at every dof outside the arm.
+    cfg = theirs.configuration
+    v = mink.solve_ik(
+        cfg, theirs.tasks, 0.01, "daqp", limits=theirs.limits, constraints=theirs.constraints
+    )
+    outside = np.setdiff1d(np.arange(model.nv), ours.arm.dof_adr)
+    np.testing.assert_allclose(v[outside], 0.0, atol=1e-12)
