@@ -181,13 +181,10 @@ def dls_velocity(
 
     Parameters
     ----------
-    jac
-        Task Jacobian, m x n.
-    twist
-        Commanded task velocity, (m,).
+    jac, twist
+        Task Jacobian ``J`` (m x n) and commanded task velocity ``v`` (m,).
     damping
-        λ² (>= 0 here so the undamped case can be studied; the controller's
-        params require > 0).
+        λ² (>= 0 here, so the undamped case can be studied; :class:`DiffIKParams` needs > 0).
     damping_max, sigma_threshold
         Adaptive damping, see :func:`adaptive_damping` (off when ``damping_max = 0``).
     max_joint_speed
@@ -204,8 +201,6 @@ def dls_velocity(
     J = _check_jac(jac)
     v = finite_array("task twist", twist, J.shape[0])
     lam2 = positive("damping", damping, allow_zero=True)
-    if max_joint_speed is not None:
-        positive("max_joint_speed", max_joint_speed)
     # One thin SVD J = U diag(σ) Vᵀ serves everything: the diagnostics, the
     # damped inverse V diag(σ/(σ² + λ²)) Uᵀ (equal to the normal-equation
     # forms, better conditioned) and the exact nullspace projector I - V_r V_rᵀ.
@@ -213,31 +208,49 @@ def dls_velocity(
     s_min, s_max = float(sigma[-1]), float(sigma[0])  # σ_min is 0 at a singularity
     lam2 = adaptive_damping(s_min, lam2, damping_max, sigma_threshold)
     rank = sigma > max(J.shape) * np.finfo(float).eps * s_max  # numerically nonzero σ
-    if lam2 > 0:
-        filt = sigma / (sigma * sigma + lam2)
-    else:  # λ = 0: the Moore-Penrose inverse (1/σ on the numerical range)
-        filt = np.divide(1.0, sigma, out=np.zeros_like(sigma), where=rank)
-    qdot = Vt.T @ (filt * (U.T @ v))
+    qdot = Vt.T @ (dls_filter(sigma, lam2, rank) * (U.T @ v))
     if nullspace_velocity is not None:
         vn = finite_array("nullspace velocity", nullspace_velocity, J.shape[1])
         Vr = Vt[rank]
         qdot = qdot + (vn - Vr.T @ (Vr @ vn))  # (I - J⁺J) vn with J⁺J = V_r V_rᵀ
     raw = float(np.abs(qdot).max()) if qdot.size else 0.0
-    speed, scaled = raw, False
-    if max_joint_speed is not None and raw > max_joint_speed:
-        qdot = qdot * (max_joint_speed / raw)  # uniform rescale: the direction is kept
-        speed, scaled = float(max_joint_speed), True
+    qdot, scaled = limit_joint_speed(qdot, max_joint_speed)
     info = DLSInfo(
         sigma_min=s_min,
         sigma_max=s_max,
         condition=s_max / s_min if s_min > 0 else float("inf"),
         damping=lam2,
-        max_joint_speed=speed,
+        max_joint_speed=float(max_joint_speed) if scaled else raw,
         max_joint_speed_raw=raw,
         scaled=scaled,
         near_singular=s_min < sigma_threshold,
     )
     return qdot, info
+
+
+def dls_filter(sigma: np.ndarray, damping: float, rank: np.ndarray) -> np.ndarray:
+    """The damped inverse's singular values ``σ / (σ² + λ²)``.
+
+    With ``damping = 0`` this is the Moore-Penrose ``1/σ`` on the numerical
+    range (``rank`` marks the nonzero σ) and 0 elsewhere.
+    """
+    if damping > 0:
+        return sigma / (sigma * sigma + damping)
+    return np.divide(1.0, sigma, out=np.zeros_like(sigma), where=rank)
+
+
+def limit_joint_speed(qdot: np.ndarray, max_joint_speed: float | None) -> tuple[np.ndarray, bool]:
+    """Rescale ``qdot`` uniformly so no joint exceeds ``max_joint_speed`` (as mjctrl).
+
+    Returns the velocity and whether it was scaled; ``None`` means no limit.
+    """
+    if max_joint_speed is None:
+        return qdot, False
+    limit = positive("max_joint_speed", max_joint_speed)
+    fastest = float(np.abs(qdot).max()) if qdot.size else 0.0
+    if fastest <= limit:
+        return qdot, False
+    return qdot * (limit / fastest), True
 
 
 # ---------------------------------------------------------------- the controller

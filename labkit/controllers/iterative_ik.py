@@ -128,6 +128,19 @@ class IKHistory:
         """Largest joint speed per iteration if one iteration takes ``dt`` seconds."""
         return np.asarray(self.max_step) / positive("dt", dt)
 
+    def record(self, step: np.ndarray, lam: float, accepted: bool, error: np.ndarray) -> None:
+        """Append one iteration: the step taken, the λ used, acceptance, the error after."""
+        self.step_norm.append(float(np.linalg.norm(step)))
+        self.lam.append(float(lam))
+        self.max_step.append(float(np.abs(step).max()))
+        self.accepted.append(accepted)
+        self.error_norm.append(float(np.linalg.norm(error)))
+
+    def largest_accepted_step(self) -> float:
+        """The largest joint step of an accepted iteration (rejected trials never moved)."""
+        steps = [m for m, ok in zip(self.max_step, self.accepted, strict=True) if ok]
+        return max(steps, default=0.0)
+
 
 @dataclass(frozen=True)
 class IKResult:
@@ -216,9 +229,9 @@ class _Problem:
         return out
 
 
-def _gn_step(jac: np.ndarray, err: np.ndarray, mu: float) -> np.ndarray:
+def gauss_newton_step(jac: np.ndarray, err: np.ndarray, mu: float) -> np.ndarray:
+    """``Δq = (Jᵀ J + μ I)⁻¹ Jᵀ e``; μ = 0 is the minimum-norm least-squares step ``J⁺ e``."""
     if mu == 0:
-        # Pure Gauss-Newton: the minimum-norm least-squares step (pinv(J) e).
         return np.linalg.lstsq(jac, err, rcond=None)[0]
     m, n = jac.shape
     if m <= n:  # J^T (J J^T + μ I)^-1 e: factor the smaller matrix
@@ -226,10 +239,61 @@ def _gn_step(jac: np.ndarray, err: np.ndarray, mu: float) -> np.ndarray:
     return np.linalg.solve(jac.T @ jac + mu * np.eye(n), jac.T @ err)
 
 
-def _lm_step(jac: np.ndarray, err: np.ndarray, lam: float, floor: float) -> np.ndarray:
+def lm_step(jac: np.ndarray, err: np.ndarray, lam: float, floor: float) -> np.ndarray:
+    """``Δq = (Jᵀ J + λ diag(Jᵀ J))⁻¹ Jᵀ e``, the diagonal floored at ``floor``."""
     jtj = jac.T @ jac
     scale = np.maximum(np.diag(jtj), floor)
     return np.linalg.solve(jtj + lam * np.diag(scale), jac.T @ err)
+
+
+def lm_update(p: IKParams, lam: float, err: np.ndarray, err_new: np.ndarray) -> tuple:
+    """Levenberg-Marquardt's trust region: ``(accepted, next λ)``.
+
+    A step that lowers ‖e‖ is kept and λ ← λ/ν; one that does not is
+    rejected and λ ← λν (clipped to ``[lm_lambda_min, lm_lambda_max]``).
+    """
+    accept = bool(np.linalg.norm(err_new) < np.linalg.norm(err))
+    factor = 1.0 / p.lm_factor if accept else p.lm_factor
+    return accept, float(np.clip(lam * factor, p.lm_lambda_min, p.lm_lambda_max))
+
+
+def ik_step(method: str, jac: np.ndarray, err: np.ndarray, lam: float, p: IKParams) -> np.ndarray:
+    """One iteration's step ``Δq`` of ``method`` (module docstring)."""
+    if method == "gradient":
+        return p.step_size * (jac.T @ err)  # α Jᵀ e
+    if method == "gauss_newton":
+        return gauss_newton_step(jac, err, p.damping)
+    return lm_step(jac, err, lam, p.lm_diag_floor)
+
+
+def iterate(method: str, prob: _Problem, q: np.ndarray, err: np.ndarray, p: IKParams) -> tuple:
+    """The iteration of :func:`solve_ik` from ``(q, e)``: returns ``(q, e, iterations, history)``.
+
+    Stops when ``‖e‖ < tol``, after ``max_iters``, when an accepted step is
+    shorter than ``step_tol`` (stalled), or when LM rejects a step at ``lm_lambda_max``.
+    """
+    hist = IKHistory(error_norm=[float(np.linalg.norm(err))])
+    lam = p.lm_lambda if method == "lm" else (p.damping if method == "gauss_newton" else 0.0)
+    it = 0
+    while hist.error_norm[-1] >= p.tol and it < p.max_iters:
+        it += 1
+        dq = ik_step(method, prob.jacobian(len(err)), err, lam, p)
+        q_new = prob.step(q, dq, p.clip_to_range)
+        prob.set_q(q_new)
+        err_new = prob.error()
+        accept, lam_used = True, lam
+        if method == "lm" and p.lm_adaptive:
+            accept, lam = lm_update(p, lam, err, err_new)
+        hist.record(q_new - q, lam_used, accept, err_new if accept else err)
+        if accept:
+            q, err = q_new, err_new
+        else:
+            prob.set_q(q)  # back to the last accepted iterate
+        if accept and hist.step_norm[-1] < p.step_tol:
+            break
+        if not accept and lam_used >= p.lm_lambda_max:
+            break  # rejected at the largest damping: no step can lower the error
+    return q, err, it, hist
 
 
 def solve_ik(
@@ -246,24 +310,15 @@ def solve_ik(
 
     Parameters
     ----------
-    arm
-        The arm (its joints are the unknowns; other joints stay as in ``data``).
-    data
-        Source of the rest of the state (copied into a scratch ``MjData``;
-        never modified).
+    arm, data
+        The arm (its joints are the unknowns) and the source of the rest of
+        the state (copied into a scratch ``MjData``; never modified).
     target_pos, target_quat
-        Target position (3,) and orientation (w, x, y, z); ``None`` for a
-        position-only problem.
-    method
-        ``"gradient"``, ``"gauss_newton"`` or ``"lm"``.
-    params
-        :class:`IKParams`.
+        Target position (3,) and orientation (w, x, y, z); ``None`` is position-only.
+    method, params
+        ``"gradient"``, ``"gauss_newton"`` or ``"lm"``, and :class:`IKParams`.
     q0
         Initial guess (arm joints); default: the arm's current ``q``.
-
-    Returns
-    -------
-    IKResult
 
     Raises
     ------
@@ -279,59 +334,18 @@ def solve_ik(
         q = np.clip(q, arm.joint_range[:, 0], arm.joint_range[:, 1])
     prob.set_q(q)
     err = prob.error()  # validates the target before any work
-    rows = err.shape[0]
-    hist = IKHistory(error_norm=[float(np.linalg.norm(err))])
-    lam = p.lm_lambda if method == "lm" else (p.damping if method == "gauss_newton" else 0.0)
-    it = 0
-    converged = hist.error_norm[0] < p.tol
-    while not converged and it < p.max_iters:
-        it += 1
-        jac = prob.jacobian(rows)
-        if method == "gradient":
-            dq = p.step_size * (jac.T @ err)
-        elif method == "gauss_newton":
-            dq = _gn_step(jac, err, p.damping)
-        else:
-            dq = _lm_step(jac, err, lam, p.lm_diag_floor)
-        q_new = prob.step(q, dq, p.clip_to_range)
-        actual = q_new - q  # after clipping: what the iterate really moved
-        prob.set_q(q_new)
-        err_new = prob.error()
-        accept = True
-        lam_used = lam
-        if method == "lm" and p.lm_adaptive:
-            accept = bool(np.linalg.norm(err_new) < np.linalg.norm(err))
-            factor = 1.0 / p.lm_factor if accept else p.lm_factor
-            lam = float(np.clip(lam * factor, p.lm_lambda_min, p.lm_lambda_max))
-        if accept:
-            q, err = q_new, err_new
-        else:
-            prob.set_q(q)  # back to the last accepted iterate
-        hist.step_norm.append(float(np.linalg.norm(actual)))
-        hist.lam.append(float(lam_used))
-        hist.max_step.append(float(np.abs(actual).max()))
-        hist.accepted.append(accept)
-        hist.error_norm.append(float(np.linalg.norm(err)))
-        converged = hist.error_norm[-1] < p.tol
-        if accept and hist.step_norm[-1] < p.step_tol:
-            break
-        if not accept and lam_used >= p.lm_lambda_max:
-            break  # rejected at the largest damping: no step can lower the error
+    q, err, it, hist = iterate(method, prob, q, err, p)
     return IKResult(
         q=q.copy(),
         qpos=prob.scratch.qpos.copy(),
-        converged=bool(converged),
+        converged=bool(hist.error_norm[-1] < p.tol),
         iterations=it,
         error=err,
         error_norm=float(np.linalg.norm(err)),
         history=hist,
         method=method,
         evaluations=prob.evaluations,
-        # Rejected trial steps never moved the arm: only accepted ones count.
-        max_joint_velocity=max(
-            (m for m, ok in zip(hist.max_step, hist.accepted, strict=True) if ok), default=0.0
-        )
-        / p.dt,
+        max_joint_velocity=hist.largest_accepted_step() / p.dt,
     )
 
 

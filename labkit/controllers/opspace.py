@@ -237,44 +237,27 @@ def opspace(
 ) -> OSCResult:
     """Operational-space control torque for a target pose (pure; never writes ``data``).
 
-    ``a = Kp e + Kd (ẋ_d - ẋ) + ẍ_d``, ``F = Λ a`` (plus ``μ + p`` in the full
-    form), ``τ = Jᵀ F + N τ₀ + h`` (module docstring), clipped to the actuators.
-
     Parameters
     ----------
-    arm, data
-        The arm (torque actuators, tool site); state after ``mj_forward`` / ``mj_step``.
+    arm, data, params
+        Torque-driven arm with a tool site, its state after ``mj_forward``, :class:`OSCParams`.
     target_pos, target_quat
-        Target site position and orientation (w, x, y, z); ``None`` is position-only.
-    params
-        :class:`OSCParams` (mjctrl defaults when omitted).
-    target_vel, target_acc
-        Optional task velocity ``ẋ_d`` / acceleration ``ẍ_d`` (3 or 6 entries).
-    null_torque
-        Extra joint torque added to ``τ₀`` *before* the nullspace projection,
-        e.g. an elbow repulsion (exercise 7); it cannot disturb the task.
-
-    Raises
-    ------
-    InvalidInputError
-        NaN/inf target or inputs of the wrong length; ``data`` is untouched.
+        Target site position and orientation (w, x, y, z); ``None``: position only.
+    target_vel, target_acc, null_torque
+        Optional ``ẋ_d``, ``ẍ_d`` (3 or 6 entries) and a joint torque added to ``τ₀`` before
+        the nullspace projection (exercise 7). Bad input: :class:`InvalidInputError`.
     """
     p = params or OSCParams()
-    m, dofs = arm.model, arm.dof_adr
     e = task_error(arm, data, target_pos, target_quat)
     rows = len(e)
     xd_d, xdd_d, tau_extra = _checked_extras(arm, rows, target_vel, target_acc, null_torque)
     J = site_jacobian(arm, data, rows, full=True)  # rows x nv, zero outside the arm
     Kp, Kd = p.task_gains(rows)
     a = Kp * (p.error_gain * e) + Kd * (xd_d - J @ data.qvel) + xdd_d
-    ti = task_space_inertia(m, data, J, p.singular_damping)
-    Lam = ti.inertia  # Λ
-    tau0 = np.zeros(m.nv)
-    tau0[dofs] = _posture_torque(arm, data, p) + tau_extra
-    h = np.zeros(m.nv)
-    if p.gravity_compensation:
-        h = joint_bias(m, data, springs=p.compensate_springs, damping=p.compensate_damping)
-    N_tau0 = project_nullspace(J, ti, tau0)  # N τ₀
+    ti = task_space_inertia(arm.model, data, J, p.singular_damping)
+    Lam = ti.inertia  # Λ = (J M⁻¹ Jᵀ)⁻¹
+    N_tau0 = project_nullspace(J, ti, _posture_torque(arm, data, p, tau_extra))  # N τ₀
+    h = _bias(arm, data, p)  # h: gravity, Coriolis/centrifugal (and springs) to cancel
     if p.form == "bias":  # mjctrl: τ = Jᵀ Λ a + N τ₀ + h
         jdq = mu_p = np.zeros(rows)
         tau = J.T @ (Lam @ a) + N_tau0 + h
@@ -282,7 +265,7 @@ def opspace(
         jdq = jac_dot_qdot(arm, data, rows, p.jdot)
         mu_p = Lam @ (ti.minv_jt.T @ h) - Lam @ jdq
         tau = J.T @ (Lam @ a + mu_p) + (N_tau0 + project_nullspace(J, ti, h))
-    tau = tau[dofs]
+    tau = tau[arm.dof_adr]
     command = np.clip(tau, *torque_limits(arm)) if p.clip else tau.copy()
     return OSCResult(
         command=command,
@@ -292,7 +275,7 @@ def opspace(
         task_force=Lam @ a + mu_p,
         task_bias=mu_p,
         jdot_qdot=jdq,
-        nullspace_torque=N_tau0[dofs],
+        nullspace_torque=N_tau0[arm.dof_adr],
         inertia=Lam,
         eig_min=ti.eig_min,
         near_singular=ti.damped,
@@ -313,13 +296,26 @@ def _checked_extras(arm: Arm, rows: int, target_vel, target_acc, null_torque):
     return xd, xdd, extra
 
 
-def _posture_torque(arm: Arm, data: mujoco.MjData, p: OSCParams) -> np.ndarray:
-    """``τ₀ = Kp_null (q₀ - q) - Kd_null q̇`` (a joint-space PD, as in mjctrl), or zeros."""
+def _bias(arm: Arm, data: mujoco.MjData, p: OSCParams) -> np.ndarray:
+    """The compensated bias ``h`` (module docstring), zeros without gravity compensation."""
+    if not p.gravity_compensation:
+        return np.zeros(arm.model.nv)
+    return joint_bias(arm.model, data, springs=p.compensate_springs, damping=p.compensate_damping)
+
+
+def _posture_torque(arm: Arm, data: mujoco.MjData, p: OSCParams, extra: np.ndarray) -> np.ndarray:
+    """``τ₀ = Kp_null (q₀ - q) - Kd_null q̇ + extra`` over all ``nv`` dofs (zero off the arm).
+
+    The posture PD is treated as a torque, as in mjctrl; no posture task
+    (``null_stiffness=None``) leaves only ``extra``.
+    """
+    tau0 = np.zeros(arm.model.nv)
+    tau0[arm.dof_adr] = extra
     null = p.null_gains(arm.n)
-    if null is None:
-        return np.zeros(arm.n)
-    knp, knd = null
-    return knp * (posture(arm, p.posture) - arm.q(data)) - knd * arm.qdot(data)
+    if null is not None:
+        knp, knd = null
+        tau0[arm.dof_adr] += knp * (posture(arm, p.posture) - arm.q(data)) - knd * arm.qdot(data)
+    return tau0
 
 
 def repulsion_torque(
