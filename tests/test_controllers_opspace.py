@@ -270,7 +270,7 @@ def test_position_only_task():
     np.testing.assert_allclose(acc, r.task_accel, atol=1e-6 * np.abs(r.task_accel).max())
 
 
-# ------------------------------------------ the fast path: same answers, same diagnostics
+# ------------------------------------------ against the dense formula, fresh results
 
 
 def _osc_reference(m, d, arm, target_pos, target_quat, p):
@@ -352,12 +352,12 @@ def test_results_are_fresh_arrays_and_calls_do_not_share_state():
     pos, quat = site_pose(m, d1, arm.site_id)
     first = opspace(arm, d1, pos + 0.02, quat)
     kept = {k: np.copy(getattr(first, k)) for k in ("command", "error", "inertia", "task_force")}
-    opspace(arm, d2, pos - 0.02, quat)  # reuses the scratch arrays
-    opspace(arm, d2, pos - 0.02, None)  # position-only: other scratch shapes
+    opspace(arm, d2, pos - 0.02, quat)  # a later call must not touch earlier results
+    opspace(arm, d2, pos - 0.02, None)  # position-only: other shapes
     for k, v in kept.items():
         np.testing.assert_array_equal(getattr(first, k), v)
     assert not np.shares_memory(first.command, first.unclipped)
-    # Threads each get their own scratch: the same answers as one at a time.
+    # No shared state: threads get the same answers as one call at a time.
     serial = [opspace(arm, d, pos, quat).command for d in (d1, d2)]
     out: dict[int, list] = {0: [], 1: []}
 

@@ -155,19 +155,7 @@ class MinkIK(QPIKSettings):
         """
         tp, tq, dt = check_targets(target_pos, target_quat, dt)
         cfg = self.configuration
-        # mink's own MjData; the caller's is only read. Mocap bodies (a moving
-        # obstacle) are part of the state its collision rows see.
-        cfg.data.mocap_pos[:] = data.mocap_pos
-        cfg.data.mocap_quat[:] = data.mocap_quat
-        cfg.update(q=data.qpos)
-        frame = self.frame_task if tq is not None else self.position_task
-        if tq is None:  # position-only: the current orientation, weight 0
-            tq = cfg.get_transform_frame_to_world(self.frame.site, "site").wxyz_xyz[:4]
-        frame.set_target(mink.SE3(np.concatenate([tq, tp])))
-        if self.posture_task is not None:
-            target = data.qpos.copy()
-            target[self.arm.qpos_adr] = self.posture_target
-            self.posture_task.set_target(target)
+        frame = self._load(data, tp, tq)
         tasks = [frame, *self.tasks[1:]]
         try:
             v = mink.solve_ik(
@@ -203,6 +191,23 @@ class MinkIK(QPIKSettings):
             task_error=frame.compute_error(cfg),
             joint_names=self.joint_names,
         )
+
+    def _load(self, data: mujoco.MjData, tp: np.ndarray, tq: np.ndarray | None):
+        """Copy the caller's state into mink's own ``MjData``, set the targets; the frame task."""
+        cfg = self.configuration
+        # Mocap bodies (a moving obstacle) are part of the state collision rows see.
+        cfg.data.mocap_pos[:] = data.mocap_pos
+        cfg.data.mocap_quat[:] = data.mocap_quat
+        cfg.update(q=data.qpos)
+        frame = self.frame_task if tq is not None else self.position_task
+        if tq is None:  # position-only: the current orientation, weight 0
+            tq = cfg.get_transform_frame_to_world(self.frame.site, "site").wxyz_xyz[:4]
+        frame.set_target(mink.SE3(np.concatenate([tq, tp])))
+        if self.posture_task is not None:
+            target = data.qpos.copy()
+            target[self.arm.qpos_adr] = self.posture_target
+            self.posture_task.set_target(target)
+        return frame
 
     def _active(self, cfg, dt: float, dq: np.ndarray) -> tuple[tuple[str, ...], int]:
         """Names of the limit rows that hold with equality, and the rows handed to mink."""
