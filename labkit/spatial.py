@@ -16,6 +16,8 @@ same rows.
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 
@@ -36,7 +38,7 @@ def so3_log(quat: np.ndarray) -> np.ndarray:
     s = float(np.linalg.norm(v))
     if s < SMALL_ANGLE2:
         return np.zeros(3)
-    return 2.0 * np.arctan2(s, w) * v / s
+    return (2.0 * math.atan2(s, w) / s) * v
 
 
 def so3_left_jacobian_inverse(omega: np.ndarray) -> np.ndarray:
@@ -45,8 +47,8 @@ def so3_left_jacobian_inverse(omega: np.ndarray) -> np.ndarray:
     if t2 < SMALL_ANGLE2:
         beta = 1.0 / 12.0
     else:
-        theta = np.sqrt(t2)
-        beta = (1.0 - theta * np.sin(theta) / (2.0 * (1.0 - np.cos(theta)))) / t2
+        theta = math.sqrt(t2)
+        beta = (1.0 - theta * math.sin(theta) / (2.0 * (1.0 - math.cos(theta)))) / t2
     w = skew(omega)
     return np.eye(3) - 0.5 * w + beta * (w @ w)
 
@@ -60,10 +62,10 @@ def se3_log(quat: np.ndarray, pos: np.ndarray) -> np.ndarray:
 def _se3_q(rho: np.ndarray, omega: np.ndarray) -> np.ndarray:
     """The translation block ``Q(ρ, θ)`` of the SE(3) left Jacobian (Sola eq. 180)."""
     t2 = float(omega @ omega)
-    theta = np.sqrt(t2)
-    b = (theta - np.sin(theta)) / (t2 * theta)
-    c = (1.0 - 0.5 * t2 - np.cos(theta)) / (t2 * t2)
-    d = (2.0 * theta - 3.0 * np.sin(theta) + theta * np.cos(theta)) / (2.0 * t2 * t2 * theta)
+    theta, sin, cos = math.sqrt(t2), math.sin(math.sqrt(t2)), math.cos(math.sqrt(t2))
+    b = (theta - sin) / (t2 * theta)
+    c = (1.0 - 0.5 * t2 - cos) / (t2 * t2)
+    d = (2.0 * theta - 3.0 * sin + theta * cos) / (2.0 * t2 * t2 * theta)
     r, w = skew(rho), skew(omega)
     wr, rw, wrw = w @ r, r @ w, w @ r @ w
     rww = rw @ w
@@ -83,7 +85,11 @@ def se3_left_jacobian_inverse(xi: np.ndarray) -> np.ndarray:
 
 
 def se3_jlog(quat: np.ndarray, pos: np.ndarray) -> np.ndarray:
-    """``jlog(T) = J_r⁻¹(log T) = J_l⁻¹(-log T)``, the derivative of ``log`` (6 x 6)."""
+    """``jlog(T) = J_r⁻¹(log T) = J_l⁻¹(-log T)``, the derivative of ``log`` (6 x 6).
+
+    As ``log(T⁻¹) = -log(T)``, ``jlog(T⁻¹) = J_l⁻¹(log T)``: a caller that
+    has ``log T`` already can use :func:`se3_left_jacobian_inverse` directly.
+    """
     return se3_left_jacobian_inverse(-se3_log(quat, pos))
 
 

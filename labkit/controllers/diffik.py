@@ -330,6 +330,9 @@ class DiffIKParams:
         return replace(cls(nullspace_gain=MJCTRL_KN), **overrides)
 
 
+_DEFAULT = DiffIKParams()  # built once: the defaults are validated at import
+
+
 @dataclass(frozen=True)
 class DiffIKResult:
     """One differential-IK step.
@@ -431,7 +434,7 @@ def diffik(
         NaN/inf target or a nullspace gain / posture of the wrong length;
         ``data`` is untouched.
     """
-    p = params or DiffIKParams()
+    p = params or _DEFAULT
     e = task_error(arm, data, target_pos, target_quat)
     rows = len(e)
     K = np.array([p.pos_gain] * 3 + [p.ori_gain] * 3)[:rows]

@@ -176,6 +176,9 @@ class OSCParams:
         return knp, damping_gains("null_damping", self.null_damping, knp, self.damping_ratio)
 
 
+_DEFAULT = OSCParams()  # built once: the defaults are validated at import
+
+
 @dataclass(frozen=True)
 class OSCResult:
     """One operational-space control step.
@@ -247,7 +250,7 @@ def opspace(
         Optional ``ẋ_d``, ``ẍ_d`` (3 or 6 entries) and a joint torque added to ``τ₀`` before
         the nullspace projection (exercise 7). Bad input: :class:`InvalidInputError`.
     """
-    p = params or OSCParams()
+    p = params or _DEFAULT
     e = task_error(arm, data, target_pos, target_quat)
     rows = len(e)
     xd_d, xdd_d, tau_extra = _checked_extras(arm, rows, target_vel, target_acc, null_torque)

@@ -26,7 +26,7 @@ import numpy as np
 from labkit.checks import finite_array, positive
 from labkit.errors import InvalidInputError
 from labkit.robot import Arm
-from labkit.spatial import relative_pose, se3_jlog, se3_log
+from labkit.spatial import relative_pose, se3_left_jacobian_inverse, se3_log
 
 
 class IKStep(NamedTuple):
@@ -84,7 +84,9 @@ class FrameTask:
     """The end-effector (site) pose task, mink's ``FrameTask``.
 
     Error ``e = log(T_site⁻¹ T_target)`` (the body-frame twist from the site
-    to the target), Jacobian ``J = -jlog(T_target⁻¹ T_site) J_body``.
+    to the target), Jacobian ``J = -jlog(T_target⁻¹ T_site) J_body`` (mink's
+    ``FrameTask``), where ``jlog(T_target⁻¹ T_site) = J_l⁻¹(e)`` because
+    ``T_target⁻¹ T_site`` is the inverse of ``T_site⁻¹ T_target``.
 
     Parameters
     ----------
@@ -107,14 +109,18 @@ class FrameTask:
 
     def check(self) -> None:
         """Raise :class:`InvalidInputError` for a negative cost or a gain outside [0, 1]."""
-        self.cost(orientation=True)
+        weights("position_cost", self.position_cost, 3)
+        weights("orientation_cost", self.orientation_cost, 3)
         unit_gain("frame task gain", self.gain)
         positive("lm_damping", self.lm_damping, allow_zero=True)
 
     def cost(self, orientation: bool) -> np.ndarray:
-        """``W``'s diagonal (6,); ``orientation=False`` zeroes the rotation part."""
-        pos = weights("position_cost", self.position_cost, 3)
-        ori = weights("orientation_cost", self.orientation_cost, 3)
+        """``W``'s diagonal (6,); ``orientation=False`` zeroes the rotation part.
+
+        Plain conversion: :meth:`check` has validated the costs once.
+        """
+        pos = np.broadcast_to(np.asarray(self.position_cost, dtype=float), 3)
+        ori = np.broadcast_to(np.asarray(self.orientation_cost, dtype=float), 3)
         return np.concatenate([pos, ori if orientation else np.zeros(3)])
 
     def error_and_jacobian(
@@ -131,8 +137,7 @@ class FrameTask:
         mujoco.mju_mat2Quat(quat, data.site_xmat[sid])
         pos = data.site_xpos[sid]
         error = se3_log(*relative_pose(quat, pos, target_quat, target_pos))
-        jlog = se3_jlog(*relative_pose(target_quat, target_pos, quat, pos))
-        return error, -jlog @ j_body
+        return error, -se3_left_jacobian_inverse(error) @ j_body
 
     def residual(self, step: IKStep, target: tuple[np.ndarray, np.ndarray | None]) -> Residual:
         """Rows ``A = W J``, ``b = -gain W e``; ``target = (pos, quat or None)``.
@@ -179,7 +184,7 @@ class PostureTask:
             finite_array("posture target", self.target, n)
 
     def residual(self, step: IKStep, target: np.ndarray) -> Residual:
-        """Rows ``A = W``, ``b = -gain W (q - target)``."""
-        cost = weights("posture cost", self.cost, step.arm.n)
+        """Rows ``A = W``, ``b = -gain W (q - target)`` (costs validated by :meth:`check`)."""
+        cost = np.broadcast_to(np.asarray(self.cost, dtype=float), step.arm.n)
         error = step.q - target
         return Residual(np.diag(cost), -self.gain * cost * error, 0.0, error)
