@@ -614,3 +614,31 @@ def test_backends_freeze_every_dof_outside_the_arm(joint):
     )
     outside = np.setdiff1d(np.arange(model.nv), ours.arm.dof_adr)
     np.testing.assert_allclose(v[outside], 0.0, atol=1e-12)
+
+
+def test_a_new_constraint_is_one_new_class():
+    """A limit is any object with ``rows`` and ``inequalities(step)``: QPIK needs no edit."""
+    from labkit.controllers.qp_limits import Inequalities
+
+    class NoForwardJoint1:
+        """dq_1 <= 0: joint1 may only turn backwards."""
+
+        rows = 1
+
+        def inequalities(self, step):
+            G = np.zeros((1, step.arm.n))
+            G[0, 0] = 1.0
+            return Inequalities(G, np.zeros(1), ("joint1:no-forward",))
+
+    model = models.load("panda_position")
+    data = mujoco.MjData(model)
+    data.qpos[:] = model.key_qpos[0]
+    mujoco.mj_forward(model, data)
+    ik = QPIK(model, joints=ARM, posture=PostureTask(1e-2))
+    target = data.site_xpos[ik.arm.site_id] + np.array([0.0, 0.2, 0.0])
+    free = ik.solve(data, target, None, 0.01)
+    assert free.dq[0] > 1e-3  # this target turns joint1 forwards
+    ik.limits.append(NoForwardJoint1())
+    res = ik.solve(data, target, None, 0.01)
+    assert res.dq[0] <= 1e-12 and "joint1:no-forward" in res.active
+    assert res.n_inequalities == free.n_inequalities + 1

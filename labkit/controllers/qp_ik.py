@@ -70,8 +70,8 @@ class QPIK(QPIKSettings):
     Attributes
     ----------
     limits
-        The limit objects, in row order; append one with an
-        ``inequalities(step)`` method to add a constraint.
+        The limit objects, in row order; a new constraint is one more object
+        with an ``inequalities(step)`` method (see :mod:`~labkit.controllers.qp_limits`).
     n_inequalities
         Rows of the joint and velocity limits plus one per collision pair.
 
@@ -91,9 +91,11 @@ class QPIK(QPIKSettings):
             self.limits.append(ConfigurationLimit(names, lo, hi, self.limit_gain))
         self.limits.append(VelocityLimit(names, self.velocity_limits))
         self.limits.extend(self.collision_pairs)
-        self.n_inequalities = sum(
-            2 * len(lim.index) if hasattr(lim, "index") else 1 for lim in self.limits
-        )
+
+    @property
+    def n_inequalities(self) -> int:
+        """Rows of all limits in mink's stacked form."""
+        return sum(limit.rows for limit in self.limits)
 
     def solve(
         self,

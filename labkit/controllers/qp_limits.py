@@ -9,7 +9,7 @@
 
 Every row carries a name (``"joint4:upper"``, ``"joint2:velocity+"``,
 ``"collision:a|b"``) so a result can say which constraint binds. A new limit
-is one new class with an ``inequalities(step)`` method.
+is one new class with an ``inequalities(step)`` method and a ``rows`` count.
 
 One deliberate difference from mink: mink's ``CollisionAvoidanceLimit`` bounds
 the displacement by ``gain (d - d_min) / dt``, which mixes a velocity into a
@@ -69,6 +69,11 @@ class ConfigurationLimit:
         """Arm joints with a finite range."""
         return np.flatnonzero(np.isfinite(self.lower) & np.isfinite(self.upper))
 
+    @property
+    def rows(self) -> int:
+        """Rows in mink's stacked form: an upper and a lower row per limited joint."""
+        return 2 * len(self.index)
+
     def inequalities(self, step: IKStep) -> Inequalities:
         """``dq <= gain (q_max - q)`` and ``-dq <= gain (q - q_min)``."""
         i = self.index
@@ -99,6 +104,11 @@ class VelocityLimit:
     def index(self) -> np.ndarray:
         """Arm joints with a finite speed limit."""
         return np.flatnonzero(np.isfinite(self.vmax))
+
+    @property
+    def rows(self) -> int:
+        """Rows in mink's stacked form: an upper and a lower row per limited joint."""
+        return 2 * len(self.index)
 
     def inequalities(self, step: IKStep) -> Inequalities:
         """``dq <= dt v_max`` and ``-dq <= dt v_max``."""
@@ -137,6 +147,11 @@ class CollisionPair:
     def name(self) -> str:
         """The name used in :attr:`QPIKResult.active`."""
         return f"collision:{self.geom1}|{self.geom2}"
+
+    @property
+    def rows(self) -> int:
+        """Rows in mink's stacked form: one (present while the pair is near)."""
+        return 1
 
     def geom_ids(self, model: mujoco.MjModel) -> tuple[int, int]:
         """The two geom ids; raises :class:`UnknownNameError` for a missing name."""
