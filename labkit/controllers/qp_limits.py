@@ -45,11 +45,10 @@ def box_rows(index: np.ndarray, n: int) -> np.ndarray:
     return np.vstack([eye, -eye])
 
 
-@dataclass(frozen=True)
 class ConfigurationLimit:
     """Joint ranges: a joint may close at most ``gain`` of its distance to a limit per step.
 
-    Attributes
+    Parameters
     ----------
     joint_names
         All arm joints (the decision variables), in order.
@@ -57,67 +56,60 @@ class ConfigurationLimit:
         Range per arm joint; joints with an infinite side get no rows.
     gain
         Fraction in (0, 1] of the distance to a limit allowed per step.
+
+    Attributes
+    ----------
+    index, G, names, rows
+        The limited joints, the constant rows ``[E; -E]``, their names, their number.
     """
 
-    joint_names: tuple[str, ...]
-    lower: np.ndarray
-    upper: np.ndarray
-    gain: float = 0.95
-
-    @property
-    def index(self) -> np.ndarray:
-        """Arm joints with a finite range."""
-        return np.flatnonzero(np.isfinite(self.lower) & np.isfinite(self.upper))
-
-    @property
-    def rows(self) -> int:
-        """Rows in mink's stacked form: an upper and a lower row per limited joint."""
-        return 2 * len(self.index)
+    def __init__(self, joint_names, lower, upper, gain: float = 0.95) -> None:
+        self.joint_names = tuple(joint_names)
+        self.lower, self.upper, self.gain = np.asarray(lower), np.asarray(upper), gain
+        self.index = np.flatnonzero(np.isfinite(self.lower) & np.isfinite(self.upper))
+        self.G = box_rows(self.index, len(self.joint_names))
+        self.names = tuple(f"{self.joint_names[k]}:upper" for k in self.index) + tuple(
+            f"{self.joint_names[k]}:lower" for k in self.index
+        )
+        self.rows = len(self.names)
 
     def inequalities(self, step: IKStep) -> Inequalities:
         """``dq <= gain (q_max - q)`` and ``-dq <= gain (q - q_min)``."""
-        i = self.index
-        up = self.gain * (self.upper[i] - step.q[i])
-        lo = self.gain * (step.q[i] - self.lower[i])
-        names = [f"{self.joint_names[k]}:upper" for k in i]
-        names += [f"{self.joint_names[k]}:lower" for k in i]
-        G = box_rows(i, len(self.joint_names))
-        return Inequalities(G, np.concatenate([up, lo]), tuple(names))
+        i, q = self.index, step.q
+        h = np.concatenate([self.gain * (self.upper[i] - q[i]), self.gain * (q[i] - self.lower[i])])
+        return Inequalities(self.G, h, self.names)
 
 
-@dataclass(frozen=True)
 class VelocityLimit:
     """Joint speeds: ``|dq_i| <= dt v_max,i`` for every joint with a finite limit.
 
-    Attributes
+    Parameters
     ----------
     joint_names
         All arm joints, in order.
     vmax
         Speed limit per arm joint (rad/s or m/s), ``inf`` where none.
+
+    Attributes
+    ----------
+    index, G, names, rows
+        The limited joints, the constant rows ``[E; -E]``, their names, their number.
     """
 
-    joint_names: tuple[str, ...]
-    vmax: np.ndarray
-
-    @property
-    def index(self) -> np.ndarray:
-        """Arm joints with a finite speed limit."""
-        return np.flatnonzero(np.isfinite(self.vmax))
-
-    @property
-    def rows(self) -> int:
-        """Rows in mink's stacked form: an upper and a lower row per limited joint."""
-        return 2 * len(self.index)
+    def __init__(self, joint_names, vmax) -> None:
+        self.joint_names = tuple(joint_names)
+        self.vmax = np.asarray(vmax)
+        self.index = np.flatnonzero(np.isfinite(self.vmax))
+        self.G = box_rows(self.index, len(self.joint_names))
+        self.names = tuple(f"{self.joint_names[k]}:velocity+" for k in self.index) + tuple(
+            f"{self.joint_names[k]}:velocity-" for k in self.index
+        )
+        self.rows = len(self.names)
 
     def inequalities(self, step: IKStep) -> Inequalities:
         """``dq <= dt v_max`` and ``-dq <= dt v_max``."""
-        i = self.index
-        bound = step.dt * self.vmax[i]
-        names = [f"{self.joint_names[k]}:velocity+" for k in i]
-        names += [f"{self.joint_names[k]}:velocity-" for k in i]
-        G = box_rows(i, len(self.joint_names))
-        return Inequalities(G, np.concatenate([bound, bound]), tuple(names))
+        bound = step.dt * self.vmax[self.index]
+        return Inequalities(self.G, np.concatenate([bound, bound]), self.names)
 
 
 @dataclass(frozen=True)

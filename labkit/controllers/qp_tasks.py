@@ -119,8 +119,8 @@ class FrameTask:
 
         Plain conversion: :meth:`check` has validated the costs once.
         """
-        pos = np.broadcast_to(np.asarray(self.position_cost, dtype=float), 3)
-        ori = np.broadcast_to(np.asarray(self.orientation_cost, dtype=float), 3)
+        pos = np.full(3, self.position_cost, dtype=float)
+        ori = np.full(3, self.orientation_cost, dtype=float)
         return np.concatenate([pos, ori if orientation else np.zeros(3)])
 
     def error_and_jacobian(
@@ -131,8 +131,8 @@ class FrameTask:
         jac = np.zeros((6, model.nv))
         mujoco.mj_jacSite(model, data, jac[:3], jac[3:], sid)
         rot = data.site_xmat[sid].reshape(3, 3)
-        j_world = jac[:, step.arm.dof_adr]
-        j_body = np.vstack([rot.T @ j_world[:3], rot.T @ j_world[3:]])
+        j_world = jac[:, step.arm.dof_adr].reshape(2, 3, -1)  # [linear, angular] blocks
+        j_body = (rot.T @ j_world).reshape(6, -1)  # both blocks into the site frame
         quat = np.empty(4)
         mujoco.mju_mat2Quat(quat, data.site_xmat[sid])
         pos = data.site_xpos[sid]
@@ -185,6 +185,6 @@ class PostureTask:
 
     def residual(self, step: IKStep, target: np.ndarray) -> Residual:
         """Rows ``A = W``, ``b = -gain W (q - target)`` (costs validated by :meth:`check`)."""
-        cost = np.broadcast_to(np.asarray(self.cost, dtype=float), step.arm.n)
+        cost = np.full(step.arm.n, self.cost, dtype=float)
         error = step.q - target
         return Residual(np.diag(cost), -self.gain * cost * error, 0.0, error)
