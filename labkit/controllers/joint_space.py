@@ -35,13 +35,6 @@ def gains(name: str, value, n: int, *, allow_zero: bool = True) -> np.ndarray:
     return arr
 
 
-def damping_gains(name: str, value, stiffness: np.ndarray, ratio: float) -> np.ndarray:
-    """A damping gain, or ``None``'s default ``2 ζ sqrt(K)`` (critical for unit inertia)."""
-    if value is None:
-        return ratio * 2.0 * np.sqrt(stiffness)
-    return gains(name, value, len(stiffness))
-
-
 _LIMITS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 

@@ -45,7 +45,7 @@ import mujoco
 import numpy as np
 
 from labkit.checks import finite_array, positive
-from labkit.controllers.joint_space import damping_gains, gains, posture, torque_limits
+from labkit.controllers.joint_space import gains, posture, torque_limits
 from labkit.controllers.task_space import (
     TaskInertia,
     dynamic_nullspace,
@@ -153,27 +153,39 @@ class OSCParams:
             raise InvalidInputError(f"jdot must be 'jacdot' or 'fd', got {self.jdot!r}")
 
     def task_gains(self, rows: int) -> tuple[np.ndarray, np.ndarray]:
-        """Stiffness ``Kp`` and damping ``Kd`` for a 3- or 6-row task."""
-        kp = gains("pos_stiffness", self.pos_stiffness, 3)
-        kd = damping_gains("pos_damping", self.pos_damping, kp, self.damping_ratio)
+        """Stiffness ``Kp`` and damping ``Kd`` for a 3- or 6-row task.
+
+        Plain conversion: ``__post_init__`` has validated every gain once.
+        """
+        kp = np.full(3, self.pos_stiffness, dtype=float)
+        kd = _damping(self.pos_damping, kp, self.damping_ratio)
         if rows == 3:
             return kp, kd
-        kr = gains("ori_stiffness", self.ori_stiffness, 3)
-        dr = damping_gains("ori_damping", self.ori_damping, kr, self.damping_ratio)
+        kr = np.full(3, self.ori_stiffness, dtype=float)
+        dr = _damping(self.ori_damping, kr, self.damping_ratio)
         return np.concatenate([kp, kr]), np.concatenate([kd, dr])
 
     def null_gains(self, n: int) -> tuple[np.ndarray, np.ndarray] | None:
         """Posture stiffness ``Kp_null`` and damping for an ``n``-joint arm, or None."""
         if self.null_stiffness is None:
             return None
-        if np.ndim(self.null_stiffness) and len(self.null_stiffness) != n:
-            raise InvalidInputError(
-                f"null_stiffness has {len(self.null_stiffness)} entries but the arm has {n} "
-                f"joints (the default is mjctrl's 7-joint iiwa vector); pass a scalar or "
-                f"{n} values, or None for no posture task"
-            )
-        knp = gains("null_stiffness", self.null_stiffness, n)
-        return knp, damping_gains("null_damping", self.null_damping, knp, self.damping_ratio)
+        for name in ("null_stiffness", "null_damping"):
+            value = getattr(self, name)
+            if np.ndim(value) and len(value) != n:
+                raise InvalidInputError(
+                    f"{name} has {len(value)} entries but the arm has {n} joints (the "
+                    f"default is mjctrl's 7-joint iiwa vector); pass a scalar or {n} values, "
+                    f"or null_stiffness=None for no posture task"
+                )
+        knp = np.full(n, self.null_stiffness, dtype=float)
+        return knp, _damping(self.null_damping, knp, self.damping_ratio)
+
+
+def _damping(value, stiffness: np.ndarray, ratio: float) -> np.ndarray:
+    """A given damping, or ``2 ζ sqrt(K)`` (critical for unit inertia) when ``None``."""
+    if value is None:
+        return ratio * 2.0 * np.sqrt(stiffness)
+    return np.full(len(stiffness), value, dtype=float)
 
 
 _DEFAULT = OSCParams()  # built once: the defaults are validated at import
