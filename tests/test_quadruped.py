@@ -127,6 +127,24 @@ def test_gravity_compensation_carries_the_weight_through_the_feet():
         stance_control(legs, mujoco.MjData(model), legs.arm.q(data))
 
 
+def test_base_layer_pushes_the_trunk_back_level_and_to_height():
+    from labkit.controllers.stance import base_wrench
+
+    model = models.load("quadruped_scene")
+    legs = Legs(model)
+    data = _home(model)
+    p = StanceParams(height=0.3, attitude_damping=0.0, height_damping=0.0)
+    for axis, k in (("x", 3), ("y", 4)):
+        for angle in (0.2, -0.1):
+            data.qpos[3:7] = _quat_about(axis, np.array([angle]))[0]
+            data.qpos[2] = 0.28
+            mujoco.mj_forward(model, data)
+            w = base_wrench(legs, data, p)
+            # A spring on the tilt: torque -K angle about the tilted axis (trunk frame).
+            assert w[k] == pytest.approx(-p.attitude_stiffness * angle)
+            assert w[2] == pytest.approx(p.height_stiffness * 0.02)
+
+
 def _stand(params: StanceParams, seconds: float) -> dict[str, np.ndarray]:
     model = models.load("quadruped_scene")
     legs = Legs(model)
