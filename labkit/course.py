@@ -42,7 +42,18 @@ INDEX_NOTEBOOK = "00_index.ipynb"
 _DEFAULT_HOST = "127.0.0.1"
 
 
-def setup(*, seed: int | None = 0, quiet: bool = False) -> dict[str, object]:
+class SetupInfo(dict):
+    """What :func:`setup` found; a dict that a notebook cell does not echo.
+
+    ``from labkit.course import setup; setup()`` ends its cell with the call,
+    and IPython would print a returned dict under the banner.
+    """
+
+    def _ipython_display_(self) -> None:
+        """Show nothing: the banner already said it."""
+
+
+def setup(*, seed: int | None = 0, quiet: bool = False) -> SetupInfo:
     """Prepare a course notebook: inline figures, fast-mode banner, versions, seed.
 
     Parameters
@@ -56,9 +67,9 @@ def setup(*, seed: int | None = 0, quiet: bool = False) -> dict[str, object]:
 
     Returns
     -------
-    dict
-        ``fast`` (bool), and the ``labkit``, ``mujoco``, ``numpy`` and
-        ``python`` versions.
+    SetupInfo
+        A dict of ``fast`` (bool), and the ``labkit``, ``mujoco``, ``numpy``
+        and ``python`` versions (a notebook cell does not echo it).
     """
     import mujoco
     import numpy as np
@@ -69,13 +80,13 @@ def setup(*, seed: int | None = 0, quiet: bool = False) -> dict[str, object]:
     _inline_figures()
     if seed is not None:
         np.random.seed(seed)  # noqa: NPY002 - seeds students' np.random.* calls
-    info: dict[str, object] = {
-        "fast": fast_mode(),
-        "labkit": __version__,
-        "mujoco": mujoco.__version__,
-        "numpy": np.__version__,
-        "python": sys.version.split()[0],
-    }
+    info = SetupInfo(
+        fast=fast_mode(),
+        labkit=__version__,
+        mujoco=mujoco.__version__,
+        numpy=np.__version__,
+        python=sys.version.split()[0],
+    )
     if not quiet:
         mode = (
             "FAST mode (LABKIT_FAST=1): short runs and small sweeps"

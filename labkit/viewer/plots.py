@@ -3,6 +3,12 @@
 A :class:`LivePlot` keeps a ring buffer of the last ``window`` samples and
 pushes it to the browser at most ``hz`` times per second: plotting is for
 people (a few Hz is plenty) and must not steal time from physics.
+
+uPlot labels its ticks with at most three decimals, so a tiny signal reads
+"0 0 0" and a narrow one "2.303 2.303". :func:`readable_axis` picks what the
+browser is sent instead: small signals are shown in a power-of-1000 unit
+(the legend says "x1e-6") and the y range is never narrower than three
+decimals can label.
 """
 
 from __future__ import annotations
@@ -13,6 +19,11 @@ from collections.abc import Sequence
 
 import numpy as np
 import viser
+
+#: uPlot's default tick labels show at most this many decimals.
+TICK_DECIMALS = 3
+#: The narrowest y range (in shown units) whose ticks those decimals tell apart.
+MIN_SPAN = 5 * 10.0**-TICK_DECIMALS
 
 #: Colours of successive series (uPlot stroke strings).
 PALETTE = (
@@ -27,6 +38,44 @@ PALETTE = (
     "#008080",
     "#9a6324",
 )
+
+
+def readable_axis(values: np.ndarray) -> tuple[float, tuple[float, float]]:
+    """The display factor and y range that keep a plot's tick labels readable.
+
+    Parameters
+    ----------
+    values
+        The samples in view (any shape; NaNs ignored).
+
+    Returns
+    -------
+    factor
+        A power of 1000 (1 for values of 0.01 and more) to multiply the
+        samples by before showing them.
+    range
+        ``(low, high)`` in shown units: the data's extent padded by 5 %,
+        widened about its centre to at least :data:`MIN_SPAN`.
+    """
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size == 0 or not np.any(v):
+        return 1.0, (-1.0, 1.0)
+    peak = float(np.max(np.abs(v)))
+    factor = 1.0
+    if peak < 1e-2:
+        factor = 1000.0 ** int(np.ceil(-np.log10(peak) / 3.0))
+    low, high = float(np.min(v)) * factor, float(np.max(v)) * factor
+    pad = 0.05 * (high - low)
+    low, high = low - pad, high + pad
+    if high - low < MIN_SPAN:
+        mid = 0.5 * (low + high)
+        low, high = mid - MIN_SPAN / 2, mid + MIN_SPAN / 2
+    return factor, (low, high)
+
+
+def _unit_suffix(factor: float) -> str:
+    return "" if factor == 1.0 else f" [x1e{-round(np.log10(factor))}]"
 
 
 class LivePlot:
@@ -66,19 +115,33 @@ class LivePlot:
         self._n = 0
         self._last_push = 0.0
         self._lock = threading.Lock()  # append (render thread) vs clear (GUI reset)
-        series = [{"label": "t [s]"}] + [
-            {"label": n, "stroke": PALETTE[i % len(PALETTE)], "width": 1.5}
-            for i, n in enumerate(self.names)
-        ]
+        data, self.factor, self.y_range = self._shown(self._data())
         self.handle = gui.add_uplot(
-            data=self._data(),
-            series=tuple(series),
+            data=data,
+            series=self._series(),
             title=title,
-            scales={"x": {"time": False, "auto": True}, "y": {"auto": True}},
+            scales=self._scales(),
             legend={"show": True},
             aspect=2.0,
             height=height,
         )
+
+    def _series(self) -> tuple[dict, ...]:
+        suffix = _unit_suffix(self.factor)
+        return ({"label": "t [s]"},) + tuple(
+            {"label": n + suffix, "stroke": PALETTE[i % len(PALETTE)], "width": 1.5}
+            for i, n in enumerate(self.names)
+        )
+
+    def _scales(self) -> dict:
+        # A fixed y range (recomputed at each push): uPlot's own would be too narrow.
+        return {"x": {"time": False, "auto": True}, "y": {"auto": False, "range": self.y_range}}
+
+    @staticmethod
+    def _shown(data: tuple[np.ndarray, ...]) -> tuple[tuple, float, tuple[float, float]]:
+        ys = data[1:]
+        factor, y_range = readable_axis(np.concatenate(ys) if ys else np.zeros(0))
+        return (data[0], *[y * factor for y in ys]), factor, y_range
 
     def _data(self) -> tuple[np.ndarray, ...]:
         k = min(self._n, self.window)
@@ -120,6 +183,13 @@ class LivePlot:
         self._last_push = now
         with self._lock:
             data = self._data()
+        data, factor, y_range = self._shown(data)
+        if factor != self.factor:
+            self.factor = factor
+            self.handle.series = self._series()
+        if y_range != self.y_range:
+            self.y_range = y_range
+            self.handle.scales = self._scales()
         self.handle.data = data
         return True
 
