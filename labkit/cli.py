@@ -2,8 +2,9 @@
 
 ``labkit lab NAME`` opens one interactive lab in the browser (no Jupyter),
 ``labkit course`` opens JupyterLab on the course notebooks, ``labkit replay``
-and ``labkit report`` turn an episode log into a replay or a report, and
-``labkit grade`` grades submitted exercise notebooks. Each
+and ``labkit report`` turn an episode log into a replay or a report,
+``labkit book`` builds the static edition, and ``labkit grade`` grades
+submitted exercise notebooks. Each
 subcommand lives in the module that owns its concept; this file only parses
 arguments. ``--host`` defaults to ``LABKIT_HOST``, else 127.0.0.1.
 """
@@ -72,6 +73,12 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("log", help="the episode log (.npz)")
     report.add_argument("--out", default=None, help="figure path (default: LOG with .png)")
 
+    book = sub.add_parser("book", help="build the static edition (a website) of the course")
+    book.add_argument("dir", help="the folder the notebooks were captured in (--labkit-book)")
+    book.add_argument(
+        "--capture", action="store_true", help="execute the notebooks first (under pytest)"
+    )
+
     grade = sub.add_parser("grade", help="grade submitted exercise notebooks")
     from labkit.grading.cli import add_grade_arguments
 
@@ -101,6 +108,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             from labkit.log.cli import report_main
 
             return report_main(args)
+        if args.command == "book":
+            from labkit.book import book_main
+
+            return book_main(args)
         if args.command == "grade":
             from labkit.grading.cli import grade_main
 

@@ -39,6 +39,7 @@ import importlib.util
 import io
 import json
 import os
+import re
 import secrets
 from collections.abc import Iterator
 from urllib.parse import urlsplit
@@ -235,20 +236,26 @@ def live_frame(host: str, port: int, mode: str | None = None, height: int = 520)
 def iframe(src: str, height: int = 520):
     """The notebook display of the live viewer at ``src`` (returned; never blocks).
 
-    A direct ``http://HOST:PORT/`` address gets :func:`embed_mode`'s choice
-    (the browser decides in ``"auto"``); any other ``src`` is shown as is.
+    A viewer's direct address (``http://HOST:PORT/``) or proxy path
+    (``.../proxy/PORT/``) gets a :class:`LiveFrame` in :func:`embed_mode`'s
+    mode; any other ``src`` is shown as is.
     """
     parts = urlsplit(src)
     mode = embed_mode()
-    if parts.scheme in ("http", "https") and parts.port and mode in ("auto", "local", "proxy"):
-        if os.environ.get("LABKIT_BOOK_DIR"):
-            from labkit.book import playback_frame
+    proxied = re.search(r"proxy/(\d+)/?$", parts.path)
+    port = parts.port if parts.scheme in ("http", "https") else None
+    if proxied and not parts.scheme:
+        port = int(proxied.group(1))
+    if port is None or mode == "static":
+        from IPython.display import IFrame
 
-            return playback_frame(parts.port, height)
-        return LiveFrame(parts.port, src, mode, height)
-    from IPython.display import IFrame
+        return IFrame(src=src, width="100%", height=height)
+    if os.environ.get("LABKIT_BOOK_DIR"):
+        from labkit.book import playback_frame
 
-    return IFrame(src=src, width="100%", height=height)
+        return playback_frame(port, height)
+    direct = src if parts.scheme else browser_url(default_host(), port)
+    return LiveFrame(port, direct, mode, height)
 
 
 @contextlib.contextmanager

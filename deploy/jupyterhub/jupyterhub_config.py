@@ -1,0 +1,107 @@
+"""JupyterHub for a class taking the labkit course, on one server.
+
+Run it from a Python environment that has labkit installed (the same one the
+students' servers use with the local spawners below)::
+
+    python -m pip install "labkit[hub] @ git+<this repository>"   # or: pip install -e ".[hub]"
+    npm install configurable-http-proxy                              # or the repo's package.json
+    jupyterhub -f deploy/jupyterhub/jupyterhub_config.py
+
+What every student gets (README.md beside this file says why and how much):
+
+* the course notebooks, copied into ``~/labkit-course`` on their first start
+  and never overwritten afterwards (their edits survive restarts);
+* JupyterLab opening the course index, and the live 3-D viewer served through
+  ``jupyter-server-proxy`` at ``/user/<name>/proxy/<port>/`` behind their login;
+* fast mode off (full-length runs), one core and 2 GiB of memory each where the
+  spawner enforces limits.
+
+Settings read from the environment, so one file serves a class and the tests:
+
+``LABKIT_HUB_SPAWNER``
+    ``docker`` (one container per student, the isolating default when
+    ``dockerspawner`` is installed), ``systemd`` (one systemd unit per
+    student's Unix account, limits enforced) or ``local`` (plain processes,
+    no isolation and no limits; a one-person or test hub).
+``LABKIT_HUB_IMAGE``
+    The image DockerSpawner starts (built from this repository with
+    ``repo2docker``, which reads ``binder/``).
+"""
+
+# ruff: noqa: F821 - ``c`` and ``get_config`` are given by JupyterHub's config loader.
+
+import importlib.util
+import os
+from pathlib import Path
+
+c = get_config()
+
+# -- students' servers ----------------------------------------------------------
+
+c.Spawner.default_url = "/lab/tree/labkit-course/00_index.ipynb"
+c.Spawner.environment = {
+    "LABKIT_FAST": "0",  # the full-length runs; LABKIT_FAST=1 for short ones
+    # The viewer needs no address of its own: behind the hub the notebook shows
+    # it through jupyter-server-proxy (labkit.viewer.embed, mode "proxy").
+}
+# Per-student limits, enforced by the docker, systemd and Kubernetes spawners
+# (not by the local one). One core runs a lab in real time; the MPC lab plans
+# on a second thread when it may use two.
+c.Spawner.cpu_limit = 1.0
+c.Spawner.mem_limit = "2G"
+c.Spawner.mem_guarantee = "1G"
+# A student's server that has been idle this long is stopped (needs the
+# jupyterhub-idle-culler service, see README.md); JupyterLab's own timeout:
+c.Spawner.args = ["--ServerApp.shutdown_no_activity_timeout=3600"]
+c.Spawner.http_timeout = 120  # the first start of a kernel with MuJoCo is slow on a busy host
+
+spawner = os.environ.get("LABKIT_HUB_SPAWNER", "").strip().lower()
+if not spawner:
+    spawner = "docker" if importlib.util.find_spec("dockerspawner") else "local"
+
+if spawner == "docker":
+    # One container per student: ports, files and processes are theirs alone.
+    c.JupyterHub.spawner_class = "dockerspawner.DockerSpawner"
+    c.DockerSpawner.image = os.environ.get("LABKIT_HUB_IMAGE", "labkit-course:latest")
+    c.DockerSpawner.remove = True
+    c.DockerSpawner.notebook_dir = "/home/jovyan"
+    c.DockerSpawner.volumes = {"labkit-{username}": "/home/jovyan/labkit-course"}
+    c.JupyterHub.hub_ip = "0.0.0.0"  # containers reach the hub over the docker network
+elif spawner in ("systemd", "local"):
+    if spawner == "systemd":
+        # One systemd unit per Unix account: memory and CPU limits, private /tmp.
+        c.JupyterHub.spawner_class = "systemdspawner.SystemdSpawner"
+        c.SystemdSpawner.isolate_tmp = True
+        c.SystemdSpawner.isolate_devices = True
+    else:
+        # Plain processes on this host: no isolation, no limits (see README.md).
+        c.JupyterHub.spawner_class = "jupyterhub.spawner.LocalProcessSpawner"
+
+    def copy_course(spawner) -> None:
+        """Copy the course notebooks into the student's home (kept if already there)."""
+        from labkit.course import copy_notebooks, source_notebooks_dir
+
+        home = getattr(spawner, "home_dir", None) or os.path.expanduser(f"~{spawner.user.name}")
+        target = Path(home) / "labkit-course"
+        if not copy_notebooks(source_notebooks_dir(), target) or os.geteuid() != 0:
+            return
+        import pwd
+
+        try:
+            pw = pwd.getpwnam(spawner.user.name)
+        except KeyError:  # a hub user without a Unix account (the tests' hub)
+            return
+        for path in [target, *target.rglob("*")]:  # the hub runs as root: hand them over
+            os.chown(path, pw.pw_uid, pw.pw_gid)
+
+    c.Spawner.pre_spawn_hook = copy_course
+else:
+    raise ValueError(f"LABKIT_HUB_SPAWNER={spawner!r}: use docker, systemd or local")
+
+# -- the hub --------------------------------------------------------------------
+
+c.JupyterHub.bind_url = os.environ.get("LABKIT_HUB_URL", "http://127.0.0.1:8000")
+# Who may log in: replace with the school's login (OAuthenticator, LTI, ...).
+# NativeAuthenticator lets students sign up and the teacher approve them.
+c.JupyterHub.authenticator_class = os.environ.get("LABKIT_HUB_AUTH", "pam")
+c.Authenticator.admin_users = set(filter(None, os.environ.get("LABKIT_HUB_ADMINS", "").split(",")))
