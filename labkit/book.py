@@ -220,7 +220,7 @@ def build(out: str | os.PathLike[str], *, capture: bool = False, quiet: bool = F
             f"no executed course notebooks under {src}; run `python -m pytest notebooks "
             f"--labkit-book={out}` first, or `labkit book {out} --capture`"
         )
-    if shutil.which("jupyter-book") is None and not _module("jupyter_book"):
+    if not _module("jupyter_book"):
         raise LabkitError("Jupyter Book is missing: pip install -e '.[book]'")
     book = out / "book"
     if book.exists():
@@ -235,7 +235,9 @@ def build(out: str | os.PathLike[str], *, capture: bool = False, quiet: bool = F
         shutil.copy2(page, extra / "_playback" / page.name)
     _link_playbacks(book, book)
     write_book_config(book, pages(book), extra)
-    cmd = [sys.executable, "-m", "jupyter_book", "build", str(book), "--path-output", str(out)]
+    # Jupyter Book's command, run by this interpreter (the package has no __main__).
+    cmd = [sys.executable, "-c", "from jupyter_book.cli.main import main; main()"]
+    cmd += ["build", str(book), "--path-output", str(out)]
     run = subprocess.run(cmd, capture_output=quiet, text=True)
     if run.returncode != 0:
         tail = (run.stdout or "")[-3000:] + (run.stderr or "")[-3000:]

@@ -14,6 +14,7 @@ import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from urllib.parse import urljoin
 
 REPO = Path(__file__).resolve().parents[1]
 S2_2 = REPO / "notebooks" / "S2_02_mjctrl_controllers.ipynb"
@@ -134,13 +135,13 @@ def connected_viewer(page, timeout_s: float = 60) -> str:
     """
     output = page.locator(".labkit-viewer").first
     output.wait_for(timeout=timeout_s * 1000)
-    iframe = output.locator("iframe")
-    wait_for(lambda: iframe.get_attribute("src"), timeout_s, "the viewer frame's URL")
+    src = wait_for(
+        lambda: output.locator("iframe").get_attribute("src"), timeout_s, "the viewer frame's URL"
+    )
+    link = output.locator("a")
+    assert link.get_attribute("href") == src and link.inner_text().strip() == src
     frame = page.frame_locator(".labkit-viewer iframe").first
     frame.get_by_role("button", name="Pause").wait_for(timeout=timeout_s * 1000)
-    frame.get_by_text("Connected").first.wait_for(timeout=20_000)
-    used = iframe.evaluate("f => f.src")  # resolved against the page
-    link = output.locator("a")
-    assert link.get_attribute("href") == iframe.get_attribute("src")
-    assert link.inner_text().strip() == iframe.get_attribute("src")
-    return used
+    # Attached, not visible: a busy software renderer may lay the panel out late.
+    frame.get_by_text("Connected").first.wait_for(state="attached", timeout=30_000)
+    return urljoin(page.url, src)

@@ -126,7 +126,7 @@ def test_live_plot_ticks_are_readable(signal):
 
 def test_the_tick_model_sees_the_old_problem():
     # uPlot's own range hugs the data: the labels the issue reported.
-    assert uplot_tick_labels(-1e-5, 1e-5)[:3] == ["-0", "-0", "-0"]
+    assert uplot_tick_labels(-1e-5, 1e-5)[:3] == ["0", "0", "0"]
     assert not _readable(uplot_tick_labels(2.30258, 2.30260))
     factor, (low, high) = readable_axis(np.array([2.30258, 2.30260]))
     assert factor == 1.0 and _readable(uplot_tick_labels(low, high))

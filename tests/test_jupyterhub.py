@@ -135,7 +135,7 @@ def test_three_students_on_a_real_jupyterhub(tmp_path):
             print("failed:", repr(exc)[:2000])
             for name, (_, page) in sessions.items():
                 with contextlib.suppress(Exception):
-                    page.screenshot(path=str(tmp_path / f"{name}.png"), timeout=10_000)
+                    page.screenshot(path=str(tmp_path / f"{name}.png"), timeout=60_000)
             print("hub log and screenshots in", tmp_path)
             raise
         finally:

@@ -38,7 +38,13 @@ c = get_config()
 
 # -- students' servers ----------------------------------------------------------
 
-c.Spawner.default_url = "/lab/tree/labkit-course/00_index.ipynb"
+#: The student's copy of the notebooks (kept across restarts), from their home.
+COURSE = "labkit-course"
+COPY_COURSE = (
+    "from pathlib import Path; from labkit.course import copy_notebooks, source_notebooks_dir; "
+    'copy_notebooks(source_notebooks_dir(), Path("{target}"))'
+)
+c.Spawner.default_url = f"/lab/tree/{COURSE}/00_index.ipynb"
 c.Spawner.environment = {
     "LABKIT_FAST": "0",  # the full-length runs; LABKIT_FAST=1 for short ones
     # The viewer needs no address of its own: behind the hub the notebook shows
@@ -65,7 +71,10 @@ if spawner == "docker":
     c.DockerSpawner.image = os.environ.get("LABKIT_HUB_IMAGE", "labkit-course:latest")
     c.DockerSpawner.remove = True
     c.DockerSpawner.notebook_dir = "/home/jovyan"
-    c.DockerSpawner.volumes = {"labkit-{username}": "/home/jovyan/labkit-course"}
+    c.DockerSpawner.volumes = {"labkit-{username}": "/home/jovyan/work"}
+    c.Spawner.default_url = f"/lab/tree/work/{COURSE}/00_index.ipynb"
+    target = f"/home/jovyan/work/{COURSE}"
+    c.DockerSpawner.post_start_cmd = f"python -c '{COPY_COURSE.format(target=target)}'"
     c.JupyterHub.hub_ip = "0.0.0.0"  # containers reach the hub over the docker network
 elif spawner in ("systemd", "local"):
     if spawner == "systemd":
@@ -82,7 +91,7 @@ elif spawner in ("systemd", "local"):
         from labkit.course import copy_notebooks, source_notebooks_dir
 
         home = getattr(spawner, "home_dir", None) or os.path.expanduser(f"~{spawner.user.name}")
-        target = Path(home) / "labkit-course"
+        target = Path(home) / COURSE
         if not copy_notebooks(source_notebooks_dir(), target) or os.geteuid() != 0:
             return
         import pwd
