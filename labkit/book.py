@@ -11,7 +11,8 @@ Two steps:
 1. **Capture.** Run the notebooks under pytest with ``--labkit-book=DIR``
    (this module is a pytest plugin, loaded by the project's ``addopts``).
    Each notebook nbmake executes is saved, outputs and all, to
-   ``DIR/src/<its path>``, and its kernels get ``LABKIT_BOOK_DIR``: a lab's
+   ``DIR/src/<its path>``, and its kernel (only nbmake's) gets
+   ``LABKIT_BOOK_DIR``: a lab's
    ``show()`` then records :data:`PLAYBACK_SECONDS` of the 3-D view into
    ``DIR/playback/`` and shows a frame pointing at it. The README's test
    command does this, so CI's one nbmake run also feeds the book.
@@ -113,7 +114,6 @@ def pytest_configure(config: Any) -> None:
     if not out:
         return
     root = Path(out).resolve()
-    os.environ[BOOK_ENV] = str(root / "playback")  # nbmake's kernels inherit it
     try:
         from nbmake import nb_run
     except ImportError as exc:
@@ -124,7 +124,17 @@ def pytest_configure(config: Any) -> None:
     rootdir = Path(str(config.rootpath))
 
     def execute_and_keep(self: Any) -> Any:
-        result = execute(self)
+        # Only nbmake's kernels record for the book: other tests' servers and
+        # kernels (started outside this call) show live viewers as usual.
+        saved = os.environ.get(BOOK_ENV)
+        os.environ[BOOK_ENV] = str(root / "playback")
+        try:
+            result = execute(self)
+        finally:
+            if saved is None:
+                os.environ.pop(BOOK_ENV, None)
+            else:
+                os.environ[BOOK_ENV] = saved
         path = Path(self.filename).resolve()
         try:
             rel = path.relative_to(rootdir)

@@ -67,7 +67,8 @@ def kernel_env(**extra: str) -> dict[str, str]:
     """This process's environment for a kernel that imports this checkout's labkit."""
     env = dict(os.environ)
     env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    for key in ("JUPYTERHUB_SERVICE_PREFIX", "LABKIT_EMBED", "LABKIT_PROXY_PREFIX"):
+    unset = ("JUPYTERHUB_SERVICE_PREFIX", "LABKIT_EMBED", "LABKIT_PROXY_PREFIX", "LABKIT_BOOK_DIR")
+    for key in unset:
         env.pop(key, None)
     env.update(extra)
     return env
@@ -143,5 +144,5 @@ def connected_viewer(page, timeout_s: float = 60) -> str:
     frame = page.frame_locator(".labkit-viewer iframe").first
     frame.get_by_role("button", name="Pause").wait_for(timeout=timeout_s * 1000)
     # Attached, not visible: a busy software renderer may lay the panel out late.
-    frame.get_by_text("Connected").first.wait_for(state="attached", timeout=30_000)
+    frame.get_by_text("Connected").first.wait_for(state="attached", timeout=timeout_s * 1000)
     return urljoin(page.url, src)

@@ -16,6 +16,7 @@ case is tests/test_jupyterhub.py; LABKIT_EMBED=local is tests/test_browser.py.
 
 from __future__ import annotations
 
+import contextlib
 import re
 import shutil
 from pathlib import Path
@@ -74,11 +75,12 @@ def test_viewer_frame_finds_the_viewer(browser, tmp_path, case, base_url, expect
         page = browser.new_page(viewport={"width": 1200, "height": 900})
         try:
             page.goto(f"{server}{base_url}lab/tree/lab.ipynb?token={TOKEN}")
-            run_all_cells(page)
-            used = connected_viewer(page)
+            run_all_cells(page, timeout_s=120)
+            used = connected_viewer(page, timeout_s=120)
             assert re.fullmatch(expected.format(server=re.escape(server)), used), (case, used)
         except BaseException:
-            page.screenshot(path=str(tmp_path / "jupyterlab.png"))
+            with contextlib.suppress(Exception):
+                page.screenshot(path=str(tmp_path / "jupyterlab.png"), timeout=20_000)
             print("screenshot:", tmp_path / "jupyterlab.png")
             raise
         finally:
