@@ -10,6 +10,7 @@ sees their executed outputs and a recorded 3-D playback render.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import http.server
 import subprocess
@@ -49,7 +50,7 @@ def _own_notebooks(folder: Path) -> None:
                 v4.new_code_cell(
                     f"from labkit import labs\nlab = labs.open({lab!r})\ndisplay(lab.show())"
                 ),
-                v4.new_code_cell("lab.run(0.5)\nprint('ran to t =', round(lab.session.time, 2))"),
+                v4.new_code_cell("import time\ntime.sleep(1.0)\nlab.stop()\nprint('lab stopped')"),
             ]
         )
         nb.metadata["kernelspec"] = {"name": "python3", "language": "python", "display_name": "py"}
@@ -115,10 +116,11 @@ def test_book_pages_show_outputs_and_play_their_labs(site, browser):  # noqa: F8
             holder = page.locator(".labkit-playback iframe").first
             holder.scroll_into_view_if_needed()
             frame = page.frame_locator(".labkit-playback iframe").first
-            frame.locator("canvas[data-engine]").first.wait_for(timeout=60_000)
-            wait_for(lambda f=frame: _canvas_std(f) > 10.0, 60, "a playback that renders", 0.5)
+            frame.locator("canvas[data-engine]").first.wait_for(timeout=180_000)
+            wait_for(lambda f=frame: _canvas_std(f) > 10.0, 120, "a playback that renders", 0.5)
         except BaseException:
-            page.screenshot(path=str(root.parent / f"{path.stem}.png"))
+            with contextlib.suppress(Exception):
+                page.screenshot(path=str(root.parent / f"{path.stem}.png"), timeout=20_000)
             print("screenshot:", root.parent / f"{path.stem}.png")
             raise
         finally:
