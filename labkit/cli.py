@@ -80,6 +80,32 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _replay_in_viewer(args: argparse.Namespace) -> int:
+    """``labkit replay LOG`` with a viewer: hand the log to ``labkit.viewer.replay_log``."""
+    from labkit.log.format import load_log
+
+    log = load_log(args.log)
+    allow = bool(getattr(args, "allow_model_mismatch", False))
+    try:
+        import labkit.viewer as viewer
+    except ImportError as exc:
+        print(
+            f"labkit replay: the viewer is not available ({exc}); use --headless to check the "
+            f"log without a viewer"
+        )
+        return 1
+    fn = getattr(viewer, "replay_log", None)
+    if fn is None:
+        print(
+            "labkit replay: labkit.viewer has no replay_log(), so there is nothing to show "
+            "the replay in; use --headless to check the log"
+        )
+        return 1
+    return int(
+        fn(log, control=args.control, host=args.host, port=args.port, allow_mismatch=allow) or 0
+    )
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``labkit`` command; return its exit code."""
     parser = build_parser()
@@ -94,9 +120,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
             return course_main(args)
         if args.command == "replay":
-            from labkit.log.cli import replay_main
+            if args.headless:
+                from labkit.log.cli import replay_main
 
-            return replay_main(args)
+                return replay_main(args)
+            return _replay_in_viewer(args)
         if args.command == "report":
             from labkit.log.cli import report_main
 

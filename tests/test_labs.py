@@ -93,12 +93,12 @@ def test_unknown_option_and_params():
 def test_mpc_lab_options_and_toggles():
     lab = labs.open("mpc", serve=False, task="cartpole-swingup", planner="sampling")
     try:
-        agent = lab.spec.extra["agent"]
+        agent = lab.spec.agent
         assert agent.planner_name == "sampling"
         lab.session.set_param("planner", "ilqg")  # applied in the sim thread, logged
         assert agent.planner_name == "ilqg"
         lab.session.set_param("w_vertical", 20.0)
-        assert lab.spec.extra["task"].term("vertical").weight == 20.0
+        assert lab.spec.task.term("vertical").weight == 20.0
         lab.run(0.2)
         assert lab.session.snapshot().quantities["planner_ms"] > 0
         lab.session.set_param("action", False)
@@ -140,13 +140,13 @@ def test_mpc_task_parameters_and_mocap_targets():
     lab = labs.open("mpc", serve=False, task="cartpole-swingup")
     try:
         lab.session.set_param("p_goal", 0.5)
-        assert lab.spec.extra["task"].parameter("goal")[0] == 0.5
-        assert lab.spec.target is None
+        assert lab.spec.task.parameter("goal")[0] == 0.5
+        assert lab.spec.view.target is None
     finally:
         lab.stop()
     lab = labs.open("mpc", serve=False, task="particle", planner="mppi")
     try:
-        assert lab.spec.target == "goal"
+        assert lab.spec.view.target == "goal"
     finally:
         lab.stop()
 
@@ -169,7 +169,7 @@ def test_timed_serve_stops_with_an_error_when_the_simulation_fails(capsys):
     import argparse
 
     from labkit import models
-    from labkit.labs import base
+    from labkit.labs import LABS, LabSpec, SessionSpec, register
     from labkit.labs.cli import lab_main
     from labkit.params import ParamSet
 
@@ -178,8 +178,8 @@ def test_timed_serve_stops_with_an_error_when_the_simulation_fails(capsys):
             raise RuntimeError("controller blew up")
         return np.zeros(m.nu)
 
-    base.register("test-failing", "a lab whose controller fails")(
-        lambda: base.LabSpec(models.load("cartpole"), "cartpole", ParamSet(), policy=policy)
+    register("test-failing", "a lab whose controller fails")(
+        lambda: LabSpec(SessionSpec(models.load("cartpole"), "cartpole", ParamSet(), policy=policy))
     )
     args = argparse.Namespace(
         name="test-failing", duration=30.0, host=None, port=0, log=None, seed=0
@@ -187,7 +187,7 @@ def test_timed_serve_stops_with_an_error_when_the_simulation_fails(capsys):
     try:
         assert lab_main(args) == 1  # long before the 30 s of sim time
     finally:
-        del base.LABS["test-failing"]
+        del LABS["test-failing"]
     assert "controller blew up" in capsys.readouterr().out
 
 
@@ -231,7 +231,7 @@ def _wait_for(predicate, timeout=20.0):
 def test_lab_agent_is_the_mpc_agent_and_none_elsewhere():
     lab = labs.open("mpc", serve=False, task="particle", planner="sampling")
     try:
-        assert lab.agent is lab.spec.extra["agent"]
+        assert lab.agent is lab.spec.agent
         assert lab.agent.planner_name == "sampling"
     finally:
         lab.stop()
@@ -428,14 +428,14 @@ def test_open_with_slow_dt_runs_the_slow_layer_at_that_rate():
 )
 def test_bad_periods_raise_and_leave_the_open_lab_running(kw):
     from labkit.errors import InvalidInputError
-    from labkit.labs import base
+    from labkit.labs import lab as lab_module
 
     old = labs.open("joint-pd", serve=False)
     try:
         old.session.start()
         with pytest.raises(InvalidInputError, match="control_dt|slow_dt"):
             labs.open("joint-pd", serve=False, **kw)
-        assert old.session.running and base._OPEN["joint-pd"] is old
+        assert old.session.running and lab_module._OPEN["joint-pd"] is old
         assert old.session.control_rate.period == 0.002
     finally:
         old.stop()

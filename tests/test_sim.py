@@ -405,58 +405,82 @@ def test_failing_custom_call_is_reported_and_replay_stays_exact():
 
 
 class _FakeClock:
-    """Stands in for the ``time`` module inside labkit.sim (deterministic pacing)."""
+    """A wall clock the test moves by hand (deterministic pacing)."""
 
     def __init__(self) -> None:
         self.now = 100.0
 
-    def perf_counter(self) -> float:
-        return self.now
-
-    def time(self) -> float:
+    def __call__(self) -> float:
         return self.now
 
 
-def test_pacing_follows_wall_time_makes_up_a_stall_gradually_and_drops_a_long_one(monkeypatch):
-    import labkit.sim as sim
+def test_pacing_follows_wall_time_makes_up_a_stall_gradually_and_drops_a_long_one():
+    # The pacer alone, no physics: a turn takes the steps it owes and sim time
+    # advances by that many timesteps.
+    from labkit.sim import CATCH_UP_RATE, PACE_BATCH_S, PACE_LEAD_S, Pacer
 
     clock = _FakeClock()
-    monkeypatch.setattr(sim, "time", clock)
-    s = Session("cartpole")  # dt = 0.01, speed 1
-    dt = s.timestep
-    wall0, sim0 = clock.now, s.data.time
-    s._paced_turn()  # anchors pacing at the current wall time
+    dt = 0.01
+    pacer = Pacer(dt, speed=1.0, clock=clock)
+    sim = {"t": 0.0}
+
+    def turn() -> None:
+        n = pacer.steps_due(sim["t"])
+        sim["t"] += n * dt
+        pacer.measure(sim["t"])
+
+    wall0, sim0 = clock.now, sim["t"]
+    turn()  # anchors pacing at the current wall time
 
     def lag() -> float:  # wall time elapsed minus sim time elapsed
-        return (clock.now - wall0) - (s.data.time - sim0)
+        return (clock.now - wall0) - (sim["t"] - sim0)
 
     # Steady running: sim time stays within a step (plus the lead) of wall time.
     for _ in range(200):
         clock.now += 0.003
-        s._paced_turn()
-        assert -(sim.PACE_LEAD_S + dt) - 1e-12 <= lag() <= 1e-12
+        turn()
+        assert -(PACE_LEAD_S + dt) - 1e-12 <= lag() <= 1e-12
+    assert pacer.rtf == pytest.approx(1.0, rel=0.05)
     # A 0.3 s stall is made up at no more than CATCH_UP_RATE x the wall time
     # since the previous turn, and at most a batch per turn.
     last = clock.now
     clock.now += 0.3
     turns = 0
     while lag() > dt:
-        before = s.data.time
-        s._paced_turn()
-        advanced = s.data.time - before
-        assert advanced <= min(sim.CATCH_UP_RATE * (clock.now - last), sim.PACE_BATCH_S) + dt
+        before = sim["t"]
+        turn()
+        advanced = sim["t"] - before
+        assert advanced <= min(CATCH_UP_RATE * (clock.now - last), PACE_BATCH_S) + dt
         last = clock.now
         clock.now += 0.01  # each turn takes 10 ms of wall time
         turns += 1
         assert turns < 200, "the stall was never made up"
     assert turns > 10  # gradually, not in one burst
     # A stall longer than CATCH_UP_S is given up: sim time does not jump ahead.
-    t_before = s.data.time
-    assert s.lost_time == 0.0
+    t_before = sim["t"]
+    assert pacer.lost == 0.0
+    clock.now += 2.0
+    turn()
+    assert sim["t"] - t_before <= PACE_LEAD_S + 2 * dt
+    assert 1.9 < pacer.lost < 2.1  # and reported
+
+
+def test_a_session_paces_its_steps_with_its_pacer():
+    from labkit.sim import PACE_LEAD_S
+
+    clock = _FakeClock()
+    s = Session("cartpole")  # dt = 0.01, speed 1
+    s.pacer.clock = clock
+    s._paced_turn()  # anchors
+    for _ in range(50):
+        clock.now += 0.02
+        s._paced_turn()
+        lag = (clock.now - 100.0) - s.data.time
+        assert -(PACE_LEAD_S + s.timestep) - 1e-12 <= lag <= 1e-12
+    assert s.step_count == round(s.data.time / s.timestep)
     clock.now += 2.0
     s._paced_turn()
-    assert s.data.time - t_before <= sim.PACE_LEAD_S + 2 * dt
-    assert 1.9 < s.lost_time < 2.1  # and reported
+    assert 1.9 < s.lost_time < 2.1
 
 
 def test_a_failed_step_is_retried_with_the_same_schedule():
@@ -495,7 +519,7 @@ def test_episode_while_running_is_copied_between_steps_and_replays_exactly():
     to_log = s.logger.to_log
 
     def spy(session):
-        where.append((threading.current_thread().name, session._stepping))
+        where.append((threading.current_thread().name, session.stepper.stepping))
         return to_log(session)
 
     s.logger.to_log = spy

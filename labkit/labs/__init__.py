@@ -1,58 +1,41 @@
 """Interactive labs: a model, a controller or planner, a session, a viewer.
 
-API summary
------------
-``labkit.labs.names() -> list[str]``; ``labkit.labs.LABS`` (name -> entry with
-``.doc``, one line).
-``lab = labkit.labs.open(name, *, serve=True, host=None, port=None, seed=0,
-log=False, speed=1.0, render_hz=60.0, control_dt=None, slow_dt=None, **options)``
-    Builds the lab and, with ``serve=True``, starts its session (background
-    thread) and viewer server (127.0.0.1 and a free port unless ``host`` /
-    ``LABKIT_HOST`` / ``port`` say otherwise). Re-opening a lab of the same
-    name stops the old one first, so re-running a notebook cell leaks
-    nothing. Options: ``mpc`` takes ``task=`` and ``planner=``; its parameters
-    include the planner settings ``n_samples``, ``exploration``,
-    ``temperature``, ``knots``, ``spline``, ``mu_init``, ``line_search`` and
-    ``horizon`` (see :func:`labkit.labs.builtin.mpc_lab`). ``control_dt`` /
-    ``slow_dt`` override the lab's control and slow (planner) periods in sim
-    seconds (finite, at least the model's timestep; ``InvalidInputError``
-    otherwise, and a lab already open keeps running).
-``lab.show(height=520, mode=None)``
-    Returns a notebook display (never blocks): an IFrame on local Jupyter,
-    the jupyter-server-proxy URL ``<prefix>proxy/PORT/`` behind
-    JupyterHub/Binder, or a static recorded playback (``mode="static"``;
-    record first with ``lab.viewer.start_recording()`` /
-    ``stop_recording()``, or ``lab.viewer.record(seconds)``).
-``lab.session`` (:class:`labkit.sim.Session`: ``pause()``, ``resume()``,
-``step_once()``, ``reset()``, ``push()``, ``set_param()``, ``set_mocap()``,
-``snapshot()``, ``wait_applied(id)``, ``episode()``), ``lab.params``
-(:class:`labkit.params.ParamSet`),
-``lab.viewer`` (:class:`labkit.viewer.Viewer`), ``lab.plots``, ``lab.url``,
-``lab.agent`` (the :class:`labkit.mpc.Agent` of the ``mpc`` lab, ``None``
-otherwise),
-``lab.run(seconds)`` (headless, deterministic; only when not serving),
-``lab.save_log(path)`` (needs ``log=True``), ``lab.widgets()`` (an ipywidgets
-panel of the parameters, through ``session.set_param``),
-``lab.export_html(path, seconds=5)`` (records a standalone playback page;
-blocks ``seconds``), ``lab.stop()``.
-``labkit.labs.stop_all()`` stops every open lab.
-``lab_main(args)`` is ``labkit lab ...`` (see :mod:`labkit.cli`).
+``lab = labkit.labs.open(name, **options)`` builds a lab and (by default)
+starts its session and viewer server; ``lab.show()`` embeds the viewer in a
+notebook; ``labkit.labs.stop_all()`` stops every open lab. See
+:func:`labkit.labs.lab.open` for the options and :class:`labkit.labs.lab.Lab`
+for what a lab holds; ``labkit lab --list`` prints the labs.
 
-Labs: ``joint-pd``, ``opspace``, ``diffik``, ``diffik-nullspace`` and, when
-their controllers/planners are installed, ``impedance-push``, ``mink-ik``,
-``mpc`` (``labkit lab --list`` prints the current list).
+One module per lab family, each registering its builders on import:
+
+=====================  ================================================
+:mod:`.joint_space`    ``joint-pd``
+:mod:`.task_space`     ``opspace``, ``impedance-push``
+:mod:`.ik`             ``diffik``, ``diffik-nullspace``, ``mink-ik``
+:mod:`.mpc`            ``mpc`` (``task=``, ``planner=``)
+=====================  ================================================
+
+A builder returns a :class:`~labkit.labs.spec.LabSpec`: a
+:class:`~labkit.labs.spec.SessionSpec` (what the session needs) and a
+:class:`~labkit.labs.spec.ViewSpec` (what the viewer shows).
 """
 
 from __future__ import annotations
 
-from labkit.labs.base import LABS, Lab, LabSpec, PlotSpec, entry, names, open, register, stop_all
+from labkit.labs import ik, joint_space, mpc, task_space  # noqa: F401  (register the labs)
 from labkit.labs.cli import lab_main
+from labkit.labs.lab import Lab, open, stop_all
+from labkit.labs.registry import LABS, LabEntry, entry, names, register
+from labkit.labs.spec import LabSpec, PlotSpec, SessionSpec, ViewSpec
 
 __all__ = [
     "LABS",
     "Lab",
+    "LabEntry",
     "LabSpec",
     "PlotSpec",
+    "SessionSpec",
+    "ViewSpec",
     "entry",
     "lab_main",
     "names",

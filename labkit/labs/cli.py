@@ -9,6 +9,8 @@ import time
 from typing import Any
 
 from labkit.errors import InvalidInputError, LabkitError
+from labkit.labs import registry
+from labkit.labs.lab import open as open_lab
 
 
 def _say(msg: str) -> None:
@@ -23,20 +25,19 @@ def lab_main(args: Any) -> int:
     int
         0 on success, 2 on bad input (with a one-line reason on stderr).
     """
-    from labkit.labs import base
 
     if getattr(args, "list", False):
-        names = base.names()
+        names = registry.names()
         width = max(len(n) for n in names)
         for n in names:
-            _say(f"{n:<{width}}  {base.LABS[n].doc}")
+            _say(f"{n:<{width}}  {registry.LABS[n].doc}")
         return 0
     name = getattr(args, "name", None)
     if not name:
         raise InvalidInputError(
             "name a lab, e.g. `labkit lab opspace`; `labkit lab --list` lists them"
         )
-    entry = base.entry(name)  # unknown name -> UnknownNameError listing the labs
+    entry = registry.entry(name)  # unknown name -> UnknownNameError listing the labs
     options = {k: getattr(args, k, None) for k in ("task", "planner")}
     options = {k: v for k, v in options.items() if v is not None}
     bad = set(options) - set(entry.options)
@@ -62,10 +63,9 @@ def _headless(
     name: str, options: dict[str, Any], duration: float | None, log_path: str | None, seed: int
 ) -> int:
     from labkit.fast import pick
-    from labkit.labs import base
 
     seconds = duration if duration is not None else pick(full=5.0, fast=0.5)
-    lab = base.open(name, serve=False, seed=seed, log=log_path is not None, **options)
+    lab = open_lab(name, serve=False, seed=seed, log=log_path is not None, **options)
     try:
         t0 = time.perf_counter()
         lab.run(seconds)
@@ -91,10 +91,9 @@ def _serve(
     seed: int,
     args: Any,
 ) -> int:
-    from labkit.labs import base
 
     try:
-        lab = base.open(
+        lab = open_lab(
             name,
             host=getattr(args, "host", None),
             port=getattr(args, "port", None),
@@ -136,9 +135,7 @@ def _native(name: str, options: dict[str, Any], seed: int) -> int:
         )
     import mujoco.viewer
 
-    from labkit.labs import base
-
-    lab = base.open(name, serve=False, seed=seed, **options)
+    lab = open_lab(name, serve=False, seed=seed, **options)
     s, spec = lab.session, lab.spec
     ui = {"paused": False, "step": 0, "reset": False, "push": False, "gain": 1.0}
 

@@ -9,43 +9,24 @@ from labkit.log.format import load_log
 
 
 def replay_main(args: argparse.Namespace) -> int:
-    """``labkit replay LOG [--control] [--headless] [--allow-model-mismatch]``.
+    """``labkit replay LOG --headless [--control] [--allow-model-mismatch]``.
 
-    Headless: run the control replay check and print it (exit 0 when
-    bit-exact, 1 with the first divergence). Without ``--control`` the
-    headless run also walks the state replay once. With a viewer: hand the
-    log to ``labkit.viewer.replay_log`` when the viewer package provides it.
+    Run the control replay check and print it (exit 0 when bit-exact, 1 with
+    the first divergence). Without ``--control`` the run also walks the
+    state replay once. (With a viewer, :mod:`labkit.cli` hands the log to
+    :func:`labkit.viewer.replay_log`: the viewer sits above this package.)
     """
     from labkit.log.replay import StateReplay, control_replay
 
     log = load_log(args.log)
     allow = bool(getattr(args, "allow_model_mismatch", False))
-    if args.headless:
-        if not args.control:
-            rp = StateReplay(log, allow_mismatch=allow)
-            n = sum(1 for _ in rp.frames(realtime=False))
-            print(f"state replay: {n} frames over {rp.duration:.3f} s of sim time")
-        res = control_replay(log, allow_mismatch=allow)
-        print(res.message())
-        return 0 if res.exact else 1
-    try:
-        import labkit.viewer as viewer
-    except ImportError as exc:
-        print(
-            f"labkit replay: the viewer is not available ({exc}); use --headless to check the "
-            f"log without a viewer"
-        )
-        return 1
-    fn = getattr(viewer, "replay_log", None)
-    if fn is None:
-        print(
-            "labkit replay: labkit.viewer has no replay_log() yet, so there is nothing to show "
-            "the replay in; use --headless to check the log"
-        )
-        return 1
-    return int(
-        fn(log, control=args.control, host=args.host, port=args.port, allow_mismatch=allow) or 0
-    )
+    if not args.control:
+        rp = StateReplay(log, allow_mismatch=allow)
+        n = sum(1 for _ in rp.frames(realtime=False))
+        print(f"state replay: {n} frames over {rp.duration:.3f} s of sim time")
+    res = control_replay(log, allow_mismatch=allow)
+    print(res.message())
+    return 0 if res.exact else 1
 
 
 def report_main(args: argparse.Namespace) -> int:

@@ -20,6 +20,7 @@ import mujoco
 import numpy as np
 
 from labkit.params import ParamSet, bool_param, float_param
+from labkit.sim.snapshot import Snapshot, SnapshotPublisher, take_snapshot
 
 
 class ReplaySource:
@@ -59,10 +60,7 @@ class ReplaySource:
         self._index = 0
         self._seek: float | None = None
         self._steps = 0
-        self._cond = threading.Condition()
-        self._snapshot: Any = None
-        self._version = 0
-        self._subscribers: list[Callable[[Any], None]] = []
+        self.publisher = SnapshotPublisher()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._last_t_param = 0.0
@@ -84,7 +82,7 @@ class ReplaySource:
     @property
     def time(self) -> float:
         """Sim time of the current row."""
-        return float(self._snapshot.time)
+        return float(self.snapshot().time)
 
     def start(self) -> ReplaySource:
         """Start playback in a background thread (idempotent)."""
@@ -140,28 +138,21 @@ class ReplaySource:
         """A replay has no physics to push; ignored."""
         return 0
 
-    def snapshot(self) -> Any:
+    def snapshot(self) -> Snapshot:
         """The latest snapshot."""
-        with self._cond:
-            return self._snapshot
+        snap = self.publisher.latest()
+        assert snap is not None  # published at construction
+        return snap
 
-    def wait_snapshot(self, after_version: int = -1, timeout: float | None = None) -> Any:
+    def wait_snapshot(self, after_version: int = -1, timeout: float | None = None) -> Snapshot:
         """Block until a snapshot newer than ``after_version`` exists (or timeout)."""
-        with self._cond:
-            self._cond.wait_for(lambda: self._snapshot.version > after_version, timeout)
-            return self._snapshot
+        snap = self.publisher.wait(after_version, timeout)
+        assert snap is not None
+        return snap
 
-    def subscribe(self, fn: Callable[[Any], None]) -> Callable[[], None]:
+    def subscribe(self, fn: Callable[[Snapshot], None]) -> Callable[[], None]:
         """Call ``fn(snapshot)`` in the playback thread after each publish."""
-        with self._cond:
-            self._subscribers.append(fn)
-
-        def unsubscribe() -> None:
-            with self._cond:
-                if fn in self._subscribers:
-                    self._subscribers.remove(fn)
-
-        return unsubscribe
+        return self.publisher.subscribe(fn)
 
     # -- playback -----------------------------------------------------------
 
@@ -206,46 +197,22 @@ class ReplaySource:
             self._stop.wait(period)
 
     def _publish(self) -> None:
-        from labkit.sim import Snapshot, contact_arrays
-
-        d, m = self.data, self.model
-        ncon, cpos, cnorm, cdist = contact_arrays(d)
-        with self._cond:
-            self._version += 1
-            snap = Snapshot(
-                version=self._version,
-                time=float(d.time),
-                step=int(self._index),
-                qpos=d.qpos.copy(),
-                qvel=d.qvel.copy(),
-                ctrl=d.ctrl.copy(),
-                xpos=d.xpos.copy(),
-                xquat=d.xquat.copy(),
-                geom_xpos=d.geom_xpos.copy(),
-                geom_xmat=d.geom_xmat.copy(),
-                site_xpos=d.site_xpos.copy(),
-                site_xmat=d.site_xmat.copy(),
-                mocap_pos=d.mocap_pos.copy(),
-                mocap_quat=d.mocap_quat.copy(),
-                xfrc_applied=np.zeros((m.nbody, 6)),
-                ncon=ncon,
-                contact_pos=cpos,
-                contact_normal=cnorm,
-                contact_dist=cdist,
+        d, speed = self.data, float(self.params["speed"])
+        self.publisher.publish(
+            lambda version: take_snapshot(
+                d,
+                d,  # StateReplay.seek forwards the state: its kinematics are current
+                version=version,
+                step=self._index,
                 quantities={},
                 params=self.params.as_dict(),
                 paused=self._paused,
-                rtf=float(self.params["speed"]) if not self._paused else 0.0,
-                speed=float(self.params["speed"]),
-                wall_time=time.time(),
+                rtf=speed if not self._paused else 0.0,
+                speed=speed,
                 error=self.error,
+                xfrc_applied=np.zeros((self.model.nbody, 6)),
             )
-            self._snapshot = snap
-            subs = list(self._subscribers)
-            self._cond.notify_all()
-        for fn in subs:
-            with contextlib.suppress(Exception):
-                fn(snap)
+        )
 
 
 def replay_log(

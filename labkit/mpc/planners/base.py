@@ -10,7 +10,9 @@ import numpy as np
 
 from labkit.checks import finite_array
 from labkit.errors import InvalidInputError, UnknownNameError
-from labkit.mpc.dynamics import AnalyticSimulator, Dynamics, MujocoSimulator
+from labkit.mpc.analytic_dynamics import AnalyticSimulator, Dynamics
+from labkit.mpc.dynamics import MujocoSimulator
+from labkit.mpc.planners.tunable import HORIZON, Tunable
 from labkit.mpc.task import CostBreakdown, Task
 from labkit.mpc.trajectory import Policy
 
@@ -128,6 +130,8 @@ class Planner:
 
     name: ClassVar[str] = "base"
     defaults: ClassVar[dict[str, Any]] = {}
+    #: The settings a GUI may put on sliders (see :class:`Tunable`).
+    tunables: ClassVar[tuple[Tunable, ...]] = (HORIZON,)
 
     def __init__(
         self,
@@ -158,6 +162,9 @@ class Planner:
     def set(self, **settings: Any) -> None:
         """Change settings between iterations.
 
+        A change of a :class:`Tunable` setting also restarts the planner
+        state it names in ``resets``.
+
         Raises
         ------
         UnknownNameError
@@ -172,6 +179,10 @@ class Planner:
                     f"planner {self.name!r} has no setting {key!r}; its settings are: {valid}"
                 )
             self.settings[key] = self._validate(key, value)
+            for t in self.tunables:
+                if t.name == key:
+                    for state in t.resets:  # e.g. iLQG's mu restarts at the new mu_init
+                        setattr(self, state, self.settings.get(f"{state}_init"))
 
     def _validate(self, key: str, value: Any) -> Any:
         if key == "horizon":

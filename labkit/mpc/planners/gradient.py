@@ -19,8 +19,9 @@ import numpy as np
 from labkit.checks import finite_array
 from labkit.errors import InvalidInputError
 from labkit.mpc.derivatives import cost_derivatives, uses_sensors
-from labkit.mpc.planners.base import Iteration, Stats
+from labkit.mpc.planners.base import Iteration, Planner, Stats
 from labkit.mpc.planners.sampling import SplinePlanner
+from labkit.mpc.planners.tunable import Tunable
 from labkit.mpc.trajectory import Policy
 
 
@@ -51,6 +52,10 @@ class Gradient(SplinePlanner):
         "step_min": 1e-4,
         "max_step": 1.0,
     }
+    tunables: ClassVar[tuple[Tunable, ...]] = (
+        *Planner.tunables,
+        *(t for t in SplinePlanner.tunables if t.name in ("knots", "spline")),
+    )
 
     def _validate(self, key, value):
         if key in ("step_min", "max_step"):

@@ -47,6 +47,7 @@ from labkit.checks import finite_array
 from labkit.errors import InvalidInputError
 from labkit.mpc.derivatives import cost_derivatives, uses_sensors
 from labkit.mpc.planners.base import Evaluated, Iteration, Planner, Stats
+from labkit.mpc.planners.tunable import Tunable
 from labkit.mpc.task import CostBreakdown
 from labkit.mpc.trajectory import Policy
 
@@ -234,6 +235,20 @@ class ILQG(Planner):
         "tolerance": 1e-10,
     }
     LINE_SEARCHES = ("backtrack", "parallel")
+    tunables: ClassVar[tuple[Tunable, ...]] = (
+        *Planner.tunables,
+        Tunable(
+            "mu_init",
+            "regularisation Quu + mu I (restarts mu here)",
+            1e-6,
+            1e3,
+            log=True,
+            resets=("mu",),
+        ),
+        Tunable(
+            "line_search", "backtrack (1 rollout) or parallel (MJPC's batch)", choices=LINE_SEARCHES
+        ),
+    )
 
     def __init__(self, task, **kwargs: Any):
         super().__init__(task, **kwargs)

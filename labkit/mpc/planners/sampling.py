@@ -24,6 +24,7 @@ import numpy as np
 from labkit.checks import finite_array
 from labkit.errors import InvalidInputError, UnknownNameError
 from labkit.mpc.planners.base import Evaluated, Iteration, Planner, Stats
+from labkit.mpc.planners.tunable import Tunable
 from labkit.mpc.trajectory import SPLINES, Policy, interpolation_matrix, knot_times
 
 
@@ -36,6 +37,19 @@ class SplinePlanner(Planner):
         "spline": "cubic",
         "knots": 8,
     }
+    tunables: ClassVar[tuple[Tunable, ...]] = (
+        *Planner.tunables,
+        Tunable("n_samples", "rollouts per iteration", 4, 1024, integer=True),
+        Tunable(
+            "exploration",
+            "sampling noise std, fraction of half the ctrl range",
+            0.01,
+            1.0,
+            log=True,
+        ),
+        Tunable("knots", "spline knots over the horizon", 2, 16, integer=True),
+        Tunable("spline", "interpolation between the knots", choices=SPLINES),
+    )
 
     def __init__(self, task, **kwargs: Any):
         super().__init__(task, **kwargs)
@@ -189,6 +203,12 @@ class MPPI(SplinePlanner):
         "temperature": 0.1,
         "noise_correlation": 0.0,
     }
+    tunables: ClassVar[tuple[Tunable, ...]] = (
+        *SplinePlanner.tunables,
+        Tunable(
+            "temperature", "MPPI's lambda: small = greedy, large = average", 1e-3, 10.0, log=True
+        ),
+    )
 
     def sample_noise(self, n, shape):
         """White noise, or AR(1) noise along the knots when ``noise_correlation`` > 0."""
@@ -250,6 +270,14 @@ class CrossEntropy(SplinePlanner):
         "n_elite": None,
         "std_min": 0.01,
     }
+    tunables: ClassVar[tuple[Tunable, ...]] = tuple(
+        Tunable(
+            t.name, t.doc + " (restarts the adapted std)", t.low, t.high, t.log, resets=("std",)
+        )
+        if t.name == "exploration"
+        else t
+        for t in SplinePlanner.tunables
+    )
 
     def __init__(self, task, **kwargs):
         super().__init__(task, **kwargs)

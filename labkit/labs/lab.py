@@ -1,10 +1,11 @@
-"""The Lab object and the lab registry.
+"""A running lab (session, parameters, viewer, plots) and :func:`open`.
 
 A lab is a model, a controller or planner wired into a
 :class:`labkit.sim.Session`, a :class:`labkit.params.ParamSet` of what a
 student tunes, and (when shown) a :class:`labkit.viewer.Viewer` with its
-panels and live plots. Labs are declared by a builder function registered
-with :func:`register`; the builder returns a :class:`LabSpec`.
+panels and live plots. Labs are declared by builder functions registered
+in :mod:`labkit.labs.registry`; a builder returns a
+:class:`~labkit.labs.spec.LabSpec`.
 """
 
 from __future__ import annotations
@@ -13,125 +14,33 @@ import contextlib
 import math
 import numbers
 import threading
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable
 from typing import Any
 
 import mujoco
 
-from labkit.errors import UnknownNameError
-from labkit.params import ParamSet
+from labkit.errors import InvalidInputError
+from labkit.labs.registry import entry
+from labkit.labs.spec import LabSpec
+from labkit.sim import Session
 
-
-@dataclass
-class PlotSpec:
-    """A live plot: a title, series names and how to read them from a snapshot."""
-
-    title: str
-    names: Sequence[str]
-    read: Callable[[Any], Sequence[float] | None]
-
-
-@dataclass
-class LabSpec:
-    """What a lab builder returns.
-
-    Attributes
-    ----------
-    model, model_name
-        The compiled model and its name (recorded in logs).
-    params
-        What a student tunes.
-    policy, control_dt, slow, slow_dt, quantities
-        Passed to :class:`labkit.sim.Session`.
-    keyframe
-        Start (and reset) from this keyframe.
-    target, sites, push, gain_param, traces
-        Viewer options (see :class:`labkit.viewer.Viewer`).
-    plots
-        Live plots.
-    frame_hooks
-        ``hook(viewer, snapshot)`` extras run on the render thread.
-    gui
-        ``gui(lab, viewer)`` adds lab-specific GUI (after the standard panels).
-    on_stop
-        Called when the lab stops (free planner threads and the like).
-    bind
-        ``bind(lab)``, called once when the :class:`Lab` and its session
-        exist (e.g. to subscribe to the session's snapshots).
-    extra
-        Builder-specific objects; ``extra["agent"]`` is the MPC agent
-        (:attr:`Lab.agent`).
-    on_reset
-        ``on_reset(model, data)`` after the keyframe, at the start and after
-        every reset, in the simulation thread (e.g. the ``impedance-push``
-        lab puts its target at the tool). Logged like any state change.
-    """
-
-    model: mujoco.MjModel
-    model_name: str
-    params: ParamSet
-    policy: Callable | None = None
-    control_dt: float | None = None
-    slow: Callable | None = None
-    slow_dt: float | None = None
-    quantities: Callable | None = None
-    keyframe: str | None = None
-    target: str | None = "auto"
-    sites: Sequence[str] | None = None
-    push: dict[str, Any] | None = None
-    gain_param: str | None = None
-    traces: bool = False
-    plots: list[PlotSpec] = field(default_factory=list)
-    frame_hooks: list[Callable] = field(default_factory=list)
-    gui: Callable | None = None
-    on_stop: Callable[[], None] | None = None
-    extra: dict[str, Any] = field(default_factory=dict)
-    bind: Callable[[Any], None] | None = None
-    on_reset: Callable[[mujoco.MjModel, mujoco.MjData], None] | None = None
-
-
-@dataclass(frozen=True)
-class LabEntry:
-    """A registered lab: its name, one-line description and builder."""
-
-    name: str
-    doc: str
-    build: Callable[..., LabSpec]
-    options: tuple[str, ...] = ()
-
-
-LABS: dict[str, LabEntry] = {}
 _OPEN: dict[str, Lab] = {}
 _OPEN_LOCK = threading.Lock()
 
 
-def register(name: str, doc: str, options: Sequence[str] = ()) -> Callable:
-    """Decorator: register ``build(**options) -> LabSpec`` as lab ``name``."""
-
-    def deco(fn: Callable[..., LabSpec]) -> Callable[..., LabSpec]:
-        LABS[name] = LabEntry(name, doc, fn, tuple(options))
-        return fn
-
-    return deco
-
-
-def names() -> list[str]:
-    """Every registered lab name, sorted."""
-    _load_builtin()
-    return sorted(LABS)
-
-
-def entry(name: str) -> LabEntry:
-    """The registry entry of ``name`` (raises with the valid names)."""
-    _load_builtin()
-    if name not in LABS:
-        raise UnknownNameError(f"unknown lab {name!r}; labs are: {', '.join(sorted(LABS))}")
-    return LABS[name]
-
-
-def _load_builtin() -> None:
-    from labkit.labs import builtin  # noqa: F401  (registers the labs)
+def initial_data(
+    model: mujoco.MjModel, keyframe: str | None, on_reset: Callable | None = None
+) -> mujoco.MjData:
+    """A fresh ``MjData`` at ``keyframe`` (when the model has it), after ``on_reset``."""
+    data = mujoco.MjData(model)
+    if keyframe is not None:
+        kid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, keyframe)
+        if kid >= 0:
+            mujoco.mj_resetDataKeyframe(model, data, kid)
+    if on_reset is not None:
+        mujoco.mj_forward(model, data)
+        on_reset(model, data)
+    return data
 
 
 class Lab:
@@ -171,49 +80,40 @@ class Lab:
         render_dt: float = 1.0 / 60.0,
         speed: float = 1.0,
     ) -> None:
-        from labkit.sim import Session
-
         self.render_hz = 1.0 / render_dt
         self.name = name
         self.spec = spec
-        self.model = spec.model
-        self.params = spec.params
-        data = mujoco.MjData(self.model)
-        if spec.keyframe is not None:
-            kid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_KEY, spec.keyframe)
-            if kid >= 0:
-                mujoco.mj_resetDataKeyframe(self.model, data, kid)
-        if spec.on_reset is not None:
-            mujoco.mj_forward(self.model, data)
-            spec.on_reset(self.model, data)
+        s = spec.session
+        self.model = s.model
+        self.params = s.params
         self.session = Session(
-            self.model,
-            policy=spec.policy,
-            control_dt=spec.control_dt,
-            slow=spec.slow,
-            slow_dt=spec.slow_dt,
-            params=spec.params,
-            quantities=spec.quantities,
+            s.model,
+            policy=s.policy,
+            control_dt=s.control_dt,
+            slow=s.slow,
+            slow_dt=s.slow_dt,
+            params=s.params,
+            quantities=s.quantities,
             render_dt=render_dt,
             speed=speed,
             log=log,
             lab=name,
-            model_name=spec.model_name,
+            model_name=s.model_name,
             seed=seed,
-            data=data,
-            on_reset=spec.on_reset,
+            data=initial_data(s.model, s.keyframe, s.on_reset),
+            on_reset=s.on_reset,
         )
         self.viewer: Any = None
         self.plots: dict[str, Any] = {}
         self._panel: Any = None  # the latest ipywidgets panel (widgets())
         self._stopped = False
-        if spec.bind is not None:
-            spec.bind(self)
+        if spec.on_open is not None:
+            spec.on_open(self)
 
     @property
     def agent(self) -> Any:
         """The MPC agent (:class:`labkit.mpc.Agent`), or ``None`` for a non-MPC lab."""
-        return self.spec.extra.get("agent")
+        return self.spec.agent
 
     # -- running ------------------------------------------------------------
 
@@ -229,23 +129,23 @@ class Lab:
     def _make_viewer(self, host: str | None, port: int | None) -> Any:
         from labkit.viewer.app import Viewer
 
-        spec = self.spec
+        view = self.spec.view
         viewer = Viewer(
             self.session,
             host=host,
             port=port,
             title=f"labkit · {self.name}",
             render_hz=self.render_hz,
-            target=spec.target,
-            sites=spec.sites,
-            push=spec.push,
-            gain_param=spec.gain_param,
-            traces=spec.traces,
-            reset_keyframe=spec.keyframe,
+            target=view.target,
+            sites=view.sites,
+            push=view.push,
+            gain_param=view.gain_param,
+            traces=view.traces,
+            reset_keyframe=self.spec.session.keyframe,
             start=False,
         )
         try:
-            for p in spec.plots:
+            for p in view.plots:
                 plot = viewer.add_plot(p.title, p.names)
                 self.plots[p.title] = plot
 
@@ -255,10 +155,8 @@ class Lab:
                         plot.append(snap.time, values)
 
                 viewer.on_frame(hook)
-            for h in spec.frame_hooks:
+            for h in view.frame_hooks:
                 viewer.on_frame(h)
-            if spec.gui is not None:
-                spec.gui(self, viewer)
             viewer.start()
         except BaseException:
             viewer.stop()
@@ -295,12 +193,12 @@ class Lab:
         Edits go through ``session.set_param`` (validated, applied between
         steps, logged); changes from the viewer's sliders show up here too.
         """
-        from labkit.params import ipywidgets_panel
+        from labkit.viewer.widgets import param_panel
 
         # Re-running the cell replaces the panel: unbind the old one so its
         # observer does not keep updating widgets nobody sees.
         self._unbind_panel()
-        self._panel = ipywidgets_panel(self.params, on_change=self.session.set_param)
+        self._panel = param_panel(self.params, on_change=self.session.set_param)
         return self._panel
 
     def _unbind_panel(self) -> None:
@@ -407,15 +305,11 @@ def open(  # noqa: A001 - the natural name: labkit.labs.open("opspace")
     e = entry(name)
     unknown = set(options) - set(e.options)
     if unknown:
-        from labkit.errors import InvalidInputError
-
         valid = ", ".join(e.options) or "none"
         raise InvalidInputError(
             f"lab {name!r} has no option {', '.join(sorted(unknown))}; its options: {valid}"
         )
     if not 1.0 <= float(render_hz) <= 240.0:
-        from labkit.errors import InvalidInputError
-
         raise InvalidInputError(f"render_hz must be in [1, 240], got {render_hz}")
     periods = {
         k: _check_period(k, v) for k, v in (("control_dt", control_dt), ("slow_dt", slow_dt))
@@ -448,8 +342,6 @@ def open(  # noqa: A001 - the natural name: labkit.labs.open("opspace")
 
 def _check_period(name: str, value: Any) -> float | None:
     """A period override: ``None`` or a positive, finite number of seconds."""
-    from labkit.errors import InvalidInputError
-
     if value is None:
         return None
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
@@ -462,9 +354,8 @@ def _check_period(name: str, value: Any) -> float | None:
 
 def _apply_periods(lab: str, spec: LabSpec, periods: dict[str, float | None]) -> None:
     """Write validated period overrides into ``spec`` (checked against the timestep)."""
-    from labkit.errors import InvalidInputError
-
-    dt = float(spec.model.opt.timestep)
+    s = spec.session
+    dt = float(s.model.opt.timestep)
     for key, value in periods.items():
         if value is None:
             continue
@@ -473,14 +364,14 @@ def _apply_periods(lab: str, spec: LabSpec, periods: dict[str, float | None]) ->
                 f"{key} = {value:g} s is shorter than the model's timestep {dt:g} s; "
                 f"use a period of at least {dt:g} s (one physics step)"
             )
-        if key == "slow_dt" and spec.slow is None:
+        if key == "slow_dt" and s.slow is None:
             raise InvalidInputError(
                 f"lab {lab!r} has no slow (planner / target) layer, so it takes no slow_dt"
             )
     if periods.get("control_dt") is not None:
-        spec.control_dt = periods["control_dt"]
+        s.control_dt = periods["control_dt"]
     if periods.get("slow_dt") is not None:
-        spec.slow_dt = periods["slow_dt"]
+        s.slow_dt = periods["slow_dt"]
 
 
 def stop_all() -> None:

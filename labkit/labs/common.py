@@ -1,0 +1,96 @@
+"""Pieces the arm labs share: controller policies, tool-error quantities, the side push."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from labkit.labs.spec import PlotSpec
+from labkit.params import ParamSet
+from labkit.robot import Arm, orientation_error
+
+TOOL = "attachment_site"
+
+
+def side_push(body: str, magnitude: float = 40.0, duration: float = 0.1) -> dict[str, Any]:
+    """The arm labs' Push button: ``magnitude`` N sideways (+y) on ``body``."""
+    return {
+        "body": body,
+        "magnitude": magnitude,
+        "direction": (0.0, 1.0, 0.0),
+        "duration": duration,
+    }
+
+
+def mocap_index(model: mujoco.MjModel, body: str) -> int:
+    """The mocap index of ``body`` (``data.mocap_pos[i]``)."""
+    return int(model.body_mocapid[model.body(body).id])
+
+
+def quantity_reader(*names: str) -> Callable[[Any], list[float] | None]:
+    """Read ``names`` from a snapshot's quantities (``None`` until they exist)."""
+
+    def read(snap: Any) -> list[float] | None:
+        q = snap.quantities
+        if not q or names[0] not in q:
+            return None
+        return [float(q[n]) for n in names]
+
+    return read
+
+
+class FromParams:
+    """An object rebuilt from a parameter set's values, only after they change.
+
+    The :class:`ParamSet` reports every change (an observer sets a flag), so
+    the per-step cost of :meth:`get` is one attribute read.
+    """
+
+    def __init__(self, params: ParamSet, make: Callable[[dict[str, Any]], Any]) -> None:
+        self.params, self.make = params, make
+        self._stale = True
+        self._value: Any = None
+        params.observe(self._invalidate)
+
+    def _invalidate(self, name: str, value: Any) -> None:
+        self._stale = True
+
+    def get(self) -> Any:
+        """The object built from the current values (rebuilt after a change)."""
+        if self._stale:
+            # Clear first, then read: a change that lands in between sets the
+            # flag again, so it is never lost.
+            self._stale = False
+            self._value = self.make(self.params.as_dict())
+        return self._value
+
+
+class ToolError:
+    """Per-step quantities: tool position / orientation error against a mocap target.
+
+    Controller policies add their own entries to :attr:`values` (a torque
+    norm, a task force); the session logs and publishes all of them.
+    """
+
+    def __init__(self, arm: Arm, mocap: int, **extra: float) -> None:
+        self.arm, self.mocap = arm, mocap
+        self.values: dict[str, float] = {"pos_err_mm": 0.0, "ori_err_deg": 0.0, **extra}
+        self._quat = np.empty(4)
+
+    def __call__(self, m: mujoco.MjModel, d: mujoco.MjData) -> dict[str, float]:
+        sid = self.arm.site_id
+        dp = d.mocap_pos[self.mocap] - d.site_xpos[sid]
+        self.values["pos_err_mm"] = 1e3 * math.sqrt(float(dp @ dp))
+        mujoco.mju_mat2Quat(self._quat, d.site_xmat[sid])
+        eo = orientation_error(self._quat, d.mocap_quat[self.mocap])
+        self.values["ori_err_deg"] = math.degrees(math.sqrt(float(eo @ eo)))
+        return dict(self.values)
+
+
+ERROR_PLOT = PlotSpec(
+    "tracking error", ["pos [mm]", "ori [deg]"], quantity_reader("pos_err_mm", "ori_err_deg")
+)

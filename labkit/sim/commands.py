@@ -1,0 +1,146 @@
+"""The command queue: inputs from any thread, applied by the simulation thread.
+
+GUI callbacks, notebook cells and policies post commands; the loop takes
+them between two steps (rule 2 of docs/architecture.md). Each command gets
+an id, drawn under the lock that orders the queue, so ids increase in the
+order the loop applies them. :meth:`CommandQueue.wait_applied` blocks until
+a command was applied *and* a snapshot published after it.
+"""
+
+from __future__ import annotations
+
+import itertools
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from labkit.errors import InvalidInputError
+
+
+@dataclass
+class Command:
+    """One posted input: its kind, an optional name and value, and a callable."""
+
+    kind: str
+    name: str | None = None
+    value: Any = None
+    fn: Callable | None = None
+    steps: int = 1
+    id: int = 0
+
+
+class CommandQueue:
+    """Posted commands and the bookkeeping behind ``wait_applied``.
+
+    The simulation thread calls :meth:`take` between steps, reports the step
+    commands it started (:meth:`steps_started`) and finished
+    (:meth:`steps_finished`), and calls :meth:`release` right after each
+    publish: only then are the commands taken so far "applied".
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._queue: deque[Command] = deque()
+        self._ids = itertools.count(1)
+        self.last_id = 0  # the latest id handed out
+        self.wake = threading.Event()  # set on every post (the loop sleeps on it)
+        # Ids up to _applied_upto are applied and published, except step
+        # commands whose steps are still to come (_steps_waiting). Both change
+        # only in release(), under _applied. Simulation-thread bookkeeping:
+        self._applied = threading.Condition()
+        self._applied_upto = 0
+        self._steps_waiting: set[int] = set()
+        self._taken_upto = 0
+        self._new_steps: list[int] = []  # step commands taken since the last release
+        self._pending_steps: list[int] = []  # step commands whose steps are still to take
+        self._done_steps: list[int] = []  # finished or cancelled since the last release
+
+    def __len__(self) -> int:
+        return len(self._queue)  # atomic: a cheap check without the lock
+
+    def post(self, cmd: Command) -> int:
+        """Queue ``cmd``, give it the next id and return the id."""
+        with self._lock:
+            cmd.id = next(self._ids)
+            self.last_id = cmd.id
+            self._queue.append(cmd)
+        self.wake.set()
+        return cmd.id
+
+    def take(self) -> list[Command]:
+        """Every queued command, oldest first (the simulation thread, between steps)."""
+        if not self._queue:
+            return []
+        with self._lock:
+            cmds = list(self._queue)
+            self._queue.clear()
+        self._taken_upto = max(self._taken_upto, cmds[-1].id)
+        return cmds
+
+    def steps_started(self, cid: int) -> None:
+        """A step command was applied; it is not applied until its steps are taken."""
+        self._new_steps.append(cid)
+        self._pending_steps.append(cid)
+
+    def take_pending_steps(self) -> list[int]:
+        """The step commands whose steps the loop takes now (pass to :meth:`steps_finished`)."""
+        ids, self._pending_steps = self._pending_steps, []
+        return ids
+
+    def steps_finished(self, ids: list[int] | None = None) -> None:
+        """Step commands done or cancelled (default: every pending one)."""
+        self._done_steps.extend(self.take_pending_steps() if ids is None else ids)
+
+    def release(self) -> None:
+        """A snapshot was just published: wake whoever waits for what was taken."""
+        if self._taken_upto > self._applied_upto or self._new_steps or self._done_steps:
+            with self._applied:
+                self._steps_waiting.update(self._new_steps)
+                self._steps_waiting.difference_update(self._done_steps)
+                self._applied_upto = max(self._applied_upto, self._taken_upto)
+                self._applied.notify_all()
+            self._new_steps.clear()
+            self._done_steps.clear()
+
+    def check_id(self, command_id: Any) -> int:
+        """``command_id`` as an int this queue handed out (or 0); raise otherwise."""
+        if isinstance(command_id, bool) or not hasattr(command_id, "__index__"):
+            raise InvalidInputError(
+                f"wait_applied takes the int id a command returned, got {command_id!r}"
+            )
+        cid = int(command_id)
+        if cid < 0 or cid > self.last_id:
+            raise InvalidInputError(
+                f"no command with id {cid} was posted to this session "
+                f"(ids run from 1 to {self.last_id}; 0 means applied at once)"
+            )
+        return cid
+
+    def is_applied(self, cid: int) -> bool:
+        """True once command ``cid`` was applied and published (``0``: always)."""
+        with self._applied:
+            return cid == 0 or (cid <= self._applied_upto and cid not in self._steps_waiting)
+
+    def wait_applied(
+        self, cid: int, timeout: float | None, *, drain: Callable[[], None] | None = None
+    ) -> bool:
+        """Block until :meth:`is_applied`; ``False`` when ``timeout`` passes first.
+
+        ``drain`` is called before each short wait: when no loop runs, it
+        applies the queue in the waiting thread.
+        """
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            if drain is not None and self._queue:
+                drain()
+            with self._applied:
+                if cid <= self._applied_upto and cid not in self._steps_waiting:
+                    return True
+                left = 0.05 if deadline is None else deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                # Short waits: re-check whether the loop stopped with the command queued.
+                self._applied.wait(min(left, 0.05))
