@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from labkit.errors import LabkitError
+from labkit.network import bind_host
 
 #: Folder ``labkit course`` copies the notebooks into when it cannot serve them in place.
 DEFAULT_COURSE_DIR = Path("~/labkit-course")
@@ -214,8 +215,7 @@ def course_dir(requested: str | os.PathLike[str] | None, source: Path | None = N
 
 def resolve_host(host: str | None) -> str:
     """Return the address to bind: ``host``, else ``LABKIT_HOST``, else 127.0.0.1."""
-    chosen = host or os.environ.get("LABKIT_HOST", "").strip() or _DEFAULT_HOST
-    return chosen
+    return bind_host(host)
 
 
 def free_port(host: str = _DEFAULT_HOST) -> int:

@@ -1,38 +1,12 @@
-"""Declarative lab parameters, bound to viser GUI controls and ipywidgets alike.
+"""Declarative lab parameters: name, range, scale, unit, doc; validation and observers.
 
-A lab declares what a student may tune once; the same declaration drives a
-viser slider, an ipywidgets slider, validation and the episode log.
-
-API summary
------------
-``Param(name, default, low=None, high=None, *, log=False, unit="", doc="",
-choices=None, step=None)``
-    One parameter. The kind (``"float"``, ``"int"``, ``"bool"``, ``"choice"``)
-    follows from ``default`` (and ``choices``). Shorthands:
-    :func:`float_param`, :func:`int_param`, :func:`bool_param`,
-    :func:`choice_param`.
-``ParamSet([...])``
-    The values. ``params["kp"]`` or ``params.kp`` reads, ``params.set(name,
-    value)`` validates and writes (out of range -> ``InvalidInputError``
-    naming the range), ``params.validate(name, value)`` checks without
-    writing, ``params.observe(fn)`` registers ``fn(name, value)`` called after
-    every change (returns an unsubscribe function), ``params.as_dict()``,
-    ``params.reset()``.
-``bind_viser(params, gui, on_change=None)``
-    Builds one viser control per parameter (``gui`` is ``server.gui`` or a
-    client's gui) and returns ``{name: handle}``. A log-scale float becomes a
-    slider over ``log10(value)``.
-``ipywidgets_panel(params, on_change=None)``
-    A ``VBox`` of ipywidgets controls, one per parameter.
-
-Both binders stay in sync with the :class:`ParamSet`: a GUI edit calls
-``on_change(name, value)``; a change made anywhere (code, the other GUI) is
-pushed back into the widget by an observer. With a running
-:class:`labkit.sim.Session`, pass ``on_change=session.set_param`` so every edit
-goes through the session's command buffer (DESIGN.md rule 2): the simulation
-thread applies it between steps, the :class:`ParamSet` notifies its observers
-and the change is logged as an event with its sim time. Without a session the
-binders write to the :class:`ParamSet` directly.
+A lab declares what a student may tune once (:class:`Param`, or the
+shorthands :func:`float_param`, :func:`int_param`, :func:`bool_param`,
+:func:`choice_param`); a :class:`ParamSet` holds the values, validates
+writes (out of range -> ``InvalidInputError`` naming the range) and tells
+its observers about every change. The same declaration drives the viewer's
+controls (:func:`labkit.viewer.param_controls.bind_viser`), the notebook
+panel (:func:`labkit.viewer.widgets.param_panel`) and the episode log.
 """
 
 from __future__ import annotations
@@ -44,6 +18,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from labkit.errors import InvalidInputError, UnknownNameError
+from labkit.observers import Observers
 
 Value = float | int | bool | str
 Observer = Callable[[str, Any], None]
@@ -220,7 +195,7 @@ class ParamSet:
                 raise InvalidInputError(f"parameter {p.name!r} is declared twice")
             self._specs[p.name] = p
         self._values: dict[str, Value] = {n: p.default for n, p in self._specs.items()}
-        self._observers: list[Observer] = []
+        self._observers = Observers()
         self._lock = threading.RLock()
 
     # -- reading ---------------------------------------------------------
@@ -287,9 +262,8 @@ class ParamSet:
         with self._lock:
             changed = self._values[name] != v
             self._values[name] = v
-            observers = list(self._observers)
         if changed:
-            for fn in observers:
+            for fn in self._observers.current():
                 fn(name, v)
         return v
 
@@ -305,228 +279,8 @@ class ParamSet:
 
     def observe(self, fn: Observer) -> Callable[[], None]:
         """Call ``fn(name, value)`` after every change; return an unsubscribe function."""
-        with self._lock:
-            self._observers.append(fn)
-
-        def unsubscribe() -> None:
-            with self._lock:
-                if fn in self._observers:
-                    self._observers.remove(fn)
-
-        return unsubscribe
+        return self._observers.add(fn)
 
     def __repr__(self) -> str:
         inner = ", ".join(f"{k}={v!r}" for k, v in self._values.items())
         return f"ParamSet({inner})"
-
-
-def _direct_setter(params: ParamSet) -> Callable[[str, Any], Any]:
-    return params.set
-
-
-def bind_viser(
-    params: ParamSet,
-    gui: Any,
-    on_change: Callable[[str, Any], Any] | None = None,
-    *,
-    folder: str | None = None,
-) -> dict[str, Any]:
-    """Build one viser GUI control per parameter and keep them in sync.
-
-    Parameters
-    ----------
-    params
-        The parameters.
-    gui
-        ``server.gui`` (viser 1.x ``GuiApi``) or a client's ``gui``.
-    on_change
-        Called as ``on_change(name, value)`` when the user edits a control;
-        pass ``session.set_param``. Default: write to ``params`` directly.
-    folder
-        Put the controls in a GUI folder of this name.
-
-    Returns
-    -------
-    dict
-        ``{name: handle}``; call ``handles["_unbind"]()`` to stop syncing.
-
-    Notes
-    -----
-    Float and int parameters need both ``low`` and ``high`` for a slider;
-    unbounded ones become a number box. A log-scale float is a slider over
-    ``log10(value)``, labelled ``name (log10)``. Invalid edits are reported on
-    the control's hint and the control snaps back to the current value.
-    """
-    submit = on_change or _direct_setter(params)
-    handles: dict[str, Any] = {}
-    ctx = gui.add_folder(folder) if folder else None
-    if ctx is not None:
-        ctx.__enter__()
-    try:
-        for p in params:
-            handles[p.name] = _viser_control(p, params[p.name], gui)
-    finally:
-        if ctx is not None:
-            ctx.__exit__(None, None, None)
-
-    def to_widget(p: Param, v: Any) -> Any:
-        if p.kind == "choice":
-            return str(v)  # viser dropdowns hold strings
-        return math.log10(v) if (p.kind == "float" and p.log) else v
-
-    def from_widget(p: Param, w: Any) -> Any:
-        if p.kind == "float" and p.log:
-            return float(10.0 ** float(w))
-        if p.kind == "int":
-            return int(round(float(w)))
-        if p.kind == "choice":
-            return {str(c): c for c in p.choices or ()}.get(w, w)
-        return w
-
-    for p in params:
-        handle = handles[p.name]
-
-        def callback(event: Any, p: Param = p, handle: Any = handle) -> None:
-            value = from_widget(p, handle.value)
-            current = params[p.name]
-            if p.kind == "float" and p.log:
-                # The slider holds an exponent: compare in exponent space so
-                # an echo of our own update does not post a spurious change.
-                if abs(math.log10(current) - float(handle.value)) < 1e-12:
-                    return
-            elif value == current:
-                return
-            try:
-                submit(p.name, value)
-            except InvalidInputError as exc:
-                handle.hint = str(exc)
-                handle.value = to_widget(p, current)
-
-        handle.on_update(callback)
-
-    def observer(name: str, value: Any) -> None:
-        h = handles.get(name)
-        if h is not None:
-            h.value = to_widget(params.spec(name), value)
-
-    handles["_unbind"] = params.observe(observer)
-    return handles
-
-
-def _viser_control(p: Param, value: Any, gui: Any) -> Any:
-    hint = p.doc or None
-    if p.kind == "bool":
-        return gui.add_checkbox(p.label, bool(value), hint=hint)
-    if p.kind == "choice":
-        # Dropdowns hold strings; the binder maps them back to the choice objects.
-        options = [str(c) for c in p.choices or ()]
-        if len(set(options)) != len(options):
-            raise InvalidInputError(
-                f"parameter {p.name!r}: choices must have distinct string forms for a dropdown"
-            )
-        return gui.add_dropdown(p.label, options, initial_value=str(value), hint=hint)
-    bounded = p.low is not None and p.high is not None
-    if p.kind == "float" and p.log:
-        lo, hi = math.log10(p.low), math.log10(p.high)  # type: ignore[arg-type]
-        return gui.add_slider(
-            f"{p.label} (log10)", lo, hi, p.slider_step(), math.log10(value), hint=hint
-        )
-    if bounded:
-        if p.kind == "int":
-            return gui.add_slider(
-                p.label, int(p.low), int(p.high), int(p.slider_step()), int(value), hint=hint
-            )
-        return gui.add_slider(
-            p.label, float(p.low), float(p.high), float(p.slider_step()), float(value), hint=hint
-        )
-    return gui.add_number(p.label, value, hint=hint)
-
-
-def ipywidgets_panel(params: ParamSet, on_change: Callable[[str, Any], Any] | None = None) -> Any:
-    """Return an ``ipywidgets.VBox`` with one control per parameter, kept in sync.
-
-    Parameters
-    ----------
-    params
-        The parameters.
-    on_change
-        Called as ``on_change(name, value)`` on a user edit; pass
-        ``session.set_param``. Default: write to ``params`` directly.
-
-    Returns
-    -------
-    ipywidgets.VBox
-        Its ``controls`` attribute maps names to widgets; ``unbind()`` stops
-        syncing.
-    """
-    import ipywidgets as w
-
-    submit = on_change or _direct_setter(params)
-    controls: dict[str, Any] = {}
-    style = {"description_width": "initial"}
-    for p in params:
-        value = params[p.name]
-        tip = p.doc or p.label
-        if p.kind == "bool":
-            ctl = w.Checkbox(value=bool(value), description=p.label, tooltip=tip)
-        elif p.kind == "choice":
-            ctl = w.Dropdown(options=list(p.choices or ()), value=value, description=p.label)
-        elif p.low is not None and p.high is not None:
-            if p.kind == "int":
-                ctl = w.IntSlider(
-                    value=int(value),
-                    min=int(p.low),
-                    max=int(p.high),
-                    step=int(p.slider_step()),
-                    description=p.label,
-                )
-            elif p.log:
-                ctl = w.FloatLogSlider(
-                    value=float(value),
-                    base=10,
-                    min=math.log10(p.low),
-                    max=math.log10(p.high),
-                    step=p.slider_step(),
-                    description=p.label,
-                )
-            else:
-                ctl = w.FloatSlider(
-                    value=float(value),
-                    min=float(p.low),
-                    max=float(p.high),
-                    step=p.slider_step(),
-                    description=p.label,
-                )
-        elif p.kind == "int":
-            ctl = w.IntText(value=int(value), description=p.label)
-        else:
-            ctl = w.FloatText(value=float(value), description=p.label)
-        ctl.style = style
-        ctl.tooltip = tip
-        controls[p.name] = ctl
-
-        def callback(change: dict, p: Param = p, ctl: Any = ctl) -> None:
-            value = change["new"]
-            current = params[p.name]
-            if p.kind == "float" and p.log:
-                if math.isclose(float(value), float(current), rel_tol=1e-9):
-                    return
-            elif value == current:
-                return
-            try:
-                submit(p.name, value)
-            except InvalidInputError:
-                ctl.value = current
-
-        ctl.observe(callback, names="value")
-
-    def observer(name: str, value: Any) -> None:
-        ctl = controls.get(name)
-        if ctl is not None and ctl.value != value:
-            ctl.value = value
-
-    unbind = params.observe(observer)
-    box = w.VBox(list(controls.values()))
-    box.controls = controls  # type: ignore[attr-defined]
-    box.unbind = unbind  # type: ignore[attr-defined]
-    return box

@@ -11,14 +11,14 @@ from labkit.errors import InvalidInputError, UnknownNameError
 from labkit.params import (
     Param,
     ParamSet,
-    bind_viser,
     bool_param,
     choice_param,
     float_param,
     int_param,
-    ipywidgets_panel,
 )
 from labkit.sim import Session
+from labkit.viewer.param_controls import bind_viser
+from labkit.viewer.widgets import param_panel as ipywidgets_panel
 
 
 def _params() -> ParamSet:

@@ -18,6 +18,8 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from labkit.observers import Observers
+
 
 @dataclass
 class Snapshot:
@@ -144,7 +146,7 @@ class SnapshotPublisher:
         self._cond = threading.Condition()
         self._latest: Snapshot | None = None
         self._version = 0
-        self._subscribers: list[Callable[[Snapshot], None]] = []
+        self._subscribers = Observers()
 
     def publish(
         self,
@@ -170,11 +172,10 @@ class SnapshotPublisher:
             self._version += 1
             snap = make(self._version)
             self._latest = snap
-            subs = list(self._subscribers)
             self._cond.notify_all()
         if before_subscribers is not None:
             before_subscribers()
-        for fn in subs:
+        for fn in self._subscribers.current():
             try:
                 fn(snap)
             except Exception as exc:
@@ -207,12 +208,4 @@ class SnapshotPublisher:
         unsubscribe
             Removes ``fn``; safe to call twice.
         """
-        with self._cond:
-            self._subscribers.append(fn)
-
-        def unsubscribe() -> None:
-            with self._cond:
-                if fn in self._subscribers:
-                    self._subscribers.remove(fn)
-
-        return unsubscribe
+        return self._subscribers.add(fn)

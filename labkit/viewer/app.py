@@ -45,6 +45,7 @@ import viser
 
 from labkit.viewer import embed
 from labkit.viewer.overlays import AppliedForces, Contacts, SiteFrames, TargetGizmo, Traces
+from labkit.viewer.param_controls import bind_viser
 from labkit.viewer.plots import LivePlot
 from labkit.viewer.scene import DEFAULT_GROUPS_VISIBLE, SceneBridge
 
@@ -327,8 +328,6 @@ class Viewer:
                 push.on_click(lambda _: self.push())
                 self.controls["push"] = push
         if len(s.params):
-            from labkit.params import bind_viser
-
             with gui.add_folder("Parameters"):
                 handles = bind_viser(s.params, gui, on_change=s.set_param)
             self._unbind = handles.pop("_unbind", None)

@@ -26,13 +26,14 @@ import importlib.util
 import os
 
 from labkit.errors import InvalidInputError
+from labkit.network import bind_host
 
 MODES = ("local", "proxy", "static")
 
 
 def default_host(host: str | None = None) -> str:
     """The address servers bind: ``host``, else ``LABKIT_HOST``, else 127.0.0.1."""
-    return host or os.environ.get("LABKIT_HOST") or "127.0.0.1"
+    return bind_host(host)
 
 
 def check_bindable(host: str, port: int | None = None) -> None:
