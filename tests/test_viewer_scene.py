@@ -11,7 +11,8 @@ from conftest import MENAGERIE_ROOT, needs_menagerie_panda
 
 viser = pytest.importorskip("viser")
 
-from labkit.viewer.scene import SceneBridge, geom_rgba, moving_bodies  # noqa: E402
+from labkit.viewer.geometry import geom_rgba, moving_bodies  # noqa: E402
+from labkit.viewer.scene import SceneBridge  # noqa: E402
 
 ALL_GEOMS = """
 <mujoco>
@@ -108,12 +109,12 @@ def test_poses_equal_data_after_update(model, server):
 @pytest.mark.parametrize("fast", [True, False], ids=["private-message", "public-setters"])
 def test_both_send_paths_deliver_the_poses(model, server, monkeypatch, fast):
     """The private one-message path and the public-setter fallback agree."""
-    from labkit.viewer import scene as scene_mod
+    from labkit.viewer import viser_fastpath
 
-    if fast and scene_mod._UpdateMessage is None:
+    if fast and not viser_fastpath.AVAILABLE:
         pytest.skip("this viser has no SceneNodeUpdateMessage: only the fallback runs")
     bridge = SceneBridge(server, model, groups_visible=[True] * 6)
-    bridge._fast = fast
+    bridge.fast_path = fast
     sent_messages: list[object] = []
     queue = server.scene._queue_scene_message
 
@@ -127,7 +128,7 @@ def test_both_send_paths_deliver_the_poses(model, server, monkeypatch, fast):
     mujoco.mj_normalizeQuat(model, data.qpos)
     mujoco.mj_kinematics(model, data)
     assert bridge.update(data.xpos.copy(), data.xquat.copy()) == len(bridge.shapes)
-    assert bridge._fast is fast  # the fast path did not silently fall back
+    assert bridge.fast_path is fast  # the fast path did not silently fall back
     pos, quat = bridge.instance_poses()
     np.testing.assert_allclose(pos, data.xpos[bridge.body_ids], atol=1e-6)
     np.testing.assert_allclose(quat, data.xquat[bridge.body_ids], atol=1e-6)

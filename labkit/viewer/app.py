@@ -44,10 +44,11 @@ import numpy as np
 import viser
 
 from labkit.viewer import embed
+from labkit.viewer.geometry import DEFAULT_GROUPS_VISIBLE
 from labkit.viewer.overlays import AppliedForces, Contacts, SiteFrames, TargetGizmo, Traces
 from labkit.viewer.param_controls import bind_viser
 from labkit.viewer.plots import LivePlot
-from labkit.viewer.scene import DEFAULT_GROUPS_VISIBLE, SceneBridge
+from labkit.viewer.scene import SceneBridge
 
 FrameHook = Callable[["Viewer", Any], None]
 _VIEWERS: weakref.WeakSet[Viewer] = weakref.WeakSet()
