@@ -656,3 +656,158 @@ def test_on_reset_hook_runs_after_every_reset_and_replays_exactly():
     assert s.data.mocap_pos[0].tolist() == [0.0, 0.0, 2.0]
     s.run_for(0.1)
     assert control_replay(s.episode()).exact
+
+
+# ------------------------------------------------------------- the session's parts alone
+def test_command_queue_ids_follow_the_order_of_application_and_wait_applied_waits_for_release():
+    from labkit.sim import Command, CommandQueue
+
+    q = CommandQueue()
+    ids = [q.post(Command("pause")), q.post(Command("step", steps=3)), q.post(Command("resume"))]
+    assert ids == [1, 2, 3] and len(q) == 3 and q.last_id == 3
+    taken = q.take()
+    assert [c.id for c in taken] == ids and len(q) == 0
+    q.steps_started(2)  # a step command: applied only once its steps are taken
+    assert not q.is_applied(1)  # taken, but no snapshot published yet
+    q.release()
+    assert q.is_applied(1) and not q.is_applied(2) and q.is_applied(3)
+    assert not q.wait_applied(2, timeout=0.01)
+    q.steps_finished(q.take_pending_steps())
+    q.release()
+    assert q.is_applied(2) and q.wait_applied(2, timeout=0.0)
+    with pytest.raises(InvalidInputError, match="no command with id 4"):
+        q.check_id(4)
+    with pytest.raises(InvalidInputError, match="int id"):
+        q.check_id(1.0)
+    assert q.check_id(np.int64(2)) == 2
+
+
+def test_stepper_runs_the_documented_step_order():
+    from labkit.sim import Stepper
+
+    model = mujoco.MjModel.from_xml_string(
+        """<mujoco><option timestep="0.01"/><worldbody><body name="b">
+        <joint name="x" type="slide" axis="1 0 0"/><geom size="0.1"/></body></worldbody>
+        <actuator><motor joint="x"/></actuator></mujoco>"""
+    )
+    data = mujoco.MjData(model)
+    order: list[str] = []
+
+    class Logger:
+        def record(self, source, q):
+            order.append("row")
+            seen["row_time"] = source.data.time  # the state before the step
+
+        def record_control(self, source, q):
+            order.append("control_quantities")
+
+    seen: dict[str, float] = {}
+
+    def slow(m, d):
+        order.append("slow")
+
+    def policy(m, d):
+        order.append("policy")
+        seen["xfrc_at_policy"] = float(d.qfrc_applied[0])  # pushes are in before the policy
+        return np.array([1.0])
+
+    stepper = Stepper(
+        model,
+        data,
+        control_dt=0.02,
+        slow_dt=0.04,
+        policy=policy,
+        slow=slow,
+        quantities=lambda m, d: order.append("quantities") or {"x": d.qpos[0]},
+        control_quantities=lambda m, d: {"u": d.ctrl[0]},
+        recorder=type("Recorder", (), {"data": data})(),
+    )
+    stepper.logger = Logger()
+    from labkit.sim import Pulse
+
+    stepper.pushes.add(Pulse("joint", 0, np.array([2.0]), steps_left=1))
+    stepper.step()
+    assert order == ["slow", "policy", "control_quantities", "quantities", "row"]
+    assert seen == {"xfrc_at_policy": 2.0, "row_time": 0.0}
+    assert data.ctrl[0] == 1.0 and data.time == pytest.approx(0.01)
+    assert stepper.pushes.active == []  # a one-step pulse is used up by the committed step
+    order.clear()
+    stepper.step()  # step 1: no control (every 2 steps), no slow call (every 4)
+    assert order == ["quantities", "row"] and stepper.step_count == 2
+    assert float(data.qfrc_applied[0]) == 0.0  # cleared every step
+
+
+def test_snapshot_publisher_versions_waits_and_survives_a_broken_subscriber():
+    from labkit.sim import SnapshotPublisher, take_snapshot
+
+    model = mujoco.MjModel.from_xml_string(
+        "<mujoco><worldbody><geom size='1'/></worldbody></mujoco>"
+    )
+    data = mujoco.MjData(model)
+    pub = SnapshotPublisher()
+    assert pub.latest() is None
+    errors: list[Exception] = []
+    got: list[int] = []
+    off = pub.subscribe(lambda s: got.append(s.version))
+    pub.subscribe(lambda s: 1 / 0)
+
+    def make(v):
+        return take_snapshot(
+            data,
+            data,
+            version=v,
+            step=0,
+            quantities={"a": np.ones(2)},
+            params={},
+            paused=False,
+            rtf=1.0,
+            speed=1.0,
+            error=None,
+        )
+
+    first = pub.publish(make, on_error=errors.append)
+    assert first.version == 1 and got == [1] and isinstance(errors[0], ZeroDivisionError)
+    off()
+    off()  # twice is harmless
+    second = pub.publish(make)
+    assert got == [1] and pub.wait(1, timeout=0.0) is second
+    assert pub.wait(5, timeout=0.01) is second  # timeout: the latest, not newer
+
+
+def test_controller_policy_maps_the_result_through_the_actuator_map():
+    from types import SimpleNamespace
+
+    from labkit.robot import Arm
+    from labkit.sim import controller_policy
+
+    model = mujoco.MjModel.from_xml_string(
+        """<mujoco><worldbody><body><joint name="a"/><geom size=".1" pos="0 0 .2"/>
+        <body><joint name="b"/><geom size=".1" pos="0 0 .4"/></body></body></worldbody>
+        <actuator><motor joint="b" gear="2"/><motor joint="a"/></actuator></mujoco>"""
+    )
+    data = mujoco.MjData(model)
+    arm = Arm(model, joints=["a", "b"], site=None)
+    results = []
+    policy = controller_policy(
+        arm,
+        lambda d: SimpleNamespace(command=np.array([1.0, 4.0]), kind="torque"),
+        on_result=results.append,
+    )
+    ctrl = policy(model, data)
+    # Actuator 0 drives joint b with gear 2, actuator 1 drives joint a.
+    np.testing.assert_allclose(ctrl, [2.0, 1.0])
+    np.testing.assert_allclose(ctrl, arm.ctrl_for([1.0, 4.0], "torque", data.ctrl))
+    assert len(results) == 1
+
+
+def test_session_and_replay_source_satisfy_the_protocols_the_viewer_and_logger_use(tmp_path):
+    from labkit.sim import LoggedSession, ViewedSession
+    from labkit.viewer.replay import ReplaySource
+
+    s = Session("cartpole", log=True)
+    s.run_for(0.05)
+    assert isinstance(s, ViewedSession) and isinstance(s, LoggedSession)
+    path = s.save_log(tmp_path / "a.npz")
+    source = ReplaySource(path)
+    assert isinstance(source, ViewedSession)
+    assert source.snapshot().version == 1 and source.snapshot().qpos.shape == (s.model.nq,)

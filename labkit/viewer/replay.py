@@ -2,7 +2,8 @@
 
 :class:`ReplaySource` plays a log's states on a private ``MjData`` and offers
 the part of the :class:`labkit.sim.Session` interface the viewer uses
-(snapshots, pause / step / reset, parameters), so the same
+(:class:`labkit.sim.ViewedSession`: snapshots, pause / step / reset,
+parameters), so the same
 :class:`~labkit.viewer.Viewer`, panels and overlays show recorded episodes.
 Its parameters: ``speed`` (playback factor), ``t`` (the timeline: drag it to
 seek) and ``loop``.
@@ -136,6 +137,10 @@ class ReplaySource:
 
     def push(self, *args: Any, **kwargs: Any) -> int:  # pragma: no cover - no physics
         """A replay has no physics to push; ignored."""
+        return 0
+
+    def set_mocap(self, body: str, pos: Any = None, quat: Any = None) -> int:
+        """A replay shows the recorded targets; a drag is ignored."""
         return 0
 
     def snapshot(self) -> Snapshot:
