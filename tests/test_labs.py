@@ -483,3 +483,52 @@ def test_impedance_push_target_starts_and_resets_at_the_tool():
         assert control_replay(s.episode()).exact
     finally:
         lab.stop()
+
+
+def test_a_new_planner_gets_its_sliders_from_its_tunables_without_a_lab_edit(monkeypatch):
+    from typing import ClassVar
+
+    from labkit.mpc import planners
+    from labkit.mpc.planners.sampling import PredictiveSampling
+    from labkit.mpc.planners.tunable import Tunable
+
+    class Toy(PredictiveSampling):
+        name = "toy"
+        defaults: ClassVar[dict] = {**PredictiveSampling.defaults, "toy_gain": 2.0}
+        tunables: ClassVar[tuple] = (
+            *PredictiveSampling.tunables,
+            Tunable("toy_gain", "a made-up gain", 0.5, 8.0, log=True, resets=("toy_state",)),
+        )
+
+    monkeypatch.setitem(planners.PLANNERS, "toy", Toy)
+    lab = labs.open("mpc", serve=False, task="particle", planner="toy")
+    try:
+        spec = lab.params.spec("toy_gain")
+        assert (spec.low, spec.high, spec.log) == (0.5, 8.0, True)
+        assert "read by toy" in spec.doc and "ignored by" in spec.doc
+        lab.agent.planner.toy_state = "adapted"
+        lab.session.set_param("toy_gain", 4.0)  # applied between steps, logged
+        assert lab.agent.settings["toy_gain"] == 4.0
+        assert lab.agent.planner.toy_state is None  # what the tunable resets was restarted
+        assert lab.session.events[-1]["name"] == "toy_gain"
+    finally:
+        lab.stop()
+
+
+def test_tunables_restart_what_they_declare():
+    from labkit.mpc import planners, tasks
+
+    task = tasks.make("particle")
+    ilqg = planners.make("ilqg", task, nthread=1)
+    ilqg.mu = 123.0
+    ilqg.set(mu_init=0.5)
+    assert ilqg.mu == 0.5
+    cem = planners.make("cem", task, nthread=1)
+    cem.std = np.ones(3)
+    cem.set(exploration=0.2)
+    assert cem.std is None
+    cem.std = np.ones(3)
+    cem.set(n_samples=12)  # not a resetting setting: the adapted std stays
+    assert cem.std is not None
+    ilqg.close()
+    cem.close()
