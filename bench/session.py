@@ -1,6 +1,6 @@
 """Benchmark: the session's free-running real-time factor, with and without logging.
 
-Prints ratios measured in one process (DESIGN.md section 6): the session's
+Prints ratios measured in one process (docs/architecture.md, section 6): the session's
 unpaced steps per second times the timestep (its real-time factor, RTF) over
 a bare ``mj_step`` loop running the same policy, and the RTF with the
 episode logger tapped in over the RTF without it.

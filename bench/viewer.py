@@ -1,7 +1,7 @@
 """Viewer benchmark: per-frame sync time vs mjviser, and a lab's real-time factor.
 
 Everything is measured in one run, on the same machine, and printed as
-ratios (DESIGN section 6):
+ratios (docs/architecture.md, section 6):
 
 1. Per-frame scene sync time of labkit's :class:`~labkit.viewer.SceneBridge`
    and of mjviser's ``ViserMujocoScene.update_from_mjdata`` on the built-in

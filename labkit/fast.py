@@ -1,7 +1,7 @@
 """Fast mode: the single place that reads ``LABKIT_FAST``.
 
 The test suite and CI set ``LABKIT_FAST=1`` so that long runs and sweeps
-shrink while still computing real results (DESIGN.md rule 6).
+shrink while still computing real results (rule 6 of docs/architecture.md).
 """
 
 from __future__ import annotations

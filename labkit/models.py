@@ -10,7 +10,7 @@
 Gravity compensation is applied to the *spec* before compiling. Setting
 ``model.body_gravcomp`` on an already compiled model does nothing when the
 model was compiled without it (``model.ngravcomp`` stays 0), a trap the
-chapter falls into (DESIGN.md section 9).
+chapter falls into (docs/architecture.md, section 7).
 """
 
 from __future__ import annotations

@@ -1,25 +1,13 @@
-"""Episode logging, replay and metrics (S2.7).
+"""Episode logging, replay and metrics (S2.7; docs/architecture.md, section 4).
 
-API summary
------------
-``EpisodeLogger``
-    Tapped into a :class:`labkit.sim.Session` (``Session(log=True)`` or
-    ``session.attach_logger(EpisodeLogger())``); ``session.save_log(path)``.
-``load_log(path) -> EpisodeLog``, ``save_log(log, path)``, ``model_hash(model)``
-    The .npz format (keys documented in :mod:`labkit.log.format`); loading
-    validates schema and shapes and raises ``LogFormatError`` naming the
-    problem.
-``StateReplay(log)``
-    A timeline: ``seek(i)``, ``index_at(t)``, ``frames(speed=1.0)``.
-``control_replay(log, model=None, allow_mismatch=False) -> ReplayResult``
-    Re-simulates from the logged initial state and inputs; ``.exact``,
-    ``.first_step``, ``.first_field``, ``.first_diff``, ``.message()``.
-    A model whose hash differs raises ``ReplayMismatchError``.
-``episode_metrics(log)``, ``rms_error``, ``peak_error``, ``saturation_rate``,
-``recovery_time``, ``hf_energy``, ``contact_anomalies``
-    S2.7's tuning metrics.
-``metrics_table``, ``plot_episode``, ``compare``, ``plot_compare``
-    What ``labkit report`` prints and draws; two episodes side by side.
+==================  ==========================================================
+:mod:`.logger`      :class:`EpisodeLogger`, tapped into a session's step
+:mod:`.format`      the ``.npz`` file: keys, saving, loading, validation
+:mod:`.replay`      :class:`StateReplay` (a timeline) and :func:`control_replay`
+                    (re-simulate the inputs; bit-exact or the first divergence)
+:mod:`.metrics`     S2.7's tuning metrics (RMS and peak error, saturation ...)
+:mod:`.report`      what ``labkit report`` prints and draws; comparisons
+==================  ==========================================================
 
 Per-step task quantities are the keys ``q_<name>`` (from the session's
 ``quantities`` hook), per-control-period ones ``c_<name>``.

@@ -5,7 +5,7 @@ its own ``MjData`` and calls ``mj_forward``: it reproduces the picture, not
 the physics. *Control replay* resets to the logged initial full state and
 re-applies the logged ``ctrl``, ``qfrc_applied``, ``xfrc_applied`` and mocap
 poses step by step in the session's step order; every input that changed
-physics was logged (DESIGN.md rule 4), so the replayed states must equal the
+physics was logged (rule 4 of docs/architecture.md), so the replayed states must equal the
 logged ones bit for bit. The first step and field where they do not is where
 an input went unrecorded.
 """

@@ -1,7 +1,7 @@
 """Overlays drawn on top of the mirrored scene.
 
-Each overlay owns a few reused scene nodes (DESIGN: reuse node names, new
-names each frame would grow viser's message buffer) and is updated from a
+Each overlay owns a few reused scene nodes (new node names each frame
+would grow viser's message buffer) and is updated from a
 :class:`labkit.sim.Snapshot` or from arrays, on the viewer's render thread.
 
 * :class:`TargetGizmo` -- a draggable transform gizmo on a mocap body; drags
