@@ -374,6 +374,22 @@ class Arm:
         """Write ``command`` into ``data.ctrl`` (the session's thread calls this)."""
         data.ctrl[:] = self.ctrl_for(command, kind, data.ctrl)
 
+    def integrate(self, data: mujoco.MjData, qdot, dt: float) -> None:
+        """Move ``data`` to ``q ⊕ qdot·dt`` on the arm joints, then ``mj_forward`` (in place).
+
+        mink's ``Configuration.integrate_inplace`` for an arm: ``qdot`` (the
+        arm's joint velocities) is placed at the arm's dofs with zeros
+        elsewhere and integrated with ``mj_integratePos`` on the full
+        ``qpos``, so it is right when free or ball joints sit elsewhere in
+        the model. For an IK loop on a scratch ``MjData``, not a live session.
+        """
+        v = finite_array("joint velocity", qdot, self.n)
+        step = float(finite_array("dt", dt))
+        qvel = np.zeros(self.model.nv)
+        qvel[self.dof_adr] = v
+        mujoco.mj_integratePos(self.model, data.qpos, qvel, step)
+        mujoco.mj_forward(self.model, data)
+
 
 def site_pose(
     model: mujoco.MjModel, data: mujoco.MjData, site: int | str
