@@ -14,7 +14,8 @@ XML = """
 <mujoco><worldbody>
   <body name="box" pos="1 0 0"><freejoint/><geom type="box" size=".1 .1 .1"/></body>
   <body><joint name="a" axis="0 0 1"/><geom type="capsule" size=".05" fromto="0 0 0 .3 0 0"/>
-    <body pos=".3 0 0"><joint name="b" axis="0 0 1"/><geom type="capsule" size=".05" fromto="0 0 0 .3 0 0"/>
+    <body pos=".3 0 0"><joint name="b" axis="0 0 1"/>
+      <geom type="capsule" size=".05" fromto="0 0 0 .3 0 0"/>
       <site name="tip" pos=".3 0 0"/></body></body>
 </worldbody><actuator><motor joint="a"/><motor joint="b"/></actuator></mujoco>
 """
