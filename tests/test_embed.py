@@ -170,11 +170,6 @@ def test_setup_cell_and_viser_messages_stay_out_of_the_notebook():
     assert "Websocket" in _text(loud) and "Server stopped" in _text(loud)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="labkit/viewer/app.py still silences viser with redirect_stdout; "
-    "it must use labkit.viewer.embed.quiet() around ViserServer(...) and server.stop()",
-)
 def test_a_viewer_cell_prints_only_the_lesson():
     (cell,) = _run(
         [

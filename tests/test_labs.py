@@ -93,12 +93,12 @@ def test_unknown_option_and_params():
 def test_mpc_lab_options_and_toggles():
     lab = labs.open("mpc", serve=False, task="cartpole-swingup", planner="sampling")
     try:
-        agent = lab.spec.extra["agent"]
+        agent = lab.spec.agent
         assert agent.planner_name == "sampling"
         lab.session.set_param("planner", "ilqg")  # applied in the sim thread, logged
         assert agent.planner_name == "ilqg"
         lab.session.set_param("w_vertical", 20.0)
-        assert lab.spec.extra["task"].term("vertical").weight == 20.0
+        assert lab.spec.task.term("vertical").weight == 20.0
         lab.run(0.2)
         assert lab.session.snapshot().quantities["planner_ms"] > 0
         lab.session.set_param("action", False)
@@ -140,13 +140,13 @@ def test_mpc_task_parameters_and_mocap_targets():
     lab = labs.open("mpc", serve=False, task="cartpole-swingup")
     try:
         lab.session.set_param("p_goal", 0.5)
-        assert lab.spec.extra["task"].parameter("goal")[0] == 0.5
-        assert lab.spec.target is None
+        assert lab.spec.task.parameter("goal")[0] == 0.5
+        assert lab.spec.view.target is None
     finally:
         lab.stop()
     lab = labs.open("mpc", serve=False, task="particle", planner="mppi")
     try:
-        assert lab.spec.target == "goal"
+        assert lab.spec.view.target == "goal"
     finally:
         lab.stop()
 
@@ -169,7 +169,7 @@ def test_timed_serve_stops_with_an_error_when_the_simulation_fails(capsys):
     import argparse
 
     from labkit import models
-    from labkit.labs import base
+    from labkit.labs import LABS, LabSpec, SessionSpec, register
     from labkit.labs.cli import lab_main
     from labkit.params import ParamSet
 
@@ -178,8 +178,8 @@ def test_timed_serve_stops_with_an_error_when_the_simulation_fails(capsys):
             raise RuntimeError("controller blew up")
         return np.zeros(m.nu)
 
-    base.register("test-failing", "a lab whose controller fails")(
-        lambda: base.LabSpec(models.load("cartpole"), "cartpole", ParamSet(), policy=policy)
+    register("test-failing", "a lab whose controller fails")(
+        lambda: LabSpec(SessionSpec(models.load("cartpole"), "cartpole", ParamSet(), policy=policy))
     )
     args = argparse.Namespace(
         name="test-failing", duration=30.0, host=None, port=0, log=None, seed=0
@@ -187,7 +187,7 @@ def test_timed_serve_stops_with_an_error_when_the_simulation_fails(capsys):
     try:
         assert lab_main(args) == 1  # long before the 30 s of sim time
     finally:
-        del base.LABS["test-failing"]
+        del LABS["test-failing"]
     assert "controller blew up" in capsys.readouterr().out
 
 
@@ -231,7 +231,7 @@ def _wait_for(predicate, timeout=20.0):
 def test_lab_agent_is_the_mpc_agent_and_none_elsewhere():
     lab = labs.open("mpc", serve=False, task="particle", planner="sampling")
     try:
-        assert lab.agent is lab.spec.extra["agent"]
+        assert lab.agent is lab.spec.agent
         assert lab.agent.planner_name == "sampling"
     finally:
         lab.stop()
@@ -428,14 +428,14 @@ def test_open_with_slow_dt_runs_the_slow_layer_at_that_rate():
 )
 def test_bad_periods_raise_and_leave_the_open_lab_running(kw):
     from labkit.errors import InvalidInputError
-    from labkit.labs import base
+    from labkit.labs import lab as lab_module
 
     old = labs.open("joint-pd", serve=False)
     try:
         old.session.start()
         with pytest.raises(InvalidInputError, match="control_dt|slow_dt"):
             labs.open("joint-pd", serve=False, **kw)
-        assert old.session.running and base._OPEN["joint-pd"] is old
+        assert old.session.running and lab_module._OPEN["joint-pd"] is old
         assert old.session.control_rate.period == 0.002
     finally:
         old.stop()
@@ -483,3 +483,52 @@ def test_impedance_push_target_starts_and_resets_at_the_tool():
         assert control_replay(s.episode()).exact
     finally:
         lab.stop()
+
+
+def test_a_new_planner_gets_its_sliders_from_its_tunables_without_a_lab_edit(monkeypatch):
+    from typing import ClassVar
+
+    from labkit.mpc import planners
+    from labkit.mpc.planners.sampling import PredictiveSampling
+    from labkit.mpc.planners.tunable import Tunable
+
+    class Toy(PredictiveSampling):
+        name = "toy"
+        defaults: ClassVar[dict] = {**PredictiveSampling.defaults, "toy_gain": 2.0}
+        tunables: ClassVar[tuple] = (
+            *PredictiveSampling.tunables,
+            Tunable("toy_gain", "a made-up gain", 0.5, 8.0, log=True, resets=("toy_state",)),
+        )
+
+    monkeypatch.setitem(planners.PLANNERS, "toy", Toy)
+    lab = labs.open("mpc", serve=False, task="particle", planner="toy")
+    try:
+        spec = lab.params.spec("toy_gain")
+        assert (spec.low, spec.high, spec.log) == (0.5, 8.0, True)
+        assert "read by toy" in spec.doc and "ignored by" in spec.doc
+        lab.agent.planner.toy_state = "adapted"
+        lab.session.set_param("toy_gain", 4.0)  # applied between steps, logged
+        assert lab.agent.settings["toy_gain"] == 4.0
+        assert lab.agent.planner.toy_state is None  # what the tunable resets was restarted
+        assert lab.session.events[-1]["name"] == "toy_gain"
+    finally:
+        lab.stop()
+
+
+def test_tunables_restart_what_they_declare():
+    from labkit.mpc import planners, tasks
+
+    task = tasks.make("particle")
+    ilqg = planners.make("ilqg", task, nthread=1)
+    ilqg.mu = 123.0
+    ilqg.set(mu_init=0.5)
+    assert ilqg.mu == 0.5
+    cem = planners.make("cem", task, nthread=1)
+    cem.std = np.ones(3)
+    cem.set(exploration=0.2)
+    assert cem.std is None
+    cem.std = np.ones(3)
+    cem.set(n_samples=12)  # not a resetting setting: the adapted std stays
+    assert cem.std is not None
+    ilqg.close()
+    cem.close()

@@ -145,7 +145,7 @@ def test_show_modes(monkeypatch):
     try:
         monkeypatch.delenv("JUPYTERHUB_SERVICE_PREFIX", raising=False)
         monkeypatch.delenv("LABKIT_EMBED", raising=False)
-        assert embed.embed_mode() == "local"
+        assert embed.embed_mode() == "auto"
         frame = lab.show()
         assert frame.src == f"http://127.0.0.1:{lab.viewer.port}/"
         monkeypatch.setenv("JUPYTERHUB_SERVICE_PREFIX", "/user/ada")

@@ -25,8 +25,11 @@ import numpy as np
 
 from labkit import models
 from labkit.controllers.stance import Legs, StanceParams, stance_control
-from labkit.labs.base import LabSpec, PlotSpec, register
+from labkit.labs.common import FromParams, quantity_reader
+from labkit.labs.registry import register
+from labkit.labs.spec import LabSpec, PlotSpec, SessionSpec, ViewSpec
 from labkit.params import ParamSet, bool_param, float_param
+from labkit.sim import controller_policy
 
 MODEL = "quadruped_scene"
 #: Trunk height the base layer holds: where the home keyframe settles on the floor.
@@ -37,14 +40,28 @@ PUSH_FORCE = 100.0
 PUSH_DURATION = 0.15
 
 
-def _reader(*names: str) -> Any:
-    def read(snap: Any) -> list[float] | None:
-        q = snap.quantities
-        if not q or names[0] not in q:
-            return None
-        return [float(q[n]) for n in names]
+class StanceReadout:
+    """Per-step quantities of the standing quadruped (logged and plotted)."""
 
-    return read
+    def __init__(self, legs: Legs) -> None:
+        self.legs = legs
+        self.tau_max = 0.0
+
+    def record(self, res: Any) -> None:
+        """Keep the largest joint torque of the last control step."""
+        self.tau_max = float(np.max(np.abs(res.command)))
+
+    def __call__(self, m: mujoco.MjModel, d: mujoco.MjData) -> dict[str, float]:
+        u = self.legs.up_in_trunk(d)  # world up in trunk axes: (-sin p, sin r cos p, cos r cos p)
+        feet, body = self.legs.ground_contacts(d)
+        return {
+            "height": self.legs.height(d),
+            "tilt_deg": math.degrees(math.acos(max(-1.0, min(1.0, float(u[2]))))),
+            "roll_deg": math.degrees(math.atan2(float(u[1]), float(u[2]))),
+            "body_contact": float(body),
+            "feet_contact": float(feet),
+            "tau_max": self.tau_max,
+        }
 
 
 @register(
@@ -67,72 +84,51 @@ def quadruped_push_lab() -> LabSpec:
             float_param("push_duration", PUSH_DURATION, 0.02, 0.5, unit="s", doc="push length"),
         ]
     )
-
-    def make() -> StanceParams:
-        return StanceParams(
-            kp=params["kp"],
-            kd=params["kd"],
-            gravity_compensation=params["gravity_comp"],
-            base_layer=params["base_layer"],
+    gains = FromParams(
+        params,
+        lambda v: StanceParams(
+            kp=v["kp"],
+            kd=v["kd"],
+            gravity_compensation=v["gravity_comp"],
+            base_layer=v["base_layer"],
             height=STAND_HEIGHT,
-        )
-
-    # Rebuilt only when a parameter changes (the observer runs where the
-    # change is applied: the simulation thread, between steps).
-    current = {"params": make()}
-    out = {"tau_max": 0.0}
-
-    def policy(m: mujoco.MjModel, d: mujoco.MjData) -> np.ndarray:
-        res = stance_control(legs, d, home, current["params"])
-        out["tau_max"] = float(np.max(np.abs(res.command)))
-        return legs.arm.ctrl_for(res.command, res.kind, d.ctrl)
-
-    def quantities(m: mujoco.MjModel, d: mujoco.MjData) -> dict[str, float]:
-        u = legs.up_in_trunk(d)  # world up in trunk axes: (-sin p, sin r cos p, cos r cos p)
-        feet, body = legs.ground_contacts(d)
-        return {
-            "height": legs.height(d),
-            "tilt_deg": math.degrees(math.acos(max(-1.0, min(1.0, float(u[2]))))),
-            "roll_deg": math.degrees(math.atan2(float(u[1]), float(u[2]))),
-            "body_contact": float(body),
-            "feet_contact": float(feet),
-            "tau_max": out["tau_max"],
-        }
-
-    push = {
-        "body": "trunk",
-        "magnitude": PUSH_FORCE,
-        "direction": (0.0, 1.0, 0.0),
-        "duration": PUSH_DURATION,
-    }
-    spec = LabSpec(
-        model=model,
-        model_name=MODEL,
-        params=params,
-        policy=policy,
-        control_dt=0.002,
-        quantities=quantities,
-        keyframe="home",
+        ),
+    )
+    readout = StanceReadout(legs)
+    policy = controller_policy(
+        legs.arm, lambda d: stance_control(legs, d, home, gains.get()), on_result=readout.record
+    )
+    view = ViewSpec(
         target=None,
-        push=push,
+        push={
+            "body": "trunk",
+            "magnitude": PUSH_FORCE,
+            "direction": (0.0, 1.0, 0.0),
+            "duration": PUSH_DURATION,
+        },
         gain_param="kp",
         plots=[
-            PlotSpec("trunk height [m]", ["height"], _reader("height")),
-            PlotSpec("trunk tilt [deg]", ["tilt", "roll"], _reader("tilt_deg", "roll_deg")),
-            PlotSpec("contacts", ["feet", "body"], _reader("feet_contact", "body_contact")),
+            PlotSpec("trunk height [m]", ["height"], quantity_reader("height")),
+            PlotSpec("trunk tilt [deg]", ["tilt", "roll"], quantity_reader("tilt_deg", "roll_deg")),
+            PlotSpec("contacts", ["feet", "body"], quantity_reader("feet_contact", "body_contact")),
         ],
     )
-    opened: dict[str, Any] = {}  # the Lab, once it exists (bind)
 
-    def on_param(name: str, value: Any) -> None:
-        current["params"] = make()
+    def push_follows_sliders(name: str, value: Any) -> None:
         key = {"push_force": "magnitude", "push_duration": "duration"}.get(name)
         if key is not None:
-            push[key] = float(value)  # the native viewer's P key reads spec.push
-            viewer = getattr(opened.get("lab"), "viewer", None)
-            if viewer is not None:  # the browser's Push button reads its own copy
-                viewer.push_spec = dict(push)
+            view.push[key] = float(value)  # the viewer's Push button reads this dict
 
-    params.observe(on_param)
-    spec.bind = lambda lab: opened.update(lab=lab)
-    return spec
+    params.observe(push_follows_sliders)
+    return LabSpec(
+        SessionSpec(
+            model,
+            MODEL,
+            params,
+            policy=policy,
+            control_dt=0.002,
+            quantities=readout,
+            keyframe="home",
+        ),
+        view,
+    )

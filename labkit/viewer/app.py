@@ -31,7 +31,6 @@ exact keys.
 from __future__ import annotations
 
 import contextlib
-import io
 import threading
 import time
 import weakref
@@ -44,16 +43,14 @@ import numpy as np
 import viser
 
 from labkit.viewer import embed
+from labkit.viewer.geometry import DEFAULT_GROUPS_VISIBLE
 from labkit.viewer.overlays import AppliedForces, Contacts, SiteFrames, TargetGizmo, Traces
+from labkit.viewer.param_controls import bind_viser
 from labkit.viewer.plots import LivePlot
-from labkit.viewer.scene import DEFAULT_GROUPS_VISIBLE, SceneBridge
+from labkit.viewer.scene import SceneBridge
 
 FrameHook = Callable[["Viewer", Any], None]
 _VIEWERS: weakref.WeakSet[Viewer] = weakref.WeakSet()
-
-
-def _quiet() -> contextlib.AbstractContextManager:
-    return contextlib.redirect_stdout(io.StringIO())
 
 
 def stop_all() -> None:
@@ -124,7 +121,8 @@ class Viewer:
         self.host = embed.default_host(host)
         self.render_hz = float(render_hz)
         self.title = title
-        self.push_spec = dict(push) if push else None
+        # The lab's own dict, not a copy: a push slider that edits it edits the button.
+        self.push_spec = push or None
         self.gain_param = gain_param
         self.reset_keyframe = reset_keyframe
         self.error: str | None = None
@@ -141,7 +139,7 @@ class Viewer:
         self._unbind: Callable[[], None] | None = None
         self._unsubscribe: Callable[[], None] | None = None
         embed.check_bindable(self.host, port)
-        with _quiet():  # viser prints a banner; labkit prints the URL itself
+        with embed.quiet():  # viser prints a banner; labkit prints the URL itself
             self.server = viser.ViserServer(
                 host=self.host, port=0 if port is None else port, verbose=False
             )
@@ -204,7 +202,7 @@ class Viewer:
                 with contextlib.suppress(Exception):
                     fn()
                 setattr(self, name, None)
-        with contextlib.suppress(Exception), _quiet():
+        with contextlib.suppress(Exception), embed.quiet():
             self.server.stop()
         _VIEWERS.discard(self)
 
@@ -327,8 +325,6 @@ class Viewer:
                 push.on_click(lambda _: self.push())
                 self.controls["push"] = push
         if len(s.params):
-            from labkit.params import bind_viser
-
             with gui.add_folder("Parameters"):
                 handles = bind_viser(s.params, gui, on_change=s.set_param)
             self._unbind = handles.pop("_unbind", None)
@@ -457,14 +453,15 @@ class Viewer:
         height
             Height in pixels.
         mode
-            ``"local"``, ``"proxy"`` or ``"static"``; default
+            ``"auto"`` (the browser picks the proxy path or the direct
+            address), ``"local"``, ``"proxy"`` or ``"static"``; default
             :func:`labkit.viewer.embed.embed_mode`.
         """
         mode = mode or embed.embed_mode()
         if mode == "static":
             page = self.stop_recording() if self._recorder is not None else None
             return embed.static_html(page or self.server.scene.as_html(), height)
-        return embed.iframe(embed.notebook_url(self.host, self.port, mode), height)
+        return embed.live_frame(self.host, self.port, mode, height)
 
     def _repr_html_(self) -> str:
         return self.show()._repr_html_()

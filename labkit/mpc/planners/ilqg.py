@@ -68,6 +68,7 @@ from labkit.checks import finite_array
 from labkit.errors import InvalidInputError
 from labkit.mpc.derivatives import cost_derivatives, uses_sensors
 from labkit.mpc.planners.base import Evaluated, Iteration, Planner, Stats
+from labkit.mpc.planners.tunable import Tunable
 from labkit.mpc.task import CostBreakdown
 from labkit.mpc.trajectory import Policy
 
@@ -261,6 +262,20 @@ class ILQG(Planner):
     }
     LINE_SEARCHES = ("backtrack", "parallel")
     MU_SCHEDULES = ("mjpc", "labkit")
+    tunables: ClassVar[tuple[Tunable, ...]] = (
+        *Planner.tunables,
+        Tunable(
+            "mu_init",
+            "regularisation Quu + mu I (restarts mu here)",
+            1e-6,
+            1e3,
+            log=True,
+            resets=("mu",),
+        ),
+        Tunable(
+            "line_search", "backtrack (1 rollout) or parallel (MJPC's batch)", choices=LINE_SEARCHES
+        ),
+    )
 
     def __init__(self, task, **kwargs: Any):
         super().__init__(task, **kwargs)
@@ -310,9 +325,8 @@ class ILQG(Planner):
 
     def set(self, **settings: Any) -> None:
         """Change settings; a new ``mu_init`` restarts the schedule there (``mu`` and its rate)."""
-        super().set(**settings)
+        super().set(**settings)  # restarts mu itself (the mu_init Tunable resets it)
         if "mu_init" in settings:
-            self.mu = float(self.settings["mu_init"])
             self.mu_rate = 1.0
 
     def reset(self):
