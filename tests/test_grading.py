@@ -219,12 +219,15 @@ def test_a_backward_pass_without_regularisation_or_gains_loses_those_checks(
 ) -> None:
     ns = dict(solution_ns)
     ns["backward_pass"] = lambda xs, us, mu: (np.zeros((100, 1)), np.zeros((100, 1, 4)), 0.0, 0.0)
+    r = _grade_in_process(ns, 3)  # zeros of the right shapes: nothing
+    for name in ("ex05.gains_shape", "ex05.gains", "ex05.regularisation"):
+        assert r[name].points == 0 and "ks (mu = 1) is off by" in r[name].message
+    good = solution_ns["backward_pass"]
+    ns["backward_pass"] = lambda xs, us, mu: good(xs, us, abs(mu))  # never refuses
     r = _grade_in_process(ns, 3)
-    assert r["ex05.gains_shape"].status == "pass"
-    assert r["ex05.gains"].points == 0 and "ks (mu = 1) is off by" in r["ex05.gains"].message
-    assert r["ex05.regularisation"].points == 0 and "should return None" in (
-        r["ex05.regularisation"].message
-    )
+    assert r["ex05.gains"].status == r["ex05.gains_shape"].status == "pass"
+    assert r["ex05.regularisation"].points == 0
+    assert "should return None" in r["ex05.regularisation"].message
 
 
 def test_an_ilqg_that_accepts_a_rising_cost_loses_cost_decreases(solution_ns: dict) -> None:

@@ -11,16 +11,18 @@ mean over the horizon, the chapter the sum, so its cost is multiplied by ``N``).
 | check | points | probe | what |
 |---|---|---|---|
 | ``ex05.linearize`` | 2 | ``linearize_at`` | ``A (4, 4)``, ``B (4, 1)`` = reference Jacobians |
-| ``ex05.gains_shape`` | 1 | ``backward_at`` | ``k (N, 1)``, ``K (N, 1, 4)``, finite |
+| ``ex05.gains_shape`` | 1 | ``backward_at`` | ``k (N, 1)``, ``K (N, 1, 4)``, within 10 % |
 | ``ex05.gains`` | 2 | ``backward_at`` | ``k``, ``K``, ``dV1``, ``dV2`` = labkit's backward pass |
 | ``ex05.regularisation`` | 1 | ``backward_at`` | ``None`` when ``Quu + mu I`` is not PD |
-| ``ex05.cost_decreases`` | 2 | ``ilqg_from`` | the cost never rises; accepted steps lower it |
+| ``ex05.cost_decreases`` | 2 | ``ilqg_from`` | never rises; accepted steps lower it; > half |
 | ``ex05.converges`` | 1 | ``ilqg_from`` | a true rollout that ends near upright |
 | ``ex05.optimal`` | 1 | ``ilqg_from`` | within 5 % of labkit's iLQG optimum (or lower) |
 
 Hidden inputs: three random states and forces, a random pumping nominal, and
 a random start near hanging at rest; the public self-checks use one fixed draw
-(the swing-up starts at rest, as in the notebook).
+(the swing-up starts at rest, as in the notebook). Every check compares with a
+reference on those inputs, so output forged without solving the exercise (zeros
+of the right shapes, a plan that is not a rollout) scores nothing.
 """
 
 from __future__ import annotations
@@ -166,12 +168,17 @@ def _gains(j: Judge, i: int) -> list:
 
 @EX.check("gains_shape", points=1, probe=backward_at)
 def gains_shape(j: Judge) -> None:
-    """backward_pass returns feedforward k (N, 1) and feedback K (N, 1, 4), finite."""
+    """backward_pass returns k (N, 1) and K (N, 1, 4), finite and within 10 % of the reference."""
     ks, Ks, dV1, dV2 = _gains(j, 0)
-    j.array(ks, "ks", (N, NU))
-    j.array(Ks, "Ks", (N, NU, NX))
     j.array(dV1, "dV1", ())
     j.array(dV2, "dV2", ())
+    k_ref, K_ref, _, _ = reference_gains(np.array(j.inputs["xs"]), np.array(j.inputs["us"]), MUS[0])
+    j.close("ks (mu = 1)", j.array(ks, "ks", (N, NU)), k_ref, rtol=0.0, atol=0.1 * _size(k_ref))
+    j.close("Ks (mu = 1)", j.array(Ks, "Ks", (N, NU, NX)), K_ref, rtol=0.0, atol=0.1 * _size(K_ref))
+
+
+def _size(a: np.ndarray) -> float:
+    return float(np.max(np.abs(a)))
 
 
 @EX.check("gains", points=2, probe=backward_at)
@@ -189,8 +196,11 @@ def gains(j: Judge) -> None:
 
 @EX.check("regularisation", points=1, probe=backward_at)
 def regularisation(j: Judge) -> None:
-    """backward_pass returns None when Quu + mu I is not positive definite."""
-    _gains(j, 0)  # a fine mu must not be refused
+    """backward_pass returns None when Quu + mu I is not PD, and the right gains when it is."""
+    ks, Ks, _, _ = _gains(j, 0)  # a fine mu must not be refused, and must give the gains
+    k_ref, K_ref, _, _ = reference_gains(np.array(j.inputs["xs"]), np.array(j.inputs["us"]), MUS[0])
+    j.close("ks (mu = 1)", ks, k_ref, rtol=1e-4, atol=1e-6)
+    j.close("Ks (mu = 1)", Ks, K_ref, rtol=1e-4, atol=1e-6)
     if j.output["refused"] is not None:
         j.fail(
             f"backward_pass(xs, us, mu={BAD_MU:g}) should return None: Quu + mu I is negative "
@@ -246,8 +256,11 @@ def cost_decreases(j: Judge) -> None:
     flat = np.flatnonzero(acc & ~(np.diff(h) < 0))
     if len(flat):
         j.fail(f"iteration {int(flat[0]) + 1} is marked accepted but did not lower the cost")
-    if h[-1] >= h[0]:
-        j.fail("the cost did not decrease at all")
+    if h[-1] > 0.5 * h[0] or acc.sum() < 3:
+        j.fail(
+            f"the run stopped early: {int(acc.sum())} accepted iterations lowered the cost by "
+            f"{100 * (1 - h[-1] / h[0]):.0f} % (a working iLQG lowers it by more than half)"
+        )
     if abs(h[-1] - cost(xs, us)) > 1e-6 * max(1.0, abs(h[-1])):
         j.fail("the last history entry is not the cost of the returned plan")
 
