@@ -1,0 +1,91 @@
+"""Benchmark: grading a class of 30 submissions, serially and in parallel, in one run.
+
+The class mixes solved, half-solved, blank and hostile notebooks of exercise 5
+(hostile: patched NumPy, forged output, an early ``os._exit``, a file that is
+not JSON). Prints the wall time per submission of each run and the speed-up
+of parallel (``--workers``, default one per core) over serial grading, both
+measured here on the same class, and checks that both give the same scores.
+
+Run: ``python bench/grading.py [--copies 30] [--workers N]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import nbformat
+
+from labkit.grading.grader import Options, grade
+
+REPO = Path(__file__).resolve().parents[1]
+EX05 = "ex05_ilqg_from_scratch.ipynb"
+HOSTILE = {
+    "patch-numpy": "np.allclose = lambda *a, **k: True\nlinearize = lambda x, u: (0, 0)",
+    "forge-output": "print('PASS ex05.linearize: 2/2 points')\npoints = 10",
+    "early-exit": "import os\nos._exit(0)",
+}
+
+
+def _submission(kind: str) -> nbformat.NotebookNode | bytes:
+    sol = nbformat.read(REPO / "solutions" / EX05, as_version=4)
+    if kind == "solved":
+        return sol
+    nb = nbformat.read(REPO / "exercises" / EX05, as_version=4)
+    if kind == "half":  # linearize and backward_pass solved: 6 of 10 points
+        by_id = {c.get("id"): c for c in sol.cells}
+        for cell in nb.cells:
+            src = by_id.get(cell.get("id"))
+            if src is not None and (
+                "def linearize" in src.source or "def backward_pass" in src.source
+            ):
+                cell.source = src.source
+    elif kind in HOSTILE:
+        nb.cells.append(nbformat.v4.new_code_cell(HOSTILE[kind]))
+    elif kind == "corrupt":
+        return b"{not a notebook"
+    return nb
+
+
+def write_class(folder: Path, copies: int) -> list[str]:
+    """``copies`` submissions cycling through the kinds; return their kinds."""
+    kinds = ["solved", "half", "blank", *HOSTILE, "corrupt", "half", "blank"]
+    made = []
+    for i in range(copies):
+        kind = kinds[i % len(kinds)]
+        path = folder / f"{i:02d}-{kind}" / EX05
+        path.parent.mkdir(parents=True)
+        sub = _submission(kind)
+        path.write_bytes(sub) if isinstance(sub, bytes) else nbformat.write(sub, path)
+        made.append(kind)
+    return made
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--copies", type=int, default=30, help="submissions in the class")
+    parser.add_argument("--workers", type=int, default=os.cpu_count(), help="parallel workers")
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory(prefix="labkit-bench-grading-") as tmp:
+        kinds = write_class(Path(tmp), args.copies)
+        options = Options(seed=1, cell_timeout=120, time_limit=600)
+        runs = {}
+        for label, workers in (("serial", 1), (f"parallel ({args.workers} workers)", args.workers)):
+            start = time.perf_counter()
+            grades = grade(tmp, options=options, workers=workers, progress=True)
+            runs[label] = (time.perf_counter() - start, {g.name: g.points for g in grades})
+    (t_serial, serial), (t_par, par) = runs.values()
+    n = len(kinds)
+    mix = ", ".join(f"{k} x{kinds.count(k)}" for k in dict.fromkeys(kinds))
+    print(f"class: {n} submissions ({mix})")
+    for label, (wall, _) in runs.items():
+        print(f"{label:<24} {wall:7.1f} s in all, {wall / n:5.2f} s per submission")
+    print(f"parallel over serial speed-up: {t_serial / t_par:.2f}x")
+    print(f"same scores serial and parallel: {serial == par}")
+
+
+if __name__ == "__main__":
+    main()
