@@ -471,3 +471,23 @@ def test_solution_scores_full_and_the_exercise_zero(tmp_path: Path) -> None:
     assert "About 15-30" in by["alice"].answers["ex05.q1"]
     rows = write_csv(grades, tmp_path / "g.csv").read_text().splitlines()
     assert rows[0].startswith("submission,exercise,status,points,max_points,ex05.linearize")
+
+
+def test_cli_rejects_bad_limits_and_missing_paths(tmp_path: Path, capsys) -> None:
+    from labkit import cli
+
+    assert cli.main(["grade", str(EXERCISES / EX05), "--timeout", "0"]) == 2
+    assert "--timeout must be > 0" in capsys.readouterr().err
+    assert cli.main(["grade", str(tmp_path / "missing")]) == 2
+    assert "no such file or folder" in capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    assert cli.main(["grade", str(tmp_path / "empty")]) == 2
+    assert "no notebooks" in capsys.readouterr().err
+
+
+def test_course_map_names_every_graded_exercise() -> None:
+    index = _read(REPO / "notebooks" / "00_index.ipynb")
+    text = "\n".join(c.source for c in index.cells)
+    assert "labkit grade" in text and "python -m labkit.grading generate" in text
+    for master in sorted(SOLUTIONS.glob("ex[0-9][0-9]_*.ipynb")):
+        assert f"solutions/{master.name}" in text and f"exercises/{master.name}" in text

@@ -39,14 +39,21 @@ def _with(nb: nbformat.NotebookNode, *sources: str) -> nbformat.NotebookNode:
     return nb
 
 
-def _solved(names: tuple[str, ...]) -> nbformat.NotebookNode:
-    """The exercise with the solution's cells that define ``names``."""
+def _solved(names: tuple[str, ...], light: bool = False) -> nbformat.NotebookNode:
+    """The exercise with the solution's cells that define ``names``.
+
+    ``light``: without the swing-up, plot and comparison cells (a student who
+    deleted them), which keeps the class of 30 quick to grade twice.
+    """
     sol, nb = _read(REPO / "solutions" / EX05), _exercise()
     by_id = {c.get("id"): c for c in sol.cells}
     for cell in nb.cells:
         src = by_id.get(cell.get("id"))
         if src is not None and any(f"def {n}(" in src.source for n in names):
             cell.source = src.source
+    if light:
+        heavy = ("ilqg(x0, u0)", "plt.subplots", "planners.make")
+        nb.cells = [c for c in nb.cells if not any(h in c.source for h in heavy)]
     return nb
 
 
@@ -169,9 +176,9 @@ def _class(root: Path, gradebook_dir: Path) -> dict[str, float]:
         0.0,
     )
     for i in range(9):
-        put(f"half-{i}", _solved(("linearize", "backward_pass")), 6.0)
+        put(f"half-{i}", _solved(("linearize", "backward_pass"), light=True), 6.0)
     for i in range(30 - len(expected)):
-        put(f"blank-{i}", _exercise(), 0.0)
+        put(f"blank-{i}", _solved((), light=True), 0.0)
     assert len(expected) == 30
     return expected
 

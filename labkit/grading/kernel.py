@@ -9,6 +9,7 @@ ignores signals costs at most the limit, once.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import os
 import signal
 import time
@@ -66,6 +67,9 @@ def _kill_group(km) -> None:
             km.provisioner.process.kill()
     except (ProcessLookupError, PermissionError, AttributeError):
         pass  # already gone
+    process = getattr(getattr(km, "provisioner", None), "process", None)
+    with contextlib.suppress(Exception):  # reap it, so no zombie is left per submission
+        process.wait(timeout=5)
 
 
 def execute(
