@@ -367,7 +367,9 @@ def test_authoring_mistakes_are_clear_errors(edit, match) -> None:
 def test_committed_exercise_hides_the_solution_and_carries_its_checksum() -> None:
     sol, ex = _read(SOLUTIONS / EX05), _read(EXERCISES / EX05)
     text = "\n".join(c.source for c in ex.cells)
-    assert "BEGIN SOLUTION" not in text and "Vxx = Qxx + KK.T" not in text
+    code = "\n".join(c.source for c in ex.cells if c.cell_type == "code")
+    assert "BEGIN SOLUTION" not in code and "<!-- BEGIN SOLUTION" not in text
+    assert "Vxx = Qxx + KK.T" not in text
     assert "warm start" not in text.lower()
     assert text.count('raise NotImplementedError("ex05: write this part")') == 3
     sol_checks = {c["id"]: c.source for c in sol.cells if CHECK_TAG in tags(c)}

@@ -368,6 +368,12 @@ def generate(
     out = Generated()
     for master in masters:
         target = exd / master.name
+        if not check and not force and target.is_file() and not untouched(target):
+            # (what generation writes always carries a valid checksum: no need to build it)
+            out.left_alone.append(
+                (target, "edited since generation (its checksum differs); --force overwrites it")
+            )
+            continue
         with tempfile.TemporaryDirectory(prefix="labkit-generate-") as cwd:
             text = with_checksum(exercise_notebook(master, Path(cwd), timeout), target.name)
         old = target.read_text(encoding="utf-8") if target.is_file() else None
@@ -375,13 +381,6 @@ def generate(
             continue
         if check:
             out.stale.append(target)
-        elif old is not None and not force and not untouched(target):
-            out.left_alone.append(
-                (
-                    target,
-                    "edited since generation (its checksum does not match); --force overwrites",
-                )
-            )
         else:
             target.write_text(text, encoding="utf-8")
             out.written.append(target)
