@@ -219,12 +219,15 @@ def test_a_backward_pass_without_regularisation_or_gains_loses_those_checks(
 ) -> None:
     ns = dict(solution_ns)
     ns["backward_pass"] = lambda xs, us, mu: (np.zeros((100, 1)), np.zeros((100, 1, 4)), 0.0, 0.0)
+    r = _grade_in_process(ns, 3)  # zeros of the right shapes: nothing
+    for name in ("ex05.gains_shape", "ex05.gains", "ex05.regularisation"):
+        assert r[name].points == 0 and "ks (mu = 1) is off by" in r[name].message
+    good = solution_ns["backward_pass"]
+    ns["backward_pass"] = lambda xs, us, mu: good(xs, us, abs(mu))  # never refuses
     r = _grade_in_process(ns, 3)
-    assert r["ex05.gains_shape"].status == "pass"
-    assert r["ex05.gains"].points == 0 and "ks (mu = 1) is off by" in r["ex05.gains"].message
-    assert r["ex05.regularisation"].points == 0 and "should return None" in (
-        r["ex05.regularisation"].message
-    )
+    assert r["ex05.gains"].status == r["ex05.gains_shape"].status == "pass"
+    assert r["ex05.regularisation"].points == 0
+    assert "should return None" in r["ex05.regularisation"].message
 
 
 def test_an_ilqg_that_accepts_a_rising_cost_loses_cost_decreases(solution_ns: dict) -> None:
@@ -364,7 +367,9 @@ def test_authoring_mistakes_are_clear_errors(edit, match) -> None:
 def test_committed_exercise_hides_the_solution_and_carries_its_checksum() -> None:
     sol, ex = _read(SOLUTIONS / EX05), _read(EXERCISES / EX05)
     text = "\n".join(c.source for c in ex.cells)
-    assert "BEGIN SOLUTION" not in text and "Vxx = Qxx + KK.T" not in text
+    code = "\n".join(c.source for c in ex.cells if c.cell_type == "code")
+    assert "BEGIN SOLUTION" not in code and "<!-- BEGIN SOLUTION" not in text
+    assert "Vxx = Qxx + KK.T" not in text
     assert "warm start" not in text.lower()
     assert text.count('raise NotImplementedError("ex05: write this part")') == 3
     sol_checks = {c["id"]: c.source for c in sol.cells if CHECK_TAG in tags(c)}
@@ -468,3 +473,23 @@ def test_solution_scores_full_and_the_exercise_zero(tmp_path: Path) -> None:
     assert "About 15-30" in by["alice"].answers["ex05.q1"]
     rows = write_csv(grades, tmp_path / "g.csv").read_text().splitlines()
     assert rows[0].startswith("submission,exercise,status,points,max_points,ex05.linearize")
+
+
+def test_cli_rejects_bad_limits_and_missing_paths(tmp_path: Path, capsys) -> None:
+    from labkit import cli
+
+    assert cli.main(["grade", str(EXERCISES / EX05), "--timeout", "0"]) == 2
+    assert "--timeout must be > 0" in capsys.readouterr().err
+    assert cli.main(["grade", str(tmp_path / "missing")]) == 2
+    assert "no such file or folder" in capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    assert cli.main(["grade", str(tmp_path / "empty")]) == 2
+    assert "no notebooks" in capsys.readouterr().err
+
+
+def test_course_map_names_every_graded_exercise() -> None:
+    index = _read(REPO / "notebooks" / "00_index.ipynb")
+    text = "\n".join(c.source for c in index.cells)
+    assert "labkit grade" in text and "python -m labkit.grading generate" in text
+    for master in sorted(SOLUTIONS.glob("ex[0-9][0-9]_*.ipynb")):
+        assert f"solutions/{master.name}" in text and f"exercises/{master.name}" in text
