@@ -24,72 +24,20 @@ Two steps:
 
 from __future__ import annotations
 
-import atexit
 import json
 import os
 import re
 import shutil
 import subprocess
 import sys
-import threading
-import uuid
 from pathlib import Path
 from typing import Any
 
 from labkit.errors import LabkitError
+from labkit.viewer.playback import BOOK_ENV, PLACEHOLDER, PLAYBACK_SECONDS  # noqa: F401
 
-#: The kernel variable naming the folder a lab's playback is recorded into.
-BOOK_ENV = "LABKIT_BOOK_DIR"
-#: Wall-clock seconds of each lab recorded for the static edition.
-PLAYBACK_SECONDS = 4.0
-#: Stands for the playback folder in a captured output until the book is built.
-PLACEHOLDER = "labkit-playback:"
 #: Book title.
 TITLE = "S02 MuJoCo interactive control"
-
-# --------------------------------------------------------------- kernel side
-
-_saving = threading.Lock()
-
-
-def playback_frame(port: int, height: int = 520) -> Any:
-    """Record the viewer on ``port`` for the book; return the frame that shows it.
-
-    The recording is written to ``$LABKIT_BOOK_DIR/<id>.html`` after
-    :data:`PLAYBACK_SECONDS` (or when the kernel exits, if sooner).
-    """
-    from IPython.display import HTML
-
-    from labkit.viewer.app import _VIEWERS
-
-    viewer = next((v for v in list(_VIEWERS) if v.port == port), None)
-    if viewer is None:
-        raise LabkitError(f"no running viewer on port {port} to record for the book")
-    folder = Path(os.environ[BOOK_ENV])
-    folder.mkdir(parents=True, exist_ok=True)
-    name = f"{uuid.uuid4().hex[:12]}.html"
-    viewer.start_recording()
-    done: list[bool] = []
-
-    def save() -> None:
-        with _saving:
-            if done:
-                return
-            done.append(True)
-            (folder / name).write_text(viewer.stop_recording(), encoding="utf-8")
-
-    timer = threading.Timer(PLAYBACK_SECONDS, save)
-    timer.daemon = True
-    timer.start()
-    atexit.register(save)
-    return HTML(
-        '<div class="labkit-playback">'
-        f'<iframe src="{PLACEHOLDER}{name}" width="100%" height="{int(height)}" '
-        'loading="lazy" style="border:1px solid #ddd" allow="fullscreen"></iframe>'
-        f'<div style="font-size:12px;color:#555">recorded 3-D playback of the lab '
-        f"({PLAYBACK_SECONDS:g} s); run the notebook for the live viewer</div></div>"
-    )
-
 
 # --------------------------------------------------------------- pytest plugin
 

@@ -20,20 +20,22 @@ PKG = ROOT / "labkit"
 #: its own part and from parts in lower layers only.
 LAYERS: list[set[str]] = [
     {"errors"},  # the exceptions every part raises
-    {"", "fast", "checks", "observers", "network"},  # small shared helpers
+    {"", "fast", "checks", "observers", "network", "spatial"},  # small shared helpers
     {"models", "robot", "params"},  # model loading, arm kinematics, parameters
     {"controllers", "mpc"},  # pure controllers and planners
     {"log"},  # episode logs, replay, metrics
     {"sim"},  # the session
     {"viewer"},  # viser bridge, overlays, GUI adapters
-    {"labs", "grading", "course"},  # what a student opens or an instructor runs
+    {"labs", "grading", "faults"},  # what a student opens or an instructor runs
+    {"course"},  # the course server: notebooks, JupyterLab
+    {"book"},  # the static edition, built from the course's executed notebooks
     {"cli"},  # the labkit command
 ]
 LAYER = {part: i for i, parts in enumerate(LAYERS) for part in parts}
 MAX_LINES = 500
 #: Parts under a rewrite on another branch (issue 12, section 1): their
 #: checks are expected to fail until it lands; strict, so a pass is noticed.
-PENDING = {"controllers"}
+PENDING: set[str] = set()
 
 
 def _module_name(path: Path) -> str:

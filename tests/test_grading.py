@@ -42,7 +42,8 @@ from labkit.grading.generate import (
     untouched,
     with_checksum,
 )
-from labkit.grading.grader import Handout, Options, grade, grading_notebook, probes_of
+from labkit.grading.grader import Options, grade, grading_notebook, probes_of
+from labkit.grading.handout import Handout
 from labkit.grading.judge import judge
 from labkit.grading.report import write_csv
 

@@ -53,11 +53,11 @@ HEADER_ID = "labkit-exercise-header"
 COMMAND = "python -m labkit.grading generate"
 ANSWER_PLACEHOLDER = "*Your answer:*"
 
-_CODE_BEGIN = re.compile(r"^(?P<indent>[ \t]*)#+\s*BEGIN SOLUTION\b.*$")
+CODE_BEGIN = re.compile(r"^(?P<indent>[ \t]*)#+\s*BEGIN SOLUTION\b.*$")
 _CODE_END = re.compile(r"^[ \t]*#+\s*END SOLUTION\b.*$")
 _MD_BEGIN = re.compile(r"<!--\s*BEGIN SOLUTION\s*-->")
 _MD_END = re.compile(r"<!--\s*END SOLUTION\s*-->")
-_MD_BLOCK = re.compile(
+MD_BLOCK = re.compile(
     r"[ \t]*<!--\s*BEGIN SOLUTION\s*-->.*?<!--\s*END SOLUTION\s*-->[ \t]*\n?", re.S
 )
 _SELF_CHECK_CALL = re.compile(r"""\bself_check\(([^)]*)\)""")
@@ -101,7 +101,7 @@ def _stub_code(source: str, exercise: str, where: str) -> tuple[str, int]:
     inside = False
     blocks = 0
     for line in source.split("\n"):
-        begin = _CODE_BEGIN.match(line)
+        begin = CODE_BEGIN.match(line)
         if begin:
             if inside:
                 raise GradingError(f"{where}: '# BEGIN SOLUTION' inside another solution block")
@@ -126,7 +126,7 @@ def _stub_code(source: str, exercise: str, where: str) -> tuple[str, int]:
 def _strip_markdown(source: str, where: str) -> tuple[str, int]:
     """Remove solution blocks from markdown; return the new source and the number of blocks."""
     n_begin, n_end = len(_MD_BEGIN.findall(source)), len(_MD_END.findall(source))
-    new, blocks = _MD_BLOCK.subn("", source)
+    new, blocks = MD_BLOCK.subn("", source)
     if n_begin != n_end or blocks != n_begin:
         raise GradingError(f"{where}: unbalanced <!-- BEGIN/END SOLUTION --> markers")
     new = re.sub(r"\n{3,}", "\n\n", new).strip("\n")

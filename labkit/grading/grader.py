@@ -38,7 +38,8 @@ import nbformat
 
 from labkit.errors import UnknownNameError
 from labkit.grading import sandbox
-from labkit.grading.generate import parse_notebook, role, untouched
+from labkit.grading.generate import parse_notebook
+from labkit.grading.handout import Handout, find_handout
 from labkit.grading.judge import CheckResult, judge
 from labkit.grading.kernel import cell_error, execute, stream_text
 from labkit.grading.registry import (
@@ -113,55 +114,6 @@ class NotebookGrade:
     def max_points(self) -> float:
         """Points available (from the grader's registry)."""
         return round(sum(r.max_points for r in self.results), 6)
-
-
-@dataclass(frozen=True)
-class Handout:
-    """The grader's own copy of an exercise's check and answer cells (by cell id).
-
-    Attributes
-    ----------
-    exercise
-        ``exNN``.
-    checks
-        Check-cell id -> its source as handed out.
-    answers
-        Answer-cell id -> the question name.
-    """
-
-    exercise: str
-    checks: dict[str, str]
-    answers: dict[str, str]
-
-    @classmethod
-    def from_notebook(cls, nb: nbformat.NotebookNode, exercise: str) -> Handout:
-        """Read the marked cells of a generated exercise."""
-        checks = {c["id"]: c.source for c in nb.cells if role(c) == "check"}
-        answers = {c["id"]: c.metadata["labkit"]["answer"] for c in nb.cells if role(c) == "answer"}
-        return cls(exercise, checks, answers)
-
-
-def default_exercises_dir() -> Path:
-    """``exercises/`` of the labkit checkout (next to the package)."""
-    return Path(__file__).resolve().parents[2] / "exercises"
-
-
-def find_handout(exercise: str, exercises_dir: str | Path | None = None) -> Handout:
-    """The handed-out exercise ``exNN`` from ``exercises_dir`` (a generated, unedited file).
-
-    Raises
-    ------
-    GradingError
-        When no generated exercise for ``exercise`` is there.
-    """
-    folder = Path(exercises_dir) if exercises_dir else default_exercises_dir()
-    for path in sorted(folder.glob(f"{exercise}_*.ipynb")):
-        if untouched(path):
-            return Handout.from_notebook(nbformat.read(path, as_version=4), exercise)
-    raise GradingError(
-        f"{folder}: no generated exercise for {exercise} (an unedited {exercise}_*.ipynb); "
-        f"run `python -m labkit.grading generate` or pass --exercises DIR"
-    )
 
 
 def _seed(*parts: object) -> int:

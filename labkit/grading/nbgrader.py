@@ -30,9 +30,9 @@ from typing import Any
 import nbformat
 
 from labkit.grading.generate import (
-    _CODE_BEGIN,
-    _MD_BLOCK,
     CHECK_TAG,
+    CODE_BEGIN,
+    MD_BLOCK,
     SOLUTION_ONLY_TAG,
     read_notebook,
     tags,
@@ -103,12 +103,10 @@ def nbgrader_notebook(solution: nbformat.NotebookNode, exercise: str, seed: int)
             continue
         cell.metadata.pop("nbgrader", None)
         if cell.cell_type == "markdown":
-            cell.source = (
-                _no_markers(_MD_BLOCK.sub("", cell.source)).strip("\n") or "*Your answer:*"
-            )
+            cell.source = _no_markers(MD_BLOCK.sub("", cell.source)).strip("\n") or "*Your answer:*"
         elif cell.cell_type == "code":
             cell.outputs, cell.execution_count = [], None
-            if any(_CODE_BEGIN.match(line) for line in cell.source.split("\n")):
+            if any(CODE_BEGIN.match(line) for line in cell.source.split("\n")):
                 _meta(cell, f"answer-{cell['id']}", solution=True)
             elif CHECK_TAG in tags(cell):
                 _meta(cell, f"self-check-{cell['id']}", locked=True)

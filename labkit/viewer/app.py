@@ -31,6 +31,7 @@ exact keys.
 from __future__ import annotations
 
 import contextlib
+import os
 import threading
 import time
 import weakref
@@ -42,7 +43,7 @@ import mujoco
 import numpy as np
 import viser
 
-from labkit.viewer import embed
+from labkit.viewer import embed, playback
 from labkit.viewer.geometry import DEFAULT_GROUPS_VISIBLE
 from labkit.viewer.overlays import AppliedForces, Contacts, SiteFrames, TargetGizmo, Traces
 from labkit.viewer.param_controls import bind_viser
@@ -457,6 +458,8 @@ class Viewer:
             address), ``"local"``, ``"proxy"`` or ``"static"``; default
             :func:`labkit.viewer.embed.embed_mode`.
         """
+        if os.environ.get(playback.BOOK_ENV):  # run for the static edition (labkit.book)
+            return playback.playback_frame(self, height)
         mode = mode or embed.embed_mode()
         if mode == "static":
             page = self.stop_recording() if self._recorder is not None else None

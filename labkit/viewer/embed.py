@@ -227,10 +227,6 @@ def live_frame(host: str, port: int, mode: str | None = None, height: int = 520)
         Height in pixels.
     """
     mode = mode or embed_mode()
-    if os.environ.get("LABKIT_BOOK_DIR"):
-        from labkit.book import playback_frame
-
-        return playback_frame(port, height)
     return LiveFrame(port, browser_url(host, port), mode, height)
 
 
@@ -251,10 +247,6 @@ def iframe(src: str, height: int = 520):
         from IPython.display import IFrame
 
         return IFrame(src=src, width="100%", height=height)
-    if os.environ.get("LABKIT_BOOK_DIR"):
-        from labkit.book import playback_frame
-
-        return playback_frame(port, height)
     direct = src if parts.scheme else browser_url(default_host(), port)
     return LiveFrame(port, direct, mode, height)
 
