@@ -1,0 +1,124 @@
+"""Exercises 1 (planner comparison), 4 (the iLQG backward pass) and 6 (LM damping sweep).
+
+As docs/grading.md 2.4: each solution's cells run once in-process, then the
+probes and judges are called as the grader calls them (public and hidden
+inputs); a plausible wrong answer, swapped into the namespace, loses the
+points of the check that targets it with a message that says why; each
+generated exercise is graded once in a real kernel and scores 0.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import time
+import types
+from pathlib import Path
+
+import nbformat
+import numpy as np
+import pytest
+
+from labkit.grading import get_exercise
+from labkit.grading import probe as probing
+from labkit.grading.generate import CHECK_TAG, tags
+from labkit.grading.grader import Options, grade, probes_of
+from labkit.grading.judge import judge
+
+REPO = Path(__file__).resolve().parents[1]
+NOTEBOOKS = {
+    "ex01": "ex01_planner_comparison.ipynb",
+}
+
+
+def _namespace(ex: str) -> dict:
+    """Execute the solution's code cells in-process, skipping self-checks and plots."""
+    path = REPO / "solutions" / NOTEBOOKS[ex]
+    ns: dict = {}
+    with contextlib.redirect_stdout(io.StringIO()):
+        for cell in nbformat.read(path, as_version=4).cells:
+            if cell.cell_type != "code" or CHECK_TAG in tags(cell) or "plt." in cell.source:
+                continue
+            exec(compile(cell.source, str(path), "exec"), ns)
+    return ns
+
+
+def _grade(ns: dict, ex: str, seed: int | None, only: set[str] | None = None) -> dict:
+    """Probe ``ns`` and judge it as the grader does; ``{check name: CheckResult}``."""
+    exercise = get_exercise(ex)
+    out = {}
+    for p in probes_of(exercise):
+        checks = [c for c in exercise.checks.values() if c.probe is p]
+        if only is not None and not {c.name for c in checks} & only:
+            continue
+        inputs = p.inputs(seed)
+        probed = json.loads(json.dumps(probing.run(p, ns, inputs)))
+        for c in checks:
+            out[c.name] = judge(c, inputs, probed, public=seed is None)
+    return out
+
+
+def _full(results: dict) -> None:
+    for r in results.values():
+        assert r.points == r.max_points, r.line()
+
+
+@pytest.mark.parametrize("ex", sorted(NOTEBOOKS))
+def test_the_generated_exercise_scores_zero(ex: str, tmp_path: Path) -> None:
+    sub = tmp_path / "subs" / "bob" / NOTEBOOKS[ex]
+    sub.parent.mkdir(parents=True)
+    sub.write_text((REPO / "exercises" / NOTEBOOKS[ex]).read_text())
+    (g,) = grade(tmp_path / "subs", options=Options(seed=3, time_limit=300), progress=False)
+    assert g.status == "graded" and g.points == 0
+    assert g.max_points == get_exercise(ex).max_points > 0
+    assert all("not implemented" in r.message for r in g.results), [r.line() for r in g.results]
+
+
+# ------------------------------------------------------------------ exercise 1
+
+
+@pytest.fixture(scope="module")
+def ex01_ns() -> dict:
+    return _namespace("ex01")
+
+
+def test_ex01_solution_scores_full_public_and_hidden(ex01_ns: dict) -> None:
+    for seed in (None, 11):
+        _full(_grade(ex01_ns, "ex01", seed))
+    assert get_exercise("ex01").max_points == 6
+
+
+def test_ex01_a_harness_that_records_the_best_sample_loses_the_curves(ex01_ns: dict) -> None:
+    ns = dict(ex01_ns)
+    planners = ns["planners"]
+
+    def run_planner(name, settings, x0, iterations, seed, horizon):  # the best sample's cost
+        planner = planners.make(name, ns["swing"], seed=seed, horizon=horizon, **settings)
+        costs, times = [], []
+        for _ in range(iterations):
+            start = time.perf_counter()
+            it = planner.iterate(x0)
+            times.append(time.perf_counter() - start)
+            costs.append(it.stats.cost if costs else it.stats.nominal_cost)
+        plan = planner.nominal(planner.policy.t0)
+        costs.append(float(planner.evaluate(x0, plan[None]).cost.total[0]))
+        planner.close()
+        return {"costs": np.array(costs), "times": np.array(times), "plan": plan}
+
+    ns["run_planner"] = run_planner
+    ns["compare"] = types.FunctionType(ns["compare"].__code__, ns)  # calls this run_planner
+    r = _grade(ns, "ex01", 11, only={"ex01.curves"})
+    assert r["ex01.curves"].points == 0
+    assert "MPPI" in r["ex01.curves"].message and "stats.cost" in r["ex01.curves"].message
+    assert r["ex01.plan"].points == r["ex01.plan"].max_points  # the plan itself is right
+    assert r["ex01.times"].points == r["ex01.times"].max_points
+
+
+def test_ex01_roughness_of_the_level_instead_of_the_change_loses_that_check(
+    ex01_ns: dict,
+) -> None:
+    ns = dict(ex01_ns, roughness=lambda u: float(np.sqrt(np.mean(np.square(u)))))  # RMS of u
+    r = _grade(ns, "ex01", 11, only={"ex01.roughness"})
+    assert r["ex01.roughness"].points == 0
+    assert "step-to-step" in r["ex01.roughness"].message
