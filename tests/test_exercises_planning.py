@@ -74,7 +74,9 @@ def test_the_generated_exercise_scores_zero(ex: str, tmp_path: Path) -> None:
     (g,) = grade(tmp_path / "subs", options=Options(seed=3, time_limit=300), progress=False)
     assert g.status == "graded" and g.points == 0
     assert g.max_points == get_exercise(ex).max_points > 0
-    assert all("not implemented" in r.message for r in g.results), [r.line() for r in g.results]
+    assert all(r.points == 0 for r in g.results)
+    said = ("not implemented yet", "not filled in yet")  # code stubs; ex04's empty dictionaries
+    assert all(any(s in r.message for s in said) for r in g.results), [r.line() for r in g.results]
 
 
 # ------------------------------------------------------------------ exercise 1

@@ -138,6 +138,8 @@ def _dict(j: Judge, key: str, what: str, keys) -> dict:
     missing = [k for k in keys if k not in d]
     if missing:
         j.fail(f"{what} lacks {', '.join(missing)}")
+    if not any(str(d[k]).strip() for k in keys):
+        j.fail(f"{what} is not filled in yet")
     return d
 
 
