@@ -376,7 +376,8 @@ def test_committed_exercise_hides_the_solution_and_carries_its_checksum() -> Non
 def _gen_copy(tmp_path: Path) -> Path:
     out = tmp_path / "exercises"
     out.mkdir()
-    (out / EX05).write_bytes((EXERCISES / EX05).read_bytes())
+    for nb in EXERCISES.glob("ex*.ipynb"):  # every committed exercise: all up to date
+        (out / nb.name).write_bytes(nb.read_bytes())
     return out
 
 
