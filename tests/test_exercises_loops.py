@@ -1,0 +1,150 @@
+"""Exercises 9-13 (the chapter-end exercises): solutions score full, exercises zero, mistakes lose.
+
+Each solution's cells run once in-process (module fixture, fast mode); the
+probes and judges are then called as the grader calls them (docs/grading.md
+2.4). One real-kernel grade covers the zero score of every generated exercise.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+from collections.abc import Callable
+from pathlib import Path
+
+import nbformat
+import numpy as np
+import pytest
+
+from labkit.grading import get_exercise
+from labkit.grading import probe as probing
+from labkit.grading.generate import CHECK_TAG, tags
+from labkit.grading.grader import Options, grade, probes_of
+from labkit.grading.judge import CheckResult, judge
+
+REPO = Path(__file__).resolve().parents[1]
+NOTEBOOKS = {
+    "ex10": "ex10_control_rates.ipynb",
+}
+SEEDS = (None, 3, 11)  # public inputs and two hidden draws
+
+
+def _namespace(path: Path) -> dict:
+    """Execute a notebook's code cells in-process (no kernel), skipping self-checks and plots."""
+    ns: dict = {}
+    with contextlib.redirect_stdout(io.StringIO()):
+        for cell in nbformat.read(path, as_version=4).cells:
+            if cell.cell_type != "code" or CHECK_TAG in tags(cell) or "plt." in cell.source:
+                continue
+            exec(compile(cell.source, str(path), "exec"), ns)
+    return ns
+
+
+_CACHE: dict[str, dict] = {}
+
+
+def solution(ex: str) -> dict:
+    """The solution's namespace (run once per test session)."""
+    if ex not in _CACHE:
+        _CACHE[ex] = _namespace(REPO / "solutions" / NOTEBOOKS[ex])
+    return _CACHE[ex]
+
+
+def grade_in_process(ex: str, ns: dict, seed: int | None) -> dict[str, CheckResult]:
+    """Probe ``ns`` and judge it as the grader does (hidden inputs for ``seed``)."""
+    exercise = get_exercise(ex)
+    out = {}
+    for p in probes_of(exercise):
+        inputs = p.inputs(seed)
+        probed = json.loads(json.dumps(probing.run(p, ns, inputs)))
+        for c in exercise.checks.values():
+            if c.probe is p:
+                out[c.name] = judge(c, inputs, probed, public=seed is None)
+    return out
+
+
+def _full(results: dict[str, CheckResult]) -> None:
+    lost = [r.line() for r in results.values() if r.points != r.max_points]
+    assert not lost, lost
+
+
+@pytest.mark.parametrize("ex", sorted(NOTEBOOKS))
+@pytest.mark.parametrize("seed", SEEDS)
+def test_solution_scores_full(ex: str, seed: int | None) -> None:
+    _full(grade_in_process(ex, solution(ex), seed))
+
+
+# ------------------------------------------------------------------ plausible mistakes
+
+
+def _ex10_rounding_divider(ns: dict) -> dict:
+    """The chapter's RateDivider: round the ratio instead of refusing it."""
+    return {"rate_divider": lambda control_dt, timestep: max(1, round(control_dt / timestep))}
+
+
+def _ex10_no_hold(ns: dict) -> dict:
+    """The PD computed every physics step, whatever the rate: no zero-order hold."""
+    model, arm, mujoco = ns["model"], ns["arm"], ns["mujoco"]
+
+    def run_pd(control_hz, kp, seconds):
+        data = mujoco.MjData(model)
+        mujoco.mj_resetDataKeyframe(model, data, 0)
+        rows = []
+        for _ in range(round(seconds / ns["TIMESTEP"])):
+            mujoco.mj_step1(model, data)
+            data.ctrl[:] = ns["pd_torque"](data, kp)
+            rows.append(
+                (
+                    data.time,
+                    ns["target"](data.time),
+                    data.qpos[arm.qpos_adr].copy(),
+                    data.ctrl.copy(),
+                )
+            )
+            mujoco.mj_step2(model, data)
+        return tuple(np.array(c) for c in zip(*rows, strict=True))
+
+    return {"run_pd": run_pd}
+
+
+MISTAKES: list[tuple[str, Callable[[dict], dict], str, str]] = [
+    ("ex10", _ex10_rounding_divider, "ex10.divider", "must raise ValueError"),
+    ("ex10", _ex10_no_hold, "ex10.loop", "zero-order hold"),
+]
+
+
+@pytest.mark.parametrize(
+    ("ex", "mistake", "check", "message"),
+    MISTAKES,
+    ids=[m[1].__name__.lstrip("_") for m in MISTAKES],
+)
+def test_a_plausible_mistake_loses_its_check_only(
+    ex: str, mistake: Callable[[dict], dict], check: str, message: str
+) -> None:
+    ns = {**solution(ex)}
+    ns.update(mistake(ns))
+    for seed in (None, 5):
+        results = grade_in_process(ex, ns, seed)
+        assert results[check].points == 0 and message in results[check].message, results[
+            check
+        ].line()
+        _full({k: r for k, r in results.items() if k != check})
+
+
+# ------------------------------------------------------------------ the handed-out notebooks
+
+
+def test_every_exercise_scores_zero(tmp_path: Path) -> None:
+    subs = tmp_path / "subs"
+    for name in NOTEBOOKS.values():
+        nb = nbformat.read(REPO / "exercises" / name, as_version=4)
+        (subs / "student").mkdir(parents=True, exist_ok=True)
+        nbformat.write(nb, subs / "student" / name)
+    grades = grade(subs, options=Options(seed=7, time_limit=300), workers=2, progress=False)
+    assert len(grades) == len(NOTEBOOKS)
+    for g in grades:
+        ex = g.name.split("/")[-1][:4]
+        assert g.status == "graded" and g.points == 0, [r.line() for r in g.results]
+        assert g.max_points == get_exercise(ex).max_points
+        assert all("not implemented" in r.message for r in g.results), [r.line() for r in g.results]
