@@ -26,6 +26,7 @@ from labkit.grading.judge import CheckResult, judge
 REPO = Path(__file__).resolve().parents[1]
 NOTEBOOKS = {
     "ex10": "ex10_control_rates.ipynb",
+    "ex11": "ex11_push_recovery.ipynb",
 }
 SEEDS = (None, 3, 11)  # public inputs and two hidden draws
 
@@ -78,6 +79,16 @@ def test_solution_scores_full(ex: str, seed: int | None) -> None:
 # ------------------------------------------------------------------ plausible mistakes
 
 
+def _redefined(ns: dict, ex: str, cell_id: str, old: str, new: str) -> dict:
+    """The names a solution cell defines when ``old`` in its source is replaced by ``new``."""
+    cells = nbformat.read(REPO / "solutions" / NOTEBOOKS[ex], as_version=4).cells
+    source = next(c.source for c in cells if c.id == cell_id)
+    assert old in source
+    mine = dict(ns)
+    exec(compile(source.replace(old, new), cell_id, "exec"), mine)
+    return {k: v for k, v in mine.items() if callable(v) and v is not ns.get(k)}
+
+
 def _ex10_rounding_divider(ns: dict) -> dict:
     """The chapter's RateDivider: round the ratio instead of refusing it."""
     return {"rate_divider": lambda control_dt, timestep: max(1, round(control_dt / timestep))}
@@ -108,9 +119,33 @@ def _ex10_no_hold(ns: dict) -> dict:
     return {"run_pd": run_pd}
 
 
+def _ex11_first_entry(ns: dict) -> dict:
+    """Recovery counted at the first entry into the threshold, not for good."""
+    np_ = ns["np"]
+
+    def recovery_time(time, err, push_time):
+        e = np_.abs(err)
+        before = (time < push_time) & (time >= push_time - 0.5)
+        base = np_.median(e[before])
+        after = np_.flatnonzero(time >= push_time)
+        peak = after[np_.argmax(e[after])]
+        threshold = base + 0.1 * (e[peak] - base)
+        inside = np_.flatnonzero(e[peak:] <= threshold)
+        return float(time[peak + inside[0]] - push_time) if inside.size else float("inf")
+
+    return {"recovery_time": recovery_time}
+
+
+def _ex11_short_push(ns: dict) -> dict:
+    """The lab's default 0.1 s push instead of the exercise's 0.15 s."""
+    return _redefined(ns, "ex11", "ex11-run", "duration=PUSH_DURATION", "duration=0.1")
+
+
 MISTAKES: list[tuple[str, Callable[[dict], dict], str, str]] = [
     ("ex10", _ex10_rounding_divider, "ex10.divider", "must raise ValueError"),
     ("ex10", _ex10_no_hold, "ex10.loop", "zero-order hold"),
+    ("ex11", _ex11_first_entry, "ex11.recovery", "for good"),
+    ("ex11", _ex11_short_push, "ex11.trend", "0.15 s"),
 ]
 
 
