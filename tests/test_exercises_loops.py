@@ -27,6 +27,7 @@ REPO = Path(__file__).resolve().parents[1]
 NOTEBOOKS = {
     "ex10": "ex10_control_rates.ipynb",
     "ex11": "ex11_push_recovery.ipynb",
+    "ex12": "ex12_replay.ipynb",
 }
 SEEDS = (None, 3, 11)  # public inputs and two hidden draws
 
@@ -79,13 +80,15 @@ def test_solution_scores_full(ex: str, seed: int | None) -> None:
 # ------------------------------------------------------------------ plausible mistakes
 
 
-def _redefined(ns: dict, ex: str, cell_id: str, old: str, new: str) -> dict:
-    """The names a solution cell defines when ``old`` in its source is replaced by ``new``."""
+def _redefined(ns: dict, ex: str, cell_id: str, *edits: tuple[str, str]) -> dict:
+    """The functions a solution cell defines with each ``(old, new)`` edit made to its source."""
     cells = nbformat.read(REPO / "solutions" / NOTEBOOKS[ex], as_version=4).cells
     source = next(c.source for c in cells if c.id == cell_id)
-    assert old in source
+    for old, new in edits:
+        assert old in source, old
+        source = source.replace(old, new, 1)
     mine = dict(ns)
-    exec(compile(source.replace(old, new), cell_id, "exec"), mine)
+    exec(compile(source, cell_id, "exec"), mine)
     return {k: v for k, v in mine.items() if callable(v) and v is not ns.get(k)}
 
 
@@ -138,14 +141,29 @@ def _ex11_first_entry(ns: dict) -> dict:
 
 def _ex11_short_push(ns: dict) -> dict:
     """The lab's default 0.1 s push instead of the exercise's 0.15 s."""
-    return _redefined(ns, "ex11", "ex11-run", "duration=PUSH_DURATION", "duration=0.1")
+    return _redefined(ns, "ex11", "ex11-run", ("duration=PUSH_DURATION", "duration=0.1"))
 
 
-MISTAKES: list[tuple[str, Callable[[dict], dict], str, str]] = [
+def _ex12_logged_after_the_step(ns: dict) -> dict:
+    """The classic off-by-one: qpos recorded after mj_step instead of before."""
+    return _redefined(
+        ns,
+        "ex12",
+        "ex12-control",
+        ("        qpos[i] = data.qpos\n", ""),
+        (
+            "mujoco.mj_step(model, data)\n",
+            "mujoco.mj_step(model, data)\n        qpos[i] = data.qpos\n",
+        ),
+    )
+
+
+MISTAKES: list[tuple[str, Callable[[dict], dict], str | tuple[str, ...], str]] = [
     ("ex10", _ex10_rounding_divider, "ex10.divider", "must raise ValueError"),
     ("ex10", _ex10_no_hold, "ex10.loop", "zero-order hold"),
     ("ex11", _ex11_first_entry, "ex11.recovery", "for good"),
     ("ex11", _ex11_short_push, "ex11.trend", "0.15 s"),
+    ("ex12", _ex12_logged_after_the_step, ("ex12.control", "ex12.control_changed"), "one step off"),
 ]
 
 
@@ -155,16 +173,17 @@ MISTAKES: list[tuple[str, Callable[[dict], dict], str, str]] = [
     ids=[m[1].__name__.lstrip("_") for m in MISTAKES],
 )
 def test_a_plausible_mistake_loses_its_check_only(
-    ex: str, mistake: Callable[[dict], dict], check: str, message: str
+    ex: str, mistake: Callable[[dict], dict], check: str | tuple[str, ...], message: str
 ) -> None:
+    lost = (check,) if isinstance(check, str) else check
     ns = {**solution(ex)}
     ns.update(mistake(ns))
     for seed in (None, 5):
         results = grade_in_process(ex, ns, seed)
-        assert results[check].points == 0 and message in results[check].message, results[
-            check
-        ].line()
-        _full({k: r for k, r in results.items() if k != check})
+        for name in lost:
+            assert results[name].points == 0, results[name].line()
+        assert message in results[lost[0]].message, results[lost[0]].line()
+        _full({k: r for k, r in results.items() if k not in lost})
 
 
 # ------------------------------------------------------------------ the handed-out notebooks
