@@ -28,6 +28,7 @@ NOTEBOOKS = {
     "ex10": "ex10_control_rates.ipynb",
     "ex11": "ex11_push_recovery.ipynb",
     "ex12": "ex12_replay.ipynb",
+    "ex13": "ex13_quadruped_push.ipynb",
 }
 SEEDS = (None, 3, 11)  # public inputs and two hidden draws
 
@@ -158,12 +159,18 @@ def _ex12_logged_after_the_step(ns: dict) -> dict:
     )
 
 
+def _ex13_no_body_contact(ns: dict) -> dict:
+    """A fall judged by height and tilt only: the trunk on its side with knees on the floor."""
+    return _redefined(ns, "ex13", "ex13-success", (" | (body_contact > 0)", ""))
+
+
 MISTAKES: list[tuple[str, Callable[[dict], dict], str | tuple[str, ...], str]] = [
     ("ex10", _ex10_rounding_divider, "ex10.divider", "must raise ValueError"),
     ("ex10", _ex10_no_hold, "ex10.loop", "zero-order hold"),
     ("ex11", _ex11_first_entry, "ex11.recovery", "for good"),
     ("ex11", _ex11_short_push, "ex11.trend", "0.15 s"),
     ("ex12", _ex12_logged_after_the_step, ("ex12.control", "ex12.control_changed"), "one step off"),
+    ("ex13", _ex13_no_body_contact, "ex13.fallen", "body contact"),
 ]
 
 
