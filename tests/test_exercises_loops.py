@@ -25,6 +25,7 @@ from labkit.grading.judge import CheckResult, judge
 
 REPO = Path(__file__).resolve().parents[1]
 NOTEBOOKS = {
+    "ex09": "ex09_loop_modes.ipynb",
     "ex10": "ex10_control_rates.ipynb",
     "ex11": "ex11_push_recovery.ipynb",
     "ex12": "ex12_replay.ipynb",
@@ -164,7 +165,13 @@ def _ex13_no_body_contact(ns: dict) -> dict:
     return _redefined(ns, "ex13", "ex13-success", (" | (body_contact > 0)", ""))
 
 
+def _ex09_per_step_sleep(ns: dict) -> dict:
+    """The chapter's loop: sleep (timestep - this step's compute) after every step."""
+    return {"paced_run": ns["per_step_run"]}
+
+
 MISTAKES: list[tuple[str, Callable[[dict], dict], str | tuple[str, ...], str]] = [
+    ("ex09", _ex09_per_step_sleep, "ex09.no_drift", "adds up"),
     ("ex10", _ex10_rounding_divider, "ex10.divider", "must raise ValueError"),
     ("ex10", _ex10_no_hold, "ex10.loop", "zero-order hold"),
     ("ex11", _ex11_first_entry, "ex11.recovery", "for good"),
