@@ -1,0 +1,60 @@
+"""Reference kinematics of labkit's Panda for the arm exercises' checks (ex02, ex03, ex07, ex08).
+
+The grader's own forward kinematics and damped least squares, written from
+:mod:`labkit.robot` and NumPy only, so no student code and no controller
+internals enter a reference.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import mujoco
+import numpy as np
+
+import labkit.models
+from labkit.robot import Arm, pose_error, site_pose
+
+
+@lru_cache(maxsize=4)
+def panda(name: str = "panda") -> tuple[mujoco.MjModel, Arm]:
+    """A Panda model of labkit (``labkit.models.load(name)``) and its :class:`Arm`."""
+    model = labkit.models.load(name)
+    return model, Arm(model)
+
+
+@lru_cache(maxsize=4)
+def _scratch(name: str) -> mujoco.MjData:
+    """One reused MjData per model for the kinematics below (allocating one is slow)."""
+    return mujoco.MjData(panda(name)[0])
+
+
+def tool(q: np.ndarray, name: str = "panda") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Tool position (3,), quaternion (4,) and world-aligned Jacobian (6, 7) at ``q``."""
+    model, arm = panda(name)
+    data = _scratch(name)
+    data.qpos[arm.qpos_adr] = q
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_comPos(model, data)  # mj_jacSite reads the subtree centres of mass
+    pos, quat = site_pose(model, data, arm.site)
+    return pos, quat, arm.jacobian(data)
+
+
+def dls(J: np.ndarray, e: np.ndarray, damping: float) -> np.ndarray:
+    """Damped least squares ``J^T (J J^T + damping I)^-1 e`` (``damping`` is lambda^2)."""
+    return J.T @ np.linalg.solve(J @ J.T + damping * np.eye(J.shape[0]), e)
+
+
+def dls_track(
+    q_start: np.ndarray, target_pos: np.ndarray, target_quat: np.ndarray, damping: float, steps: int
+) -> tuple[float, float]:
+    """Full DLS steps ``q += dls(J, e, damping)``: final position error [m], largest joint step."""
+    q = np.array(q_start, float)
+    peak = 0.0
+    for _ in range(steps):
+        pos, quat, J = tool(q)
+        dq = dls(J, pose_error(pos, quat, target_pos, target_quat), damping)
+        peak = max(peak, float(np.abs(dq).max()))
+        q = q + dq
+    pos, _, _ = tool(q)
+    return float(np.linalg.norm(np.asarray(target_pos) - pos)), peak
