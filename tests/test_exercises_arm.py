@@ -30,8 +30,9 @@ matplotlib.use("Agg")
 REPO = Path(__file__).resolve().parents[1]
 NOTEBOOKS = {
     "ex02": "ex02_singularity.ipynb",
+    "ex03": "ex03_constrained_ik.ipynb",
 }
-POINTS = {"ex02": 8.0}
+POINTS = {"ex02": 8.0, "ex03": 8.0}
 
 
 def _namespace(name: str) -> dict:
@@ -162,3 +163,34 @@ def test_ex02_a_half_step_loop_loses_the_table() -> None:
     ns["track"] = half_track
     r = grade_in_process("ex02", ns, None)
     assert_loses_only(r, {"ex02.table"}, "differs from the grader's run of the same loop")
+
+
+# ------------------------------------------------------------------ ex03: constrained vs DLS
+
+
+def test_ex03_mink_without_the_configuration_limit_loses_within_limits() -> None:
+    ns = solution("ex03")
+    good = ns["ik_problem"]
+
+    def no_range(q0, target_pos, target_quat, velocity_scale=None):
+        tasks, limits = good(q0, target_pos, target_quat, velocity_scale)
+        return tasks, [lim for lim in limits if not isinstance(lim, ns["mink"].ConfigurationLimit)]
+
+    ns["ik_problem"] = no_range
+    r = grade_in_process("ex03", ns, 2)
+    assert r["ex03.within_limits"].points == 0
+    assert "the ConfigurationLimit is missing" in r["ex03.within_limits"].message
+    assert r["ex03.unconstrained"].status == "pass"
+
+
+def test_ex03_an_unscaled_velocity_limit_loses_velocity() -> None:
+    ns = solution("ex03")
+    good = ns["ik_problem"]
+    ns["ik_problem"] = lambda q0, p, r, velocity_scale=None: good(
+        q0,
+        p,
+        r,
+        None if velocity_scale is None else 1.0,  # forgot to scale the speeds
+    )
+    r = grade_in_process("ex03", ns, None)
+    assert_loses_only(r, {"ex03.velocity"}, "at velocity_scale=0.5, joint")

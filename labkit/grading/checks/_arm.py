@@ -58,3 +58,65 @@ def dls_track(
         q = q + dq
     pos, _, _ = tool(q)
     return float(np.linalg.norm(np.asarray(target_pos) - pos)), peak
+
+
+#: The Panda's datasheet joint speed limits (rad/s), joint1..joint7.
+PANDA_SPEEDS = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])
+
+
+def limit_excess(qs: np.ndarray, joint_range: np.ndarray) -> float:
+    """How far (rad) the worst configuration of ``qs`` lies outside ``joint_range`` (0: inside)."""
+    lo, hi = np.asarray(joint_range).T
+    qs = np.atleast_2d(qs)
+    return float(np.max(np.maximum(lo - qs, 0.0) + np.maximum(qs - hi, 0.0)))
+
+
+def mink_track(
+    model: mujoco.MjModel,
+    q0: np.ndarray,
+    target_pos: np.ndarray,
+    target_quat: np.ndarray,
+    steps: int,
+    dt: float,
+    speeds: dict[str, float] | None = None,
+) -> np.ndarray:
+    """The grader's mink run: frame task (costs 1, LM damping 1), posture at ``q0`` (cost 1e-2),
+    configuration limits and optional velocity limits, DAQP, damping 1e-3; ``(steps + 1, nq)``."""
+    import mink
+
+    cfg = mink.Configuration(model, np.array(q0, float))
+    frame = mink.FrameTask(
+        "attachment_site", "site", position_cost=1.0, orientation_cost=1.0, lm_damping=1.0
+    )
+    frame.set_target(
+        mink.SE3.from_rotation_and_translation(mink.SO3(np.array(target_quat)), target_pos)
+    )
+    posture = mink.PostureTask(model, cost=1e-2)
+    posture.set_target(np.array(q0, float))
+    limits = [mink.ConfigurationLimit(model)]
+    if speeds is not None:
+        limits.append(mink.VelocityLimit(model, speeds))
+    qs = [cfg.q.copy()]
+    for _ in range(steps):
+        v = mink.solve_ik(cfg, [frame, posture], dt, solver="daqp", damping=1e-3, limits=limits)
+        cfg.integrate_inplace(v, dt)
+        qs.append(cfg.q.copy())
+    return np.array(qs)
+
+
+def dls_trajectory(
+    q0: np.ndarray,
+    target_pos: np.ndarray,
+    target_quat: np.ndarray,
+    steps: int,
+    gain: float,
+    damping: float,
+) -> np.ndarray:
+    """Unconstrained DLS steps ``q += gain * dls(J, e, damping)``: ``(steps + 1, 7)``."""
+    q = np.array(q0, float)
+    qs = [q.copy()]
+    for _ in range(steps):
+        pos, quat, J = tool(q)
+        q = q + gain * dls(J, pose_error(pos, quat, target_pos, target_quat), damping)
+        qs.append(q.copy())
+    return np.array(qs)
