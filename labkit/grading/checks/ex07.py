@@ -7,7 +7,7 @@ its posture task, the torque Panda ``panda_scene``).
 | check | points | probe | what |
 |---|---|---|---|
 | ``ex07.no_task_acceleration`` | 3 | ``at_configurations`` | ``J M^-1 tau_null = 0`` to rounding |
-| ``ex07.elbow_away`` | 2 | ``at_configurations`` | the repulsion, projected, pushes the elbow away |
+| ``ex07.elbow_away`` | 2 | ``at_configurations`` | the projected repulsion pushes the elbow away |
 | ``ex07.tracking`` | 3 | ``circle`` | the circle tracked as without it; elbow further |
 
 Hidden inputs: four random configurations around the exercise's start with an
