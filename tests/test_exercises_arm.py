@@ -32,8 +32,9 @@ NOTEBOOKS = {
     "ex02": "ex02_singularity.ipynb",
     "ex03": "ex03_constrained_ik.ipynb",
     "ex07": "ex07_osc_nullspace.ipynb",
+    "ex08": "ex08_joint_limit_ik.ipynb",
 }
-POINTS = {"ex02": 8.0, "ex03": 8.0, "ex07": 8.0}
+POINTS = {"ex02": 8.0, "ex03": 8.0, "ex07": 8.0, "ex08": 7.0}
 
 
 def _namespace(name: str) -> dict:
@@ -217,3 +218,26 @@ def test_ex07_an_attracting_obstacle_loses_elbow_away() -> None:
     assert r["ex07.elbow_away"].points == 0
     assert "towards the obstacle" in r["ex07.elbow_away"].message
     assert r["ex07.no_task_acceleration"].status == "pass"
+
+
+# ------------------------------------------------------------------ ex08: tightened joint4
+
+
+def test_ex08_the_chapters_jnt_range_index_tightens_joint5_and_loses_both_mink_checks() -> None:
+    import labkit.models
+
+    ns = solution("ex08")
+
+    def by_index(model):  # the chapter's model.jnt_range[4]: that row is joint5
+        model.jnt_range[4] = [-1.0, 1.0]
+        return model
+
+    ns["tighten_joint4"] = by_index
+    ns["limited"] = by_index(labkit.models.load("panda"))
+    r = grade_in_process("ex08", ns, 12)
+    assert r["ex08.tightened"].points == 0
+    assert "changed the range of joint5" in r["ex08.tightened"].message
+    assert "jnt_range[4] is joint5" in r["ex08.tightened"].message
+    assert r["ex08.respects_limit"].points == 0
+    assert "past the tightened limit -1" in r["ex08.respects_limit"].message
+    assert r["ex08.unconstrained_violates"].status == "pass"
