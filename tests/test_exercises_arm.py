@@ -224,16 +224,13 @@ def test_ex07_an_attracting_obstacle_loses_elbow_away() -> None:
 
 
 def test_ex08_the_chapters_jnt_range_index_tightens_joint5_and_loses_both_mink_checks() -> None:
-    import labkit.models
-
     ns = solution("ex08")
 
     def by_index(model):  # the chapter's model.jnt_range[4]: that row is joint5
         model.jnt_range[4] = [-1.0, 1.0]
         return model
 
-    ns["tighten_joint4"] = by_index
-    ns["limited"] = by_index(labkit.models.load("panda"))
+    ns["tighten_joint4"] = by_index  # limited_ik tightens its own copy with it
     r = grade_in_process("ex08", ns, 12)
     assert r["ex08.tightened"].points == 0
     assert "changed the range of joint5" in r["ex08.tightened"].message
