@@ -26,7 +26,8 @@ LAYERS: list[set[str]] = [
     {"log"},  # episode logs, replay, metrics
     {"sim"},  # the session
     {"viewer"},  # viser bridge, overlays, GUI adapters
-    {"labs", "grading", "faults"},  # what a student opens or an instructor runs
+    {"labs", "faults"},  # what a student opens: labs, the fault-injection lab
+    {"grading"},  # exercise checks (their references run labs), the grader
     {"course"},  # the course server: notebooks, JupyterLab
     {"book"},  # the static edition, built from the course's executed notebooks
     {"cli"},  # the labkit command

@@ -6,7 +6,7 @@
 | ``ex06.sweep`` | 2 | ``sweep_at`` | per damping: iterations, final error, largest joint speed |
 | ``ex06.trend`` | 1 | ``sweep_at`` | the rows' trend across the dampings = the grader's |
 
-References: labkit's LM step (``labkit.controllers.iterative_ik._lm_step``)
+References: labkit's LM step (``labkit.controllers.iterative_ik.lm_step``)
 and its fixed-damping solver, ``solve_ik(method="lm", IKParams(lm_adaptive=
 False, step_tol=0, ...))``, on the Panda's tool site (``panda_position_scene``),
 which takes every step, clips to the joint limits and stops at ``|e| < TOL``.
@@ -47,9 +47,9 @@ def _panda():
 
 def reference_step(J: np.ndarray, e: np.ndarray, lam: float) -> np.ndarray:
     """labkit's LM step."""
-    from labkit.controllers.iterative_ik import _lm_step
+    from labkit.controllers.iterative_ik import lm_step
 
-    return _lm_step(J, e, lam, FLOOR)
+    return lm_step(J, e, lam, FLOOR)
 
 
 def reference_sweep(q0, target_pos, target_quat) -> list[dict]:
