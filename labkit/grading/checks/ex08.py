@@ -26,7 +26,13 @@ import mujoco
 import numpy as np
 
 import labkit.models
-from labkit.grading.checks.arm_reference import dls_trajectory, limit_excess, mink_track, panda, tool
+from labkit.grading.checks.arm_reference import (
+    dls_trajectory,
+    limit_excess,
+    mink_track,
+    panda,
+    tool,
+)
 from labkit.grading.judge import Judge
 from labkit.grading.probe import Student
 from labkit.grading.registry import Exercise
