@@ -11,7 +11,7 @@ for the IK family) it times, on the same states and targets:
   frame + posture task, joint and velocity limits.
 
 A controller step is judged against a budget, not against another library's
-micro-benchmark (DESIGN.md section 6): the table gives each step's median
+micro-benchmark (docs/architecture.md, section 6): the table gives each step's median
 time as a fraction of the 2 ms period of a 500 Hz control loop, and the
 script exits non-zero when any controller takes more than 10 % of it. Calls
 are interleaved round-robin over a set of states. The budget is judged on

@@ -2,7 +2,7 @@
 
 Run ``python bench/quadruped.py`` (``LABKIT_FAST=1`` for a short run). On the
 same standing states it times, interleaved round-robin (the machines are
-shared and noisy, DESIGN.md section 6):
+shared and noisy, docs/architecture.md, section 6):
 
 * one physics step (``mj_step``), the reference;
 * one standing-control step (``stance_control``: foot Jacobians, the

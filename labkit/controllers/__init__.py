@@ -1,7 +1,7 @@
 """Controllers: pure functions of (arm, data, target, params) -> command + diagnostics.
 
 Every controller reads ``data`` (after ``mj_forward`` / ``mj_step``), never
-calls ``mj_step`` and never writes ``data`` (DESIGN rule 1). Each returns a
+calls ``mj_step`` and never writes ``data`` (docs/architecture.md, rule 1). Each returns a
 result dataclass whose ``command`` (one value per arm joint) and ``kind``
 (:class:`labkit.robot.Command`) go straight into
 ``arm.apply(data, res.command, res.kind)`` on the simulation thread.

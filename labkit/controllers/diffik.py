@@ -36,7 +36,7 @@ joint velocity itself; it never writes ``data``.
 Position servos sag under gravity unless the model compensates it: load the
 arm with ``labkit.models.load(name, gravcomp=True)`` (the steady error then
 falls from ~10 mm to well under 2 mm). mjctrl sets ``body_gravcomp`` on the
-already compiled model, which does nothing (DESIGN section 9). mjctrl also
+already compiled model, which does nothing (docs/architecture.md, section 7). mjctrl also
 indexes ``qpos`` by dof ids, which only works when ``nq == nv``; here targets
 go through ``mj_integratePos`` on the full ``qpos`` and ``jnt_qposadr``.
 """

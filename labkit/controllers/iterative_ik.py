@@ -14,7 +14,7 @@ and takes one step of
   that lowers ‖e‖ is kept and λ ← λ/ν, one that does not is rejected and
   λ ← λν (a trust region whose size λ sets).
 
-These are textbook variants: mjctrl has no such files (DESIGN section 9).
+These are textbook variants: mjctrl has no such files (docs/architecture.md, section 7).
 Every method returns the full per-iteration history (error norm, step norm,
 λ, largest joint step, accepted) so a notebook can sweep the damping
 (exercise 6).

@@ -6,7 +6,7 @@ The task-space inertia ``Λ = (J M⁻¹ Jᵀ)⁻¹`` turns a desired task accele
 nullspace projector ``N = I - Jᵀ J̄ᵀ`` with ``J̄ = M⁻¹ Jᵀ Λ`` keeps the posture
 torque ``τ₀`` from producing any task acceleration (``J M⁻¹ N = 0``).
 
-Two forms (DESIGN section 9: say which terms are included):
+Two forms (docs/architecture.md, section 7: say which terms are included):
 
 ``form="bias"`` (default, mjctrl's ``opspace.py``)
     ``τ = Jᵀ Λ a + N τ₀ + h``. Includes Λ, the dynamically consistent
