@@ -73,15 +73,43 @@ def _setting_value(agent: Any, task: Any, key: str) -> Any:
     return None
 
 
+#: How the MPC lab plans (the ``planning`` option).
+PLANNING_MODES = ("auto", "sync", "background")
+
+
 class MPCControl:
     """The agent in the session: ``plan`` in the slow period, ``action`` every step.
 
     Every parameter reaches the agent through the session's command queue
     (applied in the simulation thread between steps, logged as events).
+
+    Planning modes (docs/decisions.md): ``"sync"`` plans inside the slow
+    callback on sim time (deterministic: tests, ``--log``, headless runs);
+    ``"background"`` posts the state to a
+    :class:`~labkit.mpc.background.BackgroundPlanner` and acts on its newest
+    finished policy; ``"auto"`` (the default) plans in the background while
+    the session runs in its own thread (an interactive lab) without a log,
+    and synchronously otherwise.
     """
 
-    def __init__(self, agent: Any, task: Any, params: ParamSet, settings: tuple[str, ...]) -> None:
+    def __init__(
+        self,
+        agent: Any,
+        task: Any,
+        params: ParamSet,
+        settings: tuple[str, ...],
+        planning: str = "auto",
+    ) -> None:
+        from labkit.mpc.background import BackgroundPlanner
+
+        if planning not in PLANNING_MODES:
+            raise InvalidInputError(
+                f"planning must be one of {', '.join(PLANNING_MODES)}, got {planning!r}"
+            )
         self.agent, self.task, self.params, self.settings = agent, task, params, settings
+        self.planning = planning
+        self.background = BackgroundPlanner(agent)
+        self.session: Any = None
         model = task.model
         zero = np.zeros(model.nu)
         if model.nu and model.actuator_ctrllimited.any():
@@ -90,6 +118,13 @@ class MPCControl:
         self.values = {"planner_ms": 0.0, **{f"cost_{n}": 0.0 for n in [*task.term_names, "total"]}}
         self.switched = False  # the planner changed: move the sliders after it
         params.observe(self.on_param)
+
+    def in_background(self) -> bool:
+        """Whether this step plans on the background thread (see the class notes)."""
+        if self.planning != "auto":
+            return self.planning == "background"
+        s = self.session
+        return s is not None and s.running and s.logger is None
 
     def on_param(self, name: str, value: Any) -> None:
         """A parameter changed (in the simulation thread): tell the agent or the task."""
@@ -106,16 +141,39 @@ class MPCControl:
             self.task.set_parameter(name[2:], np.array([float(value)]))
 
     def slow(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        bg = self.background
+        if self.in_background():
+            if self.params["plan"]:
+                bg.start().post(m, d)
+                pub = bg.published
+                if pub is not None:
+                    self.values["planner_ms"] = 1e3 * float(pub.stats.times.get("total", 0.0))
+            return
+        if bg.running:  # back to synchronous planning: one planner at a time
+            bg.stop()
         if self.params["plan"]:
             stats = self.agent.plan(m, d)
             self.values["planner_ms"] = 1e3 * float(stats.times.get("total", 0.0))
 
     def __call__(self, m: mujoco.MjModel, d: mujoco.MjData) -> np.ndarray:
-        return self.agent.action(m, d) if self.params["action"] else self.idle_ctrl
+        if not self.params["action"]:
+            return self.idle_ctrl
+        if self.in_background():
+            bg, plan = self.background, bool(self.params["plan"])
+            if plan and not bg.running:  # the first step in background mode
+                bg.start().post(m, d)
+            return bg.action(m, d, wait=plan)
+        return self.agent.action(m, d)
 
     def reset(self) -> None:
         """The session calls this after a reset."""
+        self.background.reset()  # drop a plan in flight from the old state
         self.agent.reset()
+
+    def close(self) -> None:
+        """Stop the planner thread and the agent's rollout threads."""
+        self.background.stop()
+        self.agent.close()
 
     def quantities(self, m: mujoco.MjModel, d: mujoco.MjData) -> dict[str, float]:
         for k, v in self.task.cost(m, d).items():
@@ -125,6 +183,7 @@ class MPCControl:
     def open(self, lab: Any) -> None:
         """Adopt the lab's slow period; after a planner switch, move the sliders."""
         session = lab.session
+        self.session = session
         if abs(session.slow_rate.period - self.agent.plan_period) > 1e-12:
             self.agent.set(plan_period=session.slow_rate.period)  # labs.open(..., slow_dt=...)
 
@@ -160,9 +219,11 @@ def _trace_hook(agent: Any, max_samples: int = 24) -> Callable:
 @register(
     "mpc",
     "MJPC-style MPC: pick --task and --planner; plan / action toggles, cost plots (S2.1, S2.8-9)",
-    options=("task", "planner"),
+    options=("task", "planner", "planning"),
 )
-def mpc_lab(task: str = "cartpole-swingup", planner: str = "ilqg") -> LabSpec:
+def mpc_lab(
+    task: str = "cartpole-swingup", planner: str = "ilqg", planning: str = "auto"
+) -> LabSpec:
     """A receding-horizon agent with MJPC's Plan / Action toggles.
 
     Parameters: ``planner`` (a switch keeps the nominal plan and the horizon,
@@ -170,6 +231,10 @@ def mpc_lab(task: str = "cartpole-swingup", planner: str = "ilqg") -> LabSpec:
     sliders to them, each a logged change), ``plan``, ``action``, one slider
     per tunable planner setting (:func:`tunable_sliders`), ``w_<term>`` cost
     weights and ``p_<parameter>`` scalar task parameters.
+
+    ``planning``: ``"auto"`` (background planning while the lab is served
+    without a log, synchronous otherwise), ``"sync"`` or ``"background"``
+    (see :class:`MPCControl`).
     """
     from labkit.mpc import Agent, planners, tasks
 
@@ -177,6 +242,10 @@ def mpc_lab(task: str = "cartpole-swingup", planner: str = "ilqg") -> LabSpec:
     if planner not in planners.names():
         raise UnknownNameError(
             f"unknown planner {planner!r}; planners are: {', '.join(planners.names())}"
+        )
+    if planning not in PLANNING_MODES:
+        raise InvalidInputError(
+            f"planning must be one of {', '.join(PLANNING_MODES)}, got {planning!r}"
         )
     agent = Agent(t, planner)
     model = t.model
@@ -200,7 +269,7 @@ def mpc_lab(task: str = "cartpole-swingup", planner: str = "ilqg") -> LabSpec:
             span = 1.5 * max(1.0, abs(v))
             decls.append(float_param(f"p_{n}", v, v - span, v + span, doc="task parameter"))
     params = ParamSet(decls)
-    mpc = MPCControl(agent, t, params, tuple(p.name for p in sliders))
+    mpc = MPCControl(agent, t, params, tuple(p.name for p in sliders), planning)
     act_names = [
         mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, i) or f"u{i}"
         for i in range(min(model.nu, 8))
@@ -232,5 +301,5 @@ def mpc_lab(task: str = "cartpole-swingup", planner: str = "ilqg") -> LabSpec:
         agent=agent,
         task=t,
         on_open=mpc.open,
-        on_stop=agent.close,
+        on_stop=mpc.close,
     )

@@ -105,12 +105,14 @@ Full list with sources: ``docs/decisions.md`` (D-mpc1, D-mpc2).
 
 from labkit.mpc import analytic, norms, planners, tasks
 from labkit.mpc.agent import Agent, ClosedLoop, simulate
+from labkit.mpc.background import BackgroundPlanner
 from labkit.mpc.dynamics import AnalyticSimulator, Dynamics, MujocoSimulator
 from labkit.mpc.planners import Iteration, Planner, Stats
 from labkit.mpc.task import CostBreakdown, ResidualTerm, States, Task
 from labkit.mpc.trajectory import Policy
 
 __all__ = [
+    "BackgroundPlanner",
     "Agent",
     "AnalyticSimulator",
     "ClosedLoop",
