@@ -10,9 +10,18 @@ Prints
    (``backtrack``, the default, and MJPC's ``parallel``), with the split of
    its time and the number of line-search rollouts;
 3. closed-loop cart-pole swing-up real-time factor (sim s / wall s) with
-   planning at 50 Hz, predictive sampling with N = 10, 64, 128 and iLQG.
+   synchronous planning at 50 Hz (``simulate``, free-running: the speed the
+   deterministic mode could reach), predictive sampling with N = 10, 64,
+   128, 256 and iLQG;
+4. the MPC lab as a student runs it (``labs.open("mpc", planner="sampling")``
+   with its default settings but ``n_samples``, paced at speed 1, planning
+   on the background thread): the closed-loop RTF for N = 10, 64, 128, 256
+   over the RTF of the same lab with planning and action off (physics only),
+   both measured in this run, with the plans per second, the late-plan
+   waits and the policy's lag at the end (docs/decisions.md).
 
-Usage: ``python bench/mpc.py [--threads T] [--repeats R] [--quick] [--only SECTION]``.
+Usage: ``python bench/mpc.py [--threads T] [--repeats R] [--quick] [--only SECTION]``
+(sections: sampling, ilqg, closed-loop, lab).
 Timings are the best of interleaved repeats (the machine is shared, so load
 comes in bursts; the minimum estimates the uncontended time of each side).
 """
@@ -26,7 +35,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout as mj_rollout
 
-from labkit import models
+from labkit import labs, models
 from labkit.mpc import Agent, planners, simulate, tasks
 from labkit.mpc.dynamics import FULL, default_threads
 
@@ -165,21 +174,82 @@ def bench_closed_loop(threads: int, duration: float, sizes) -> None:
         )
 
 
+def _lab_run(n_samples: int | None, wall: float) -> dict:
+    """Serve-free paced run of the MPC lab for ``wall`` seconds; what it reached.
+
+    ``n_samples=None``: the physics-only reference (plan and action off).
+    """
+    lab = labs.open("mpc", serve=False, planner="sampling", planning="background")
+    try:
+        s = lab.session
+        bg = lab.spec.session.policy.background
+        if n_samples is None:
+            s.set_param("plan", False)
+            s.set_param("action", False)
+        else:
+            s.set_param("n_samples", n_samples)
+        s.start()
+        time.sleep(0.5)  # the first plan and the pacing settle
+        sim0, w0, plans0, waits0 = s.time, time.perf_counter(), bg.plans, bg.late_waits
+        time.sleep(wall)
+        sim1, w1 = s.time, time.perf_counter()
+        s.stop()
+        theta = float(s.snapshot().qpos[1])
+        pub = bg.published
+        return {
+            "rtf": (sim1 - sim0) / (w1 - w0),
+            "plans_per_s": (bg.plans - plans0) / (w1 - w0),
+            "waits": bg.late_waits - waits0,
+            "lag_ms": 1e3 * bg.lag,
+            "plan_ms": 0.0 if pub is None else 1e3 * pub.stats.times.get("total", 0.0),
+            "up": abs(np.arctan2(np.sin(theta), np.cos(theta))) < 0.1,
+            "error": s.error,
+        }
+    finally:
+        lab.stop()
+
+
+def bench_lab(wall: float, sizes) -> None:
+    print(
+        f"\n== the MPC lab (sampling, default settings, 50 Hz planning, paced at speed 1, "
+        f"background planning, {default_threads()} rollout thread(s)), {wall:g} s wall each"
+    )
+    ref0 = _lab_run(None, wall)["rtf"]
+    rows = [(N, _lab_run(N, wall)) for N in sizes]
+    ref = max(ref0, _lab_run(None, wall)["rtf"])  # the reference before and after: the best
+    print(f"   physics-only reference RTF {ref:.3f} (before {ref0:.3f})")
+    print(
+        f"{'N':>5} {'RTF':>6} {'/ ref':>6} {'plans/s':>8} {'plan ms':>8} {'waits':>6} "
+        f"{'lag ms':>7}  upright at end?"
+    )
+    for N, r in rows:
+        print(
+            f"{N:>5} {r['rtf']:6.3f} {r['rtf'] / ref:6.3f} {r['plans_per_s']:8.1f} "
+            f"{r['plan_ms']:8.1f} {r['waits']:>6} {r['lag_ms']:7.1f}  "
+            f"{'yes' if r['up'] else 'no'}{'  ' + r['error'] if r['error'] else ''}"
+        )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--threads", type=int, default=default_threads())
     ap.add_argument("--repeats", type=int, default=30)
     ap.add_argument("--quick", action="store_true", help="fewer sizes and a shorter run")
-    ap.add_argument("--only", choices=("sampling", "ilqg", "closed-loop"), help="one section")
+    ap.add_argument(
+        "--only", choices=("sampling", "ilqg", "closed-loop", "lab"), help="one section"
+    )
     a = ap.parse_args()
     sizes = (10, 64) if a.quick else (10, 64, 128)
+    loop_sizes = (10, 128) if a.quick else (10, 64, 128, 256)
     print(f"mujoco {mujoco.__version__}; threads {a.threads}")
     if a.only in (None, "sampling"):
         bench_sampling(a.threads, a.repeats, sizes)
     if a.only in (None, "ilqg"):
         bench_ilqg(a.threads, a.repeats)
     if a.only in (None, "closed-loop"):
-        bench_closed_loop(a.threads, 2.0 if a.quick else 5.0, sizes)
+        bench_closed_loop(a.threads, 2.0 if a.quick else 5.0, loop_sizes)
+    if a.only in (None, "lab"):
+        bench_lab(2.0 if a.quick else 5.0, loop_sizes)
 
 
 if __name__ == "__main__":
