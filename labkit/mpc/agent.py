@@ -12,7 +12,9 @@ A session calls, from its simulation thread,
 Settings (``horizon``, ``n_samples``, ``exploration``, ``temperature`` ...)
 and the planner itself can change between iterations; switching planner
 keeps the nominal plan. :func:`simulate` runs a closed loop headless (tests,
-benchmarks, notebooks).
+benchmarks, notebooks). To plan on a thread of its own while a session
+runs in real time, wrap the agent in a
+:class:`~labkit.mpc.background.BackgroundPlanner` (the MPC lab does).
 """
 
 from __future__ import annotations
