@@ -20,6 +20,17 @@ Prints
    both measured in this run, with the plans per second, the late-plan
    waits and the policy's lag at the end (docs/decisions.md).
 
+Measured 2026-12-17 on the shared 2-core machine, *not quiet* (load average
+2.0-2.4 from other jobs; one rollout thread), section 4: physics-only RTF
+1.004; N = 10: RTF 0.996 (0.99 of the reference, 50 plans/s, no late wait);
+N = 64: 0.93; N = 128: 0.49 (113 ms per plan); N = 256: 0.25. Synchronous
+planning in the same minute (section 3, ``--quick``): N = 10 1.93, N = 128
+0.13 (155 ms per plan). Under that load a 128-sample plan takes 4-6 times
+its quiet-machine time (the issue's quiet figure, RTF 0.78 synchronous on one
+thread, means about 25 ms per plan), beyond the 100 ms late-plan bound;
+RTF >= 1 at N = 128 on a quiet 2-core machine is expected from those
+figures (plans 4 times faster than the bound) but was not measured.
+
 Usage: ``python bench/mpc.py [--threads T] [--repeats R] [--quick] [--only SECTION]``
 (sections: sampling, ilqg, closed-loop, lab).
 Timings are the best of interleaved repeats (the machine is shared, so load
