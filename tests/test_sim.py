@@ -375,6 +375,43 @@ def test_a_viewer_thread_follows_snapshots_while_commands_arrive():
     assert [tm for _, tm in seen] == sorted(tm for _, tm in seen)  # no reset: time only grows
 
 
+def test_wait_snapshot_without_a_version_waits_until_posted_changes_show():
+    """What S2.1 and S2.11 do: change settings, wait, print. The wait must wait."""
+    ps = ParamSet([float_param("kp", 1.0, 0.0, 10.0)])
+    gate, entered = threading.Event(), threading.Event()
+
+    def policy(m, d):
+        if d.time > 0.05 and not gate.is_set():
+            entered.set()
+            gate.wait(10.0)  # the loop is inside a step when the cell posts
+        return np.zeros(m.nu)
+
+    s = Session("cartpole", policy=policy, params=ps, speed=4.0)
+    with s.background():
+        assert entered.wait(5.0)
+        s.set_param("kp", 7.0)
+        threading.Timer(0.2, gate.set).start()
+        snap = s.wait_snapshot(timeout=5.0)
+        assert snap.params["kp"] == 7.0  # not the stale 1.0
+        assert s.snapshot().version >= snap.version
+        # Nothing pending while running: the next frame, newer than the current one.
+        v = s.snapshot().version
+        assert s.wait_snapshot(timeout=5.0).version > v
+        # Paused with nothing pending: the current snapshot is already up to date.
+        s.wait_applied(s.pause(), timeout=5.0)
+        v = s.snapshot().version
+        t0 = time.monotonic()
+        assert s.wait_snapshot(timeout=5.0).version == v
+        assert time.monotonic() - t0 < 2.0
+        # An explicit -1 still means "any snapshot": the latest at once.
+        assert s.wait_snapshot(-1, timeout=0.0).version == v
+    # Not running: commands were applied by the posting thread; no wait.
+    s.set_param("kp", 3.0)
+    assert s.wait_snapshot(timeout=5.0).params["kp"] == 3.0
+    with pytest.raises(InvalidInputError):
+        s.wait_snapshot(timeout=-1.0)
+
+
 def test_slow_motion_and_free_running_rtf():
     s = Session("cartpole", speed=0.25)
     with s.background():

@@ -1,7 +1,8 @@
 """The simulation thread's side of a session: apply commands, take steps, publish.
 
 Only code in this module (run by the thread that holds the session's run
-lock) writes ``MjData`` besides the step itself; see docs/architecture.md.
+lock: the background loop, or the caller's thread in :meth:`run_for`)
+writes ``MjData`` besides the step itself; see docs/architecture.md.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from typing import Any
 
 import mujoco
 
+from labkit.checks import finite_array
 from labkit.errors import LabkitError
 from labkit.sim.commands import Command
 from labkit.sim.snapshot import take_snapshot
@@ -188,6 +190,44 @@ class SimulationLoop:
                 return done
         return done
 
+    # -- headless running (caller's thread) ------------------------------------------
+    def run_for(self, seconds: float, *, progress: bool = False) -> Any:
+        """Run ``round(seconds / timestep)`` steps now, unpaced and deterministic.
+
+        Ignores :attr:`paused`. Only while the session is not started.
+
+        Raises
+        ------
+        LabkitError
+            When the background thread is running.
+        """
+        n = int(round(float(finite_array("seconds", seconds)) / self.timestep))
+        if self.running:
+            raise LabkitError("the session runs in the background; stop() it before run_for()")
+        bar = None
+        if progress:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=n, desc="simulating", unit="step")
+        cmds, step, clock = self.commands, self.stepper.step, time.perf_counter
+        with self._run_lock:
+            self._apply_commands()
+            for i in range(n):
+                if cmds:  # commands posted from callbacks run between steps
+                    self._apply_commands()
+                step()
+                # Publish at the render rate in wall time, so viewers can follow a
+                # headless run without slowing it down.
+                if clock() - self._last_publish_wall >= self.render_dt:
+                    self._publish()
+                if bar is not None and i % 100 == 99:
+                    bar.update(100)
+            self._publish()
+        if bar is not None:
+            bar.update(n - bar.n)
+            bar.close()
+        return self
+
     # -- publishing ---------------------------------------------------------------
     def _publish(self) -> None:
         m, d, r = self.model, self.data, self._render_data
@@ -242,3 +282,5 @@ class SimulationLoop:
     _render_data: mujoco.MjData
     _stop_flag: Any
     _run_lock: Any
+    timestep: float
+    running: bool

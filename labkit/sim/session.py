@@ -21,7 +21,6 @@ import atexit
 import contextlib
 import math
 import threading
-import time
 import weakref
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -29,7 +28,6 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from labkit.checks import finite_array
 from labkit.errors import InvalidInputError, LabkitError
 from labkit.params import ParamSet
 from labkit.sim.commands import Command, CommandQueue
@@ -445,11 +443,40 @@ class Session(SimulationLoop, EpisodeTap):
         assert snap is not None  # published at construction
         return snap
 
-    def wait_snapshot(self, after_version: int = -1, timeout: float | None = None) -> Snapshot:
-        """Block until a snapshot newer than ``after_version`` exists; return it.
+    def wait_snapshot(
+        self, after_version: int | None = None, timeout: float | None = None
+    ) -> Snapshot:
+        """Block until a snapshot that shows what was asked for exists; return it.
 
-        Returns the latest snapshot (possibly not newer) on timeout.
+        Parameters
+        ----------
+        after_version
+            Wait for a snapshot newer than this version (``-1``: any).
+            ``None`` (the default) waits until every command posted before
+            this call is applied and shown (as :meth:`wait_applied` does for
+            the last one); with none pending, a running session waits for
+            its next frame, and a paused or stopped one returns the latest at
+            once (nothing changed since).
+        timeout
+            Seconds; on timeout the latest snapshot is returned (possibly
+            not the one waited for).
+
+        Raises
+        ------
+        InvalidInputError
+            A negative or NaN timeout.
+        LabkitError
+            Called from the simulation thread with commands pending.
         """
+        timeout = None if timeout is None else check_timeout(timeout)
+        if after_version is None:
+            last = self.commands.last_id
+            if not self.commands.is_applied(last):
+                self.wait_applied(last, timeout)
+                return self.snapshot()
+            if not self.running or self._paused:
+                return self.snapshot()
+            after_version = self.snapshot().version
         snap = self.publisher.wait(after_version, timeout)
         assert snap is not None
         return snap
@@ -457,41 +484,3 @@ class Session(SimulationLoop, EpisodeTap):
     def subscribe(self, fn: Callable[[Snapshot], None]) -> Callable[[], None]:
         """Call ``fn(snapshot)`` (in the sim thread) at each publish; return unsubscribe."""
         return self.publisher.subscribe(fn)
-
-    # -- headless running (caller's thread) ------------------------------------------
-    def run_for(self, seconds: float, *, progress: bool = False) -> Session:
-        """Run ``round(seconds / timestep)`` steps now, unpaced and deterministic.
-
-        Ignores :attr:`paused`. Only while the session is not started.
-
-        Raises
-        ------
-        LabkitError
-            When the background thread is running.
-        """
-        n = int(round(float(finite_array("seconds", seconds)) / self.timestep))
-        if self.running:
-            raise LabkitError("the session runs in the background; stop() it before run_for()")
-        bar = None
-        if progress:
-            from tqdm.auto import tqdm
-
-            bar = tqdm(total=n, desc="simulating", unit="step")
-        cmds, step, clock = self.commands, self.stepper.step, time.perf_counter
-        with self._run_lock:
-            self._apply_commands()
-            for i in range(n):
-                if cmds:  # commands posted from callbacks run between steps
-                    self._apply_commands()
-                step()
-                # Publish at the render rate in wall time, so viewers can follow a
-                # headless run without slowing it down.
-                if clock() - self._last_publish_wall >= self.render_dt:
-                    self._publish()
-                if bar is not None and i % 100 == 99:
-                    bar.update(100)
-            self._publish()
-        if bar is not None:
-            bar.update(n - bar.n)
-            bar.close()
-        return self

@@ -149,8 +149,17 @@ class ReplaySource:
         assert snap is not None  # published at construction
         return snap
 
-    def wait_snapshot(self, after_version: int = -1, timeout: float | None = None) -> Snapshot:
-        """Block until a snapshot newer than ``after_version`` exists (or timeout)."""
+    def wait_snapshot(
+        self, after_version: int | None = None, timeout: float | None = None
+    ) -> Snapshot:
+        """Block until a snapshot newer than ``after_version`` exists (or timeout).
+
+        ``None``: the next frame while playing, the latest at once while paused.
+        """
+        if after_version is None:
+            if self._paused or not self.running:
+                return self.snapshot()
+            after_version = self.snapshot().version
         snap = self.publisher.wait(after_version, timeout)
         assert snap is not None
         return snap
