@@ -17,7 +17,7 @@ from labkit.params import (
     int_param,
 )
 from labkit.sim import Session
-from labkit.viewer.param_controls import bind_viser
+from labkit.viewer.param_controls import bind_viser, log_slider_key
 from labkit.viewer.widgets import param_panel as ipywidgets_panel
 
 
@@ -107,12 +107,22 @@ def test_bind_viser_both_directions_through_the_session(viser_server):
     s = Session("cartpole", params=ps, log=True)
     handles = bind_viser(ps, viser_server.gui, s.set_param, folder="gains")
     kp = handles["kp"]
-    # A log-scale parameter is a slider over log10(value).
-    assert kp.value == pytest.approx(math.log10(50.0))
-    kp.value = 2.0  # a GUI edit: goes through the session's command buffer
-    assert ps.kp == pytest.approx(100.0)
+    # A log-scale parameter reads in its unit (not the exponent), with a log
+    # slider below it marked at each decade in that unit.
+    assert kp.value == pytest.approx(50.0) and kp.label == "kp [N m/rad]"
+    slider = handles[log_slider_key("kp")]
+    assert slider.value == pytest.approx(math.log10(50.0))
+    marks = slider._impl.props._marks  # viser keeps the marks it sends as a private prop
+    assert [(m.value, m.label) for m in marks] == [(0, "1"), (1, "10"), (2, "100"), (3, "1000")]
+    slider.value = 2.0  # a GUI edit: goes through the session's command buffer
+    assert ps.kp == pytest.approx(100.0) and kp.value == pytest.approx(100.0)
+    kp.value = 300.0  # typed in the unit
+    assert ps.kp == 300.0 and slider.value == pytest.approx(math.log10(300.0))
+    kp.value = 5000.0  # out of range: refused, the box snaps back, the hint says why
+    assert ps.kp == 300.0 and kp.value == 300.0 and "out of range" in kp.hint
+    s.set_param("kp", 100.0)
     ev = [e for e in s.events if e["kind"] == "param"]
-    assert len(ev) == 1 and ev[0]["name"] == "kp" and ev[0]["value"] == pytest.approx(100.0)
+    assert [e["value"] for e in ev] == pytest.approx([100.0, 300.0, 100.0])
     # A change from code shows up in the GUI, without echoing back as a new event.
     s.set_param("horizon", 40)
     assert handles["horizon"].value == 40
@@ -121,6 +131,8 @@ def test_bind_viser_both_directions_through_the_session(viser_server):
     handles["gravity_comp"].value = False
     assert ps.gravity_comp is False
     assert [e["name"] for e in s.events if e["kind"] == "param"] == [
+        "kp",
+        "kp",
         "kp",
         "horizon",
         "gravity_comp",

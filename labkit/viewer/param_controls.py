@@ -45,9 +45,11 @@ def bind_viser(
     Notes
     -----
     Float and int parameters need both ``low`` and ``high`` for a slider;
-    unbounded ones become a number box. A log-scale float is a slider over
-    ``log10(value)``, labelled ``name (log10)``. Invalid edits are reported on
-    the control's hint and the control snaps back to the current value.
+    unbounded ones become a number box. A log-scale float is a number box
+    showing the value in its unit (``handles[name]``) and, below it, a slider
+    over ``log10(value)`` marked at each decade in that unit
+    (``handles[log_slider_key(name)]``). Invalid edits are reported on the
+    control's hint and the control snaps back to the current value.
     """
     submit = on_change or params.set
     handles: dict[str, Any] = {}
@@ -57,52 +59,81 @@ def bind_viser(
     try:
         for p in params:
             handles[p.name] = _viser_control(p, params[p.name], gui)
+            if p.kind == "float" and p.log:
+                handles[log_slider_key(p.name)] = _log_slider(p, params[p.name], gui)
     finally:
         if ctx is not None:
             ctx.__exit__(None, None, None)
 
     def to_widget(p: Param, v: Any) -> Any:
-        if p.kind == "choice":
-            return str(v)  # viser dropdowns hold strings
-        return math.log10(v) if (p.kind == "float" and p.log) else v
+        return str(v) if p.kind == "choice" else v  # viser dropdowns hold strings
 
     def from_widget(p: Param, w: Any) -> Any:
-        if p.kind == "float" and p.log:
-            return float(10.0 ** float(w))
         if p.kind == "int":
             return int(round(float(w)))
         if p.kind == "choice":
             return {str(c): c for c in p.choices or ()}.get(w, w)
         return w
 
+    def edited(p: Param, handle: Any, value: Any, shown: Any) -> None:
+        try:
+            submit(p.name, value)
+        except InvalidInputError as exc:
+            handle.hint = str(exc)
+            handle.value = shown
+
     for p in params:
         handle = handles[p.name]
 
         def callback(event: Any, p: Param = p, handle: Any = handle) -> None:
             value = from_widget(p, handle.value)
-            current = params[p.name]
-            if p.kind == "float" and p.log:
-                # The slider holds an exponent: compare in exponent space so
-                # an echo of our own update does not post a spurious change.
-                if abs(math.log10(current) - float(handle.value)) < 1e-12:
-                    return
-            elif value == current:
-                return
-            try:
-                submit(p.name, value)
-            except InvalidInputError as exc:
-                handle.hint = str(exc)
-                handle.value = to_widget(p, current)
+            if value != params[p.name]:
+                edited(p, handle, value, to_widget(p, params[p.name]))
 
         handle.on_update(callback)
+        slider = handles.get(log_slider_key(p.name))
+        if slider is not None:
+
+            def slid(event: Any, p: Param = p, slider: Any = slider) -> None:
+                # The slider holds an exponent: compare in exponent space so an
+                # echo of our own update does not post a spurious change.
+                current = params[p.name]
+                if abs(math.log10(current) - float(slider.value)) >= 1e-9:
+                    edited(p, slider, float(10.0 ** float(slider.value)), math.log10(current))
+
+            slider.on_update(slid)
 
     def observer(name: str, value: Any) -> None:
         h = handles.get(name)
         if h is not None:
             h.value = to_widget(params.spec(name), value)
+        slider = handles.get(log_slider_key(name))
+        if slider is not None:
+            slider.value = math.log10(value)
 
     handles["_unbind"] = params.observe(observer)
     return handles
+
+
+def log_slider_key(name: str) -> str:
+    """The key of a log-scale parameter's slider in :func:`bind_viser`'s handles."""
+    return f"{name}:log"
+
+
+def _log_slider(p: Param, value: float, gui: Any) -> Any:
+    """A slider over ``log10(value)``, marked at each decade in the parameter's unit."""
+    lo, hi = math.log10(p.low), math.log10(p.high)  # type: ignore[arg-type]
+    decades = range(math.ceil(lo - 1e-9), math.floor(hi + 1e-9) + 1)
+    marks = tuple((float(k), f"{10.0**k:g}") for k in decades)
+    return gui.add_slider(
+        f"{p.name} (log scale)",
+        lo,
+        hi,
+        p.slider_step(),
+        math.log10(value),
+        marks=marks or None,
+        hint=f"drag on a log scale; the value in {p.unit or 'its unit'} is in the box above",
+    )
 
 
 def _viser_control(p: Param, value: Any, gui: Any) -> Any:
@@ -118,11 +149,8 @@ def _viser_control(p: Param, value: Any, gui: Any) -> Any:
             )
         return gui.add_dropdown(p.label, options, initial_value=str(value), hint=hint)
     bounded = p.low is not None and p.high is not None
-    if p.kind == "float" and p.log:
-        lo, hi = math.log10(p.low), math.log10(p.high)  # type: ignore[arg-type]
-        return gui.add_slider(
-            f"{p.label} (log10)", lo, hi, p.slider_step(), math.log10(value), hint=hint
-        )
+    if p.kind == "float" and p.log:  # the value in its unit; a log slider follows below
+        return gui.add_number(p.label, float(value), min=p.low, max=p.high, hint=hint)
     if bounded:
         if p.kind == "int":
             return gui.add_slider(
