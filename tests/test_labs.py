@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -108,6 +109,33 @@ def test_mpc_lab_options_and_toggles():
             "planner",
             "w_vertical",
         ]
+    finally:
+        lab.stop()
+
+
+@pytest.mark.parametrize(
+    ("task", "body"),
+    [("cartpole-balance", "pole"), ("particle", "pointmass"), ("panda-reach", "link7")],
+)
+def test_mpc_lab_has_a_push_on_the_tip_that_moves_it_and_is_logged(task, body):
+    from labkit.viewer.app import Viewer
+
+    lab = labs.open("mpc", serve=False, task=task, log=True)
+    try:
+        spec = lab.spec.view.push
+        assert spec is not None and spec["body"] == body  # the Push button and the P key
+        m, bid = lab.session.model, lab.session.model.body(body).id
+        # About 1 m/s of velocity change on the pushed subtree: J = F dt = m dv.
+        impulse = spec["magnitude"] * spec["duration"]
+        assert impulse == pytest.approx(m.body_subtreemass[bid] * 1.0)
+        lab.run(0.05)
+        before = lab.session.snapshot().qvel.copy()
+        # What the viewer's button posts, without a browser.
+        Viewer.push(SimpleNamespace(push_spec=spec, session=lab.session))
+        lab.run(0.1)
+        pushes = [e for e in lab.session.events if e["kind"] == "push"]
+        assert len(pushes) == 1 and pushes[0]["name"] == body
+        assert np.abs(lab.session.snapshot().qvel - before).max() > 0.3
     finally:
         lab.stop()
 

@@ -26,6 +26,42 @@ def side_push(body: str, magnitude: float = 40.0, duration: float = 0.1) -> dict
     }
 
 
+def tip_push(
+    model: mujoco.MjModel, delta_v: float = 1.0, duration: float = 0.1
+) -> dict[str, Any] | None:
+    """A Push along world x on the tip of the model's deepest moving chain.
+
+    The tip is the deepest body that moves (no mocap, not welded to the
+    world), taken together with the bodies welded to it (the Panda's hand is
+    welded to ``link7``). The force gives the tip's subtree about
+    ``delta_v`` m/s: impulse ``F duration = subtree mass * delta_v``, so the
+    push is as telling on a 0.1 kg pole as on an arm. ``None`` when nothing
+    moves.
+    """
+    moving = [
+        b
+        for b in range(1, model.nbody)
+        if model.body_weldid[b] != 0 and model.body_mocapid[b] == -1
+    ]
+    if not moving:
+        return None
+
+    def depth(b: int) -> int:
+        n = 0
+        while b:
+            b, n = int(model.body_parentid[b]), n + 1
+        return n
+
+    tip = int(model.body_weldid[max(moving, key=lambda b: (depth(b), -b))])
+    mass = float(model.body_subtreemass[tip])
+    return {
+        "body": model.body(tip).name,
+        "magnitude": mass * delta_v / duration,
+        "direction": (1.0, 0.0, 0.0),
+        "duration": duration,
+    }
+
+
 def mocap_index(model: mujoco.MjModel, body: str) -> int:
     """The mocap index of ``body`` (``data.mocap_pos[i]``)."""
     return int(model.body_mocapid[model.body(body).id])

@@ -13,7 +13,7 @@ import mujoco
 import numpy as np
 
 from labkit.errors import InvalidInputError, UnknownNameError
-from labkit.labs.common import quantity_reader
+from labkit.labs.common import quantity_reader, tip_push
 from labkit.labs.registry import register
 from labkit.labs.spec import LabSpec, PlotSpec, SessionSpec, ViewSpec
 from labkit.params import Param, ParamSet, bool_param, choice_param, float_param, int_param
@@ -221,6 +221,8 @@ def mpc_lab(task: str = "cartpole-swingup", planner: str = "ilqg") -> LabSpec:
             # Drag the mocap body a task parameter follows (panda-reach's
             # target, the particle's goal); tasks without one get no gizmo.
             target=next((body for body, _ in t.mocap.values()), None),
+            # The cart-pole's most telling experiment: knock the pole, watch it recover.
+            push=tip_push(model),
             traces=True,
             plots=[
                 PlotSpec("cost", costs, quantity_reader(*[f"cost_{n}" for n in costs])),
