@@ -291,3 +291,40 @@ def test_push_shows_an_applied_force_arrow():
         np.testing.assert_allclose(seg[0, 1] - seg[0, 0], [0, 0.4, 0], atol=1e-5)
     finally:
         lab.stop()
+
+
+def _moving_points(model, snap) -> np.ndarray:
+    """Surface bounds of every geom on a body that moves (the reference, from the snapshot)."""
+    body = model.geom_bodyid
+    keep = (model.body_weldid[body] != 0) & (model.geom_rbound > 0)
+    pos, r = snap.geom_xpos[keep], model.geom_rbound[keep]
+    up = np.array([0.0, 0.0, 1.0])
+    return np.concatenate([pos + r[:, None] * up, pos - r[:, None] * up])
+
+
+@pytest.mark.parametrize(
+    ("name", "kw"),
+    [("mpc", {"task": "cartpole-balance"}), ("mpc", {"task": "particle"}), ("opspace", {})],
+)
+def test_camera_frames_what_moves_and_small_scenes_do_not_look_tiny(name, kw):
+    lab = labs.open(name, serve=False, **kw)
+    try:
+        lab.serve()
+        cam = lab.viewer.server.initial_camera
+        eye, look = np.asarray(cam.position), np.asarray(cam.look_at)
+        half_fov = 0.5 * float(cam.fov)
+        axis = (look - eye) / np.linalg.norm(look - eye)
+        pts = _moving_points(lab.session.model, lab.session.snapshot())
+        rays = (pts - eye) / np.linalg.norm(pts - eye, axis=1)[:, None]
+        angles = np.arccos(np.clip(rays @ axis, -1.0, 1.0))
+        assert angles.max() < half_fov  # all of it in view
+        # And not tiny: the model spans at least a third of the half field of view
+        # (the 1 m cart-pole on its 4 m rail used to take a sixth).
+        mid = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+        size = np.linalg.norm(pts - mid, axis=1).max()
+        assert np.arcsin(size / np.linalg.norm(mid - eye)) > half_fov / 3
+        if lab.viewer.gizmo is not None:  # the target gizmo grows with the scene
+            handle = lab.viewer.gizmo.handle
+            assert handle.scale > 0.2 * size and handle.line_width >= 5
+    finally:
+        lab.stop()

@@ -44,7 +44,7 @@ import numpy as np
 import viser
 
 from labkit.viewer import embed, playback
-from labkit.viewer.geometry import DEFAULT_GROUPS_VISIBLE
+from labkit.viewer.geometry import DEFAULT_GROUPS_VISIBLE, moving_bounds
 from labkit.viewer.overlays import AppliedForces, Contacts, SiteFrames, TargetGizmo, Traces
 from labkit.viewer.param_controls import bind_viser
 from labkit.viewer.plots import LivePlot
@@ -59,6 +59,11 @@ def stop_all() -> None:
     for v in list(_VIEWERS):
         with contextlib.suppress(Exception):
             v.stop()
+
+
+#: Frames smaller than this (width, height in CSS pixels) start with the panel
+#: minimized: the notebook's 520 px frame, a phone.
+SMALL_FRAME = (700, 600)
 
 
 class Viewer:
@@ -162,6 +167,7 @@ class Viewer:
             self.readout = None
             if panels:
                 self._build_panels()
+                self.server.on_client_connect(self._fit_panel)
             self.render(session.snapshot())
         except BaseException:
             self.stop()  # frees the port and the session subscription
@@ -288,15 +294,38 @@ class Viewer:
     # -- building blocks ----------------------------------------------------
 
     def _init_camera(self) -> None:
-        # Frame the model like MuJoCo does (its statistic centre and extent),
-        # seen from the front-right and a little above; z is up.
-        extent = float(self.model.stat.extent) or 1.0
-        center = np.asarray(self.model.stat.center, dtype=float)
+        # Frame what moves (the sphere its joints keep it in, swings included),
+        # seen from the front-right and a little above; z is up. MuJoCo's
+        # stat.extent, used when nothing moves, also covers floors and rails.
+        snap = self.session.snapshot()
+        bounds = moving_bounds(self.model, snap.xpos, snap.geom_xpos)
+        if bounds is None:
+            bounds = (np.asarray(self.model.stat.center), 0.5 * (self.model.stat.extent or 1.0))
+        center, radius = bounds
+        self.frame_radius = float(radius)
         with contextlib.suppress(Exception):
             self.server.scene.set_up_direction("+z")
             cam = self.server.initial_camera
-            cam.position = tuple(center + extent * np.array([0.9, -0.9, 0.55]))
+            # The sphere fills the vertical field of view with a small margin.
+            distance = 1.1 * radius / np.sin(0.5 * float(cam.fov))
+            view = np.array([0.9, -0.9, 0.55]) / np.linalg.norm([0.9, -0.9, 0.55])
+            cam.position = tuple(center + distance * view)
             cam.look_at = tuple(center)
+
+    def _fit_panel(self, client: Any) -> None:
+        # In a small frame (the notebook's 520 px) the open panel would cover a
+        # third of the scene: start it minimized there, for that client only.
+        seen = threading.Event()
+
+        def first_camera(camera: Any) -> None:
+            if seen.is_set():
+                return
+            seen.set()
+            h, w = camera.image_height, camera.image_width
+            if 0 < h < SMALL_FRAME[1] or 0 < w < SMALL_FRAME[0]:
+                client.gui.main_panel.minimize()
+
+        client.camera.on_update(first_camera)
 
     def _make_gizmo(self, target: str | None) -> TargetGizmo | None:
         if target is None:
@@ -306,7 +335,8 @@ class Viewer:
             if bid < 0 or self.model.body_mocapid[bid] < 0:
                 return None
             target = "target"
-        return TargetGizmo(self.server, self.session, target)
+        # A third of the framed scene: as easy to grab on the particle as on the arm.
+        return TargetGizmo(self.server, self.session, target, scale=self.frame_radius / 3.0)
 
     def _build_panels(self) -> None:
         gui = self.server.gui

@@ -227,3 +227,39 @@ def shape_fingerprint(model: mujoco.MjModel, geoms: list[int]) -> tuple:
 def body_label(model: mujoco.MjModel, body: int) -> str:
     name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, body)
     return (name or f"body{body}").replace("/", "_")
+
+
+def moving_bounds(
+    model: mujoco.MjModel, xpos: np.ndarray, geom_xpos: np.ndarray
+) -> tuple[np.ndarray, float] | None:
+    """Centre and radius of a sphere the moving geoms stay in, whatever their joints do.
+
+    Each geom that moves can reach, around the root body of its kinematic
+    tree, as far as it is from that root now plus its bounding radius (a
+    cart-pole's pole swings around the cart; an arm reaches around its
+    base). Geoms welded to the world (floors, rails, walls) are left out and
+    mocap bodies (targets, goals) kept: the camera frames what the lab is
+    about. ``model.stat.extent`` also covers the static scene, so a one-metre
+    cart-pole on a four-metre rail would look tiny. ``None`` when nothing
+    moves.
+
+    Parameters
+    ----------
+    xpos, geom_xpos
+        Body and geom positions of one state (a snapshot's).
+    """
+    body = model.geom_bodyid
+    keep = (model.body_weldid[body] != 0) | (model.body_mocapid[body] >= 0)
+    keep &= model.geom_rbound > 0  # planes have no bound
+    if not np.any(keep):
+        return None
+    root = np.asarray(xpos)[model.body_rootid[body[keep]]]
+    reach = np.linalg.norm(np.asarray(geom_xpos)[keep] - root, axis=1) + model.geom_rbound[keep]
+    lo = (root - reach[:, None]).min(axis=0)
+    hi = (root + reach[:, None]).max(axis=0)
+    floors = (model.geom_bodyid == 0) & (model.geom_type == int(_T.mjGEOM_PLANE))
+    if np.any(floors):  # nothing reaches below the floor: frame what is above it
+        lo[2] = min(max(lo[2], float(model.geom_pos[floors, 2].max())), hi[2])
+    center = 0.5 * (lo + hi)
+    radius = 0.5 * float(np.max(hi - lo))  # the largest side fits the view
+    return center, radius

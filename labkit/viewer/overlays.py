@@ -49,7 +49,9 @@ class TargetGizmo:
     body
         Name of the mocap body.
     scale
-        Size of the gizmo in metres.
+        Size of the gizmo in metres (the viewer scales it with the scene).
+    line_width
+        Width of its handles in pixels: wide enough to grab at the first try.
     rotations
         Allow rotating the target (orientation tasks).
 
@@ -67,6 +69,7 @@ class TargetGizmo:
         *,
         scale: float = 0.15,
         rotations: bool = True,
+        line_width: float = 6.0,
     ) -> None:
         model = session.model
         bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body)
@@ -86,6 +89,7 @@ class TargetGizmo:
         self.handle = server.scene.add_transform_controls(
             f"/overlays/target/{body}",
             scale=scale,
+            line_width=line_width,  # thick handles: a grab that misses orbits the camera
             disable_rotations=not rotations,
             depth_test=False,
             position=self._last[0],
