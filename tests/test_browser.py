@@ -102,6 +102,40 @@ def test_lab_page_renders_and_gui_reaches_the_session(browser):
         lab.stop()
 
 
+def test_hotkeys_do_not_fire_from_a_focused_slider_and_small_frames_hide_the_panel(browser):
+    lab = labs.open("opspace")
+    page = browser.new_page(viewport={"width": 960, "height": 800})
+    try:
+        page.goto(lab.url)
+        page.get_by_role("button", name="Pause").wait_for(timeout=60_000)
+        assert not lab.session.paused
+        # Arrow right on a focused slider moves the slider, not the simulation.
+        thumb = page.get_by_role("slider").first
+        thumb.focus()
+        before = lab.params["pos_stiffness"]
+        for _ in range(3):
+            page.keyboard.press("ArrowRight")
+        _wait(lambda: lab.params["pos_stiffness"] > before, 20, "the slider to move")
+        time.sleep(1.0)  # a step command would have been applied by now
+        assert not lab.session.paused
+        assert not [e for e in lab.session.events if e["kind"] in ("step", "pause")]
+        # Out of the slider the same key single-steps (the hotkey still works).
+        page.mouse.click(200, 300)
+        page.keyboard.press("ArrowRight")
+        _wait(lambda: lab.session.paused, 20, "the arrow key to single-step")
+        page.close()
+
+        # The notebook's 520 px frame: the panel starts minimized, the scene is free.
+        page = browser.new_page(viewport={"width": 900, "height": 520})
+        page.goto(lab.url)
+        pause = page.get_by_role("button", name="Resume")
+        pause.wait_for(state="attached", timeout=60_000)
+        _wait(lambda: not pause.is_visible(), 20, "the panel to start minimized")
+    finally:
+        page.close()
+        lab.stop()
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -45,6 +45,7 @@ import viser
 
 from labkit.viewer import embed, playback
 from labkit.viewer.geometry import DEFAULT_GROUPS_VISIBLE, moving_bounds
+from labkit.viewer.keyguard import add_key_guard
 from labkit.viewer.overlays import AppliedForces, Contacts, SiteFrames, TargetGizmo, Traces
 from labkit.viewer.param_controls import bind_viser
 from labkit.viewer.plots import LivePlot
@@ -313,16 +314,14 @@ class Viewer:
             cam.look_at = tuple(center)
 
     def _fit_panel(self, client: Any) -> None:
-        # In a small frame (the notebook's 520 px) the open panel would cover a
-        # third of the scene: start it minimized there, for that client only.
+        # In a small frame the open panel would hide a third of the scene.
         seen = threading.Event()
 
         def first_camera(camera: Any) -> None:
             if seen.is_set():
                 return
             seen.set()
-            h, w = camera.image_height, camera.image_width
-            if 0 < h < SMALL_FRAME[1] or 0 < w < SMALL_FRAME[0]:
+            if 0 < camera.image_height < SMALL_FRAME[1] or 0 < camera.image_width < SMALL_FRAME[0]:
                 client.gui.main_panel.minimize()
 
         client.camera.on_update(first_camera)
@@ -381,6 +380,7 @@ class Viewer:
 
     def _add_hotkeys(self) -> None:
         s = self.session
+        self.controls["key_guard"] = add_key_guard(self.server.gui)  # not from focused inputs
         keys: list[tuple[str, str, Callable[[], Any]]] = [
             ("Pause / resume", "space", s.toggle_pause),
             ("Reset", "R", self._reset),
