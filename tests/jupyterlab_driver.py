@@ -142,7 +142,8 @@ def connected_viewer(page, timeout_s: float = 60) -> str:
     link = output.locator("a")
     assert link.get_attribute("href") == src and link.inner_text().strip() == src
     frame = page.frame_locator(".labkit-viewer iframe").first
-    frame.get_by_role("button", name="Pause").wait_for(timeout=timeout_s * 1000)
-    # Attached, not visible: a busy software renderer may lay the panel out late.
+    # The 520 px frame starts with the panel minimized to its "Connected" bar
+    # (no Pause button to wait for). Attached, not visible: a busy software
+    # renderer may lay the panel out late.
     frame.get_by_text("Connected").first.wait_for(state="attached", timeout=timeout_s * 1000)
     return urljoin(page.url, src)

@@ -210,10 +210,10 @@ def test_notebook_in_jupyterlab_shows_a_connected_viewer(browser, tmp_path):
         page.get_by_role("menuitem", name="Run", exact=True).click()
         page.get_by_text("Run All Cells", exact=True).click()
         frame = page.frame_locator(".jp-OutputArea-output iframe").first
-        frame.get_by_role("button", name="Pause").wait_for(timeout=60_000)
+        # The 520 px frame starts with the panel minimized to its "Connected" bar.
+        frame.get_by_text("Connected").first.wait_for(timeout=60_000)
         src = page.locator(".jp-OutputArea-output iframe").first.get_attribute("src")
         assert src.startswith("http://127.0.0.1:")
-        frame.get_by_text("Connected").first.wait_for(timeout=20_000)
     except BaseException:
         page.screenshot(path=str(tmp_path / "jupyterlab.png"))
         print("screenshot:", tmp_path / "jupyterlab.png")
