@@ -29,7 +29,8 @@ sync_api = pytest.importorskip("playwright.sync_api", reason="Playwright for Pyt
 
 from labkit import labs  # noqa: E402
 
-pytestmark = pytest.mark.timeout(120)
+# One chromium at a time (xdist group): two at once on 2 cores starve the renderers.
+pytestmark = [pytest.mark.timeout(300), pytest.mark.xdist_group("browser")]
 
 
 @pytest.fixture(scope="module")

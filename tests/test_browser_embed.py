@@ -41,7 +41,7 @@ sync_api = pytest.importorskip("playwright.sync_api", reason="Playwright for Pyt
 if shutil.which("jupyter") is None:
     pytest.skip("jupyter is not installed", allow_module_level=True)
 
-pytestmark = pytest.mark.timeout(240)
+pytestmark = [pytest.mark.timeout(300), pytest.mark.xdist_group("browser")]
 
 TOKEN = "labkit-test-token"
 

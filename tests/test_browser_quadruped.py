@@ -14,7 +14,7 @@ from test_browser import _canvas_std, _wait, browser  # noqa: F401  (browser: a 
 
 from labkit import labs
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = [pytest.mark.timeout(300), pytest.mark.xdist_group("browser")]
 
 
 def test_quadruped_lab_renders_stands_and_pushes_with_the_slider_force(browser):  # noqa: F811

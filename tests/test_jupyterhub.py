@@ -44,7 +44,7 @@ if not CHP.exists() and shutil.which("configurable-http-proxy") is None:
 RECIPE = REPO / "deploy" / "jupyterhub" / "jupyterhub_config.py"
 STUDENTS = ("ada", "grace", "alan")
 
-pytestmark = pytest.mark.timeout(600)
+pytestmark = [pytest.mark.timeout(600), pytest.mark.xdist_group("browser")]
 
 
 def _hub_config(tmp: Path, hub_port: int) -> Path:
