@@ -44,7 +44,9 @@ if not CHP.exists() and shutil.which("configurable-http-proxy") is None:
 RECIPE = REPO / "deploy" / "jupyterhub" / "jupyterhub_config.py"
 STUDENTS = ("ada", "grace", "alan")
 
-pytestmark = [pytest.mark.timeout(600), pytest.mark.xdist_group("browser")]
+# Three students with live labs do not fit a 2-core CI machine yet (issue 13): the README's
+# command leaves this test out (-m "not hub"); run it with `python -m pytest -m hub`.
+pytestmark = [pytest.mark.timeout(600), pytest.mark.xdist_group("browser"), pytest.mark.hub]
 
 
 def _hub_config(tmp: Path, hub_port: int) -> Path:
