@@ -54,7 +54,8 @@ def _wait(cond, timeout: float, what: str, poll: float = 0.1):
 def _canvas_std(page) -> float:
     from PIL import Image
 
-    png = page.locator("canvas[data-engine]").first.screenshot()  # three.js, not uPlot
+    # three.js, not uPlot; a long limit: a software renderer on a busy 2-core machine is slow.
+    png = page.locator("canvas[data-engine]").first.screenshot(timeout=90_000)
     img = np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=float)
     return float(img.std())
 

@@ -385,8 +385,8 @@ def test_push_sliders_set_the_push_and_its_log_replays_exactly():
     s.set_param("push_force", 250.0)
     s.set_param("push_duration", 0.05)
     lab.run(0.1)
-    assert lab.spec.push["magnitude"] == 250.0 and lab.spec.push["duration"] == 0.05
-    push = dict(lab.spec.push)
+    assert lab.spec.view.push["magnitude"] == 250.0 and lab.spec.view.push["duration"] == 0.05
+    push = dict(lab.spec.view.push)
     s.push(push.pop("body"), **push)
     lab.run(pick(full=1.0, fast=0.4))
     log = s.episode()

@@ -47,11 +47,24 @@ def _hideable(folder: Path) -> bool:
     return not any(p.is_relative_to(folder) for p in needed)
 
 
+def _import_roots() -> list[Path]:
+    """Where the kernel imports from: this process's import path and labkit's own folder."""
+    import labkit
+
+    roots = {Path(p).resolve() for p in sys.path if p and Path(p).is_dir()}
+    roots.add(Path(labkit.__file__).resolve().parents[1])
+    return sorted(roots)
+
+
 def _args(exe: str, work: Path, hide: Sequence[Path]) -> list[str]:
     args = [exe, "--unshare-all", "--die-with-parent"]
     # ipykernel polls its parent's pid, which reads as 1 in the new PID namespace: say so.
     args += ["--setenv", "JPY_PARENT_PID", "1"]
     args += ["--ro-bind", "/", "/", "--dev", "/dev", "--proc", "/proc", "--tmpfs", "/tmp"]
+    # The empty /tmp must still hold what the kernel imports (a checkout under /tmp).
+    for path in _import_roots():
+        if path.is_relative_to("/tmp"):
+            args += ["--ro-bind", str(path), str(path)]
     for folder in hide:
         if _hideable(Path(folder)):
             args += ["--tmpfs", str(Path(folder).resolve())]
