@@ -20,6 +20,11 @@ from pathlib import Path
 import pytest
 
 os.environ.setdefault("LABKIT_FAST", "1")
+# A lab a notebook opens simulates this long, then stops (labkit.fast.lab_wall_limit).
+os.environ.setdefault("LABKIT_LAB_SECONDS", "4")  # as long as a book playback
+
+# The Chinese twins share the English notebooks' code: nbmake runs each notebook once.
+collect_ignore_glob = ["notebooks/zh/*", "solutions/zh/*", "exercises/zh/*"]
 
 _MENAGERIE = Path(__file__).resolve().parent.parent / "shared" / "menagerie"
 if "MENAGERIE_ROOT" not in os.environ and _MENAGERIE.is_dir():

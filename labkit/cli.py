@@ -3,7 +3,8 @@
 ``labkit lab NAME`` opens one interactive lab in the browser (no Jupyter),
 ``labkit course`` opens JupyterLab on the course notebooks, ``labkit replay``
 and ``labkit report`` turn an episode log into a replay or a report,
-``labkit book`` builds the static edition, and ``labkit grade`` grades
+``labkit book`` builds the static edition, ``labkit i18n`` keeps the Chinese
+notebooks in step with the English ones, and ``labkit grade`` grades
 submitted exercise notebooks. Each
 subcommand lives in the module that owns its concept; this file only parses
 arguments. ``--host`` defaults to ``LABKIT_HOST``, else 127.0.0.1.
@@ -79,6 +80,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--capture", action="store_true", help="execute the notebooks first (under pytest)"
     )
 
+    i18n = sub.add_parser("i18n", help="keep the Chinese notebooks in step with the English")
+    from labkit.i18n.cli import add_arguments as add_i18n_arguments
+
+    add_i18n_arguments(i18n)
+
     grade = sub.add_parser("grade", help="grade submitted exercise notebooks")
     from labkit.grading.cli import add_grade_arguments
 
@@ -140,6 +146,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             from labkit.book import book_main
 
             return book_main(args)
+        if args.command == "i18n":
+            from labkit.i18n.cli import i18n_main
+
+            return i18n_main(args)
         if args.command == "grade":
             from labkit.grading.cli import grade_main
 

@@ -77,8 +77,11 @@ def setup(*, seed: int | None = 0, quiet: bool = False) -> SetupInfo:
 
     from labkit import __version__
     from labkit.fast import fast_mode
+    from labkit.i18n import t
+    from labkit.i18n.fonts import use_cjk_font
 
     _inline_figures()
+    use_cjk_font()  # a Chinese notebook's figures: a font with the glyphs, or English labels
     if seed is not None:
         np.random.seed(seed)  # noqa: NPY002 - seeds students' np.random.* calls
     info = SetupInfo(
@@ -89,7 +92,7 @@ def setup(*, seed: int | None = 0, quiet: bool = False) -> SetupInfo:
         python=sys.version.split()[0],
     )
     if not quiet:
-        mode = (
+        mode = t(
             "FAST mode (LABKIT_FAST=1): short runs and small sweeps"
             if info["fast"]
             else "full mode: full-length runs and sweeps (set LABKIT_FAST=1 for short ones)"

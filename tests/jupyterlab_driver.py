@@ -67,7 +67,13 @@ def kernel_env(**extra: str) -> dict[str, str]:
     """This process's environment for a kernel that imports this checkout's labkit."""
     env = dict(os.environ)
     env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    unset = ("JUPYTERHUB_SERVICE_PREFIX", "LABKIT_EMBED", "LABKIT_PROXY_PREFIX", "LABKIT_BOOK_DIR")
+    unset = (
+        "JUPYTERHUB_SERVICE_PREFIX",
+        "LABKIT_EMBED",
+        "LABKIT_PROXY_PREFIX",
+        "LABKIT_BOOK_DIR",
+        "LABKIT_LAB_SECONDS",  # a browser test drives its lab for as long as it needs
+    )
     for key in unset:
         env.pop(key, None)
     env.update(extra)

@@ -168,6 +168,7 @@ def test_notebook_in_jupyterlab_shows_a_connected_viewer(browser, tmp_path):
     root = str(Path(__file__).resolve().parents[1])
     env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
     env.pop("JUPYTERHUB_SERVICE_PREFIX", None)
+    env.pop("LABKIT_LAB_SECONDS", None)  # the test drives the lab for as long as it needs
     env["LABKIT_EMBED"] = "local"
     proc = subprocess.Popen(
         [

@@ -20,6 +20,7 @@ from typing import Any
 import mujoco
 
 from labkit.errors import InvalidInputError
+from labkit.fast import lab_wall_limit
 from labkit.labs.registry import entry
 from labkit.labs.spec import LabSpec
 from labkit.sim import Session
@@ -122,6 +123,11 @@ class Lab:
         if self.viewer is None:
             self.viewer = self._make_viewer(host, port)
         self.session.start()
+        limit = lab_wall_limit()
+        if limit is not None:  # under the test harness: simulate a while, then rest
+            timer = threading.Timer(limit, self.session.stop)
+            timer.daemon = True
+            timer.start()
         return self
 
     start = serve
