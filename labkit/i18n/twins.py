@@ -153,7 +153,13 @@ def sync(english: Path) -> SyncReport:
             continue
         prev = old.get(cell.id)
         if prev is not None and prev.cell_type == "markdown" and _info(prev).get("en_sha256"):
-            zh.cells[i] = prev
+            kept = copy.deepcopy(cell)  # the English cell's metadata and tags ...
+            kept.source = prev.source  # ... with the translation
+            kept.metadata[KEY] = _info(prev)
+            kept.pop("attachments", None)
+            if "attachments" in prev:
+                kept["attachments"] = prev["attachments"]
+            zh.cells[i] = kept
             if _info(prev)["en_sha256"] != digest(cell.source):
                 report.stale.append(cell.id)
         else:
@@ -265,11 +271,11 @@ def problems(twin: Path) -> list[str]:
         return out
     for i, (c_en, c_zh) in enumerate(zip(en.cells, zh.cells)):
         where = f"{twin}, cell {i} ({c_en.id})"
+        if c_zh.metadata.get("tags", []) != c_en.metadata.get("tags", []):
+            out.append(f"{where}: tags differ from the English cell; run `labkit i18n sync`")
         if c_en.cell_type == "code":
             if c_zh.source != c_en.source:
                 out.append(f"{where}: code differs from the English cell")
-            if c_zh.metadata.get("tags", []) != c_en.metadata.get("tags", []):
-                out.append(f"{where}: tags differ from the English cell")
             continue
         if c_en.cell_type != "markdown":
             continue
