@@ -20,8 +20,9 @@ from pathlib import Path
 import pytest
 
 os.environ.setdefault("LABKIT_FAST", "1")
-# A lab a notebook opens simulates this long, then stops (labkit.fast.lab_wall_limit).
-os.environ.setdefault("LABKIT_LAB_SECONDS", "4")  # as long as a book playback
+# A lab a notebook opens simulates this long, then stops (labkit.fast.lab_wall_limit):
+# as long as a book playback. Only notebook kernels get it; tests drive their own labs.
+LAB_SECONDS = os.environ.get("LABKIT_LAB_SECONDS", "4")
 
 # The Chinese twins share the English notebooks' code: nbmake runs each notebook once.
 collect_ignore_glob = ["notebooks/zh/*", "solutions/zh/*", "exercises/zh/*"]
@@ -37,3 +38,15 @@ def pytest_collection_modifyitems(items: list) -> None:
     for item in items:
         if item.path.suffix == ".py" and item.get_closest_marker("xdist_group") is None:
             item.add_marker(pytest.mark.xdist_group(item.path.stem))
+
+
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    """A notebook's kernel (started now, by nbmake) lets its labs run LAB_SECONDS."""
+    if item.path.suffix == ".ipynb":
+        os.environ["LABKIT_LAB_SECONDS"] = LAB_SECONDS
+
+
+def pytest_runtest_teardown(item: pytest.Item) -> None:
+    """Other tests run their labs for as long as they need."""
+    if item.path.suffix == ".ipynb":
+        os.environ.pop("LABKIT_LAB_SECONDS", None)

@@ -117,7 +117,12 @@ def test_book_pages_show_outputs_and_play_their_labs(site, browser):  # noqa: F8
             holder.scroll_into_view_if_needed()
             frame = page.frame_locator(".labkit-playback iframe").first
             frame.locator("canvas[data-engine]").first.wait_for(timeout=180_000)
-            wait_for(lambda f=frame: _canvas_std(f) > 10.0, 120, "a playback that renders", 0.5)
+            wait_for(
+                lambda f=frame, p=page: _canvas_std(f, p) > 10.0,
+                120,
+                "a playback that renders",
+                0.5,
+            )
         except BaseException:
             with contextlib.suppress(Exception):
                 page.screenshot(path=str(root.parent / f"{path.stem}.png"), timeout=20_000)

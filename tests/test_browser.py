@@ -51,11 +51,21 @@ def _wait(cond, timeout: float, what: str, poll: float = 0.1):
     raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
-def _canvas_std(page) -> float:
+def _canvas_std(scope, page=None) -> float:
+    """Brightness spread of the 3-D canvas in ``scope`` (a page or a frame of ``page``).
+
+    A clipped page screenshot, not an element screenshot: Playwright waits for an
+    element to be "stable" over two animation frames, which a canvas redrawing
+    at a few frames per second on a busy 2-core machine may never be.
+    """
     from PIL import Image
 
+    page = scope if page is None else page
     # three.js, not uPlot; a long limit: a software renderer on a busy 2-core machine is slow.
-    png = page.locator("canvas[data-engine]").first.screenshot(timeout=90_000)
+    box = scope.locator("canvas[data-engine]").first.bounding_box(timeout=90_000)
+    if box is None or box["width"] < 2 or box["height"] < 2:
+        return 0.0
+    png = page.screenshot(clip=box, timeout=90_000)
     img = np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=float)
     return float(img.std())
 

@@ -17,11 +17,6 @@ from labkit import labs
 pytestmark = [pytest.mark.timeout(300), pytest.mark.xdist_group("browser")]
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="open (issue 10): the quadruped lab's canvas never reports 'stable' to Playwright's "
-    "element screenshot in headless chromium on 2 cores; the lab itself is tested headless",
-)
 def test_quadruped_lab_renders_stands_and_pushes_with_the_slider_force(browser):  # noqa: F811
     lab = labs.open("quadruped-push", render_hz=30.0)  # half the frames: kinder to 2 cores
     page = browser.new_page(viewport={"width": 960, "height": 640})
@@ -46,10 +41,17 @@ def test_quadruped_lab_renders_stands_and_pushes_with_the_slider_force(browser):
         thumb.focus()
         for _ in range(5):
             page.keyboard.press("ArrowRight")
-        _wait(lambda: lab.params["push_force"] > 100.0, 10, "the push force to change")
+        # Every key press has reached the session when the parameter equals what the
+        # slider shows and the slider has moved well past its start.
+        _wait(
+            lambda: float(thumb.get_attribute("aria-valuenow")) > 100.0
+            and lab.params["push_force"] == float(thumb.get_attribute("aria-valuenow")),
+            20,
+            "the push force to change",
+        )
         force = float(lab.params["push_force"])
         # ... reaches the session, and the Push button then pushes sideways with it.
-        page.get_by_role("button", name="Push", exact=True).click()
+        page.get_by_role("button", name="Push", exact=True).click(timeout=90_000)
         pushes = _wait(lambda: _pushes(lab), 10, "the push to be applied")
         assert pushes[-1]["name"] == "trunk"
         assert pushes[-1]["value"]["force"] == pytest.approx([0.0, force, 0.0])
