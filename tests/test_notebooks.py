@@ -40,7 +40,9 @@ def _notebooks(folders=CLEAN_FOLDERS) -> list[Path]:
 
 
 ALL = _notebooks()
-COURSE = _notebooks(("notebooks",))
+#: The English course notebooks (their Chinese twins in notebooks/zh/ are held to these
+#: by tests/test_i18n.py: same code, translated text).
+COURSE = [p for p in _notebooks(("notebooks",)) if p.parent == NOTEBOOKS]
 SECTIONS = [p for p in COURSE if p.name.startswith("S2_")]
 
 
@@ -146,7 +148,9 @@ def test_glossary_rows() -> None:
     assert len(rows) > 30
     for row in rows[1:]:
         cells = [c.strip() for c in row.strip("|").split("|")]
-        assert len(cells) == 4 and all(cells), f"glossary row needs 4 filled columns: {row}"
+        assert len(cells) == 5, f"glossary row needs 5 columns: {row}"
+        english, chinese, _not_used, meaning, section = cells
+        assert english and chinese and meaning and section, f"glossary row has a gap: {row}"
         assert re.search(r"[\u4e00-\u9fff]", cells[1]) or cells[1] == "—", (
             f"glossary row lacks the Chinese term: {row}"
         )
