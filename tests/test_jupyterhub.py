@@ -44,8 +44,8 @@ if not CHP.exists() and shutil.which("configurable-http-proxy") is None:
 RECIPE = REPO / "deploy" / "jupyterhub" / "jupyterhub_config.py"
 STUDENTS = ("ada", "grace", "alan")
 
-# Three students with live labs do not fit a 2-core CI machine yet (issue 13): the README's
-# command leaves this test out (-m "not hub"); run it with `python -m pytest -m hub`.
+# Three students with live labs are too heavy beside two busy xdist workers on 2 cores: the
+# README's command runs this test in its second pytest call, alone with the book test.
 pytestmark = [pytest.mark.timeout(600), pytest.mark.xdist_group("browser"), pytest.mark.hub]
 
 
