@@ -22,6 +22,13 @@ from labkit.errors import LabkitError
 _HOST_HELP = "address to bind (default: LABKIT_HOST, else 127.0.0.1)"
 
 
+def _add_lang(parser: argparse.ArgumentParser, what: str) -> None:
+    """``--lang {en,zh}``: argparse itself refuses any other value, naming the choices."""
+    from labkit.i18n import LANGUAGES
+
+    parser.add_argument("--lang", choices=LANGUAGES, default=None, help=what)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of the ``labkit`` command."""
     parser = argparse.ArgumentParser(
@@ -53,12 +60,18 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="control period in sim seconds (default: the lab's own; >= the physics step)",
     )
+    _add_lang(
+        lab,
+        "language of the lab's labels (zh: Chinese, where a CJK font exists; "
+        "default: LABKIT_LANG, else en)",
+    )
 
     course = sub.add_parser("course", help="open JupyterLab on the course notebooks")
     course.add_argument("--host", default=None, help=_HOST_HELP)
     course.add_argument("--port", type=int, default=None, help="port (default: a free one)")
     course.add_argument("--no-browser", action="store_true", help="do not open a browser tab")
     course.add_argument("--dir", default=None, help="where to copy the notebooks")
+    _add_lang(course, "the edition to open (zh: 中文版, notebooks/zh/00_index.ipynb; default: en)")
 
     replay = sub.add_parser("replay", help="replay an episode log")
     replay.add_argument("log", help="the episode log (.npz)")

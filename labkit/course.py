@@ -31,7 +31,7 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from labkit.errors import LabkitError
+from labkit.errors import InvalidInputError, LabkitError
 from labkit.network import bind_host
 
 #: Folder ``labkit course`` copies the notebooks into when it cannot serve them in place.
@@ -251,6 +251,9 @@ class CoursePlan:
     token: str
     open_browser: bool
     argv: list[str] = field(default_factory=list)
+    #: The notebook the browser opens, relative to :attr:`root` (``zh/00_index.ipynb``
+    #: for the Chinese edition).
+    index: str = INDEX_NOTEBOOK
 
     @property
     def url(self) -> str:
@@ -258,7 +261,7 @@ class CoursePlan:
         shown = "127.0.0.1" if self.host in ("0.0.0.0", "::", "") else self.host
         if ":" in shown:
             shown = f"[{shown}]"
-        return f"http://{shown}:{self.port}/lab/tree/{INDEX_NOTEBOOK}?token={self.token}"
+        return f"http://{shown}:{self.port}/lab/tree/{self.index}?token={self.token}"
 
 
 def plan_course(args: argparse.Namespace) -> CoursePlan:
@@ -273,6 +276,7 @@ def plan_course(args: argparse.Namespace) -> CoursePlan:
         port = free_port(host)
     elif not 0 < int(port) < 65536:
         raise LabkitError(f"--port must be between 1 and 65535, got {port}")
+    index = edition_index(root, getattr(args, "lang", None))
     token = secrets.token_urlsafe(24)
     open_browser = not getattr(args, "no_browser", False)
     argv = [
@@ -285,11 +289,44 @@ def plan_course(args: argparse.Namespace) -> CoursePlan:
         f"--ServerApp.root_dir={root}",
         f"--IdentityProvider.token={token}",
         f"--ServerApp.open_browser={open_browser}",
-        f"--LabApp.default_url=/lab/tree/{INDEX_NOTEBOOK}",
+        f"--LabApp.default_url=/lab/tree/{index}",
     ]
     if hasattr(os, "geteuid") and os.geteuid() == 0:
         argv.append("--allow-root")  # containers often run as root
-    return CoursePlan(root, host, int(port), token, open_browser, argv)
+    return CoursePlan(root, host, int(port), token, open_browser, argv, index)
+
+
+def edition_index(root: Path, lang: str | None) -> str:
+    """The index notebook of edition ``lang`` under ``root``, as a URL path.
+
+    English (or ``None``) is ``00_index.ipynb``; Chinese is
+    ``zh/00_index.ipynb``. The server is not told the language: a notebook
+    speaks the language of its folder, so English notebooks opened from the
+    same server stay English.
+
+    Raises
+    ------
+    InvalidInputError
+        For a language other than ``en`` or ``zh``.
+    LabkitError
+        When the Chinese edition is not in ``root``.
+    """
+    from labkit.i18n import EDITION_DIR, LANGUAGES
+
+    code = (lang or "en").strip().lower()
+    if code not in LANGUAGES:
+        raise InvalidInputError(
+            f"--lang: unknown language {lang!r}; use one of {', '.join(LANGUAGES)}"
+        )
+    if code == "en":
+        return INDEX_NOTEBOOK
+    index = f"{EDITION_DIR[code]}/{INDEX_NOTEBOOK}"
+    if not (root / index).is_file():
+        raise LabkitError(
+            f"the Chinese edition is missing: no {index} in {root} (this copy of the course "
+            f"ships no zh/ notebooks); open the English one with `labkit course`"
+        )
+    return index
 
 
 def course_main(args: argparse.Namespace) -> int:

@@ -303,32 +303,41 @@ class FaultLab:
         """
         import matplotlib.pyplot as plt
 
+        from labkit.i18n.fonts import tl, use_cjk_font
+
+        use_cjk_font()  # Chinese labels need a font with the glyphs (else tl() keeps English)
         log, trace = result.log, result.trace
         t = log.time
         pos, _ = self.tool_poses(log)
         mid = self.model.body_mocapid[self.model.body(TARGET).id]
         fig, ax = plt.subplots(2, 2, figsize=(12, 6), sharex=True)
-        ax[0, 0].plot(t, 1e3 * np.linalg.norm(log.mocap_pos[:, mid] - pos, axis=1), label="true")
+        ax[0, 0].plot(
+            t, 1e3 * np.linalg.norm(log.mocap_pos[:, mid] - pos, axis=1), label=tl("true")
+        )
         if len(trace["time"]):
             own = 1e3 * np.linalg.norm(trace["error"][:, :3], axis=1)
-            ax[0, 0].plot(trace["time"], own, "--", label="controller's own")
-        ax[0, 0].set(ylabel="position error [mm]", title="chain 1: target -> error")
+            ax[0, 0].plot(trace["time"], own, "--", label=tl("controller's own"))
+        ax[0, 0].set(ylabel=tl("position error [mm]"), title=tl("chain 1: target -> error"))
         ax[0, 0].legend(fontsize=8)
         lo, hi = self.model.actuator_ctrlrange.T
         ax[0, 1].plot(t, (log.ctrl - lo) / (hi - lo) * 2 - 1, lw=0.8)
-        ax[0, 1].set(ylabel="ctrl / range (+-1: saturated)", title="chain 1-2: what reached ctrl")
+        ax[0, 1].set(
+            ylabel=tl("ctrl / range (+-1: saturated)"), title=tl("chain 1-2: what reached ctrl")
+        )
         force = np.linalg.norm(log.xfrc_applied[:, self.model.body("hand").id, :3], axis=1)
         ax[1, 0].plot(t, force)
-        ax[1, 0].axvspan(T_PUSH, T_PUSH + PUSH_S, color="0.9", label="push window")
-        ax[1, 0].set(xlabel="time [s]", ylabel="|xfrc_applied| on hand [N]", title="chain 3")
+        ax[1, 0].axvspan(T_PUSH, T_PUSH + PUSH_S, color="0.9", label=tl("push window"))
+        ax[1, 0].set(
+            xlabel=tl("time [s]"), ylabel=tl("|xfrc_applied| on hand [N]"), title=tl("chain 3")
+        )
         ax[1, 0].legend(fontsize=8)
         ax[1, 1].plot(t, pos, lw=2, alpha=0.4)
         if len(trace["time"]):
             ax[1, 1].plot(trace["time"], trace["tool_pos"], "k:", lw=1)
         ax[1, 1].set(
-            xlabel="time [s]",
-            ylabel="tool x, y, z [m]",
-            title="chain 4: true (thick) vs recorded (dotted)",
+            xlabel=tl("time [s]"),
+            ylabel=tl("tool x, y, z [m]"),
+            title=tl("chain 4: true (thick) vs recorded (dotted)"),
         )
         if title:
             fig.suptitle(title)

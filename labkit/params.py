@@ -87,8 +87,29 @@ class Param:
 
     @property
     def label(self) -> str:
-        """GUI label: the name with its unit."""
-        return f"{self.name} [{self.unit}]" if self.unit else self.name
+        """GUI label: the name with its unit, in the label language.
+
+        English shows the name itself (``kp [N m/rad]``); Chinese (with a CJK
+        font, see :func:`labkit.i18n.fonts.tl`) shows the catalogue's name for
+        it (``关节刚度 [N·m/rad]``) while :attr:`name` stays the key code uses.
+        Read when a GUI is built, so it follows the language at that time.
+        """
+        name, unit = shown_name(self.name), shown_unit(self.unit)
+        return f"{name} [{unit}]" if unit else name
+
+    @property
+    def hint(self) -> str:
+        """The control's tooltip: :attr:`doc` in the label language.
+
+        In Chinese it starts with the key (``kp: 关节刚度``) so that a student
+        reading the label knows what to pass to ``set_param``.
+        """
+        from labkit.i18n.fonts import label_language, tl
+
+        doc = tl(self.doc) if self.doc else ""
+        if label_language() == "en":
+            return doc
+        return f"{self.name}: {doc}" if doc else self.name
 
     def range_text(self) -> str:
         """The allowed values, in words."""
@@ -159,6 +180,36 @@ class Param:
         if self.low is not None and self.high is not None and self.high > self.low:
             return (self.high - self.low) / 200.0
         return 0.01
+
+
+def shown_name(name: str) -> str:
+    """A parameter's name as a GUI shows it (label language; the key in English).
+
+    The catalogue holds the fixed names; an MPC cost weight ``w_<term>`` and a
+    task parameter ``p_<name>`` are named after their term; any other name
+    without a translation is shown as it is.
+    """
+    from labkit.i18n import catalogue
+    from labkit.i18n.fonts import label_language, tl
+
+    lang = label_language()
+    if lang == "en":
+        return name
+    known = catalogue(lang)
+    if name in known:
+        return known[name]
+    if name.startswith("w_"):
+        return tl("weight: {term}", term=known.get(name[2:], name[2:]))
+    if name.startswith("p_"):
+        return tl("task parameter: {name}", name=known.get(name[2:], name[2:]))
+    return name
+
+
+def shown_unit(unit: str) -> str:
+    """A unit as a GUI shows it (``N m/rad`` is ``N·m/rad`` in Chinese)."""
+    from labkit.i18n.fonts import tl
+
+    return tl(unit) if unit else ""
 
 
 def float_param(name: str, default: float, low=None, high=None, **kw) -> Param:

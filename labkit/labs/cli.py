@@ -9,6 +9,7 @@ import time
 from typing import Any
 
 from labkit.errors import InvalidInputError, LabkitError
+from labkit.i18n import set_language, t
 from labkit.labs import registry
 from labkit.labs.lab import open as open_lab
 
@@ -26,6 +27,9 @@ def lab_main(args: Any) -> int:
         0 on success, 2 on bad input (with a one-line reason on stderr).
     """
 
+    lang = getattr(args, "lang", None)
+    if lang is not None:  # the lab's labels (and what it prints) in this language
+        set_language(lang)
     if getattr(args, "list", False):
         names = registry.names()
         width = max(len(n) for n in names)
@@ -103,7 +107,7 @@ def _serve(
         )
     except OSError as exc:
         raise LabkitError(f"could not start the viewer server: {exc}") from exc
-    _say(f"labkit lab {name}: open {lab.url} in a browser (Ctrl-C to stop)")
+    _say(t("labkit lab {name}: open {url} in a browser (Ctrl-C to stop)", name=name, url=lab.url))
     s = lab.session
     failed = False
     try:

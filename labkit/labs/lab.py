@@ -21,6 +21,7 @@ import mujoco
 
 from labkit.errors import InvalidInputError
 from labkit.fast import lab_wall_limit
+from labkit.i18n.fonts import tl
 from labkit.labs.registry import entry
 from labkit.labs.spec import LabSpec
 from labkit.sim import Session
@@ -152,7 +153,8 @@ class Lab:
         )
         try:
             for p in view.plots:
-                plot = viewer.add_plot(p.title, p.names)
+                # Shown in the label language; the lab keeps the English title as the key.
+                plot = viewer.add_plot(tl(p.title), [tl(n) for n in p.names])
                 self.plots[p.title] = plot
 
                 def hook(_v: Any, snap: Any, plot: Any = plot, read: Callable = p.read) -> None:

@@ -13,6 +13,7 @@ import mujoco
 import numpy as np
 
 from labkit.errors import InvalidInputError, UnknownNameError
+from labkit.i18n.fonts import tl
 from labkit.labs.common import quantity_reader, tip_push
 from labkit.labs.registry import register
 from labkit.labs.spec import LabSpec, PlotSpec, SessionSpec, ViewSpec
@@ -39,12 +40,14 @@ def tunable_sliders(agent: Any, task: Any) -> list[Param]:
         value = _setting_value(agent, task, key)
         if value is None:
             continue
-        doc = t.doc
+        # Composed when the lab is built, in the label language of that time
+        # (a GUI shows it as the slider's hint).
+        doc = tl(t.doc)
         if key != "horizon":
-            doc += f"; read by {', '.join(sorted(readers[key]))}"
+            doc += tl("; read by {planners}", planners=", ".join(sorted(readers[key])))
             ignored = sorted(set(planners.names()) - set(readers[key]))
             if ignored:
-                doc += f" (ignored by {', '.join(ignored)})"
+                doc += tl(" (ignored by {planners})", planners=", ".join(ignored))
         if t.choices:
             out.append(choice_param(key, value, list(t.choices), doc=doc))
         elif t.integer:

@@ -3,14 +3,18 @@
 from __future__ import annotations
 
 import math
+import unicodedata
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from labkit.i18n import t
+from labkit.i18n.fonts import tl, use_cjk_font
 from labkit.log.format import EpisodeLog, load_log
 from labkit.log.metrics import episode_metrics
 
+#: (metric key, English label, format); the label is translated when a table is printed.
 _ROWS = [
     ("steps", "steps", "{:d}"),
     ("duration", "duration [s]", "{:.3f}"),
@@ -37,6 +41,20 @@ def _fmt(fmt: str, v: Any) -> str:
         return str(v)
 
 
+def _width(text: str) -> int:
+    """Columns ``text`` takes in a terminal (a Chinese character takes two)."""
+    return sum(2 if unicodedata.east_asian_width(ch) in "WF" else 1 for ch in text)
+
+
+def _pad(text: str, width: int) -> str:
+    return text + " " * max(0, width - _width(text))
+
+
+def _labels() -> list[tuple[str, str, str]]:
+    """:data:`_ROWS` with each label in the reader's language (printed text needs no font)."""
+    return [(key, t(label), fmt) for key, label, fmt in _ROWS]
+
+
 def _as_log(log: EpisodeLog | str | Path) -> EpisodeLog:
     return log if isinstance(log, EpisodeLog) else load_log(log)
 
@@ -44,14 +62,17 @@ def _as_log(log: EpisodeLog | str | Path) -> EpisodeLog:
 def metrics_table(metrics: dict[str, Any], title: str = "") -> str:
     """A two-column text table of :func:`episode_metrics` output."""
     lines = [title] if title else []
-    width = max(len(label) for _, label, _ in _ROWS)
-    for key, label, fmt in _ROWS:
+    rows = _labels()
+    width = max(_width(label) for _, label, _ in rows)
+    for key, label, fmt in rows:
         if key in metrics:
-            lines.append(f"{label:<{width}}  {_fmt(fmt, metrics[key])}")
+            lines.append(f"{_pad(label, width)}  {_fmt(fmt, metrics[key])}")
     if metrics.get("error_key") is None:
         lines.append(
-            "(no error signal: log one with Session(quantities=lambda m, d: "
-            "{'ee_error': ...}); its name must contain 'err')"
+            t(
+                "(no error signal: log one with {example}; its name must contain 'err')",
+                example="Session(quantities=lambda m, d: {'ee_error': ...})",
+            )
         )
     return "\n".join(lines)
 
@@ -65,12 +86,13 @@ def compare(
 ) -> str:
     """Side-by-side metrics of two episodes (for before/after a tuning change)."""
     ma, mb = episode_metrics(_as_log(a), **kw), episode_metrics(_as_log(b), **kw)
-    width = max(len(label) for _, label, _ in _ROWS)
-    lines = [f"{'metric':<{width}}  {names[0]:>14}  {names[1]:>14}"]
-    for key, label, fmt in _ROWS:
+    rows = _labels()
+    width = max(_width(label) for _, label, _ in rows)
+    lines = [f"{_pad(t('metric'), width)}  {names[0]:>14}  {names[1]:>14}"]
+    for key, label, fmt in rows:
         if key in ma or key in mb:
             va, vb = _fmt(fmt, ma.get(key)), _fmt(fmt, mb.get(key))
-            lines.append(f"{label:<{width}}  {va:>14}  {vb:>14}")
+            lines.append(f"{_pad(label, width)}  {va:>14}  {vb:>14}")
     return "\n".join(lines)
 
 
@@ -90,6 +112,7 @@ def plot_episode(
         matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
+    use_cjk_font()  # a Chinese figure needs a font with the glyphs (else tl() keeps English)
     lg = _as_log(log)
     m = episode_metrics(lg, error=error)
     t = lg.clock  # sim time, continued across resets
@@ -100,10 +123,10 @@ def plot_episode(
         e = lg.quantities()[key]
         n = np.abs(e) if e.ndim == 1 else np.linalg.norm(e.reshape(len(e), -1), axis=1)
         ax_e.plot(t, n, lw=1.2, label=f"||{key}||")
-        ax_e.set_ylabel("error")
+        ax_e.set_ylabel(tl("error"))
         ax_e.legend(loc="upper right")
     else:
-        ax_e.text(0.5, 0.5, "no error signal logged", ha="center", transform=ax_e.transAxes)
+        ax_e.text(0.5, 0.5, tl("no error signal logged"), ha="center", transform=ax_e.transAxes)
     names = lg.meta.get("actuator_names") or [f"u{i}" for i in range(lg.ctrl.shape[1])]
     rng = lg.meta.get("ctrl_range") or []
     for i in range(lg.ctrl.shape[1]):
@@ -111,8 +134,8 @@ def plot_episode(
         if i < len(rng) and rng[i] is not None:
             for lim in rng[i]:
                 ax_u.axhline(lim, color=line.get_color(), ls="--", lw=0.8, alpha=0.7)
-    ax_u.set_ylabel("ctrl")
-    ax_u.set_xlabel("episode time [s] (sim time, continued across resets)")
+    ax_u.set_ylabel(tl("ctrl"))
+    ax_u.set_xlabel(tl("episode time [s] (sim time, continued across resets)"))
     if lg.ctrl.shape[1] <= 8:
         ax_u.legend(loc="upper right", fontsize="small")
     colors = {
@@ -139,10 +162,14 @@ def plot_episode(
         ax_e.annotate(
             text, (x, 1.0), xycoords=("data", "axes fraction"), rotation=90, va="top", fontsize=7
         )
-    title = lg.meta.get("lab") or lg.meta.get("model") or "episode"
+    title = lg.meta.get("lab") or lg.meta.get("model") or tl("episode")
     fig.suptitle(
-        f"{title}: RMS error {_fmt('{:.4g}', m['rms_error'])}, "
-        f"saturation {_fmt('{:.1%}', m['saturation_rate'])}"
+        tl(
+            "{title}: RMS error {rms}, saturation {saturation}",
+            title=title,
+            rms=_fmt("{:.4g}", m["rms_error"]),
+            saturation=_fmt("{:.1%}", m["saturation_rate"]),
+        )
     )
     fig.tight_layout()
     if path is not None:
@@ -169,6 +196,7 @@ def plot_compare(
         matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
+    use_cjk_font()
     logs = (_as_log(a), _as_log(b))
     fig, (ax_e, ax_u) = plt.subplots(2, 1, sharex=True, figsize=(9, 6))
     for lg, name, style in zip(logs, names, ("-", "--"), strict=True):
@@ -179,9 +207,9 @@ def plot_compare(
             ax_e.plot(lg.clock, n, style, lw=1.2, label=f"{name}: ||{key}||")
         for i in range(lg.ctrl.shape[1]):
             ax_u.plot(lg.clock, lg.ctrl[:, i], style, lw=1.0, label=f"{name}: u{i}")
-    ax_e.set_ylabel("error")
-    ax_u.set_ylabel("ctrl")
-    ax_u.set_xlabel("episode time [s]")
+    ax_e.set_ylabel(tl("error"))
+    ax_u.set_ylabel(tl("ctrl"))
+    ax_u.set_xlabel(tl("episode time [s]"))
     ax_e.legend(loc="upper right", fontsize="small")
     if sum(lg.ctrl.shape[1] for lg in logs) <= 8:
         ax_u.legend(loc="upper right", fontsize="small")

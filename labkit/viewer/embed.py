@@ -45,6 +45,7 @@ from collections.abc import Iterator
 from urllib.parse import urlsplit
 
 from labkit.errors import InvalidInputError
+from labkit.i18n import t
 from labkit.network import bind_host
 
 MODES = ("auto", "local", "proxy", "static")
@@ -164,7 +165,7 @@ class LiveFrame:
             f'data-labkit-url="{html.escape(src, quote=True)}" '
             f'width="100%" height="{self.height}" style="border:1px solid #ddd" '
             'allow="fullscreen"></iframe>'
-            '<div style="font-size:12px;color:#555">viewer: '
+            f'<div style="font-size:12px;color:#555">{html.escape(t("viewer:"))} '
             f'<a href="{esc}" target="_blank" rel="noopener">{html.escape(self.src)}</a></div>'
             "</div>"
         )

@@ -13,7 +13,8 @@ from collections.abc import Callable
 from typing import Any
 
 from labkit.errors import InvalidInputError
-from labkit.params import Param, ParamSet
+from labkit.i18n.fonts import tl
+from labkit.params import Param, ParamSet, shown_name, shown_unit
 
 
 def bind_viser(
@@ -125,19 +126,20 @@ def _log_slider(p: Param, value: float, gui: Any) -> Any:
     lo, hi = math.log10(p.low), math.log10(p.high)  # type: ignore[arg-type]
     decades = range(math.ceil(lo - 1e-9), math.floor(hi + 1e-9) + 1)
     marks = tuple((float(k), f"{10.0**k:g}") for k in decades)
+    unit = shown_unit(p.unit) or tl("its unit")
     return gui.add_slider(
-        f"{p.name} (log scale)",
+        tl("{name} (log scale)", name=shown_name(p.name)),
         lo,
         hi,
         p.slider_step(),
         math.log10(value),
         marks=marks or None,
-        hint=f"drag on a log scale; the value in {p.unit or 'its unit'} is in the box above",
+        hint=tl("drag on a log scale; the value in {unit} is in the box above", unit=unit),
     )
 
 
 def _viser_control(p: Param, value: Any, gui: Any) -> Any:
-    hint = p.doc or None
+    hint = p.hint or None  # label language, read now: the GUI is being built
     if p.kind == "bool":
         return gui.add_checkbox(p.label, bool(value), hint=hint)
     if p.kind == "choice":

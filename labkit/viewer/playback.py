@@ -16,6 +16,8 @@ import uuid
 from pathlib import Path
 from typing import Any
 
+from labkit.i18n import t
+
 #: The kernel variable naming the folder a lab's playback is recorded into.
 BOOK_ENV = "LABKIT_BOOK_DIR"
 #: Wall-clock seconds of each lab recorded for the static edition.
@@ -54,6 +56,11 @@ def playback_frame(viewer: Any, height: int = 520) -> Any:
         '<div class="labkit-playback">'
         f'<iframe src="{PLACEHOLDER}{name}" width="100%" height="{int(height)}" '
         'loading="lazy" style="border:1px solid #ddd" allow="fullscreen"></iframe>'
-        f'<div style="font-size:12px;color:#555">recorded 3-D playback of the lab '
-        f"({PLAYBACK_SECONDS:g} s); run the notebook for the live viewer</div></div>"
+        '<div style="font-size:12px;color:#555">'
+        + t(
+            "recorded 3-D playback of the lab ({seconds:g} s); "
+            "run the notebook for the live viewer",
+            seconds=PLAYBACK_SECONDS,
+        )
+        + "</div></div>"
     )

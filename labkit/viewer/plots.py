@@ -20,6 +20,8 @@ from collections.abc import Sequence
 import numpy as np
 import viser
 
+from labkit.i18n.fonts import tl
+
 #: uPlot's default tick labels show at most this many decimals.
 TICK_DECIMALS = 3
 #: The narrowest y range (in shown units) whose ticks those decimals tell apart.
@@ -108,6 +110,7 @@ class LivePlot:
         height: int = 160,
     ) -> None:
         self.names = list(names)
+        self._time_label = tl("t [s]")  # label language when the plot is built
         self.window = int(window)
         self.period = 1.0 / float(hz)
         self._t = np.full(self.window, np.nan)
@@ -128,7 +131,7 @@ class LivePlot:
 
     def _series(self) -> tuple[dict, ...]:
         suffix = _unit_suffix(self.factor)
-        return ({"label": "t [s]"},) + tuple(
+        return ({"label": self._time_label},) + tuple(
             {"label": n + suffix, "stroke": PALETTE[i % len(PALETTE)], "width": 1.5}
             for i, n in enumerate(self.names)
         )

@@ -39,11 +39,12 @@ def param_panel(params: ParamSet, on_change: Callable[[str, Any], Any] | None = 
     style = {"description_width": "initial"}
     for p in params:
         value = params[p.name]
-        tip = p.doc or p.label
+        label = p.label  # label language, read when the panel is built
+        tip = p.hint or label
         if p.kind == "bool":
-            ctl = w.Checkbox(value=bool(value), description=p.label, tooltip=tip)
+            ctl = w.Checkbox(value=bool(value), description=label, tooltip=tip)
         elif p.kind == "choice":
-            ctl = w.Dropdown(options=list(p.choices or ()), value=value, description=p.label)
+            ctl = w.Dropdown(options=list(p.choices or ()), value=value, description=label)
         elif p.low is not None and p.high is not None:
             if p.kind == "int":
                 ctl = w.IntSlider(
@@ -51,7 +52,7 @@ def param_panel(params: ParamSet, on_change: Callable[[str, Any], Any] | None = 
                     min=int(p.low),
                     max=int(p.high),
                     step=int(p.slider_step()),
-                    description=p.label,
+                    description=label,
                 )
             elif p.log:
                 ctl = w.FloatLogSlider(
@@ -60,7 +61,7 @@ def param_panel(params: ParamSet, on_change: Callable[[str, Any], Any] | None = 
                     min=math.log10(p.low),
                     max=math.log10(p.high),
                     step=p.slider_step(),
-                    description=p.label,
+                    description=label,
                 )
             else:
                 ctl = w.FloatSlider(
@@ -68,12 +69,12 @@ def param_panel(params: ParamSet, on_change: Callable[[str, Any], Any] | None = 
                     min=float(p.low),
                     max=float(p.high),
                     step=p.slider_step(),
-                    description=p.label,
+                    description=label,
                 )
         elif p.kind == "int":
-            ctl = w.IntText(value=int(value), description=p.label)
+            ctl = w.IntText(value=int(value), description=label)
         else:
-            ctl = w.FloatText(value=float(value), description=p.label)
+            ctl = w.FloatText(value=float(value), description=label)
         ctl.style = style
         ctl.tooltip = tip
         controls[p.name] = ctl
