@@ -162,6 +162,8 @@ def test_every_label_the_labs_show_is_in_the_catalogue() -> None:
         missing |= {name} - set(zh)
     for task in tasks.names():
         missing |= set(tasks.make(task).term_names) - set(zh)
+    replay = ("speed", "t", "loop", "playback speed", "timeline: drag to seek")
+    missing |= set(replay) - set(zh)  # the replay viewer's controls
     assert not missing, f"add these to labkit/i18n/zh/labs.json: {sorted(missing)}"
 
 

@@ -120,11 +120,11 @@ def _serve(
                 break
             time.sleep(0.05)
     except KeyboardInterrupt:
-        _say("stopping")
+        _say(t("stopping"))
     finally:
         lab.stop()
         if log_path is not None:
-            _say(f"log written to {lab.save_log(log_path)}")
+            _say(t("log written to {path}", path=lab.save_log(log_path)))
     return 1 if failed else 0
 
 
@@ -181,7 +181,9 @@ def _native(name: str, options: dict[str, Any], seed: int) -> int:
 
     frame = 1.0 / 60.0
     per_frame = max(1, round(frame / s.timestep))
-    _say(f"{name}: MuJoCo viewer; keys: space pause, r reset, . step, p push, [ ] gain")
+    _say(
+        t("{name}: MuJoCo viewer; keys: space pause, r reset, . step, p push, [ ] gain", name=name)
+    )
     try:
         with mujoco.viewer.launch_passive(s.model, s.data, key_callback=key) as v:
             while v.is_running():

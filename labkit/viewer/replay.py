@@ -20,6 +20,8 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from labkit.i18n import t
+from labkit.i18n.fonts import tl
 from labkit.params import ParamSet, bool_param, float_param
 from labkit.sim.snapshot import Snapshot, SnapshotPublisher, take_snapshot
 
@@ -267,7 +269,8 @@ def replay_log(
         print(res.message(), flush=True)
         code = 0 if res.exact else 1
     source = ReplaySource(log, allow_mismatch=allow_mismatch)
-    title = f"replay · {source.log.meta.get('lab') or source.log.meta.get('model') or 'log'}"
+    name = source.log.meta.get("lab") or source.log.meta.get("model") or "log"
+    title = tl("replay · {name}", name=name)  # the viewer's heading, in the label language
     try:
         viewer = Viewer(source, host=host, port=port, title=title, target=None, start=True)
     except BaseException:
@@ -276,7 +279,7 @@ def replay_log(
     source.start()
     if not block:
         return viewer
-    print(f"labkit replay: open {viewer.url} in a browser (Ctrl-C to stop)", flush=True)
+    print(t("labkit replay: open {url} in a browser (Ctrl-C to stop)", url=viewer.url), flush=True)
     try:
         while True:
             time.sleep(0.2)
