@@ -75,12 +75,17 @@ def _headless(
         lab.run(seconds)
         wall = time.perf_counter() - t0
         s = lab.session
-        msg = f"{name}: simulated {s.snapshot().time:.3f} s in {wall:.2f} s wall"
+        msg = t(
+            "{name}: simulated {sim:.3f} s in {wall:.2f} s wall",
+            name=name,
+            sim=s.snapshot().time,
+            wall=wall,
+        )
         if s.error:
-            msg += f"; error: {s.error}"
+            msg += t("; error: {error}", error=s.error)
         if log_path is not None:
             path = lab.save_log(log_path)
-            msg += f"; log written to {path}"
+            msg += t("; log written to {path}", path=path)
         _say(msg)
         return 1 if s.error else 0
     finally:
@@ -116,7 +121,14 @@ def _serve(
             # its duration: stop with the reason instead of waiting forever.
             if duration is not None and s.error and s.paused:
                 failed = True
-                _say(f"{name}: stopped at t = {s.time:.3f} s; error: {s.error}")
+                _say(
+                    t(
+                        "{name}: stopped at t = {time:.3f} s; error: {error}",
+                        name=name,
+                        time=s.time,
+                        error=s.error,
+                    )
+                )
                 break
             time.sleep(0.05)
     except KeyboardInterrupt:
