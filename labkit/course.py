@@ -335,7 +335,7 @@ def course_main(args: argparse.Namespace) -> int:
     Parameters
     ----------
     args
-        Parsed arguments with ``host``, ``port``, ``no_browser`` and ``dir``
+        Parsed arguments with ``host``, ``port``, ``no_browser``, ``dir`` and ``lang``
         (see :func:`labkit.cli.build_parser`).
 
     Returns

@@ -91,7 +91,7 @@ class Param:
 
         English shows the name itself (``kp [N m/rad]``); Chinese (with a CJK
         font, see :func:`labkit.i18n.fonts.tl`) shows the catalogue's name for
-        it (``关节刚度 [N·m/rad]``) while :attr:`name` stays the key code uses.
+        it (``刚度 Kp [N·m/rad]``) while :attr:`name` stays the key code uses.
         Read when a GUI is built, so it follows the language at that time.
         """
         name, unit = shown_name(self.name), shown_unit(self.unit)
