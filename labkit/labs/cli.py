@@ -9,6 +9,7 @@ import time
 from typing import Any
 
 from labkit.errors import InvalidInputError, LabkitError
+from labkit.i18n import set_language, t
 from labkit.labs import registry
 from labkit.labs.lab import open as open_lab
 
@@ -26,6 +27,9 @@ def lab_main(args: Any) -> int:
         0 on success, 2 on bad input (with a one-line reason on stderr).
     """
 
+    lang = getattr(args, "lang", None)
+    if lang is not None:  # the lab's labels (and what it prints) in this language
+        set_language(lang)
     if getattr(args, "list", False):
         names = registry.names()
         width = max(len(n) for n in names)
@@ -71,12 +75,17 @@ def _headless(
         lab.run(seconds)
         wall = time.perf_counter() - t0
         s = lab.session
-        msg = f"{name}: simulated {s.snapshot().time:.3f} s in {wall:.2f} s wall"
+        msg = t(
+            "{name}: simulated {sim:.3f} s in {wall:.2f} s wall",
+            name=name,
+            sim=s.snapshot().time,
+            wall=wall,
+        )
         if s.error:
-            msg += f"; error: {s.error}"
+            msg += t("; error: {error}", error=s.error)
         if log_path is not None:
             path = lab.save_log(log_path)
-            msg += f"; log written to {path}"
+            msg += t("; log written to {path}", path=path)
         _say(msg)
         return 1 if s.error else 0
     finally:
@@ -103,7 +112,7 @@ def _serve(
         )
     except OSError as exc:
         raise LabkitError(f"could not start the viewer server: {exc}") from exc
-    _say(f"labkit lab {name}: open {lab.url} in a browser (Ctrl-C to stop)")
+    _say(t("labkit lab {name}: open {url} in a browser (Ctrl-C to stop)", name=name, url=lab.url))
     s = lab.session
     failed = False
     try:
@@ -112,15 +121,22 @@ def _serve(
             # its duration: stop with the reason instead of waiting forever.
             if duration is not None and s.error and s.paused:
                 failed = True
-                _say(f"{name}: stopped at t = {s.time:.3f} s; error: {s.error}")
+                _say(
+                    t(
+                        "{name}: stopped at t = {time:.3f} s; error: {error}",
+                        name=name,
+                        time=s.time,
+                        error=s.error,
+                    )
+                )
                 break
             time.sleep(0.05)
     except KeyboardInterrupt:
-        _say("stopping")
+        _say(t("stopping"))
     finally:
         lab.stop()
         if log_path is not None:
-            _say(f"log written to {lab.save_log(log_path)}")
+            _say(t("log written to {path}", path=lab.save_log(log_path)))
     return 1 if failed else 0
 
 
@@ -177,7 +193,9 @@ def _native(name: str, options: dict[str, Any], seed: int) -> int:
 
     frame = 1.0 / 60.0
     per_frame = max(1, round(frame / s.timestep))
-    _say(f"{name}: MuJoCo viewer; keys: space pause, r reset, . step, p push, [ ] gain")
+    _say(
+        t("{name}: MuJoCo viewer; keys: space pause, r reset, . step, p push, [ ] gain", name=name)
+    )
     try:
         with mujoco.viewer.launch_passive(s.model, s.data, key_callback=key) as v:
             while v.is_running():
