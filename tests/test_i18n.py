@@ -163,7 +163,9 @@ def lesson(tmp_path: Path) -> Path:
 
 
 def _translate(twin: Path, texts: dict[str, str]) -> None:
-    body = "\n".join(f"<!-- labkit-i18n cell={cid} new -->\n{text}\n" for cid, text in texts.items())
+    body = "\n".join(
+        f"<!-- labkit-i18n cell={cid} new -->\n{text}\n" for cid, text in texts.items()
+    )
     twins.import_text(twin, body)
 
 
@@ -219,7 +221,9 @@ def test_untranslated_text_wrong_terms_and_broken_links_fail(lesson: Path) -> No
     twin = twins.twin_path(lesson)
     _translate(twin, {"c0": "# The planner\n\nA planner re-plans every step."})
     assert any("(c0): no Chinese in it" in p for p in twins.problems(twin))
-    _translate(twin, {"c0": "# 求解方法\n\n它每一步都重新规划。", "c2": "阻尼项见 [这里](missing.ipynb)。"})
+    _translate(
+        twin, {"c0": "# 求解方法\n\n它每一步都重新规划。", "c2": "阻尼项见 [这里](missing.ipynb)。"}
+    )
     problems = twins.problems(twin)
     assert any("(c0): the English uses 'planner'; write 规划器" in p for p in problems)
     assert any("link missing.ipynb does not resolve" in p for p in problems)
@@ -250,8 +254,11 @@ def test_the_glossary_gives_each_english_term_one_chinese_term() -> None:
 
 def test_a_glossary_row_with_two_renderings_is_refused(tmp_path: Path) -> None:
     bad = tmp_path / "glossary.md"
-    bad.write_text("| English | 中文 | Not used here | Meaning | Section |\n|---|---|---|---|---|\n"
-                   "| rollout | 前向仿真 / 展开 |  | m | S2.1 |\n", encoding="utf-8")
+    bad.write_text(
+        "| English | 中文 | Not used here | Meaning | Section |\n|---|---|---|---|---|\n"
+        "| rollout | 前向仿真 / 展开 |  | m | S2.1 |\n",
+        encoding="utf-8",
+    )
     with pytest.raises(LabkitError, match="two Chinese renderings"):
         terms.load(bad)
 
@@ -262,7 +269,10 @@ def test_a_rendering_the_glossary_excludes_is_reported() -> None:
         "The receding horizon moves.", "滚动优化的窗口向前移动。", "cell", glossary
     )
     assert any("uses '滚动优化'" in p for p in out)
-    assert terms.cell_problems("The receding horizon moves.", "滚动时域向前移动。", "c", glossary) == []
+    assert (
+        terms.cell_problems("The receding horizon moves.", "滚动时域向前移动。", "c", glossary)
+        == []
+    )
 
 
 # --------------------------------------------------------------------------- fonts

@@ -51,8 +51,10 @@ def i18n_main(args: argparse.Namespace) -> int:
     ]
     found = []
     for path in paths:
-        found += [f"{path}: no twin yet; run `labkit i18n sync`"] if not path.exists() else (
-            twins.problems(path)
+        found += (
+            [f"{path}: no twin yet; run `labkit i18n sync`"]
+            if not path.exists()
+            else (twins.problems(path))
         )
     for line in found:
         print(line)

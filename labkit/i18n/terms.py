@@ -88,7 +88,9 @@ def load(path: Path | None = None) -> tuple[Term, ...]:
                 f"{path}: {english!r} has two Chinese renderings ({chinese}); keep one in the "
                 "中文 column and put the other under 'Not used here'"
             )
-        terms.append(Term(english, chinese, tuple(a.strip() for a in avoid.split("/") if a.strip())))
+        terms.append(
+            Term(english, chinese, tuple(a.strip() for a in avoid.split("/") if a.strip()))
+        )
     seen: dict[str, str] = {}
     for term in terms:
         key = term.english_core.lower()
@@ -113,7 +115,9 @@ def cell_problems(english: str, chinese: str, where: str, terms: tuple[Term, ...
     for term in terms:
         for bad in term.avoid:
             if bad in chinese:
-                out.append(f"{where}: uses {bad!r} for {term.english_core!r}; write {term.chinese_core}")
+                out.append(
+                    f"{where}: uses {bad!r} for {term.english_core!r}; write {term.chinese_core}"
+                )
         if "`" in term.english:
             continue  # code names stay as they are
         if term.pattern().search(prose) and not any(a in chinese for a in term.accepted):

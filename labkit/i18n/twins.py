@@ -225,7 +225,7 @@ def import_text(twin: Path, text: str) -> list[str]:
         raise LabkitError("no '<!-- labkit-i18n cell=ID ... -->' markers in the text to import")
     cells = {c.id: c for c in zh.cells}
     written = []
-    for mark, nxt in zip(marks, [*marks[1:], None]):
+    for mark, nxt in zip(marks, [*marks[1:], None], strict=True):
         cid = mark["id"]
         body = text[mark.end() : nxt.start() if nxt else len(text)].strip("\n")
         cell = cells.get(cid)
@@ -252,6 +252,7 @@ def problems(twin: Path) -> list[str]:
     Chinese twin where one exists).
     """
     from labkit.i18n.terms import cell_problems, load
+
     twin = Path(twin)
     english = english_path(twin)
     if not english.is_file():
@@ -269,7 +270,7 @@ def problems(twin: Path) -> list[str]:
     if shape_en != shape_zh:
         out.append(f"{twin}: cells, their order, ids or types differ from {english.name}")
         return out
-    for i, (c_en, c_zh) in enumerate(zip(en.cells, zh.cells)):
+    for i, (c_en, c_zh) in enumerate(zip(en.cells, zh.cells, strict=True)):
         where = f"{twin}, cell {i} ({c_en.id})"
         if c_zh.metadata.get("tags", []) != c_en.metadata.get("tags", []):
             out.append(f"{where}: tags differ from the English cell; run `labkit i18n sync`")
