@@ -44,8 +44,10 @@ def test_quadruped_lab_renders_stands_and_pushes_with_the_slider_force(browser):
         # Every key press has reached the session when the parameter equals what the
         # slider shows and the slider has moved well past its start.
         _wait(
-            lambda: float(thumb.get_attribute("aria-valuenow")) > 100.0
-            and lab.params["push_force"] == float(thumb.get_attribute("aria-valuenow")),
+            lambda: (
+                float(thumb.get_attribute("aria-valuenow")) > 100.0
+                and lab.params["push_force"] == float(thumb.get_attribute("aria-valuenow"))
+            ),
             20,
             "the push force to change",
         )
