@@ -382,8 +382,10 @@ def test_committed_exercise_hides_the_solution_and_carries_its_checksum() -> Non
 def _gen_copy(tmp_path: Path) -> Path:
     out = tmp_path / "exercises"
     out.mkdir()
-    for nb in EXERCISES.glob("ex*.ipynb"):  # every committed exercise: all up to date
-        (out / nb.name).write_bytes(nb.read_bytes())
+    (out / "zh").mkdir()
+    for nb in [*EXERCISES.glob("ex*.ipynb"), *EXERCISES.glob("zh/ex*.ipynb")]:
+        # every committed exercise, in both editions: all up to date
+        (out / nb.relative_to(EXERCISES)).write_bytes(nb.read_bytes())
     return out
 
 

@@ -16,13 +16,21 @@ The generated notebook is run once in a kernel (fast mode) and every cell that
 raises there (the stubs, and what depends on them) is tagged
 ``raises-exception``, so the unmodified exercise passes under nbmake.
 
+The Chinese edition: where ``solutions/zh/exNN_*.ipynb`` (the twin of a
+solution, :mod:`labkit.i18n.twins`) exists, generation also writes
+``exercises/zh/exNN_*.ipynb`` from it, with the header in Chinese. Its code
+cells, ids and order are the English exercise's (so are its
+``raises-exception`` tags, taken from the English run: the code is the same),
+so the grader's hidden checks, which find the check and answer cells by id,
+grade either edition the same way.
+
 Every generated file carries a checksum of its own content and name
 (``metadata.labkit.checksum``). :func:`generate` overwrites or deletes only
 files whose checksum still matches, so a student's edited copy, a renamed
 attempt or a hand-edited exercise is left alone (``force=True`` overrides)::
 
-    python -m labkit.grading generate          # rewrite exercises/
-    python -m labkit.grading generate --check  # exit 1 when exercises/ is stale
+    python -m labkit.grading generate          # rewrite exercises/ and exercises/zh/
+    python -m labkit.grading generate --check  # exit 1 when either is stale
 """
 
 from __future__ import annotations
@@ -44,6 +52,11 @@ from labkit.grading.registry import (
     get_check,
     get_exercise,
 )
+from labkit.i18n import t
+from labkit.i18n.twins import KEY as I18N_KEY
+
+#: The Chinese edition's folder inside ``solutions/`` and ``exercises/``.
+ZH = "zh"
 
 SOLUTION_ONLY_TAG = "solution-only"
 CHECK_TAG = "labkit-check"
@@ -157,9 +170,15 @@ def _answer_cell(cell: nbformat.NotebookNode, exercise: str, part: str, where: s
 
 
 def student_notebook(
-    solution: nbformat.NotebookNode, exercise: str, source: str = "the solution"
+    solution: nbformat.NotebookNode,
+    exercise: str,
+    source: str = "the solution",
+    lang: str = "en",
 ) -> nbformat.NotebookNode:
     """The student version of a solution notebook (no execution, no checksum yet).
+
+    ``lang`` is the language of the generated text (the header, an empty
+    answer cell's placeholder); the solution's own text is kept as it is.
 
     Raises
     ------
@@ -184,6 +203,7 @@ def student_notebook(
             continue
         answer = [t[len(ANSWER_TAG) :] for t in cell_tags if t.startswith(ANSWER_TAG)]
         cell.get("metadata", {}).pop("labkit", None)
+        cell.get("metadata", {}).pop(I18N_KEY, None)  # a twin's translation checksums
         if cell.cell_type == "code":
             if CHECK_TAG in cell_tags:
                 _validate_check_cell(cell, exercise, where)
@@ -199,7 +219,7 @@ def student_notebook(
         if answer:
             _answer_cell(cell, exercise, answer[0], where)
             answered.add(f"{exercise}.{answer[0]}")
-            cell.source = cell.source or ANSWER_PLACEHOLDER
+            cell.source = cell.source or t(ANSWER_PLACEHOLDER, lang=lang)
         set_tags(cell, cell_tags)
         cells.append(cell)
     missing = sorted(set(ex.questions) - answered)
@@ -211,10 +231,13 @@ def student_notebook(
     if blocks == 0 and not regenerating:
         raise GradingError(f"{source} has no '# BEGIN SOLUTION' block: nothing for a student to do")
     header = nbformat.v4.new_markdown_cell(
-        HEADER.format(source=source, command=COMMAND, ex=exercise)
+        t(HEADER, lang=lang, source=source, command=COMMAND, ex=exercise)
     )
     header["id"] = HEADER_ID
     nb.cells = [header, *cells]
+    if lang != "en":
+        twin = nb.metadata.get(I18N_KEY, {}).get("twin_of")
+        nb.metadata[I18N_KEY] = {"lang": lang, **({"twin_of": twin} if twin else {})}
     meta = nb.metadata.setdefault("labkit", {})
     meta.pop("checksum", None)
     meta.update({"exercise": exercise, "generated_from": source, "generated_by": COMMAND})
@@ -309,6 +332,54 @@ def exercise_notebook(solution_path: Path, cwd: Path, timeout: float = 300.0):
     return tag_raising_cells(nb, cwd, timeout)
 
 
+def _layout(nb: nbformat.NotebookNode) -> list[tuple]:
+    """What two editions of a notebook share: each cell's type, id and tags, and its code."""
+    return [
+        (c.cell_type, c.get("id"), tags(c), c.source if c.cell_type != "markdown" else None)
+        for c in nb.cells
+    ]
+
+
+def translated_exercise(
+    twin_path: Path, solution: nbformat.NotebookNode, exercise_nb: nbformat.NotebookNode
+) -> nbformat.NotebookNode:
+    """The Chinese exercise from ``solutions/zh/X`` (no kernel: the English run's tags).
+
+    Parameters
+    ----------
+    twin_path
+        The Chinese solution, ``solutions/zh/exNN_*.ipynb``.
+    solution
+        The English solution it is the twin of.
+    exercise_nb
+        The English exercise generated from ``solution`` (tagged by its run).
+
+    Raises
+    ------
+    GradingError
+        When the twin's cells, ids, tags or code differ from the English solution
+        (run ``labkit i18n sync``), or its exercise's code would differ from the
+        English exercise's.
+    """
+    twin_path = Path(twin_path)
+    english = twin_path.parent.parent / twin_path.name
+    zh_solution = read_notebook(twin_path)
+    if _layout(zh_solution) != _layout(solution):
+        raise GradingError(
+            f"{twin_path}: its cells, ids, tags or code differ from {english}; run "
+            f"`python -m labkit i18n sync {english}` (the editions must share their code)"
+        )
+    source = f"{english.parent.name}/{ZH}/{twin_path.name}"
+    nb = student_notebook(zh_solution, exercise_id_from_path(twin_path), source, lang=ZH)
+    raising = {c["id"] for c in exercise_nb.cells if RAISES_TAG in tags(c)}
+    for cell in nb.cells:
+        if cell["id"] in raising:
+            set_tags(cell, [*tags(cell), RAISES_TAG])
+    if _layout(nb)[1:] != _layout(exercise_nb)[1:]:  # (the header is the one translated cell)
+        raise GradingError(f"{twin_path}: its exercise differs from the English one in code")
+    return nb
+
+
 @dataclass
 class Generated:
     """What :func:`generate` did (or, with ``check``, would do).
@@ -341,13 +412,18 @@ def generate(
 ) -> Generated:
     """Generate ``exercises_dir/exNN_*.ipynb`` from every ``solutions_dir/exNN_*.ipynb``.
 
+    Where a solution has a Chinese twin (``solutions_dir/zh/exNN_*.ipynb``),
+    ``exercises_dir/zh/exNN_*.ipynb`` is generated from it too, with the code,
+    ids and ``raises-exception`` tags of the English exercise (one kernel run
+    serves both editions).
+
     Parameters
     ----------
     solutions_dir, exercises_dir
         The master notebooks and where their student versions go.
     check
         Write nothing; report what is stale (changed, missing, or a generated
-        exercise whose solution is gone).
+        exercise whose solution is gone), in both editions.
     force
         Overwrite exercises even when edited since generation (never deletes
         files it did not generate).
@@ -357,43 +433,59 @@ def generate(
     Raises
     ------
     GradingError
-        When ``solutions_dir`` holds no exercise notebook or one is malformed.
+        When ``solutions_dir`` holds no exercise notebook, one is malformed, or a
+        Chinese twin's code is out of step with its English solution.
     """
     sol, exd = Path(solutions_dir), Path(exercises_dir)
     masters = sorted(p for p in sol.glob("ex[0-9][0-9]_*.ipynb") if p.is_file())
     if not masters:
         raise GradingError(f"{sol}: no solution notebooks (exNN_*.ipynb) to generate from")
-    if not check:
-        exd.mkdir(parents=True, exist_ok=True)
     out = Generated()
+    made: dict[Path, set[str]] = {exd: set(), exd / ZH: set()}  # per folder: names generated
     for master in masters:
-        target = exd / master.name
-        if not check and not force and target.is_file() and not untouched(target):
-            # (what generation writes always carries a valid checksum: no need to build it)
-            out.left_alone.append(
-                (target, "edited since generation (its checksum differs); --force overwrites it")
-            )
+        twin = sol / ZH / master.name
+        targets = [(exd / master.name, None)]
+        if twin.is_file():
+            targets.append((exd / ZH / master.name, twin))
+        todo = []
+        for target, source in targets:
+            made[target.parent].add(target.name)
+            if not check and not force and target.is_file() and not untouched(target):
+                # (what generation writes always carries a valid checksum: no need to build it)
+                why = "edited since generation (its checksum differs); --force overwrites it"
+                out.left_alone.append((target, why))
+                continue
+            todo.append((target, source))
+        if not todo:
             continue
         with tempfile.TemporaryDirectory(prefix="labkit-generate-") as cwd:
-            text = with_checksum(exercise_notebook(master, Path(cwd), timeout), target.name)
-        old = target.read_text(encoding="utf-8") if target.is_file() else None
-        if old == text:
-            continue
-        if check:
-            out.stale.append(target)
-        else:
-            target.write_text(text, encoding="utf-8")
-            out.written.append(target)
-    names = {m.name for m in masters}
-    for other in sorted(exd.glob("*.ipynb")) if exd.is_dir() else []:
-        if other.name in names:
-            continue
-        if untouched(other):  # generated here under this name; its solution is gone
+            english = exercise_notebook(master, Path(cwd), timeout)
+        for target, source in todo:
+            nb = english
+            if source is not None:
+                nb = translated_exercise(source, read_notebook(master), english)
+            text = with_checksum(nb, target.name)
+            old = target.read_text(encoding="utf-8") if target.is_file() else None
+            if old == text:
+                continue
             if check:
-                out.stale.append(other)
+                out.stale.append(target)
             else:
-                other.unlink()
-                out.removed.append(other)
-        elif not check:
-            out.left_alone.append((other, "not a generated exercise (a copy, renamed or edited)"))
+                target.parent.mkdir(parents=True, exist_ok=True)
+                target.write_text(text, encoding="utf-8")
+                out.written.append(target)
+    for folder, names in made.items():
+        for other in sorted(folder.glob("*.ipynb")) if folder.is_dir() else []:
+            if other.name in names:
+                continue
+            if untouched(other):  # generated here under this name; its solution is gone
+                if check:
+                    out.stale.append(other)
+                else:
+                    other.unlink()
+                    out.removed.append(other)
+            elif not check:
+                out.left_alone.append(
+                    (other, "not a generated exercise (a copy, renamed or edited)")
+                )
     return out

@@ -4,6 +4,11 @@
 in this kernel, then its judge, and prints what passed or raises
 :class:`SelfCheckFailed` saying what is wrong. The grade comes from the same
 checks on hidden inputs, judged in the grader's process (``labkit grade``).
+
+The framework's own lines (passed, failed, skipped) speak the notebook's
+language (:func:`labkit.i18n.language`: Chinese in ``exercises/zh/``), through
+the catalogue ``labkit/i18n/zh/grading.json``; each check's own message stays
+English.
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ from labkit.errors import UnknownNameError
 from labkit.grading import probe
 from labkit.grading.judge import CheckResult, judge
 from labkit.grading.registry import Check, get_check, get_exercise
+from labkit.i18n import t
 
 #: Set in the kernels the grader starts: self-checks do nothing there (they never score).
 GRADING_ENV = "LABKIT_GRADING"
@@ -37,6 +43,15 @@ def _run(checks: list[Check], namespace: Mapping[str, Any]) -> list[CheckResult]
             cache[chk.probe.name] = json.loads(json.dumps(raw))  # as the grader would see it
         results.append(judge(chk, inputs, cache[chk.probe.name], public=True))
     return results
+
+
+def _failed_line(r: CheckResult) -> str:
+    """``FAIL ex05.linearize: why`` (``PARTIAL``, ``ERROR``), in the notebook's language."""
+    if r.status == "partial":
+        return t("PARTIAL {name}: {message}", name=r.name, message=r.message)
+    if r.status == "error":
+        return t("ERROR {name}: {message}", name=r.name, message=r.message)
+    return t("FAIL {name}: {message}", name=r.name, message=r.message)
 
 
 def self_check(*names: str, namespace: Mapping[str, Any] | None = None) -> list[CheckResult]:
@@ -68,17 +83,20 @@ def self_check(*names: str, namespace: Mapping[str, Any] | None = None) -> list[
         found = [get_check(name)] if "." in name else list(get_exercise(name).checks.values())
         checks += [c for c in found if c not in checks]
     if not checks:
-        raise UnknownNameError("self_check needs a check name, e.g. self_check('ex05.linearize')")
+        raise UnknownNameError(
+            t("self_check needs a check name, e.g. self_check('ex05.linearize')")
+        )
     if os.environ.get(GRADING_ENV) == "1":
-        print("self-checks are skipped while grading (the grader runs its own checks)")
+        print(t("self-checks are skipped while grading (the grader runs its own checks)"))
         return []
     ns = sys._getframe(1).f_globals if namespace is None else namespace
     results = _run(checks, ns)
     for r in results:
         if r.status == "pass":
-            print(f"PASS {r.name} on the public inputs ({r.max_points:g} points when graded)")
+            msg = "PASS {name} on the public inputs ({points:g} points when graded)"
+            print(t(msg, name=r.name, points=r.max_points))
     failed = [r for r in results if r.status != "pass"]
     if failed:
-        lines = [f"{r.status.upper()} {r.name}: {r.message}" for r in failed]
+        lines = [_failed_line(r) for r in failed]
         raise SelfCheckFailed("\n".join(lines))
     return results
