@@ -21,12 +21,11 @@ import numpy as np
 import pytest
 
 import labkit.i18n as i18n
-from labkit.grading import SelfCheckFailed, get_exercise, self_check
+from labkit.grading import GradingError, SelfCheckFailed, get_exercise, self_check
 from labkit.grading import probe as probing
 from labkit.grading.generate import (
     HEADER_ID,
     RAISES_TAG,
-    GradingError,
     read_notebook,
     role,
     tags,
@@ -94,9 +93,7 @@ def test_chinese_exercise_has_the_english_code_ids_order_and_checks(english: Pat
 def test_chinese_exercise_is_what_generation_gives_now(english: Path) -> None:
     """Generation of the zh edition is the committed English exercise plus the zh text."""
     twin = SOLUTIONS / "zh" / english.name
-    nb = translated_exercise(
-        twin, read_notebook(SOLUTIONS / english.name), read_notebook(english)
-    )
+    nb = translated_exercise(twin, read_notebook(SOLUTIONS / english.name), read_notebook(english))
     committed = (EXERCISES / "zh" / english.name).read_text(encoding="utf-8")
     assert with_checksum(nb, english.name) == committed, (
         "exercises/zh is stale: run `python -m labkit.grading generate`"

@@ -2,7 +2,9 @@
 
 The grader never trusts a submission's check cells: it finds them by the
 cell ids generation wrote and puts back the handout's source
-(:mod:`labkit.grading.grader`).
+(:mod:`labkit.grading.grader`). The Chinese exercise (``exercises/zh/``) is
+generated with the English exercise's code cells and ids, so a Chinese hand-in
+matches the same handout (and ``exercises/zh/`` can serve as the handout too).
 """
 
 from __future__ import annotations
