@@ -188,9 +188,39 @@ def test_self_check_lines_speak_chinese_in_a_zh_folder(
     self_check("ex05.linearize", namespace=_linearize_ns())
     out = capsys.readouterr().out
     assert out.startswith("通过 ex05.linearize") and "评分时 2 分" in out, out
-    with pytest.raises(SelfCheckFailed, match=r"^出错 ex05\.linearize：") as err:
+    with pytest.raises(
+        SelfCheckFailed, match=r"^出错 ex05\.linearize：笔记本中没有定义 `linearize`"
+    ):
         self_check("ex05.linearize", namespace={})
-    assert "linearize" in str(err.value)
+
+    def stub(x, u):
+        raise NotImplementedError("ex05: write this part")
+
+    with pytest.raises(SelfCheckFailed, match=r"^未通过 ex05\.linearize：尚未实现.*位于 stub 第"):
+        self_check("ex05.linearize", namespace={"linearize": stub})
     monkeypatch.chdir(tmp_path)  # and English elsewhere
     self_check("ex05.linearize", namespace=_linearize_ns())
     assert capsys.readouterr().out.startswith("PASS ex05.linearize on the public inputs")
+
+
+def test_the_probe_messages_the_self_check_translates_are_the_ones_probes_give() -> None:
+    """Each of the probe's own messages matches its pattern and has a Chinese translation."""
+    from labkit.grading.selfcheck import PROBE_MESSAGES, WHERE_MESSAGE, translated
+
+    catalogue = i18n.catalogue("zh")
+    assert all(key in catalogue for _, key in PROBE_MESSAGES) and WHERE_MESSAGE in catalogue
+    p = get_exercise("ex05").checks["ex05.linearize"].probe
+    inputs = p.inputs(None)
+
+    def stub(x, u):
+        raise NotImplementedError
+
+    given = [
+        probing.run(p, ns, inputs)["error"] for ns in ({}, {"linearize": 3}, {"linearize": stub})
+    ]
+    i18n.set_language("zh")
+    for message in given:
+        assert _CJK.search(translated(message)), message
+    i18n.set_language("en")
+    assert [translated(m) for m in given] == given  # English is the text itself
+    assert translated("A is transposed") == "A is transposed"  # a judge's message stays

@@ -397,17 +397,23 @@ def test_generate_leaves_edited_renamed_and_foreign_notebooks_alone(tmp_path: Pa
     renamed.write_bytes((EXERCISES / EX05).read_bytes())  # a student's copy, not yet edited
     orphan_nb = copy.deepcopy(_read(EXERCISES / EX05))
     (out / "ex99_gone.ipynb").write_text(with_checksum(orphan_nb, "ex99_gone.ipynb"))
+    (out / "zh" / "ex99_gone.ipynb").write_text(with_checksum(orphan_nb, "ex99_gone.ipynb"))
     notes = out / "notes.ipynb"
     _write(nbformat.v4.new_notebook(), notes)
     edited = (out / EX05).read_text().replace("write this part", "my attempt")
     (out / EX05).write_text(edited)
-    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    before = {p.relative_to(out): p.read_bytes() for p in out.rglob("*.ipynb")}
 
     done = generate(SOLUTIONS, out)
-    assert done.written == [] and [p.name for p in done.removed] == ["ex99_gone.ipynb"]
+    # the Chinese edition is generated too (its ex05 although the English one is left alone)
+    assert done.written == []
+    assert {p.relative_to(out) for p in done.removed} == {
+        Path("ex99_gone.ipynb"),
+        Path("zh/ex99_gone.ipynb"),
+    }
     assert {p.name for p, _ in done.left_alone} == {EX05, renamed.name, notes.name}
     for name, data in before.items():
-        if name != "ex99_gone.ipynb":
+        if name.name != "ex99_gone.ipynb":
             assert (out / name).read_bytes() == data, name
     argv = ["generate", "--check", "--solutions", str(SOLUTIONS), "--exercises", str(out)]
     assert grading_main(argv) == 1  # the edited exercise is stale
@@ -415,7 +421,7 @@ def test_generate_leaves_edited_renamed_and_foreign_notebooks_alone(tmp_path: Pa
     done = generate(SOLUTIONS, out, force=True)
     assert done.written == [out / EX05]
     assert (out / EX05).read_bytes() == (EXERCISES / EX05).read_bytes()
-    assert renamed.read_bytes() == before[renamed.name] and notes.exists()
+    assert renamed.read_bytes() == before[Path(renamed.name)] and notes.exists()
     assert grading_main(argv) == 0
 
 

@@ -7,14 +7,17 @@ checks on hidden inputs, judged in the grader's process (``labkit grade``).
 
 The framework's own lines (passed, failed, skipped) speak the notebook's
 language (:func:`labkit.i18n.language`: Chinese in ``exercises/zh/``), through
-the catalogue ``labkit/i18n/zh/grading.json``; each check's own message stays
-English.
+the catalogue ``labkit/i18n/zh/grading.json``, and so do the probe's own
+messages (not implemented yet, a missing name, a time limit); the message a
+check's judge writes stays English. Only what is printed is translated: the
+results keep the English text the grader reads.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import re
 import sys
 from collections.abc import Mapping
 from typing import Any
@@ -27,6 +30,45 @@ from labkit.i18n import t
 
 #: Set in the kernels the grader starts: self-checks do nothing there (they never score).
 GRADING_ENV = "LABKIT_GRADING"
+
+
+#: The probe's own messages (:mod:`labkit.grading.probe`) as patterns, and their catalogue keys.
+PROBE_MESSAGES: tuple[tuple[re.Pattern[str], str], ...] = (
+    (
+        re.compile(r"not implemented yet \(NotImplementedError(?P<where>.*)\)", re.S),
+        "not implemented yet (NotImplementedError{where})",
+    ),
+    (
+        re.compile(
+            r"the notebook defines no `(?P<name>[^`]*)`; run the cells above it "
+            r"\(they must not raise\)"
+        ),
+        "the notebook defines no `{name}`; run the cells above it (they must not raise)",
+    ),
+    (
+        re.compile(r"`(?P<name>[^`]*)` should be a function, it is a (?P<type>\S+)"),
+        "`{name}` should be a function, it is a {type}",
+    ),
+    (
+        re.compile(r"ran past its (?P<seconds>\S+) s limit \(an endless loop\?\)"),
+        "ran past its {seconds} s limit (an endless loop?)",
+    ),
+)
+_WHERE = re.compile(r" \(in (?P<func>.+), line (?P<line>\d+)\)")
+WHERE_MESSAGE = " (in {func}, line {line})"
+
+
+def translated(message: str) -> str:
+    """A probe's own message in the notebook's language (any other message as it is)."""
+    for pattern, key in PROBE_MESSAGES:
+        found = pattern.fullmatch(message)
+        if found:
+            fields = found.groupdict()
+            where = _WHERE.fullmatch(fields.get("where", ""))
+            if where:
+                fields["where"] = t(WHERE_MESSAGE, **where.groupdict())
+            return t(key, **fields)
+    return message
 
 
 class SelfCheckFailed(AssertionError):
@@ -47,11 +89,12 @@ def _run(checks: list[Check], namespace: Mapping[str, Any]) -> list[CheckResult]
 
 def _failed_line(r: CheckResult) -> str:
     """``FAIL ex05.linearize: why`` (``PARTIAL``, ``ERROR``), in the notebook's language."""
+    message = translated(r.message)
     if r.status == "partial":
-        return t("PARTIAL {name}: {message}", name=r.name, message=r.message)
+        return t("PARTIAL {name}: {message}", name=r.name, message=message)
     if r.status == "error":
-        return t("ERROR {name}: {message}", name=r.name, message=r.message)
-    return t("FAIL {name}: {message}", name=r.name, message=r.message)
+        return t("ERROR {name}: {message}", name=r.name, message=message)
+    return t("FAIL {name}: {message}", name=r.name, message=message)
 
 
 def self_check(*names: str, namespace: Mapping[str, Any] | None = None) -> list[CheckResult]:
