@@ -95,7 +95,7 @@ def grade_main(args: argparse.Namespace) -> int:
 
 
 def generate_main(args: argparse.Namespace) -> int:
-    """Regenerate exercises/ (or, with ``--check``, exit 1 when it is out of date)."""
+    """Regenerate exercises/ and exercises/zh/ (``--check``: exit 1 when either is stale)."""
     from labkit.grading.generate import generate
 
     done = generate(args.solutions, args.exercises, check=args.check, force=args.force)
@@ -140,7 +140,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         description="Generate exercises, grade submissions, export to nbgrader.",
     )
     sub = parser.add_subparsers(dest="command", required=True)
-    gen = sub.add_parser("generate", help="write exercises/ from solutions/")
+    gen = sub.add_parser(
+        "generate", help="write exercises/ from solutions/ (and exercises/zh/ from solutions/zh/)"
+    )
     gen.add_argument("--solutions", default="solutions", help="master notebooks (solutions)")
     gen.add_argument("--exercises", default="exercises", help="where the exercises go")
     gen.add_argument("--check", action="store_true", help="write nothing; exit 1 when stale")
