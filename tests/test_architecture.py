@@ -20,7 +20,7 @@ PKG = ROOT / "labkit"
 #: its own part and from parts in lower layers only.
 LAYERS: list[set[str]] = [
     {"errors"},  # the exceptions every part raises
-    {"", "fast", "checks", "observers", "network", "spatial"},  # small shared helpers
+    {"", "fast", "checks", "observers", "network", "spatial", "i18n"},  # small shared helpers
     {"models", "robot", "params"},  # model loading, arm kinematics, parameters
     {"controllers", "mpc"},  # pure controllers and planners
     {"log"},  # episode logs, replay, metrics
@@ -31,6 +31,7 @@ LAYERS: list[set[str]] = [
     {"course"},  # the course server: notebooks, JupyterLab
     {"book"},  # the static edition, built from the course's executed notebooks
     {"cli"},  # the labkit command
+    {"__main__"},  # python -m labkit
 ]
 LAYER = {part: i for i, parts in enumerate(LAYERS) for part in parts}
 MAX_LINES = 500

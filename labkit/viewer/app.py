@@ -43,12 +43,10 @@ import mujoco
 import numpy as np
 import viser
 
-from labkit.i18n.fonts import tl
 from labkit.viewer import embed, playback
 from labkit.viewer.geometry import DEFAULT_GROUPS_VISIBLE, moving_bounds
-from labkit.viewer.keyguard import add_key_guard
 from labkit.viewer.overlays import AppliedForces, Contacts, SiteFrames, TargetGizmo, Traces
-from labkit.viewer.param_controls import bind_viser
+from labkit.viewer.panels import build_panels
 from labkit.viewer.plots import LivePlot
 from labkit.viewer.scene import SceneBridge
 
@@ -168,7 +166,7 @@ class Viewer:
             )
             self.readout = None
             if panels:
-                self._build_panels()
+                build_panels(self)
                 self.server.on_client_connect(self._fit_panel)
             self.render(session.snapshot())
         except BaseException:
@@ -339,82 +337,10 @@ class Viewer:
         # A third of the framed scene: as easy to grab on the particle as on the arm.
         return TargetGizmo(self.server, self.session, target, scale=self.frame_radius / 3.0)
 
-    def _build_panels(self) -> None:
-        # Labels in the label language, chosen now (not at import): Chinese
-        # where a CJK font can draw them, else English (with a one-line hint).
-        self._words = {
-            "pause": tl("Pause"),
-            "resume": tl("Resume"),
-            "paused": tl("paused"),
-            "planner": tl("**planner** {ms:6.2f} ms/iteration"),
-            "error": tl("**error:**"),
-        }
-        gui = self.server.gui
-        gui.add_markdown(f"### {self.title}")
-        self.readout = gui.add_markdown("t = 0")
-        s = self.session
-        with gui.add_folder(tl("Simulation")):
-            pause = gui.add_button(self._words["pause"], hint=tl("space: pause / resume"))
-            step = gui.add_button(tl("Step"), hint=tl("arrow right: one physics step"))
-            reset = gui.add_button(tl("Reset"), hint=tl("R: reset to the initial state"))
-            pause.on_click(lambda _: s.toggle_pause())
-            step.on_click(lambda _: s.step_once(1))
-            reset.on_click(lambda _: self._reset())
-            self.controls.update(pause=pause, step=step, reset=reset)
-            if self.push_spec is not None:
-                push = gui.add_button(tl("Push"), hint=tl("P: a short push on the robot"))
-                push.on_click(lambda _: self.push())
-                self.controls["push"] = push
-        if len(s.params):
-            with gui.add_folder(tl("Parameters")):
-                handles = bind_viser(s.params, gui, on_change=s.set_param)
-            self._unbind = handles.pop("_unbind", None)
-            self.controls.update({f"param:{k}": h for k, h in handles.items()})
-        with gui.add_folder(tl("Visual"), expand_by_default=False):
-            for g in range(6):
-                cb = gui.add_checkbox(tl("geom group {g}", g=g), self.bridge.groups_visible[g])
-                cb.on_update(lambda _, g=g, cb=cb: self.bridge.set_group_visible(g, cb.value))
-                self.controls[f"group{g}"] = cb
-            if self.contacts is not None:
-                cc = gui.add_checkbox(tl("contacts"), True)
-                cc.on_update(lambda _: setattr(self.contacts, "enabled", cc.value))
-                self.controls["contacts"] = cc
-            if self.traces is not None:
-                tr = gui.add_checkbox(
-                    tl("planner traces"), True, hint=tl("best: magenta, samples: white")
-                )
-                tr.on_update(lambda _: setattr(self.traces, "visible", tr.value))
-                self.controls["traces"] = tr
-            if self.site_frames is not None:
-                sf = gui.add_checkbox(tl("site frames"), True)
-                sf.on_update(lambda _: setattr(self.site_frames.handle, "visible", sf.value))
-                self.controls["site_frames"] = sf
-        self._add_hotkeys()
-
-    def _add_hotkeys(self) -> None:
-        s = self.session
-        self.controls["key_guard"] = add_key_guard(self.server.gui)  # not from focused inputs
-        keys: list[tuple[str, str, Callable[[], Any]]] = [
-            (tl("Pause / resume"), "space", s.toggle_pause),
-            (tl("Reset"), "R", self._reset),
-            (tl("Single step"), "arrowright", lambda: s.step_once(1)),
-        ]
-        if self.push_spec is not None:
-            keys.append((tl("Push"), "P", self.push))
-        if self.gain_param is not None:
-            keys.append((tl("Gain x1.1"), "arrowup", lambda: self.scale_gain(1.1)))
-            keys.append((tl("Gain /1.1"), "arrowdown", lambda: self.scale_gain(1 / 1.1)))
-        for label, key, fn in keys:
-            try:  # experimental viser API: hotkeys are a convenience, buttons remain
-                cmd = self.server.gui.add_command(label, hotkey=key)
-            except Exception:
-                return
-            cmd.on_trigger(lambda _, fn=fn: fn())
-            self.controls[f"key:{key}"] = cmd
-
     # -- actions (any thread; they only post commands) -----------------------
 
-    def _reset(self) -> None:
+    def reset(self) -> None:
+        """Reset the session to the lab's keyframe and clear the live plots."""
         self.session.reset(self.reset_keyframe)
         for p in self.plots:
             p.clear()
