@@ -3,6 +3,8 @@
 Sim time drives control; wall time only paces (rule 3 of
 docs/architecture.md). The :class:`Pacer` only decides *how many* steps to
 take; the steps themselves are the same whatever the wall clock does.
+:class:`SimulatedClock` is a wall clock whose costs and delays are given, so
+a pacing rule can be tested to the microsecond (exercise 9 runs on it).
 """
 
 from __future__ import annotations
@@ -116,3 +118,31 @@ class Pacer:
         if not self.paced or self._wall0 is None:
             return 0.0
         return (sim_time - self._sim0) / self.speed - (self.clock() - self._wall0)
+
+
+class SimulatedClock:
+    """A wall clock for tests: steps cost ``step_cost`` s, sleeps wake ``late`` s late.
+
+    ``late`` and ``step_cost`` are sequences used in turn (cycled), so a run is
+    repeatable exactly.
+    """
+
+    def __init__(self, step_cost: list[float], late: list[float]) -> None:
+        self.t = 0.0
+        self._cost, self._late = list(step_cost), list(late)
+        self._i = self._j = 0
+
+    def now(self) -> float:
+        """The wall time, s."""
+        return self.t
+
+    def sleep(self, seconds: float) -> None:
+        """Sleep ``seconds`` (>= 0); wake a little late, as a real scheduler does."""
+        if seconds > 0:
+            self.t += seconds + self._late[self._j % len(self._late)]
+            self._j += 1
+
+    def work(self) -> None:
+        """One physics step's wall time."""
+        self.t += self._cost[self._i % len(self._cost)]
+        self._i += 1

@@ -20,6 +20,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from labkit.fast import lab_wall_limit
 from labkit.i18n import t
 from labkit.i18n.fonts import tl
 from labkit.params import ParamSet, bool_param, float_param
@@ -277,6 +278,11 @@ def replay_log(
         source.stop()
         raise
     source.start()
+    limit = lab_wall_limit()
+    if limit is not None:  # under the test harness: play a while, then rest (as labs do)
+        timer = threading.Timer(limit, source.stop)
+        timer.daemon = True
+        timer.start()
     if not block:
         return viewer
     print(t("labkit replay: open {url} in a browser (Ctrl-C to stop)", url=viewer.url), flush=True)

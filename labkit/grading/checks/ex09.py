@@ -1,6 +1,7 @@
 """Checks of exercise 9: pacing a loop to wall time (chapter-end exercise 1, S2.4) (5 points).
 
-Wall time is made deterministic: the loop runs on a :class:`SimulatedClock`
+Wall time is made deterministic: the loop runs on a
+:class:`labkit.sim.pacing.SimulatedClock`
 whose physics steps cost drawn wall time and whose sleeps wake drawn amounts
 late, so the pacing error is a property of the student's pacing rule alone.
 
@@ -17,36 +18,9 @@ import numpy as np
 from labkit.grading.judge import Judge
 from labkit.grading.probe import Student
 from labkit.grading.registry import Exercise
+from labkit.sim.pacing import SimulatedClock
 
 EX = Exercise("ex09", "Pacing a loop: sim time vs wall time")
-
-
-class SimulatedClock:
-    """A wall clock for tests: steps cost ``step_cost`` s, sleeps wake ``late`` s late.
-
-    ``late`` and ``step_cost`` are sequences used in turn (cycled), so a run is
-    repeatable exactly.
-    """
-
-    def __init__(self, step_cost: list[float], late: list[float]) -> None:
-        self.t = 0.0
-        self._cost, self._late = list(step_cost), list(late)
-        self._i = self._j = 0
-
-    def now(self) -> float:
-        """The wall time, s."""
-        return self.t
-
-    def sleep(self, seconds: float) -> None:
-        """Sleep ``seconds`` (>= 0); wake a little late, as a real scheduler does."""
-        if seconds > 0:
-            self.t += seconds + self._late[self._j % len(self._late)]
-            self._j += 1
-
-    def work(self) -> None:
-        """One physics step's wall time."""
-        self.t += self._cost[self._i % len(self._cost)]
-        self._i += 1
 
 
 def reference_sleep(sim, sim_anchor, wall, wall_anchor, speed) -> float:
