@@ -69,6 +69,9 @@ class ImpedanceParams:
         positive("damping_ratio", self.damping_ratio, allow_zero=True)
 
 
+_DEFAULT = ImpedanceParams()  # validated once, not at every step
+
+
 @dataclass(frozen=True)
 class ImpedanceResult:
     """One Cartesian-impedance step.
@@ -127,7 +130,7 @@ def cartesian_impedance(
     InvalidInputError
         NaN/inf target or wrong-length inputs; ``data`` is untouched.
     """
-    p = params or ImpedanceParams()
+    p = params or _DEFAULT
     e = task_error(arm, data, target_pos, target_quat)
     rows = len(e)
     xd_d = (

@@ -65,6 +65,9 @@ class PDParams:
         positive("damping_ratio", self.damping_ratio, allow_zero=True)
 
 
+_DEFAULT = PDParams()  # validated once, not at every step
+
+
 @dataclass(frozen=True)
 class PDResult:
     """One joint-PD step.
@@ -126,7 +129,7 @@ def joint_pd(
     InvalidInputError
         NaN/inf or wrong-length inputs; ``data`` is untouched.
     """
-    p = params or PDParams()
+    p = params or _DEFAULT
     qd = finite_array("desired joint positions", q_des, arm.n)
     vd = np.zeros(arm.n) if qd_des is None else finite_array("desired velocities", qd_des, arm.n)
     ff = np.zeros(arm.n) if tau_ff is None else finite_array("feed-forward torque", tau_ff, arm.n)
