@@ -26,3 +26,32 @@ needs_menagerie_iiwa = pytest.mark.skipif(
     not menagerie_available("kuka_iiwa_14"),
     reason=f"Menagerie iiwa14 not found under MENAGERIE_ROOT={MENAGERIE_ROOT}",
 )
+
+
+@pytest.fixture(scope="module")
+def browser():
+    """Debian's chromium, headless, driven by Playwright: one per test file that asks.
+
+    Skips with the reason when chromium or Playwright for Python is missing.
+    """
+    from labkit.viewer.headless import CHROMIUM, CHROMIUM_ARGS
+
+    if not Path(CHROMIUM).exists():
+        pytest.skip(f"chromium not found at {CHROMIUM} (apt install chromium)")
+    sync_api = pytest.importorskip("playwright.sync_api", reason="Playwright is missing")
+    with sync_api.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
+        yield b
+        b.close()
+
+
+@pytest.fixture
+def automatic_language(monkeypatch: pytest.MonkeyPatch):
+    """The course language decided automatically (no LABKIT_LANG, no set_language)."""
+    import labkit.i18n as i18n
+
+    monkeypatch.delenv("LABKIT_LANG", raising=False)
+    monkeypatch.delenv("JPY_SESSION_NAME", raising=False)
+    i18n.set_language(None)
+    yield
+    i18n.set_language(None)

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 from jupyterlab_driver import REPO, kernel_env, wait_for
-from test_browser import _canvas_std, browser  # noqa: F401 - the shared chromium fixture
+from test_browser import _canvas_std
 
 from labkit import book
 

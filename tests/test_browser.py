@@ -21,7 +21,6 @@ import numpy as np
 import pytest
 
 from labkit.viewer.headless import CHROMIUM
-from labkit.viewer.headless import CHROMIUM_ARGS as ARGS
 
 if not Path(CHROMIUM).exists():
     pytest.skip(f"chromium not found at {CHROMIUM} (apt install chromium)", allow_module_level=True)
@@ -31,14 +30,6 @@ from labkit import labs  # noqa: E402
 
 # One chromium at a time (xdist group): two at once on 2 cores starve the renderers.
 pytestmark = [pytest.mark.timeout(300), pytest.mark.xdist_group("browser")]
-
-
-@pytest.fixture(scope="module")
-def browser():
-    with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
-        yield b
-        b.close()
 
 
 def _wait(cond, timeout: float, what: str, poll: float = 0.1):

@@ -33,7 +33,6 @@ from jupyterlab_driver import (
 )
 
 from labkit.viewer.headless import CHROMIUM
-from labkit.viewer.headless import CHROMIUM_ARGS as ARGS
 
 if not Path(CHROMIUM).exists():
     pytest.skip(f"chromium not found at {CHROMIUM} (apt install chromium)", allow_module_level=True)
@@ -44,14 +43,6 @@ if shutil.which("jupyter") is None:
 pytestmark = [pytest.mark.timeout(300), pytest.mark.xdist_group("browser")]
 
 TOKEN = "labkit-test-token"
-
-
-@pytest.fixture(scope="module")
-def browser():
-    with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
-        yield b
-        b.close()
 
 
 @pytest.mark.parametrize(

@@ -10,7 +10,7 @@ chromium or Playwright is missing (the helpers' module skips itself).
 from __future__ import annotations
 
 import pytest
-from test_browser import _canvas_std, _wait, browser  # noqa: F401  (browser: a fixture)
+from test_browser import _canvas_std, _wait
 
 from labkit import labs
 

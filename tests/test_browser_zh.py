@@ -45,7 +45,6 @@ from jupyterlab_driver import (
 )
 
 from labkit.viewer.headless import CHROMIUM
-from labkit.viewer.headless import CHROMIUM_ARGS as ARGS
 
 if not Path(CHROMIUM).exists():
     pytest.skip(f"chromium not found at {CHROMIUM} (apt install chromium)", allow_module_level=True)
@@ -84,14 +83,6 @@ _DRAW_JS = r"""(el, row) => {
   });
   return [han, boxes];
 }"""
-
-
-@pytest.fixture(scope="module")
-def browser():
-    with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
-        yield b
-        b.close()
 
 
 def _ink_of(image) -> np.ndarray:

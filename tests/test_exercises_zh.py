@@ -47,12 +47,8 @@ _CJK = re.compile(r"[\u3400-\u9fff]")
 
 
 @pytest.fixture(autouse=True)
-def _automatic_language(monkeypatch: pytest.MonkeyPatch):
-    monkeypatch.delenv("LABKIT_LANG", raising=False)
-    monkeypatch.delenv("JPY_SESSION_NAME", raising=False)
-    i18n.set_language(None)
-    yield
-    i18n.set_language(None)
+def _automatic_language(automatic_language):
+    """Each test starts with the language chosen automatically (tests/conftest.py)."""
 
 
 def _shape(nb: nbformat.NotebookNode) -> list[tuple]:

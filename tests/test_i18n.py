@@ -26,12 +26,8 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(autouse=True)
-def _automatic_language(monkeypatch: pytest.MonkeyPatch):
-    monkeypatch.delenv("LABKIT_LANG", raising=False)
-    monkeypatch.delenv("JPY_SESSION_NAME", raising=False)
-    i18n.set_language(None)
-    yield
-    i18n.set_language(None)
+def _automatic_language(automatic_language):
+    """Each test starts with the language chosen automatically (tests/conftest.py)."""
 
 
 def test_language_comes_from_the_choice_then_the_variable_then_the_folder(

@@ -28,14 +28,11 @@ CJK = re.compile(r"[\u4e00-\u9fff]")
 
 
 @pytest.fixture(autouse=True)
-def _automatic_language(monkeypatch: pytest.MonkeyPatch):
-    monkeypatch.delenv("LABKIT_LANG", raising=False)
-    monkeypatch.delenv("JPY_SESSION_NAME", raising=False)
-    i18n.set_language(None)
+def _automatic_language(automatic_language):
+    """The language chosen automatically, the font hint unsaid, rcParams and labs restored."""
     fonts._hint_once.cache_clear()
     with matplotlib.rc_context():  # use_cjk_font() edits rcParams: give them back
         yield
-    i18n.set_language(None)
     fonts._hint_once.cache_clear()
     labs.stop_all()
 
