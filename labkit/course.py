@@ -8,12 +8,15 @@ which turns on inline matplotlib figures, prints whether fast mode is on and
 the versions that matter, and seeds NumPy's global generator so the
 experiments repeat.
 
-``labkit course`` opens JupyterLab on the course notebooks. In a repository
-checkout it serves the repository's ``notebooks/`` folder in place; when that
-folder is missing or read-only (an installed wheel carries the notebooks as
-``labkit/_notebooks``) it first copies them into a folder the user owns
-(``--dir``, default ``~/labkit-course``), never overwriting a notebook that
-is already there, so a student's edits survive a re-run. The server binds
+``labkit course`` opens JupyterLab on the course: the section notebooks,
+the exercises and the worked solutions, side by side as in the repository
+(``notebooks/``, ``exercises/``, ``solutions/``), so the index's links to an
+exercise open it. In a repository checkout it serves the checkout in place;
+when that is read-only, or labkit was installed from a wheel (which carries
+the three folders as ``labkit/_notebooks``, ``labkit/_exercises`` and
+``labkit/_solutions``), it first copies them into a folder the user owns
+(``--dir``, default ``~/labkit-course``), never overwriting a file that is
+already there, so a student's edits survive a re-run. The server binds
 127.0.0.1 unless ``--host`` or ``LABKIT_HOST`` asks for another address, and
 takes a free port unless ``--port`` names one.
 """
@@ -39,6 +42,9 @@ DEFAULT_COURSE_DIR = Path("~/labkit-course")
 
 #: The notebook JupyterLab opens first.
 INDEX_NOTEBOOK = "00_index.ipynb"
+
+#: The course's folders, in a checkout and in a student's copy alike.
+COURSE_FOLDERS = ("notebooks", "exercises", "solutions")
 
 _DEFAULT_HOST = "127.0.0.1"
 
@@ -194,33 +200,77 @@ def copy_notebooks(source: Path, target: Path) -> list[Path]:
     return copied
 
 
-def course_dir(requested: str | os.PathLike[str] | None, source: Path | None = None) -> Path:
-    """Decide which folder JupyterLab serves, copying the notebooks there if needed.
+def shipped_course() -> dict[str, Path]:
+    """Where each of :data:`COURSE_FOLDERS` ships: the checkout's folders, or the wheel's.
+
+    Raises
+    ------
+    LabkitError
+        When the notebooks are missing (see :func:`source_notebooks_dir`).
+    """
+    notebooks = source_notebooks_dir()
+    if notebooks.name == "notebooks":  # a checkout: its siblings
+        return {name: notebooks.parent / name for name in COURSE_FOLDERS}
+    here = Path(__file__).resolve().parent
+    return {name: here / f"_{name}" for name in COURSE_FOLDERS}
+
+
+def copy_course(target: Path, source: dict[str, Path] | None = None) -> list[Path]:
+    """Copy the course folders into ``target/notebooks`` etc.; keep any file already there.
+
+    Parameters
+    ----------
+    target
+        The student's course folder.
+    source
+        Where each folder ships (default :func:`shipped_course`); a folder
+        that does not exist is skipped.
+
+    Returns
+    -------
+    list of Path
+        The files copied.
+    """
+    source = shipped_course() if source is None else source
+    copied: list[Path] = []
+    for name, folder in source.items():
+        if folder.is_dir():
+            copied += copy_notebooks(folder, Path(target) / name)
+    return copied
+
+
+def course_dir(
+    requested: str | os.PathLike[str] | None, source: dict[str, Path] | None = None
+) -> Path:
+    """Decide which folder JupyterLab serves, copying the course there if needed.
 
     Parameters
     ----------
     requested
-        ``--dir``: serve this folder, after copying the notebooks into it.
-        ``None``: serve ``source`` in place when it is writable, otherwise
+        ``--dir``: serve this folder, after copying the course into it.
+        ``None``: serve the checkout in place when it is writable, otherwise
         copy into :data:`DEFAULT_COURSE_DIR`.
     source
-        The shipped notebooks (default :func:`source_notebooks_dir`).
+        Where the course folders ship (default :func:`shipped_course`).
 
     Returns
     -------
     Path
-        The folder to serve (absolute).
+        The folder to serve (absolute); it holds ``notebooks/``, ``exercises/``
+        and ``solutions/``.
     """
-    source = source_notebooks_dir() if source is None else Path(source)
-    if requested is None and _writable(source) and source.name == "notebooks":
-        return source.resolve()
+    source = shipped_course() if source is None else source
+    root = source["notebooks"].parent
+    in_place = all(folder == root / name for name, folder in source.items())  # a checkout
+    if requested is None and in_place and _writable(source["notebooks"]):
+        return root.resolve()
     target = Path(requested if requested is not None else DEFAULT_COURSE_DIR).expanduser()
     target = target.resolve()
-    if target == source.resolve():
+    if in_place and target == root.resolve():
         return target
-    copied = copy_notebooks(source, target)
+    copied = copy_course(target, source)
     if copied:
-        print(f"labkit course: copied {len(copied)} notebook file(s) into {target}")
+        print(f"labkit course: copied {len(copied)} file(s) into {target}")
     return target
 
 
@@ -251,9 +301,9 @@ class CoursePlan:
     token: str
     open_browser: bool
     argv: list[str] = field(default_factory=list)
-    #: The notebook the browser opens, relative to :attr:`root` (``zh/00_index.ipynb``
-    #: for the Chinese edition).
-    index: str = INDEX_NOTEBOOK
+    #: The notebook the browser opens, relative to :attr:`root`
+    #: (``notebooks/zh/00_index.ipynb`` for the Chinese edition).
+    index: str = f"notebooks/{INDEX_NOTEBOOK}"
 
     @property
     def url(self) -> str:
@@ -267,7 +317,7 @@ class CoursePlan:
 def plan_course(args: argparse.Namespace) -> CoursePlan:
     """Turn the parsed ``labkit course`` arguments into a :class:`CoursePlan`.
 
-    Copies the notebooks if needed (see :func:`course_dir`) but starts nothing.
+    Copies the course if needed (see :func:`course_dir`) but starts nothing.
     """
     root = course_dir(getattr(args, "dir", None))
     host = resolve_host(getattr(args, "host", None))
@@ -299,8 +349,8 @@ def plan_course(args: argparse.Namespace) -> CoursePlan:
 def edition_index(root: Path, lang: str | None) -> str:
     """The index notebook of edition ``lang`` under ``root``, as a URL path.
 
-    English (or ``None``) is ``00_index.ipynb``; Chinese is
-    ``zh/00_index.ipynb``. The server is not told the language: a notebook
+    English (or ``None``) is ``notebooks/00_index.ipynb``; Chinese is
+    ``notebooks/zh/00_index.ipynb``. The server is not told the language: a notebook
     speaks the language of its folder, so English notebooks opened from the
     same server stay English.
 
@@ -319,8 +369,8 @@ def edition_index(root: Path, lang: str | None) -> str:
             f"--lang: unknown language {lang!r}; use one of {', '.join(LANGUAGES)}"
         )
     if code == "en":
-        return INDEX_NOTEBOOK
-    index = f"{EDITION_DIR[code]}/{INDEX_NOTEBOOK}"
+        return f"notebooks/{INDEX_NOTEBOOK}"
+    index = f"notebooks/{EDITION_DIR[code]}/{INDEX_NOTEBOOK}"
     if not (root / index).is_file():
         raise LabkitError(
             f"the Chinese edition is missing: no {index} in {root} (this copy of the course "

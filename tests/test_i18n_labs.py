@@ -189,34 +189,39 @@ def _course_args(root: Path, lang: str | None) -> argparse.Namespace:
     return argparse.Namespace(host=None, port=None, no_browser=True, dir=str(root), lang=lang)
 
 
+def _shipped(tmp_path: Path, *, chinese: bool) -> dict[str, Path]:
+    folders = {name: tmp_path / f"_{name}" for name in course.COURSE_FOLDERS}
+    (folders["notebooks"] / "zh").mkdir(parents=True)
+    (folders["notebooks"] / course.INDEX_NOTEBOOK).write_text("{}")
+    if chinese:
+        (folders["notebooks"] / "zh" / course.INDEX_NOTEBOOK).write_text("{}")
+    return folders
+
+
 def test_course_lang_zh_opens_the_chinese_index(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.delenv("LABKIT_HOST", raising=False)
-    shipped = tmp_path / "notebooks"
-    (shipped / "zh").mkdir(parents=True)
-    (shipped / course.INDEX_NOTEBOOK).write_text("{}")
-    (shipped / "zh" / course.INDEX_NOTEBOOK).write_text("{}")
-    monkeypatch.setattr(course, "source_notebooks_dir", lambda: shipped)
+    shipped = _shipped(tmp_path, chinese=True)
+    monkeypatch.setattr(course, "shipped_course", lambda: shipped)
     plan = course.plan_course(_course_args(tmp_path / "mine", "zh"))
-    assert (plan.root / "zh" / course.INDEX_NOTEBOOK).is_file()  # zh/ is copied too
-    assert plan.index == "zh/00_index.ipynb"
-    assert plan.url.startswith(f"http://127.0.0.1:{plan.port}/lab/tree/zh/00_index.ipynb?token=")
-    assert "--LabApp.default_url=/lab/tree/zh/00_index.ipynb" in plan.argv
+    index = "notebooks/zh/00_index.ipynb"
+    assert (plan.root / index).is_file()  # zh/ is copied too
+    assert plan.index == index
+    assert plan.url.startswith(f"http://127.0.0.1:{plan.port}/lab/tree/{index}?token=")
+    assert f"--LabApp.default_url=/lab/tree/{index}" in plan.argv
     # The server is not told the language: English notebooks stay English.
     assert not any("LABKIT_LANG" in a for a in plan.argv)
     english = course.plan_course(_course_args(tmp_path / "mine", None))
-    assert "/lab/tree/00_index.ipynb?token=" in english.url
+    assert "/lab/tree/notebooks/00_index.ipynb?token=" in english.url
 
 
 def test_course_lang_zh_without_the_chinese_edition_is_a_clear_error(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    shipped = tmp_path / "notebooks"
-    shipped.mkdir()
-    (shipped / course.INDEX_NOTEBOOK).write_text("{}")
-    monkeypatch.setattr(course, "source_notebooks_dir", lambda: shipped)
-    with pytest.raises(LabkitError, match="Chinese edition is missing: no zh/00_index.ipynb"):
+    shipped = _shipped(tmp_path, chinese=False)
+    monkeypatch.setattr(course, "shipped_course", lambda: shipped)
+    with pytest.raises(LabkitError, match="Chinese edition is missing: no notebooks/zh/00_index"):
         course.plan_course(_course_args(tmp_path / "mine", "zh"))
 
 

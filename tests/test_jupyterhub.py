@@ -114,7 +114,9 @@ def test_three_students_on_a_real_jupyterhub(tmp_path):
                 context, page = _log_in(browser, hub, name)
                 sessions[name] = (context, page)
                 # The recipe copied the course into the student's home.
-                assert (tmp_path / "home" / name / "labkit-course" / "00_index.ipynb").is_file()
+                course = tmp_path / "home" / name / "labkit-course"
+                assert (course / "notebooks" / "00_index.ipynb").is_file()
+                assert (course / "exercises" / "ex01_planner_comparison.ipynb").is_file()
                 page.goto(f"{hub}/user/{name}/lab/tree/first-lab.ipynb")
                 run_all_cells(page, timeout_s=120)
                 url = connected_viewer(page, timeout_s=120)

@@ -156,13 +156,6 @@ def test_glossary_rows() -> None:
         )
 
 
-def test_wheel_ships_the_notebooks() -> None:
-    tomllib = pytest.importorskip("tomllib", reason="tomllib needs Python 3.11")
-    config = tomllib.loads((REPO / "pyproject.toml").read_text(encoding="utf-8"))
-    force = config["tool"]["hatch"]["build"]["targets"]["wheel"]["force-include"]
-    assert force.get("notebooks") == "labkit/_notebooks"
-
-
 # ------------------------------------------------------------------ labkit course
 
 
@@ -189,34 +182,57 @@ def test_free_port_is_bindable() -> None:
         s.bind(("127.0.0.1", port))
 
 
-def test_repository_notebooks_are_served_in_place() -> None:
-    root = course.course_dir(None, NOTEBOOKS)
-    assert root == NOTEBOOKS.resolve()
+def test_the_checkout_is_served_in_place_with_exercises_beside_the_notebooks() -> None:
+    root = course.course_dir(None)
+    assert root == REPO.resolve()
+    # The index links ../exercises/ and ../solutions/: both are under the served root.
+    assert all((root / name).is_dir() for name in course.COURSE_FOLDERS)
 
 
-def test_read_only_notebooks_are_copied(tmp_path, monkeypatch) -> None:
-    shipped = tmp_path / "_notebooks"
-    shipped.mkdir()
-    (shipped / course.INDEX_NOTEBOOK).write_text("{}")
-    (shipped / "S2_01_x.ipynb").write_text("{}")
-    (shipped / "conftest.py").write_text("")  # test set-up stays behind
+def _shipped(tmp_path: Path) -> dict[str, Path]:
+    """A wheel's three folders (labkit/_notebooks ...), one file each."""
+    folders = {name: tmp_path / f"_{name}" for name in course.COURSE_FOLDERS}
+    for folder in folders.values():
+        folder.mkdir()
+    (folders["notebooks"] / course.INDEX_NOTEBOOK).write_text("{}")
+    (folders["notebooks"] / "S2_01_x.ipynb").write_text("{}")
+    (folders["notebooks"] / "conftest.py").write_text("")  # test set-up stays behind
+    (folders["exercises"] / "ex01_x.ipynb").write_text("{}")
+    (folders["solutions"] / "ex01_x.ipynb").write_text("{}")
+    return folders
+
+
+def test_a_shipped_course_is_copied_into_the_students_folder(tmp_path, monkeypatch) -> None:
+    shipped = _shipped(tmp_path)
     monkeypatch.setattr(course, "DEFAULT_COURSE_DIR", tmp_path / "home" / "labkit-course")
     root = course.course_dir(None, shipped)
     assert root == (tmp_path / "home" / "labkit-course").resolve()
-    assert (root / "S2_01_x.ipynb").is_file()
-    assert not (root / "conftest.py").exists()
+    assert (root / "notebooks" / "S2_01_x.ipynb").is_file()
+    assert (root / "exercises" / "ex01_x.ipynb").is_file()
+    assert (root / "solutions" / "ex01_x.ipynb").is_file()
+    assert not (root / "notebooks" / "conftest.py").exists()
     # a student's edits survive a second run
-    (root / "S2_01_x.ipynb").write_text('{"edited": true}')
+    (root / "exercises" / "ex01_x.ipynb").write_text('{"edited": true}')
     course.course_dir(None, shipped)
-    assert "edited" in (root / "S2_01_x.ipynb").read_text()
+    assert "edited" in (root / "exercises" / "ex01_x.ipynb").read_text()
 
 
-def test_explicit_dir_gets_a_copy(tmp_path) -> None:
-    root = course.course_dir(tmp_path / "mine", NOTEBOOKS)
-    assert (root / course.INDEX_NOTEBOOK).is_file()
-    assert sorted(p.name for p in root.glob("*.ipynb")) == sorted(
-        p.name for p in NOTEBOOKS.glob("*.ipynb")
-    )
+def test_explicit_dir_gets_a_copy_of_all_three_folders(tmp_path) -> None:
+    root = course.course_dir(tmp_path / "mine")
+    for name in course.COURSE_FOLDERS:
+        assert sorted(p.name for p in (root / name).glob("*.ipynb")) == sorted(
+            p.name for p in (REPO / name).glob("*.ipynb")
+        )
+    assert (root / "notebooks" / "zh" / course.INDEX_NOTEBOOK).is_file()
+
+
+def test_the_wheel_ships_what_the_course_copies() -> None:
+    tomllib = pytest.importorskip("tomllib", reason="tomllib needs Python 3.11")
+    config = tomllib.loads((REPO / "pyproject.toml").read_text(encoding="utf-8"))
+    force = config["tool"]["hatch"]["build"]["targets"]["wheel"]["force-include"]
+    assert {force[name] for name in course.COURSE_FOLDERS} == {
+        f"labkit/_{name}" for name in course.COURSE_FOLDERS
+    }
 
 
 def test_plan_binds_loopback_and_prints_a_clickable_url(tmp_path, monkeypatch) -> None:
@@ -227,7 +243,9 @@ def test_plan_binds_loopback_and_prints_a_clickable_url(tmp_path, monkeypatch) -
     assert "--ServerApp.ip=127.0.0.1" in plan.argv
     assert f"--ServerApp.port={plan.port}" in plan.argv
     assert "--ServerApp.open_browser=False" in plan.argv
-    assert plan.url.startswith(f"http://127.0.0.1:{plan.port}/lab/tree/00_index.ipynb?token=")
+    assert plan.url.startswith(
+        f"http://127.0.0.1:{plan.port}/lab/tree/notebooks/00_index.ipynb?token="
+    )
     assert os.path.isdir(plan.root)
 
 

@@ -9,7 +9,8 @@ students' servers use with the local spawners below)::
 
 What every student gets (README.md beside this file says why and how much):
 
-* the course notebooks, copied into ``~/labkit-course`` on their first start
+* the course (notebooks, exercises, solutions), copied into ``~/labkit-course`` on
+  their first start
   and never overwritten afterwards (their edits survive restarts);
 * JupyterLab opening the course index, and the live 3-D viewer served through
   ``jupyter-server-proxy`` at ``/user/<name>/proxy/<port>/`` behind their login;
@@ -41,10 +42,9 @@ c = get_config()
 #: The student's copy of the notebooks (kept across restarts), from their home.
 COURSE = "labkit-course"
 COPY_COURSE = (
-    "from pathlib import Path; from labkit.course import copy_notebooks, source_notebooks_dir; "
-    'copy_notebooks(source_notebooks_dir(), Path("{target}"))'
+    'from pathlib import Path; from labkit.course import copy_course; copy_course(Path("{target}"))'
 )
-c.Spawner.default_url = f"/lab/tree/{COURSE}/00_index.ipynb"
+c.Spawner.default_url = f"/lab/tree/{COURSE}/notebooks/00_index.ipynb"
 c.Spawner.environment = {
     "LABKIT_FAST": "0",  # the full-length runs; LABKIT_FAST=1 for short ones
     # The viewer needs no address of its own: behind the hub the notebook shows
@@ -86,13 +86,13 @@ elif spawner in ("systemd", "local"):
         # Plain processes on this host: no isolation, no limits (see README.md).
         c.JupyterHub.spawner_class = "jupyterhub.spawner.LocalProcessSpawner"
 
-    def copy_course(spawner) -> None:
-        """Copy the course notebooks into the student's home (kept if already there)."""
-        from labkit.course import copy_notebooks, source_notebooks_dir
+    def give_the_course(spawner) -> None:
+        """Copy the course into the student's home (files already there are kept)."""
+        from labkit.course import copy_course
 
         home = getattr(spawner, "home_dir", None) or os.path.expanduser(f"~{spawner.user.name}")
         target = Path(home) / COURSE
-        if not copy_notebooks(source_notebooks_dir(), target) or os.geteuid() != 0:
+        if not copy_course(target) or os.geteuid() != 0:
             return
         import pwd
 
@@ -103,7 +103,7 @@ elif spawner in ("systemd", "local"):
         for path in [target, *target.rglob("*")]:  # the hub runs as root: hand them over
             os.chown(path, pw.pw_uid, pw.pw_gid)
 
-    c.Spawner.pre_spawn_hook = copy_course
+    c.Spawner.pre_spawn_hook = give_the_course
 else:
     raise ValueError(f"LABKIT_HUB_SPAWNER={spawner!r}: use docker, systemd or local")
 

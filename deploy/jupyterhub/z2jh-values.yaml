@@ -13,7 +13,7 @@ singleuser:
     # Built from this repository by repo2docker (it reads binder/).
     name: registry.example.edu/labkit-course
     tag: "2026.1"
-  defaultUrl: /lab/tree/work/labkit-course/00_index.ipynb
+  defaultUrl: /lab/tree/work/labkit-course/notebooks/00_index.ipynb
   extraEnv:
     LABKIT_FAST: "0"
   cpu:
@@ -29,13 +29,13 @@ singleuser:
   lifecycleHooks:
     postStart:
       exec:
-        # The student's own copy of the notebooks, kept across restarts.
+        # The student's own copy of the course, kept across restarts.
         command:
           - python
           - -c
           - >-
-            from pathlib import Path; from labkit.course import copy_notebooks, source_notebooks_dir;
-            copy_notebooks(source_notebooks_dir(), Path("/home/jovyan/work/labkit-course"))
+            from pathlib import Path; from labkit.course import copy_course;
+            copy_course(Path("/home/jovyan/work/labkit-course"))
   # Only the hub and the proxy may connect to a student's pod: no other
   # student's pod can reach a viewer's port (which has no login of its own).
   networkPolicy:
