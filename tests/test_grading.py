@@ -379,20 +379,26 @@ def test_committed_exercise_hides_the_solution_and_carries_its_checksum() -> Non
     assert untouched(EXERCISES / EX05)
 
 
-def _gen_copy(tmp_path: Path) -> Path:
-    out = tmp_path / "exercises"
-    out.mkdir()
-    (out / "zh").mkdir()
-    for nb in [*EXERCISES.glob("ex*.ipynb"), *EXERCISES.glob("zh/ex*.ipynb")]:
-        # every committed exercise, in both editions: all up to date
-        (out / nb.relative_to(EXERCISES)).write_bytes(nb.read_bytes())
-    return out
+#: Two exercises are enough to show what generation touches (each costs a kernel run).
+GEN_SAMPLE = (EX05, "ex09_loop_modes.ipynb")
+
+
+def _gen_copy(tmp_path: Path) -> tuple[Path, Path]:
+    """``solutions/`` and ``exercises/`` with :data:`GEN_SAMPLE`, both editions, up to date."""
+    sol, out = tmp_path / "solutions", tmp_path / "exercises"
+    for folder in (sol / "zh", out / "zh"):
+        folder.mkdir(parents=True)
+    for name in GEN_SAMPLE:
+        for rel in (Path(name), Path("zh") / name):
+            (sol / rel).write_bytes((SOLUTIONS / rel).read_bytes())
+            (out / rel).write_bytes((EXERCISES / rel).read_bytes())
+    return sol, out
 
 
 def test_generate_leaves_edited_renamed_and_foreign_notebooks_alone(tmp_path: Path) -> None:
     from labkit.grading.cli import main as grading_main
 
-    out = _gen_copy(tmp_path)
+    sol, out = _gen_copy(tmp_path)
     renamed = out / "ex05_ilqg_from_scratch-alice.ipynb"
     renamed.write_bytes((EXERCISES / EX05).read_bytes())  # a student's copy, not yet edited
     orphan_nb = copy.deepcopy(_read(EXERCISES / EX05))
@@ -404,7 +410,7 @@ def test_generate_leaves_edited_renamed_and_foreign_notebooks_alone(tmp_path: Pa
     (out / EX05).write_text(edited)
     before = {p.relative_to(out): p.read_bytes() for p in out.rglob("*.ipynb")}
 
-    done = generate(SOLUTIONS, out)
+    done = generate(sol, out)
     # the Chinese edition is generated too (its ex05 although the English one is left alone)
     assert done.written == []
     assert {p.relative_to(out) for p in done.removed} == {
@@ -415,14 +421,36 @@ def test_generate_leaves_edited_renamed_and_foreign_notebooks_alone(tmp_path: Pa
     for name, data in before.items():
         if name.name != "ex99_gone.ipynb":
             assert (out / name).read_bytes() == data, name
-    argv = ["generate", "--check", "--solutions", str(SOLUTIONS), "--exercises", str(out)]
+    argv = ["generate", "--check", "--solutions", str(sol), "--exercises", str(out)]
     assert grading_main(argv) == 1  # the edited exercise is stale
     # --force rewrites the generated exercise (never the copies), and then it is up to date.
-    done = generate(SOLUTIONS, out, force=True)
+    done = generate(sol, out, force=True)
     assert done.written == [out / EX05]
     assert (out / EX05).read_bytes() == (EXERCISES / EX05).read_bytes()
     assert renamed.read_bytes() == before[Path(renamed.name)] and notes.exists()
     assert grading_main(argv) == 0
+
+
+@pytest.mark.parametrize(
+    "solution", sorted(SOLUTIONS.glob("ex[0-9][0-9]_*.ipynb")), ids=lambda p: p.stem
+)
+def test_each_committed_exercise_is_what_generation_gives_now(solution: Path) -> None:
+    """The stubbed solution is the committed exercise (the kernel-run tags taken from it).
+
+    Which cells raise is proved by nbmake running the exercise; this proves the rest
+    without a kernel per exercise.
+    """
+    committed_path = EXERCISES / solution.name
+    committed = _read(committed_path)
+    raising = {c.get("id") for c in committed.cells if RAISES_TAG in tags(c)}
+    ex = exercise_id_from_path(solution)
+    nb = student_notebook(_read(solution), ex, f"solutions/{solution.name}")
+    for cell in nb.cells:
+        if cell.get("id") in raising:
+            cell.metadata["tags"] = [*tags(cell), RAISES_TAG]
+    assert with_checksum(nb, solution.name) == committed_path.read_text(encoding="utf-8"), (
+        "exercises/ is stale: run `python -m labkit.grading generate`"
+    )
 
 
 def test_generate_without_solutions_is_an_error(tmp_path: Path) -> None:
