@@ -48,11 +48,17 @@ def _hideable(folder: Path) -> bool:
 
 
 def _import_roots() -> list[Path]:
-    """Where the kernel imports from: this process's import path and labkit's own folder."""
+    """What the kernel runs from: the interpreter's environment, the import path, labkit.
+
+    The environment is ``sys.prefix`` as it is spelled (a virtual environment's
+    ``bin/python`` is a link, and its ``pyvenv.cfg`` sits beside ``bin``), so a
+    venv under /tmp still starts inside the sandbox.
+    """
     import labkit
 
     roots = {Path(p).resolve() for p in sys.path if p and Path(p).is_dir()}
     roots.add(Path(labkit.__file__).resolve().parents[1])
+    roots.update(Path(p).absolute() for p in (sys.prefix, sys.exec_prefix))
     return sorted(roots)
 
 
@@ -61,7 +67,7 @@ def _args(exe: str, work: Path, hide: Sequence[Path]) -> list[str]:
     # ipykernel polls its parent's pid, which reads as 1 in the new PID namespace: say so.
     args += ["--setenv", "JPY_PARENT_PID", "1"]
     args += ["--ro-bind", "/", "/", "--dev", "/dev", "--proc", "/proc", "--tmpfs", "/tmp"]
-    # The empty /tmp must still hold what the kernel imports (a checkout under /tmp).
+    # The empty /tmp must still hold what the kernel runs (a venv or checkout under /tmp).
     for path in _import_roots():
         if path.is_relative_to("/tmp"):
             args += ["--ro-bind", str(path), str(path)]
