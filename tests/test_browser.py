@@ -9,16 +9,22 @@ Skipped, with the reason, when chromium or Playwright is missing.
 from __future__ import annotations
 
 import io
-import os
 import shutil
-import socket
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from jupyterlab_driver import (
+    connected_viewer,
+    free_port,
+    jupyterlab_cmd,
+    kernel_env,
+    run_all_cells,
+    running,
+    wait_for,
+    write_first_lab,
+)
 
 from labkit.viewer.headless import CHROMIUM
 
@@ -30,16 +36,6 @@ from labkit import labs  # noqa: E402
 
 # One chromium at a time (xdist group): two at once on 2 cores starve the renderers.
 pytestmark = [pytest.mark.timeout(300), pytest.mark.xdist_group("browser")]
-
-
-def _wait(cond, timeout: float, what: str, poll: float = 0.1):
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        value = cond()
-        if value:
-            return value
-        time.sleep(poll)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 def _canvas_std(scope, page=None) -> float:
@@ -69,7 +65,7 @@ def test_lab_page_renders_and_gui_reaches_the_session(browser):
         page.get_by_role("button", name="Pause").wait_for(timeout=40_000)
         assert len(lab.viewer.server.get_clients()) == 1
         # The canvas shows the robot and floor, not a blank page.
-        _wait(lambda: _canvas_std(page) > 10.0, 20, "a non-blank canvas", poll=0.5)
+        wait_for(lambda: _canvas_std(page) > 10.0, 20, "a non-blank canvas", poll=0.5)
         for name in ("Step", "Reset", "Push"):
             assert page.get_by_role("button", name=name, exact=True).count() == 1
         assert page.get_by_role("slider").count() >= 4
@@ -78,7 +74,7 @@ def test_lab_page_renders_and_gui_reaches_the_session(browser):
         # Pause stops sim time.
         page.get_by_role("button", name="Pause").click()
         # The first snapshot published as paused comes after the last step.
-        snap = _wait(
+        snap = wait_for(
             lambda: (lambda s: s if s.paused else None)(lab.session.snapshot()),
             10,
             "the session to pause",
@@ -93,13 +89,13 @@ def test_lab_page_renders_and_gui_reaches_the_session(browser):
         thumb.focus()
         for _ in range(5):
             page.keyboard.press("ArrowRight")
-        _wait(lambda: lab.params["pos_stiffness"] > 100.0, 10, "the stiffness to change")
+        wait_for(lambda: lab.params["pos_stiffness"] > 100.0, 10, "the stiffness to change")
         assert any(e["kind"] == "param" for e in lab.session.events)
 
         # The space hotkey (viser's command palette) toggles pause: resume now.
         page.mouse.click(200, 300)  # focus the 3-D view
         page.keyboard.press("Space")
-        _wait(lambda: not lab.session.paused, 10, "the space key to resume")
+        wait_for(lambda: not lab.session.paused, 10, "the space key to resume")
     finally:
         page.close()
         lab.stop()
@@ -118,14 +114,14 @@ def test_hotkeys_do_not_fire_from_a_focused_slider_and_small_frames_hide_the_pan
         before = lab.params["pos_stiffness"]
         for _ in range(3):
             page.keyboard.press("ArrowRight")
-        _wait(lambda: lab.params["pos_stiffness"] > before, 20, "the slider to move")
+        wait_for(lambda: lab.params["pos_stiffness"] > before, 20, "the slider to move")
         time.sleep(1.0)  # a step command would have been applied by now
         assert not lab.session.paused
         assert not [e for e in lab.session.events if e["kind"] in ("step", "pause")]
         # Out of the slider the same key single-steps (the hotkey still works).
         page.mouse.click(200, 300)
         page.keyboard.press("ArrowRight")
-        _wait(lambda: lab.session.paused, 20, "the arrow key to single-step")
+        wait_for(lambda: lab.session.paused, 20, "the arrow key to single-step")
         page.close()
 
         # The notebook's 520 px frame: the panel starts minimized, the scene is free.
@@ -133,100 +129,32 @@ def test_hotkeys_do_not_fire_from_a_focused_slider_and_small_frames_hide_the_pan
         page.goto(lab.url)
         pause = page.get_by_role("button", name="Resume")
         pause.wait_for(state="attached", timeout=60_000)
-        _wait(lambda: not pause.is_visible(), 20, "the panel to start minimized")
+        wait_for(lambda: not pause.is_visible(), 20, "the panel to start minimized")
     finally:
         page.close()
         lab.stop()
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_notebook_in_jupyterlab_shows_a_connected_viewer(browser, tmp_path):
     """S2.2 run through JupyterLab in chromium embeds a viewer that connects."""
-    nbformat = pytest.importorskip("nbformat")
+    pytest.importorskip("nbformat")
     if shutil.which("jupyter") is None:
         pytest.skip("jupyter is not installed")
     # The course's S2.2 notebook, up to and including its first live-lab cell:
     # what a student runs first when they open the section.
-    source = Path(__file__).resolve().parents[1] / "notebooks" / "S2_02_mjctrl_controllers.ipynb"
-    nb = nbformat.read(source, as_version=4)
-    first_lab = next(
-        i for i, c in enumerate(nb.cells) if c.cell_type == "code" and "labs.open(" in c.source
-    )
-    nb.cells = nb.cells[: first_lab + 1]
-    nb.metadata["kernelspec"] = {
-        "name": "python3",
-        "display_name": "Python 3 (ipykernel)",
-        "language": "python",
-    }
-    nbformat.write(nb, tmp_path / "lab.ipynb")
-    port, token = _free_port(), "labkit-test-token"
-    env = dict(os.environ)
-    root = str(Path(__file__).resolve().parents[1])
-    env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
-    env.pop("JUPYTERHUB_SERVICE_PREFIX", None)
-    env.pop("LABKIT_LAB_SECONDS", None)  # the test drives the lab for as long as it needs
-    env["LABKIT_EMBED"] = "local"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "jupyter",
-            "lab",
-            "--no-browser",
-            f"--port={port}",
-            "--ServerApp.ip=127.0.0.1",
-            f"--IdentityProvider.token={token}",
-            "--allow-root",  # CI containers run as root
-            "--ServerApp.port_retries=0",
-            f"--ServerApp.root_dir={tmp_path}",
-            "--LabApp.news_url=",
-            "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate",
-        ],
-        cwd=tmp_path,
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    page = browser.new_page(viewport={"width": 1200, "height": 900})
-    try:
-
-        def up() -> bool:
-            with socket.socket() as s:
-                return s.connect_ex(("127.0.0.1", port)) == 0
-
-        _wait(up, 40, "JupyterLab to listen")
-        page.goto(f"http://127.0.0.1:{port}/lab/tree/lab.ipynb?token={token}")
-        page.locator(".jp-Notebook").first.wait_for(timeout=40_000)
-        # JupyterLab may ask which kernel to start: take the proposed Python 3.
-        select = page.get_by_role("button", name="Select", exact=True)
+    write_first_lab(tmp_path / "lab.ipynb")
+    port, token = free_port(), "labkit-test-token"
+    cmd = jupyterlab_cmd(tmp_path, port, token)
+    env = kernel_env(LABKIT_EMBED="local")
+    with running(cmd, port, cwd=tmp_path, env=env, log=tmp_path / "lab.log"):
+        page = browser.new_page(viewport={"width": 1200, "height": 900})
         try:
-            select.wait_for(timeout=8_000)
-            select.click()
-        except sync_api.TimeoutError:
-            pass
-        # Wait for an idle kernel, then Run > Run All Cells.
-        page.get_by_text("Python 3 (ipykernel) | Idle").wait_for(timeout=40_000)
-        page.get_by_role("menuitem", name="Run", exact=True).click()
-        page.get_by_text("Run All Cells", exact=True).click()
-        frame = page.frame_locator(".jp-OutputArea-output iframe").first
-        # The 520 px frame starts with the panel minimized to its "Connected" bar.
-        frame.get_by_text("Connected").first.wait_for(timeout=60_000)
-        src = page.locator(".jp-OutputArea-output iframe").first.get_attribute("src")
-        assert src.startswith("http://127.0.0.1:")
-    except BaseException:
-        page.screenshot(path=str(tmp_path / "jupyterlab.png"))
-        print("screenshot:", tmp_path / "jupyterlab.png")
-        raise
-    finally:
-        page.close()
-        proc.terminate()
-        try:
-            proc.wait(15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
+            page.goto(f"http://127.0.0.1:{port}/lab/tree/lab.ipynb?token={token}")
+            run_all_cells(page, timeout_s=40)
+            assert connected_viewer(page, timeout_s=60).startswith("http://127.0.0.1:")
+        except BaseException:
+            page.screenshot(path=str(tmp_path / "jupyterlab.png"))
+            print("screenshot:", tmp_path / "jupyterlab.png")
+            raise
+        finally:
+            page.close()

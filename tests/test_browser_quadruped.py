@@ -10,7 +10,8 @@ chromium or Playwright is missing (the helpers' module skips itself).
 from __future__ import annotations
 
 import pytest
-from test_browser import _canvas_std, _wait
+from jupyterlab_driver import wait_for
+from test_browser import _canvas_std
 
 from labkit import labs
 
@@ -23,7 +24,7 @@ def test_quadruped_lab_renders_stands_and_pushes_with_the_slider_force(browser):
     try:
         page.goto(lab.url)
         page.get_by_role("button", name="Pause").wait_for(timeout=40_000)
-        _wait(lambda: _canvas_std(page) > 10.0, 20, "a non-blank canvas", poll=0.5)
+        wait_for(lambda: _canvas_std(page) > 10.0, 20, "a non-blank canvas", poll=0.5)
         for name in ("Step", "Reset", "Push"):
             assert page.get_by_role("button", name=name, exact=True).count() == 1
         assert page.get_by_role("slider").count() >= 4  # kp, kd, push force and duration
@@ -31,7 +32,7 @@ def test_quadruped_lab_renders_stands_and_pushes_with_the_slider_force(browser):
             assert page.get_by_text(title).count() >= 1
 
         # It stands while the page watches.
-        _wait(lambda: lab.session.time > 0.5, 20, "half a second of sim time")
+        wait_for(lambda: lab.session.time > 0.5, 20, "half a second of sim time")
         q = lab.session.snapshot().quantities
         assert 0.27 < q["height"] < 0.30 and q["body_contact"] == 0.0
 
@@ -43,7 +44,7 @@ def test_quadruped_lab_renders_stands_and_pushes_with_the_slider_force(browser):
             page.keyboard.press("ArrowRight")
         # Every key press has reached the session when the parameter equals what the
         # slider shows and the slider has moved well past its start.
-        _wait(
+        wait_for(
             lambda: (
                 float(thumb.get_attribute("aria-valuenow")) > 100.0
                 and lab.params["push_force"] == float(thumb.get_attribute("aria-valuenow"))
@@ -54,7 +55,7 @@ def test_quadruped_lab_renders_stands_and_pushes_with_the_slider_force(browser):
         force = float(lab.params["push_force"])
         # ... reaches the session, and the Push button then pushes sideways with it.
         page.get_by_role("button", name="Push", exact=True).click(timeout=90_000)
-        pushes = _wait(lambda: _pushes(lab), 10, "the push to be applied")
+        pushes = wait_for(lambda: _pushes(lab), 10, "the push to be applied")
         assert pushes[-1]["name"] == "trunk"
         assert pushes[-1]["value"]["force"] == pytest.approx([0.0, force, 0.0])
     finally:
