@@ -193,12 +193,16 @@ def test_self_check_prints_passes_and_raises_with_the_reason(solution_ns: dict, 
     ("name", "wrong", "message"),
     [
         ("linearize", lambda g: lambda x, u: (-g(x, u)[0], g(x, u)[1]), "A has the wrong sign"),
-        ("linearize", lambda g: lambda x, u: (g(x, u)[0], 2 * g(x, u)[1]), "B is 2 times"),
+        (
+            "linearize",
+            lambda g: lambda x, u: (g(x, u)[0], 2 * g(x, u)[1]),
+            "B is the right value times a constant factor",
+        ),
         ("linearize", lambda g: lambda x, u: (g(x, u)[0], g(x, u)[1].ravel()), "shape (4, 1)"),
         (
             "linearize",
             lambda g: lambda x, u: (g(x, u)[0] + 0.01 * np.eye(4), g(x, u)[1]),
-            "A is off by up to 0.01",
+            "A is ",  # public: "off by up to 0.01 ...", hidden: "wrong at index ..."
         ),
     ],
     ids=["sign", "factor", "shape", "off-by"],
@@ -222,7 +226,7 @@ def test_a_backward_pass_without_regularisation_or_gains_loses_those_checks(
     ns["backward_pass"] = lambda xs, us, mu: (np.zeros((100, 1)), np.zeros((100, 1, 4)), 0.0, 0.0)
     r = _grade_in_process(ns, 3)  # zeros of the right shapes: nothing
     for name in ("ex05.gains_shape", "ex05.gains", "ex05.regularisation"):
-        assert r[name].points == 0 and "ks (mu = 1) is off by" in r[name].message
+        assert r[name].points == 0 and "ks (mu = 1) is wrong" in r[name].message
     good = solution_ns["backward_pass"]
     ns["backward_pass"] = lambda xs, us, mu: good(xs, us, abs(mu))  # never refuses
     r = _grade_in_process(ns, 3)
@@ -255,24 +259,39 @@ def test_an_ilqg_that_accepts_a_rising_cost_loses_cost_decreases(solution_ns: di
 
 
 def test_judge_helpers_diagnose_shape_sign_transpose_and_size() -> None:
-    j = Judge({}, None)
+    public, hidden = Judge({}, None, public=True), Judge({}, None)
     want = np.arange(6.0).reshape(2, 3) + 1
-    with pytest.raises(CheckFailed, match=r"shape \(2, 3\), it has \(3, 2\) \(transposed\?\)"):
-        j.close("M", want.T, want)
-    with pytest.raises(CheckFailed, match="wrong sign"):
-        j.close("M", -want, want)
-    with pytest.raises(CheckFailed, match=r"is 0.5 times"):
-        j.close("M", 0.5 * want, want)
+    for j in (public, hidden):
+        with pytest.raises(CheckFailed, match=r"shape \(2, 3\), it has \(3, 2\) \(transposed\?\)"):
+            j.close("M", want.T, want)
+        with pytest.raises(CheckFailed, match="wrong sign"):
+            j.close("M", -want, want)
+        with pytest.raises(CheckFailed, match="times a constant factor"):
+            j.close("M", 0.5 * want, want)
+    with pytest.raises(CheckFailed, match=r"factor \(0.5 times\)"):
+        public.close("M", 0.5 * want, want)
     off = want.copy()
     off[1, 2] += 0.25
     with pytest.raises(CheckFailed, match=r"off by up to 0.25 .* at index \(1, 2\)"):
-        j.close("M", off, want)
+        public.close("M", off, want)
+    with pytest.raises(CheckFailed, match=r"^M is wrong at index \(1, 2\): off the reference clearly$"):
+        hidden.close("M", off, want)
     with pytest.raises(CheckFailed, match="NaN"):
-        j.array([np.nan], "v")
+        hidden.array([np.nan], "v")
     with pytest.raises(CheckFailed, match="numbers"):
-        j.array({"a": 1}, "v")
+        hidden.array({"a": 1}, "v")
     with pytest.raises(CheckFailed, match="2 values"):
-        j.items([1, 2], 3, "f(x)")
+        hidden.items([1, 2], 3, "f(x)")
+
+
+def test_a_hidden_scalar_verdict_gives_no_number_to_work_the_reference_out_from() -> None:
+    """A scalar is always some factor of the reference: saying which would reveal it."""
+    hidden = Judge({}, None)
+    for got in (0.5 * 3.7, 3.7 + 1e-3, -12.0, 0.0):
+        with pytest.raises(CheckFailed) as caught:
+            hidden.close("x", got, 3.7)
+        message = str(caught.value)
+        assert "factor" not in message and not any(ch.isdigit() for ch in message), message
 
 
 def test_a_judge_that_chokes_on_hostile_output_gives_zero_not_an_exception() -> None:

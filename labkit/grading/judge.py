@@ -107,7 +107,10 @@ class Judge:
     ) -> np.ndarray:
         """Fail unless ``got`` equals the reference ``want`` within tolerance; say how it differs.
 
-        Returns ``got`` as an array of ``want``'s shape.
+        The message names the kind of error (transposed, sign, a constant
+        factor) and where (the index); on hidden inputs it holds no number
+        from which the reference could be worked out, on public inputs it
+        also says by how much. Returns ``got`` as an array of ``want``'s shape.
         """
         want = np.asarray(want, dtype=float)
         got = self.array(got, what, want.shape)
@@ -120,15 +123,19 @@ class Judge:
         if scale > atol and np.allclose(got, -want, **tol):
             raise CheckFailed(f"{what} has the wrong sign")
         denom = float(np.vdot(want, want))
-        if denom > 0:
+        if want.size > 1 and denom > 0:  # a scalar is always some factor of another
             factor = float(np.vdot(got, want)) / denom
             if abs(factor) > 1e-9 and np.allclose(got, factor * want, **tol):
-                raise CheckFailed(f"{what} is {factor:.4g} times the right value (a factor off?)")
+                by = f" ({factor:.4g} times)" if self.public else ""
+                raise CheckFailed(f"{what} is the right value times a constant factor{by}")
         err = np.abs(got - want)
         where = np.unravel_index(int(np.argmax(err)), err.shape) if err.ndim else ()
         at = f" at index {tuple(int(i) for i in where)}" if where else ""
-        rel = f" ({float(err.max()) / scale:.2g} of its size)" if scale > 0 else ""
-        raise CheckFailed(f"{what} is off by up to {float(err.max()):.3g}{rel}{at}")
+        if self.public:
+            rel = f" ({float(err.max()) / scale:.2g} of its size)" if scale > 0 else ""
+            raise CheckFailed(f"{what} is off by up to {float(err.max()):.3g}{rel}{at}")
+        size = "slightly (within a percent of its size)" if float(err.max()) < 0.01 * scale else "clearly"
+        raise CheckFailed(f"{what} is wrong{at}: off the reference {size}")
 
 
 def judge(check: Check, inputs: dict[str, Any], probed: Any, public: bool = False) -> CheckResult:
