@@ -145,9 +145,7 @@ VARIANTS = [
     ),
     mistake(
         "loop forgets speed",
-        lambda ns: redefine(
-            ns, EX, "ex09-run", ("wall_anchor, speed))", "wall_anchor, 1.0))")
-        ),
+        lambda ns: redefine(ns, EX, "ex09-run", ("wall_anchor, speed))", "wall_anchor, 1.0))")),
         "ex09.no_drift",
         "speed 1 whatever",
     ),

@@ -38,7 +38,12 @@ def _isclose_and_forward(ns: dict) -> dict:
                 mujoco.mj_forward(model, data)
                 data.ctrl[:] = ns["pd_torque"](data, kp)
             rows.append(
-                (data.time, ns["target"](data.time), data.qpos[arm.qpos_adr].copy(), data.ctrl.copy())
+                (
+                    data.time,
+                    ns["target"](data.time),
+                    data.qpos[arm.qpos_adr].copy(),
+                    data.ctrl.copy(),
+                )
             )
             mujoco.mj_step(model, data)
         return tuple(np.array(c) for c in zip(*rows, strict=True))
@@ -61,7 +66,10 @@ def _rounded_ratio_and_countdown(ns: dict) -> dict:
         "ex10-loop",
         ("    for step in range(n):\n", "    left = 0\n    for step in range(n):\n"),
         ("        if step % k == 0:\n", "        if left == 0:\n            left = k\n"),
-        ("        mujoco.mj_step2(model, data)\n", "        mujoco.mj_step2(model, data)\n        left -= 1\n"),
+        (
+            "        mujoco.mj_step2(model, data)\n",
+            "        mujoco.mj_step2(model, data)\n        left -= 1\n",
+        ),
     )
     return {"rate_divider": rate_divider, **edits}
 
@@ -149,7 +157,9 @@ VARIANTS = [
     ),
     mistake(
         "no hold",
-        lambda ns: redefine(ns, EX, "ex10-loop", ("        if step % k == 0:\n", "        if True:\n")),
+        lambda ns: redefine(
+            ns, EX, "ex10-loop", ("        if step % k == 0:\n", "        if True:\n")
+        ),
         "ex10.loop",
         "zero-order hold",
     ),
@@ -160,7 +170,10 @@ VARIANTS = [
             EX,
             "ex10-loop",
             ("        tau[step] = data.ctrl\n", ""),
-            ("        if step % k == 0:\n", "        tau[step] = data.ctrl\n        if step % k == 0:\n"),
+            (
+                "        if step % k == 0:\n",
+                "        tau[step] = data.ctrl\n        if step % k == 0:\n",
+            ),
         ),
         "ex10.loop",
         "one step late",

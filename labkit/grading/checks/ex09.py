@@ -51,7 +51,9 @@ def draw_states(rng: np.random.Generator) -> dict:
         sim = sim_anchor + float(rng.uniform(0.2, 2))
         # Even cases ahead of wall time (a sleep is due), odd ones behind (sleep 0).
         lag = float(rng.uniform(0.005, 0.05)) * (1 if i % 2 else -1)
-        cases.append([sim, sim_anchor, wall_anchor + (sim - sim_anchor) / speed + lag, wall_anchor, speed])
+        cases.append(
+            [sim, sim_anchor, wall_anchor + (sim - sim_anchor) / speed + lag, wall_anchor, speed]
+        )
     order = rng.permutation(len(cases))
     return {"cases": [cases[i] for i in order]}
 

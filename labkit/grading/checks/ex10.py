@@ -193,7 +193,9 @@ def divider(j: Judge) -> None:
         elif got == "refused":
             found.setdefault("refused", case)
         elif isinstance(got, bool) or not isinstance(got, int | float) or got != want:
-            trunc = isinstance(got, int | float) and got == want - 1 and control_dt / timestep < want
+            trunc = (
+                isinstance(got, int | float) and got == want - 1 and control_dt / timestep < want
+            )
             found.setdefault("truncated" if trunc else "count", case)
     texts = {
         "truncated": "rate_divider truncates{}: the floating-point ratio of an integer multiple "
@@ -241,26 +243,44 @@ def _wrong_metrics(q_err: np.ndarray, tau: np.ndarray) -> dict[str, list[tuple[f
     du = np.diff(tau, axis=0)
     return {
         "rms": [
-            (float(np.sqrt(np.mean(q_err**2))), "averages over the joints too: the norm runs "
-             "over the joints, the mean over the steps"),
+            (
+                float(np.sqrt(np.mean(q_err**2))),
+                "averages over the joints too: the norm runs "
+                "over the joints, the mean over the steps",
+            ),
             (float(np.mean(np.sum(q_err**2, axis=1))), "is a mean square: take its square root"),
-            (float(np.mean(np.linalg.norm(q_err, axis=1))), "is a mean of the norms, not the "
-             "root of the mean square"),
+            (
+                float(np.mean(np.linalg.norm(q_err, axis=1))),
+                "is a mean of the norms, not the root of the mean square",
+            ),
         ],
         "peak": [
-            (float(tau.max()), "is the largest signed torque: a negative torque counts by its "
-             "size (|tau|)"),
+            (
+                float(tau.max()),
+                "is the largest signed torque: a negative torque counts by its size (|tau|)",
+            ),
         ],
         "chatter": [
-            (float(np.sqrt(np.mean(du**2))), "averages over the joints too: the norm runs over "
-             "the joints, the mean over the steps"),
+            (
+                float(np.sqrt(np.mean(du**2))),
+                "averages over the joints too: the norm runs over "
+                "the joints, the mean over the steps",
+            ),
             (float(np.mean(np.abs(du))), "is a mean absolute change, not an RMS"),
-            (float(np.mean(np.linalg.norm(du, axis=1))), "is a mean of the norms, not the root "
-             "of the mean square"),
-            (float(np.sqrt(np.mean(np.sum(np.diff(tau, axis=1) ** 2, axis=1)))), "differences "
-             "neighbouring joints: the change runs from one physics step to the next"),
-            (float(np.sqrt(np.mean(np.sum((tau - tau.mean(axis=0)) ** 2, axis=1)))), "measures "
-             "how far the torque spreads, not how much it changes from one step to the next"),
+            (
+                float(np.mean(np.linalg.norm(du, axis=1))),
+                "is a mean of the norms, not the root of the mean square",
+            ),
+            (
+                float(np.sqrt(np.mean(np.sum(np.diff(tau, axis=1) ** 2, axis=1)))),
+                "differences "
+                "neighbouring joints: the change runs from one physics step to the next",
+            ),
+            (
+                float(np.sqrt(np.mean(np.sum((tau - tau.mean(axis=0)) ** 2, axis=1)))),
+                "measures "
+                "how far the torque spreads, not how much it changes from one step to the next",
+            ),
         ],
     }
 
