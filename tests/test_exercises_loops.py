@@ -14,7 +14,6 @@ from collections.abc import Callable
 from pathlib import Path
 
 import nbformat
-import numpy as np
 import pytest
 
 from labkit.grading import get_exercise
@@ -80,6 +79,7 @@ def test_solution_scores_full(ex: str, seed: int | None) -> None:
 
 
 # ------------------------------------------------------------------ plausible mistakes
+# (ex09, ex10 and ex12: their verdict matrices, tests/test_verdicts_exNN.py)
 
 
 def _redefined(ns: dict, ex: str, cell_id: str, *edits: tuple[str, str]) -> dict:
@@ -92,36 +92,6 @@ def _redefined(ns: dict, ex: str, cell_id: str, *edits: tuple[str, str]) -> dict
     mine = dict(ns)
     exec(compile(source, cell_id, "exec"), mine)
     return {k: v for k, v in mine.items() if callable(v) and v is not ns.get(k)}
-
-
-def _ex10_rounding_divider(ns: dict) -> dict:
-    """The chapter's RateDivider: round the ratio instead of refusing it."""
-    return {"rate_divider": lambda control_dt, timestep: max(1, round(control_dt / timestep))}
-
-
-def _ex10_no_hold(ns: dict) -> dict:
-    """The PD computed every physics step, whatever the rate: no zero-order hold."""
-    model, arm, mujoco = ns["model"], ns["arm"], ns["mujoco"]
-
-    def run_pd(control_hz, kp, seconds):
-        data = mujoco.MjData(model)
-        mujoco.mj_resetDataKeyframe(model, data, 0)
-        rows = []
-        for _ in range(round(seconds / ns["TIMESTEP"])):
-            mujoco.mj_step1(model, data)
-            data.ctrl[:] = ns["pd_torque"](data, kp)
-            rows.append(
-                (
-                    data.time,
-                    ns["target"](data.time),
-                    data.qpos[arm.qpos_adr].copy(),
-                    data.ctrl.copy(),
-                )
-            )
-            mujoco.mj_step2(model, data)
-        return tuple(np.array(c) for c in zip(*rows, strict=True))
-
-    return {"run_pd": run_pd}
 
 
 def _ex11_first_entry(ns: dict) -> dict:
@@ -146,37 +116,14 @@ def _ex11_short_push(ns: dict) -> dict:
     return _redefined(ns, "ex11", "ex11-run", ("duration=PUSH_DURATION", "duration=0.1"))
 
 
-def _ex12_logged_after_the_step(ns: dict) -> dict:
-    """The classic off-by-one: qpos recorded after mj_step instead of before."""
-    return _redefined(
-        ns,
-        "ex12",
-        "ex12-control",
-        ("        qpos[i] = data.qpos\n", ""),
-        (
-            "mujoco.mj_step(model, data)\n",
-            "mujoco.mj_step(model, data)\n        qpos[i] = data.qpos\n",
-        ),
-    )
-
-
 def _ex13_no_body_contact(ns: dict) -> dict:
     """A fall judged by height and tilt only: the trunk on its side with knees on the floor."""
     return _redefined(ns, "ex13", "ex13-success", (" | (body_contact > 0)", ""))
 
 
-def _ex09_per_step_sleep(ns: dict) -> dict:
-    """The chapter's loop: sleep (timestep - this step's compute) after every step."""
-    return {"paced_run": ns["per_step_run"]}
-
-
 MISTAKES: list[tuple[str, Callable[[dict], dict], str | tuple[str, ...], str]] = [
-    ("ex09", _ex09_per_step_sleep, "ex09.no_drift", "adds up"),
-    ("ex10", _ex10_rounding_divider, "ex10.divider", "must raise ValueError"),
-    ("ex10", _ex10_no_hold, "ex10.loop", "zero-order hold"),
     ("ex11", _ex11_first_entry, "ex11.recovery", "for good"),
     ("ex11", _ex11_short_push, "ex11.trend", "0.15 s"),
-    ("ex12", _ex12_logged_after_the_step, ("ex12.control", "ex12.control_changed"), "one step off"),
     ("ex13", _ex13_no_body_contact, "ex13.fallen", "body contact"),
 ]
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.verdicts import assert_verdict, correct, mistake, redefine
+from tests.verdicts import HIDDEN_SEEDS, assert_verdict, correct, mistake, redefine
 
 EX = "ex09"
 
@@ -170,3 +170,16 @@ VARIANTS = [
 @pytest.mark.parametrize("variant", VARIANTS, ids=[v.name for v in VARIANTS])
 def test_verdict(variant) -> None:
     assert_verdict(EX, variant)
+
+
+def test_every_draw_exercises_speed_anchors_and_the_clamp() -> None:
+    """Hidden draws: no speed 1, anchors and clock start away from 0, states ahead and behind."""
+    from labkit.grading.checks.ex09 import draw_clock, draw_states, reference_sleep
+
+    for seed in HIDDEN_SEEDS:
+        cases = draw_states(np.random.default_rng(seed))["cases"]
+        assert all(c[4] != 1.0 and c[1] > 0 and c[3] > 0 for c in cases), seed
+        sleeps = [reference_sleep(*c) for c in cases]
+        assert any(s == 0 for s in sleeps) and any(s > 0 for s in sleeps), seed
+        clock = draw_clock(np.random.default_rng(seed))
+        assert clock["speed"] != 1.0 and clock["start"] > 0, seed

@@ -8,11 +8,21 @@ errors show whatever is drawn.
 from __future__ import annotations
 
 import math
+import re
 
+import nbformat
 import numpy as np
 import pytest
 
-from tests.verdicts import assert_verdict, correct, mistake, redefine
+from tests.verdicts import (
+    HIDDEN_SEEDS,
+    assert_verdict,
+    correct,
+    mistake,
+    notebook,
+    redefine,
+    solution,
+)
 
 EX = "ex10"
 
@@ -178,6 +188,12 @@ VARIANTS = [
         "ex10.loop",
         "one step late",
     ),
+    mistake(
+        "floor-division divider",
+        lambda ns: {"rate_divider": lambda c, t: max(1, int(c // t))},
+        "ex10.divider",
+        "truncates",
+    ),
     mistake("textbook mj_step loop", _textbook_mj_step, "ex10.loop", "stale"),
     mistake(
         "first update at the end of the period",
@@ -191,3 +207,46 @@ VARIANTS = [
 @pytest.mark.parametrize("variant", VARIANTS, ids=[v.name for v in VARIANTS])
 def test_verdict(variant) -> None:
     assert_verdict(EX, variant)
+
+
+def test_every_draw_holds_the_float_traps() -> None:
+    """Each hidden draw: a multiple that int() truncates, one that // misses, one no multiple."""
+    from labkit.grading.checks.ex10 import draw_periods, reference_divider
+
+    for seed in HIDDEN_SEEDS:
+        cases = draw_periods(np.random.default_rng(seed))["cases"]
+        pairs = [(p, dt, reference_divider(p, dt)) for p, dt in cases]
+        assert any(k is not None and int(p / dt) != k for p, dt, k in pairs), seed
+        assert any(k is not None and p // dt != k for p, dt, k in pairs), seed
+        assert any(k is None for _, _, k in pairs), seed
+
+
+_TRAP = re.compile(r"`(\d+\.\d+) (//?) (\d+\.\d+)` (?:is|等于) `([^`]+)`")
+
+
+@pytest.mark.parametrize("folder", ["solutions", "solutions/zh", "exercises", "exercises/zh"])
+def test_the_float_trap_in_the_text_is_what_python_computes(folder: str) -> None:
+    cells = nbformat.read(notebook(EX, folder), as_version=4).cells
+    text = "\n".join(c.source for c in cells if c.cell_type == "markdown")
+    found = _TRAP.findall(text)
+    assert len(found) == 2, found
+    for a, op, b, value in found:
+        got = float(a) / float(b) if op == "/" else float(a) // float(b)
+        assert repr(got) == value, (a, op, b, value)
+    assert "(so `int()` gives 42)" in text or "（因此 `int()` 得到 42）" in text
+    assert int(0.043 / 0.001) == 42
+
+
+def test_the_worked_answer_states_what_the_solution_prints() -> None:
+    """Q1's "more than a hundred times" and "87 N m" are the solution's own Kp = 300 runs."""
+    ns = solution(EX)
+    q1, limit = ns["q1"], float(ns["model"].actuator_ctrlrange[:, 1].max())
+    assert q1[100]["chatter"] / q1[1000]["chatter"] > 100
+    assert limit == 87.0 and q1[100]["peak"] == limit
+    for folder, words in (
+        ("solutions", ("more than a hundred times the 1 kHz value", "the 87 N m limit")),
+        ("solutions/zh", ("1 kHz 时的一百多倍", "87 N m 的上限")),
+    ):
+        cells = nbformat.read(notebook(EX, folder), as_version=4).cells
+        answer = next(c.source for c in cells if c.id == "ex10-answer-q1")
+        assert all(w in answer for w in words), (folder, answer)

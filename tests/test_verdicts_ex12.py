@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.verdicts import assert_verdict, correct, mistake, redefine
+from tests.verdicts import HIDDEN_SEEDS, assert_verdict, correct, mistake, redefine
 
 EX = "ex12"
 
@@ -168,3 +168,12 @@ VARIANTS = [
 @pytest.mark.parametrize("variant", VARIANTS, ids=[v.name for v in VARIANTS])
 def test_verdict(variant) -> None:
     assert_verdict(EX, variant)
+
+
+def test_every_draw_starts_off_the_keyframe_and_moving() -> None:
+    """Every joint of every hidden drag's start is away from the keyframe and moving."""
+    from labkit.grading.checks.ex12 import draw_drag
+
+    for seed in HIDDEN_SEEDS:
+        _, _, _, dq, dqd = draw_drag(np.random.default_rng(seed))["drag"]
+        assert min(abs(x) for x in dq) >= 0.05 and min(abs(x) for x in dqd) >= 0.1, seed

@@ -193,9 +193,7 @@ def divider(j: Judge) -> None:
         elif got == "refused":
             found.setdefault("refused", case)
         elif isinstance(got, bool) or not isinstance(got, int | float) or got != want:
-            trunc = (
-                isinstance(got, int | float) and got == want - 1 and control_dt / timestep < want
-            )
+            trunc = isinstance(got, int | float) and got == want - 1
             found.setdefault("truncated" if trunc else "count", case)
     texts = {
         "truncated": "rate_divider truncates{}: the floating-point ratio of an integer multiple "
