@@ -183,3 +183,19 @@ def test_every_draw_exercises_speed_anchors_and_the_clamp() -> None:
         assert any(s == 0 for s in sleeps) and any(s > 0 for s in sleeps), seed
         clock = draw_clock(np.random.default_rng(seed))
         assert clock["speed"] != 1.0 and clock["start"] > 0, seed
+
+
+def test_the_worked_answer_states_what_the_solution_prints() -> None:
+    """Q1: anchored error within a step plus one delay; the per-step loop drifts behind."""
+    import nbformat
+
+    from tests.verdicts import notebook, solution
+
+    ns = solution(EX)
+    bound = ns["TIMESTEP"] + max(ns["LATE"])
+    assert np.abs(ns["err_anchor"]).max() <= bound
+    assert ns["err_chapter"][-1] < -100 * bound and np.all(np.diff(ns["err_chapter"]) <= 1e-12)
+    cells = nbformat.read(notebook(EX), as_version=4).cells
+    answer = next(c.source for c in cells if c.id == "ex09-answer-q1")
+    assert "within about one step plus one delay" in answer
+    assert "every delay adds up and sim" in answer

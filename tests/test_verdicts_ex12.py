@@ -177,3 +177,20 @@ def test_every_draw_starts_off_the_keyframe_and_moving() -> None:
     for seed in HIDDEN_SEEDS:
         _, _, _, dq, dqd = draw_drag(np.random.default_rng(seed))["drag"]
         assert min(abs(x) for x in dq) >= 0.05 and min(abs(x) for x in dqd) >= 0.1, seed
+
+
+def test_the_worked_answer_states_what_the_solution_prints() -> None:
+    """Q1: bit-exact on the recorded model, departs at the first step on stiffer servos,
+    the state replay unchanged."""
+    import nbformat
+
+    from tests.verdicts import notebook, solution
+
+    ns = solution(EX)
+    assert np.array_equal(ns["replayed"], ns["log"].qpos)
+    assert int(np.argmax(ns["gap"] > 0)) == 1  # row 1: the state after the first step
+    assert np.array_equal(ns["tool_stiffer"], ns["tool"])
+    cells = nbformat.read(notebook(EX), as_version=4).cells
+    answer = next(c.source for c in cells if c.id == "ex12-answer-q1")
+    for words in ("reproduces every state bit for bit", "departs at the first step"):
+        assert words in answer
