@@ -2,22 +2,35 @@
 
 The student designs the experiment (a written answer, marked by hand with the
 rubric below) and implements its success criterion and recovery metric. The
-hidden logs are runs of labkit's ``quadruped-push`` lab with drawn pushes (a
-moderate one it recovers from, a hard one it falls from, one in between, at
-drawn times); the references are
+hidden logs are runs of labkit's ``quadruped-push`` lab with pushes drawn so
+that every rule of the criterion decides one of them (:data:`KINDS`): a push
+it recovers from where the tilt settles last, one where the height settles
+last, one that leaves fewer than three feet down without a fall, one that
+ends on exactly three feet, one after which it falls and gets up again, and
+one it falls from for good. The references are
 :func:`labkit.log.quadruped_metrics.fallen` and
 :func:`labkit.log.quadruped_metrics.push_recovery` (docs/decisions.md D-quad2).
 
 | check | points | what |
 |---|---|---|
-| ``ex13.fallen`` | 1 | ``fallen`` per sample = labkit's |
+| ``ex13.fallen`` | 1 | ``fallen`` per sample = labkit's, on the logs and on drawn samples |
 | ``ex13.success`` | 2 | ``push_success`` of the hidden logs = labkit's verdict |
-| ``ex13.recovery`` | 3 | ``recovery_time`` of the hidden logs = labkit's |
+| ``ex13.recovery`` | 3 | ``recovery_time`` of the hidden logs = labkit's, within one sample |
+
+``fallen`` is also judged on a table of drawn samples where each of its three
+rules fires alone (the logs rarely separate them). While ``push_success`` is
+probed, the notebook's ``fallen`` is labkit's, and while ``recovery_time`` is
+probed, its ``fallen`` and ``push_success`` are labkit's: a mistake in one
+function costs that function's check only. The recovery time is accepted one
+sample (2 ms) either way ("first sample inside for good" or "last sample
+outside").
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Iterator
 from functools import lru_cache
 
 import numpy as np
@@ -29,9 +42,24 @@ from labkit.grading.registry import Exercise
 EX = Exercise("ex13", "Quadruped push recovery: the experiment and its metrics")
 
 PUSH_DURATION, SECONDS = 0.15, 1.5
+#: Sample period of the lab's log (control and physics at 500 Hz).
+DT = 0.002
+#: The criterion's bounds (the exercise's numbers).
+MIN_HEIGHT, MAX_TILT, MIN_FEET = 0.15, math.radians(45.0), 3
+HEIGHT_TOL, TILT_TOL = 0.005, math.radians(1.0)
+#: Pushes (force N, time s) of each kind; a draw takes one of each. ``test_verdicts_ex13``
+#: checks that every one still is of its kind.
+KINDS: dict[str, tuple[tuple[float, float], ...]] = {
+    "recovers, tilt last": ((100.0, 0.2), (110.0, 0.25), (100.0, 0.3), (100.0, 0.35)),
+    "recovers, height last": ((70.0, 0.2), (80.0, 0.25), (90.0, 0.3), (70.0, 0.35)),
+    "fewer than three feet": ((120.0, 0.2), (190.0, 0.25), (150.0, 0.3), (170.0, 0.35)),
+    "three feet": ((180.0, 0.25), (180.0, 0.3), (110.0, 0.35)),
+    "falls and gets up": ((220.0, 0.2), (300.0, 0.2), (130.0, 0.3), (310.0, 0.3)),
+    "falls": ((260.0, 0.2), (240.0, 0.25), (280.0, 0.3), (320.0, 0.35)),
+}
 
 
-@lru_cache(maxsize=8)
+@lru_cache(maxsize=32)
 def record_push(force: float, push_time: float) -> dict:
     """The quadruped-push lab pushed sideways with ``force`` for 0.15 s at ``push_time``."""
     import labkit.labs
@@ -60,100 +88,296 @@ def reference(lg: dict):
     from labkit.log.quadruped_metrics import push_recovery
 
     return push_recovery(
-        np.asarray(lg["time"]),
-        np.asarray(lg["height"]),
-        np.asarray(lg["tilt"]),
+        np.asarray(lg["time"], float),
+        np.asarray(lg["height"], float),
+        np.asarray(lg["tilt"], float),
         lg["push_time"],
         body_contact=np.asarray(lg["body_contact"]),
         feet_contact=np.asarray(lg["feet_contact"]),
     )
 
 
+def reference_fallen(height, tilt, body_contact) -> np.ndarray:
+    """labkit's ``fallen`` with the exercise's signature."""
+    from labkit.log.quadruped_metrics import fallen
+
+    return fallen(np.asarray(height), np.asarray(tilt), np.asarray(body_contact))
+
+
+def reference_success(time, height, tilt, body_contact, feet_contact, push_time) -> bool:
+    """labkit's verdict with the exercise's signature."""
+    lg = dict(time=time, height=height, tilt=tilt, body_contact=body_contact)
+    return reference({**lg, "feet_contact": feet_contact, "push_time": push_time}).success
+
+
+def draw_samples(rng: np.random.Generator, each: int = 30) -> dict:
+    """Samples where each rule of ``fallen`` fires alone, none fires, or several do."""
+    ok_h = rng.uniform(MIN_HEIGHT + 0.005, 0.35, 5 * each)
+    ok_a = rng.uniform(0.0, MAX_TILT - 0.02, 5 * each)
+    low_h = rng.uniform(0.03, MIN_HEIGHT - 0.005, each)
+    big_a = rng.uniform(MAX_TILT + 0.02, math.pi, each)
+    height = np.concatenate([low_h, ok_h[:each], ok_h[each : 2 * each], ok_h[2 * each :]])
+    tilt = np.concatenate([ok_a[:each], big_a, ok_a[each : 2 * each], ok_a[2 * each :]])
+    body = np.zeros(height.size)
+    body[2 * each : 3 * each] = 1.0  # body contact alone
+    mixed = slice(3 * each, 4 * each)  # all three rules at random
+    height[mixed] = rng.uniform(0.03, 0.35, each)
+    tilt[mixed] = rng.uniform(0.0, math.pi, each)
+    body[mixed] = rng.random(each) < 0.5
+    order = rng.permutation(height.size)  # the last 2 * each samples: none fires
+    return {"height": height[order], "tilt": tilt[order], "body_contact": body[order]}
+
+
 def draw_pushes(rng: np.random.Generator) -> dict:
-    """A moderate, a hard and an in-between push at drawn times, recorded by the grader."""
-    forces = [rng.uniform(60.0, 140.0), rng.uniform(350.0, 500.0), rng.uniform(140.0, 350.0)]
-    pushes = [[round(float(f), 1), round(float(rng.uniform(0.2, 0.4)), 3)] for f in forces]
-    return {"logs": [record_push(f, t) for f, t in pushes]}
+    """One push of each kind, recorded by the grader, and a table of drawn samples."""
+    logs = []
+    for pushes in KINDS.values():
+        force, push_time = pushes[int(rng.integers(len(pushes)))]
+        logs.append(record_push(force, push_time))
+    return {"logs": logs, "samples": draw_samples(rng)}
+
+
+@contextlib.contextmanager
+def _labkit_in_place(student: Student, **functions) -> Iterator[None]:
+    """The notebook's functions ``functions`` replaced by labkit's while the block runs.
+
+    So that a student's ``push_success`` calling a wrong ``fallen`` is judged
+    on its own rule, not on ``fallen``'s mistake.
+    """
+    ns = student._ns  # the notebook's globals, which its functions look names up in
+    saved = {k: ns[k] for k in functions if k in ns}
+    ns.update(functions)
+    try:
+        yield
+    finally:
+        for k in functions:
+            if k in saved:
+                ns[k] = saved[k]
+            else:
+                ns.pop(k, None)
+
+
+def _arrays(lg: dict) -> dict:
+    return {k: np.array(v) for k, v in lg.items() if k != "push_time"}
 
 
 @EX.probe(draw_pushes, timeout=120)
-def metrics_of(student: Student, logs: list) -> list:
-    """``fallen``, ``push_success`` and ``recovery_time`` of each log."""
+def metrics_of(student: Student, logs: list, samples: dict) -> dict:
+    """``fallen``, ``push_success`` and ``recovery_time`` of each log; ``fallen`` of the samples."""
     fallen = student.function("fallen")
     success = student.function("push_success")
     recovery = student.function("recovery_time")
-    out = []
+    out: dict = {"logs": []}
     for lg in logs:
-        a = {k: np.array(v) for k, v in lg.items() if k != "push_time"}
+        a = _arrays(lg)
         args = (a["time"], a["height"], a["tilt"], a["body_contact"], a["feet_contact"])
-        out.append(
-            {
-                "fallen": fallen(a["height"], a["tilt"], a["body_contact"]),
-                "success": success(*args, lg["push_time"]),
-                "recovery": recovery(*args, lg["push_time"]),
-            }
-        )
+        row = {"fallen": fallen(a["height"], a["tilt"], a["body_contact"])}
+        with _labkit_in_place(student, fallen=reference_fallen):
+            row["success"] = success(*args, lg["push_time"])
+        with _labkit_in_place(student, fallen=reference_fallen, push_success=reference_success):
+            row["recovery"] = recovery(*args, lg["push_time"])
+        out["logs"].append(row)
+    s = {k: np.array(v) for k, v in samples.items()}
+    out["samples"] = fallen(s["height"], s["tilt"], s["body_contact"])
     return out
 
 
 def _outs(j: Judge) -> list:
-    return j.items(j.output, len(j.inputs["logs"]), "the logs")
+    if not isinstance(j.output, dict) or "logs" not in j.output:
+        j.fail("the probe gave no per-log results")
+    return j.items(j.output["logs"], len(j.inputs["logs"]), "the logs")
 
 
 def _name(lg: dict) -> str:
     return f"the log pushed at t = {lg['push_time']:.3g} s"
 
 
+# ------------------------------------------------------------------ fallen
+
+
+def _fallen_rules(height, tilt, body) -> dict[str, np.ndarray]:
+    h, a, b = (np.asarray(x, float) for x in (height, tilt, body))
+    return {"height": h < MIN_HEIGHT, "tilt": a > MAX_TILT, "body": b > 0}
+
+
+RULE_WORDS = {
+    "height": "a trunk height below 0.15 m counts as fallen",
+    "tilt": "a tilt above 45 deg counts as fallen (the tilt is in radians)",
+    "body": "a body contact (a non-foot geom on the ground) counts as fallen",
+}
+
+
+def _fallen_verdict(j: Judge, got_raw, height, tilt, body, where: str) -> None:
+    rules = _fallen_rules(height, tilt, body)
+    want = rules["height"] | rules["tilt"] | rules["body"]
+    try:
+        got = np.asarray(got_raw).astype(bool).reshape(-1)
+    except (TypeError, ValueError):
+        j.fail(f"fallen should return one flag (True/False) per sample of {where}")
+    if got.shape != want.shape:
+        j.fail(f"fallen should return one flag per sample of {where}")
+    if np.array_equal(got, want):
+        return
+    missed = want & ~got
+    for rule, alone in rules.items():
+        others = [r for k, r in rules.items() if k != rule]
+        only = alone & ~others[0] & ~others[1]
+        if np.any(missed & only):
+            j.fail(f"fallen misses samples of {where}: {RULE_WORDS[rule]}")
+    if np.any(got & ~want):
+        j.fail(
+            f"fallen flags samples of {where} that are not fallen: fallen means height "
+            f"< 0.15 m, or tilt > 45 deg, or a body contact (any one of them)"
+        )
+    j.fail(f"fallen misses samples of {where} where several rules hold at once")
+
+
 @EX.check("fallen", points=1, probe=metrics_of)
 def fallen_check(j: Judge) -> None:
     """fallen: height below 0.15 m, tilt above 45 deg, or a body (non-foot) contact."""
-    from labkit.log.quadruped_metrics import fallen
-
+    s = j.inputs["samples"]
+    if not isinstance(j.output, dict) or "samples" not in j.output:
+        j.fail("the probe gave no result for the drawn samples")
+    _fallen_verdict(
+        j, j.output["samples"], s["height"], s["tilt"], s["body_contact"], "the drawn samples"
+    )
     for lg, out in zip(j.inputs["logs"], _outs(j), strict=True):
-        want = fallen(np.array(lg["height"]), np.array(lg["tilt"]), np.array(lg["body_contact"]))
-        got = np.asarray(out["fallen"]).astype(bool).reshape(-1)
-        if got.shape != want.shape:
-            j.fail("fallen should return one flag per sample")
-        if np.any(got != want):
-            k = int(np.argmax(got != want))
-            j.fail(
-                f"fallen is wrong at sample {k} of {_name(lg)}: fallen means height < 0.15 m, "
-                f"or tilt > 45 deg (the tilt is in radians), or a body contact"
-            )
+        _fallen_verdict(j, out["fallen"], lg["height"], lg["tilt"], lg["body_contact"], _name(lg))
+
+
+# ------------------------------------------------------------------ push_success
+
+
+def success_hint(lg: dict, got: bool) -> str:
+    """What a wrong ``push_success`` on this log most likely missed (from the log itself)."""
+    t = np.asarray(lg["time"], float)
+    after = t >= lg["push_time"]
+    down = reference_fallen(lg["height"], lg["tilt"], lg["body_contact"])
+    feet = np.asarray(lg["feet_contact"], float)
+    if got and down[after].any() and not down[-1]:
+        return "it fell after the push and got up again: every sample from the push on counts"
+    if got and down[-1]:
+        return "it fell after the push"
+    if got and feet[-1] < MIN_FEET:
+        return "fewer than 3 feet are on the ground at the last sample"
+    if not got and feet[-1] == MIN_FEET:
+        return "3 feet on the ground at the last sample are enough (at least 3)"
+    if not got and feet[after].min() < MIN_FEET:
+        return "only the last sample's feet count (feet may lift while it recovers)"
+    return "never fallen from the push on, and at least 3 feet on the ground at the last sample"
 
 
 @EX.check("success", points=2, probe=metrics_of)
 def success(j: Judge) -> None:
     """push_success: never fallen from the push on, and at least 3 feet down at the end."""
     for lg, out in zip(j.inputs["logs"], _outs(j), strict=True):
+        got = out.get("success") if isinstance(out, dict) else None
+        if not isinstance(got, bool | int | float):
+            j.fail(f"push_success of {_name(lg)} should return True or False")
         want = reference(lg).success
-        if bool(out["success"]) != want:
-            j.fail(
-                f"push_success of {_name(lg)} should be {want}: count only samples from the push "
-                f"on, and require 3 feet on the ground at the last sample"
-            )
+        if bool(got) != want:
+            j.fail(f"push_success of {_name(lg)} is wrong: {success_hint(lg, bool(got))}")
+
+
+# ------------------------------------------------------------------ recovery_time
+
+
+def _settle(lg: dict, use_height: bool = True, use_tilt: bool = True) -> float:
+    """labkit's recovery time on one log, from the chosen signals (inf when not a success)."""
+    from labkit.log import recovery_time as settle
+    from labkit.log.quadruped_metrics import _baseline
+
+    if not reference(lg).success:
+        return math.inf
+    t, pt = np.asarray(lg["time"], float), lg["push_time"]
+    h, a = np.asarray(lg["height"], float), np.asarray(lg["tilt"], float)
+    err = np.zeros_like(t)
+    if use_height:
+        err = np.maximum(err, np.abs(h - _baseline(t, h, pt)) / HEIGHT_TOL)
+    if use_tilt:
+        err = np.maximum(err, np.abs(a - _baseline(t, a, pt)) / TILT_TOL)
+    return settle(t, err, pt, 1.0)
+
+
+def _first_entry(lg: dict) -> float:
+    """The first sample after the push inside both bands, after having left them."""
+    from labkit.log.quadruped_metrics import _baseline
+
+    if not reference(lg).success:
+        return math.inf
+    t, pt = np.asarray(lg["time"], float), lg["push_time"]
+    h, a = np.asarray(lg["height"], float), np.asarray(lg["tilt"], float)
+    away = (np.abs(h - _baseline(t, h, pt)) > HEIGHT_TOL) | (
+        np.abs(a - _baseline(t, a, pt)) > TILT_TOL
+    )
+    after = np.flatnonzero(t >= pt)
+    out = after[away[after]]
+    if out.size == 0:
+        return 0.0
+    back = after[(after > out[0]) & ~away[after]]
+    return float(t[back[0]] - pt) if back.size else math.inf
+
+
+FIRST_ENTRY = (
+    "it counts the first return into the bands; recovered means inside both bands for good "
+    "(every later sample)"
+)
+NO_TILT = "the tilt must be back within 1 deg too (in radians: radians(1)), not the height alone"
+NO_HEIGHT = "the height must be back within 5 mm too, not the tilt alone"
+
+
+def recovery_slips(lg: dict) -> list[tuple[float, str]]:
+    """What the usual mistakes of recovery_time give on one log, with the message of each."""
+    return [
+        (_settle(lg, use_tilt=False), NO_TILT),
+        (_settle(lg, use_height=False), NO_HEIGHT),
+        (_first_entry(lg), FIRST_ENTRY),
+    ]
+
+
+def _within_a_sample(a: float, b: float) -> bool:
+    if math.isinf(a) or math.isinf(b):
+        return math.isinf(a) and math.isinf(b)
+    return abs(a - b) <= DT * 1.01
 
 
 @EX.check("recovery", points=3, probe=metrics_of)
 def recovery(j: Judge) -> None:
     """recovery_time: until height and tilt are within 5 mm / 1 deg of before the push, for good."""
+    answers, slips = [], []
     for lg, out in zip(j.inputs["logs"], _outs(j), strict=True):
+        v = out.get("recovery") if isinstance(out, dict) else None
+        if v is None:
+            j.fail(f"recovery_time of {_name(lg)} returned nothing")
+        got = math.inf if isinstance(v, int | float) and math.isinf(v) else None
+        if got is None:
+            got = float(j.array(v, f"recovery_time of {_name(lg)}", ()))
         want = reference(lg).recovery_time
-        v = out["recovery"]
-        if isinstance(v, int | float) and math.isinf(v):
-            got = math.inf
-        else:
-            got = float(j.array(v, "recovery_time", ()))
-        if math.isinf(want) and math.isinf(got):
-            continue
-        if math.isinf(want):
-            j.fail(f"recovery_time of {_name(lg)} should be inf: the robot fell")
-        if not np.isclose(got, want, rtol=1e-6, atol=1e-9):
-            j.fail(
-                f"recovery_time of {_name(lg)} is too {'short' if got < want else 'long'}: both "
-                f"height (5 mm) and tilt (1 deg) must be back near their medians over the 0.5 s "
-                f"before the push, and stay there"
-            )
+        shown = f" (got {got:.4g} s, want {want:.4g} s)" if j.public else ""
+        answers.append((lg, f"recovery_time of {_name(lg)}{shown}", got, want))
+        slips.append(recovery_slips(lg))
+    if all(_within_a_sample(got, want) for _, _, got, want in answers):
+        return
+    found: list[str] = []
+    for c, (_, message) in enumerate(slips[0]):
+        explains = all(_within_a_sample(a[2], s[c][0]) for a, s in zip(answers, slips, strict=True))
+        differs = any(
+            not _within_a_sample(s[c][0], a[3]) for a, s in zip(answers, slips, strict=True)
+        )
+        if explains and differs and message not in found:
+            found.append(message)
+    lg, what, got, want = next(a for a in answers if not _within_a_sample(a[2], a[3]))
+    if found:
+        j.fail(f"{what} is wrong: " + "; or ".join(found))
+    if math.isinf(want):
+        j.fail(f"{what} should be inf: the push was not survived")
+    if math.isinf(got):
+        j.fail(f"{what} is inf, but the robot survived the push and settles within the log")
+    j.fail(
+        f"{what} is too {'short' if got < want else 'long'} by more than one sample: both "
+        f"height (5 mm) and tilt (1 deg) must be back near their medians over the 0.5 s "
+        f"before the push, and stay there"
+    )
 
 
 EX.written(
