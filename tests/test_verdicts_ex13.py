@@ -229,3 +229,32 @@ def test_worked_design_states_the_table():
         lg = ex13.record_push(force, 0.3)
         down = ex13.reference_fallen(lg["height"], lg["tilt"], lg["body_contact"])
         assert bool(down[np.asarray(lg["time"]) >= 0.3].any()) == (force >= fell), force
+
+
+def test_capstone_demonstration_states_its_printout():
+    """S2.14's first look at the quadruped: the rise and tilt in its prose are what it prints."""
+    import contextlib
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    import labkit.labs
+
+    cells = nbformat.read(notebook("S2_14", "notebooks"), as_version=4).cells
+    prose = next(c.source for c in cells if c.id == "df51555c")
+    demo = next(c.source for c in cells if c.id == "6465824d")
+    stated = re.search(
+        r"At 100 N the trunk rises by up to (\d+) mm, tilts (\d+\.\d)° at most", prose
+    )
+    assert stated, prose
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        exec(compile(demo, "6465824d", "exec"), {"np": np, "plt": plt, "labkit": labkit})
+    plt.close("all")
+    lines = {x.split(":")[0]: x for x in out.getvalue().splitlines() if " N:" in x}
+    assert f"{stated[1]} mm higher" in lines["100 N"], lines
+    assert f"peak tilt {stated[2]} deg" in lines["100 N"], lines
+    assert "body contact: False" in lines["100 N"] and "body contact: True" in lines["400 N"]
