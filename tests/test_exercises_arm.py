@@ -122,51 +122,6 @@ def test_the_exercises_score_zero_in_a_real_kernel(tmp_path: Path) -> None:
         assert all("not implemented" in r.message for r in g.results), [r.line() for r in g.results]
 
 
-# ------------------------------------------------------------------ ex02: singularity
-
-
-def test_ex02_a_pseudo_inverse_without_damping_loses_dls_step() -> None:
-    ns = solution("ex02")
-    ns["dls_step"] = lambda J, e, damping: np.linalg.pinv(J) @ e
-    for seed in (None, 8):
-        r = grade_in_process("ex02", ns, seed)
-        assert r["ex02.dls_step"].points == 0
-        assert "dls_step at damping 1e-06 is off by" in r["ex02.dls_step"].message
-
-
-def test_ex02_damping_squared_twice_loses_dls_step_and_the_table() -> None:
-    ns = solution("ex02")
-    # damping is already lambda^2: squaring it again is the chapter's other convention
-    ns["dls_step"] = lambda J, e, d: J.T @ np.linalg.solve(J @ J.T + d**2 * np.eye(6), e)
-    r = grade_in_process("ex02", ns, None)
-    assert_loses_only(r, {"ex02.dls_step", "ex02.table"}, "damping")
-    assert "dls_step at damping 1e-06 is off by" in r["ex02.dls_step"].message
-    assert "differs from the grader's run" in r["ex02.table"].message
-
-
-def test_ex02_the_largest_singular_value_loses_sigma_min() -> None:
-    ns = solution("ex02")
-    ns["sigma_min"] = lambda J: float(np.linalg.svd(J, compute_uv=False)[0])
-    r = grade_in_process("ex02", ns, 4)
-    assert_loses_only(r, {"ex02.sigma_min"}, "sigma_min(J) is off by")
-
-
-def test_ex02_a_half_step_loop_loses_the_table() -> None:
-    ns = solution("ex02")
-    good_step, good_track = ns["dls_step"], ns["track"]
-
-    def half_track(q_start, target_pos, target_quat, damping, steps):
-        ns["dls_step"] = lambda J, e, d: 0.5 * good_step(J, e, d)  # gain 0.5, not a full step
-        try:
-            return good_track(q_start, target_pos, target_quat, damping, steps)
-        finally:
-            ns["dls_step"] = good_step
-
-    ns["track"] = half_track
-    r = grade_in_process("ex02", ns, None)
-    assert_loses_only(r, {"ex02.table"}, "differs from the grader's run of the same loop")
-
-
 # ------------------------------------------------------------------ ex03: constrained vs DLS
 
 

@@ -18,13 +18,16 @@ target (reachable at the singularity) and the same target 3 cm further out.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import mujoco
 import numpy as np
 
 from labkit.grading.checks.arm_reference import dls, dls_track, panda, tool
 from labkit.grading.judge import Judge
 from labkit.grading.probe import Student
-from labkit.grading.registry import Exercise
+from labkit.grading.registry import CheckFailed, Exercise
+from labkit.robot import pose_error
 
 EX = Exercise("ex02", "Singularity: sigma_min and damped least squares on the stretched Panda")
 
@@ -72,8 +75,24 @@ def steps_at(student: Student, jacobians: list, errors: list) -> list:
 def sigma_min(j: Judge) -> None:
     """sigma_min(J) is the smallest singular value of the 6 x 7 Jacobian."""
     got = j.array(j.output, "the sigma_min values", (len(j.inputs["jacobians"]),))
-    want = [np.linalg.svd(np.array(J), compute_uv=False)[-1] for J in j.inputs["jacobians"]]
-    j.close("sigma_min(J)", got, want, rtol=1e-6, atol=1e-10)
+    svs = [np.linalg.svd(np.array(J), compute_uv=False) for J in j.inputs["jacobians"]]
+    want = np.array([s[-1] for s in svs])
+    ok = dict(rtol=1e-6, atol=1e-10)
+    if not np.allclose(got, want, **ok):
+        # Name the usual confusions (their values come from the student's own J: nothing leaks).
+        if np.allclose(got, [s[0] for s in svs], **ok):
+            j.fail("sigma_min(J) returns the largest singular value: the smallest is the last")
+        if np.allclose(got, want**2, **ok):
+            j.fail(
+                "sigma_min(J) returns the square of the smallest singular value (an eigenvalue "
+                "of J J^T is sigma^2: take its square root)"
+            )
+        if np.all(np.abs(got) < 1e-6):
+            j.fail(
+                "sigma_min(J) is zero at every configuration: the 7 x 7 J^T J always has a zero "
+                "eigenvalue (rank 6); use the 6 singular values of J"
+            )
+    j.close("sigma_min(J)", got, want, **ok)
 
 
 @EX.check("dls_step", points=3, probe=steps_at)
@@ -81,9 +100,34 @@ def dls_step(j: Judge) -> None:
     """dls_step(J, e, damping) = J^T (J J^T + damping I)^-1 e for damping 1e-6 ... 1e-1."""
     steps = j.items(j.output, len(j.inputs["jacobians"]), "the steps per configuration")
     for J, e, got in zip(j.inputs["jacobians"], j.inputs["errors"], steps, strict=True):
+        J, e = np.array(J), np.array(e)
         got = j.items(got, len(DAMPINGS), "the steps per damping")
         for d, g in zip(DAMPINGS, got, strict=True):
-            j.close(f"dls_step at damping {d:g}", g, dls(np.array(J), np.array(e), d), 1e-5, 1e-9)
+            g = j.array(g, f"dls_step at damping {d:g}", (J.shape[1],))
+            want = dls(J, e, d)
+            if not np.allclose(g, want, rtol=1e-5, atol=1e-9):
+                _diagnose_dls(j, J, e, [np.asarray(x, float) for x in got])
+                j.close(f"dls_step at damping {d:g}", g, want, 1e-5, 1e-9)
+
+
+def _diagnose_dls(j: Judge, J: np.ndarray, e: np.ndarray, got: list[np.ndarray]) -> None:
+    """Fail with the name of a known slip in the damped step if all of ``got`` (one step per
+    damping) is that slip."""
+    slips = {
+        "dls_step squares the damping: here damping is lambda^2, so add damping * I as it "
+        "is": lambda d: dls(J, e, d**2),
+        "dls_step: the damping term is missing (this is the plain pseudo-inverse step)": lambda d: (
+            J.T @ np.linalg.solve(J @ J.T, e)
+        ),
+        "dls_step adds the damping to every entry of J J^T, not only to the diagonal "
+        "(damping * np.eye(6))": lambda d: J.T @ np.linalg.solve(J @ J.T + d, e),
+    }
+    for message, slip in slips.items():
+        if all(
+            g.shape == (J.shape[1],) and np.allclose(g, slip(d), rtol=1e-4, atol=1e-9)
+            for g, d in zip(got, DAMPINGS, strict=True)
+        ):
+            j.fail(message)
 
 
 # ------------------------------------------------------------------ 3. the damping sweep
@@ -100,65 +144,110 @@ def _targets(q_goal: np.ndarray) -> dict:
     return {"stretched": [pos, quat], "beyond": [pos + BEYOND * out / np.linalg.norm(out), quat]}
 
 
+def _start_error(q_start: np.ndarray, targets: dict) -> dict:
+    """The Jacobian and the pose error at the start (for ``dls_step`` as ``track`` calls it)."""
+    pos, quat, J = tool(q_start)
+    p, r = targets["beyond"]
+    return {"J": J, "e": pose_error(pos, quat, np.asarray(p), np.asarray(r))}
+
+
 def draw_sweep(rng: np.random.Generator) -> dict:
     """A bent start and a stretched goal, both near the chapter's pose."""
     q_start = Q_STRETCHED + rng.uniform(-0.2, 0.2, 7)
     q_start[JOINT4] = rng.uniform(-1.2, -0.8)
     q_goal = Q_STRETCHED + rng.uniform(-0.2, 0.2, 7)
     q_goal[JOINT4] = Q_STRETCHED[JOINT4]
-    return {"q_start": q_start, "targets": _targets(q_goal)}
+    targets = _targets(q_goal)
+    return {"q_start": q_start, "targets": targets, "first": _start_error(q_start, targets)}
 
 
+_PUBLIC_TARGETS = _targets(Q_STRETCHED)
+_PUBLIC_START = np.array([0.0, 0.8, 0.0, -1.0, 0.0, 1.2, 0.785])
 PUBLIC_SWEEP = {
-    "q_start": [0.0, 0.8, 0.0, -1.0, 0.0, 1.2, 0.785],
-    "targets": {k: [p.tolist(), r.tolist()] for k, (p, r) in _targets(Q_STRETCHED).items()},
+    "q_start": _PUBLIC_START.tolist(),
+    "targets": {k: [p.tolist(), r.tolist()] for k, (p, r) in _PUBLIC_TARGETS.items()},
+    "first": {k: v.tolist() for k, v in _start_error(_PUBLIC_START, _PUBLIC_TARGETS).items()},
 }
 
 
 @EX.probe(draw_sweep, public=PUBLIC_SWEEP)
-def sweep(student: Student, q_start: list, targets: dict) -> dict:
-    """``track(q_start, target_pos, target_quat, damping, STEPS)`` for every damping and target."""
+def sweep(student: Student, q_start: list, targets: dict, first: dict) -> dict:
+    """``track(q_start, target_pos, target_quat, damping, STEPS)`` for every damping and target,
+    and ``dls_step`` at the start (to tell a wrong loop from a wrong step)."""
     f = student.function("track")
-    return {
+    out = {
         name: [f(np.array(q_start), np.array(p), np.array(r), d, STEPS) for d in DAMPINGS]
         for name, (p, r) in targets.items()
     }
+    step = student.function("dls_step")
+    out["first_steps"] = [step(np.array(first["J"]), np.array(first["e"]), d) for d in DAMPINGS]
+    return out
 
 
-def _same(j: Judge, what: str, got: float, want: float) -> None:
-    """Fail unless ``got`` is within 5 % (or 1e-6) of the grader's run."""
-    if abs(got - want) > 0.05 * abs(want) + 1e-6:
-        j.fail(
-            f"{what} differs from the grader's run of the same loop by "
-            f"{100 * abs(got - want) / max(abs(want), 1e-6):.0f} %"
-        )
+@lru_cache(maxsize=64)
+def _reference(q_start: tuple, p: tuple, r: tuple, damping: float) -> tuple[float, float]:
+    """The grader's run (cached: the matrix grades many answers on one draw)."""
+    return dls_track(np.array(q_start), np.array(p), np.array(r), damping, STEPS)
+
+
+def _same(got: float, want: float, rtol: float) -> bool:
+    """Whether ``got`` is within ``rtol`` (or 1e-7) of the grader's run."""
+    return abs(got - want) <= rtol * abs(want) + 1e-8
 
 
 @EX.check("table", points=3, probe=sweep)
 def table(j: Judge) -> None:
     """The damping vs steady-error table: track's final error and largest step = the grader's run.
 
-    On the stretched (reachable) target every run is compared; beyond reach the runs with
-    damping below 1e-3 are chaotic (huge steps), so there only their size is compared.
+    On the stretched (reachable) target every run is compared to 0.1 %; beyond reach the runs
+    with damping below 1e-3 end chaotically, so there only the largest step is compared: to
+    5 % at 1e-4, and at 1e-5 and 1e-6 it must exceed the one at 1e-4 (it explodes).
     """
-    q0 = np.array(j.inputs["q_start"])
+    q0 = tuple(j.inputs["q_start"])
+    out = j.output if isinstance(j.output, dict) else {}
+    problems = []
     for name, (p, r) in j.inputs["targets"].items():
-        rows = j.items(
-            j.output.get(name) if isinstance(j.output, dict) else None,
-            len(DAMPINGS),
-            f"the {name} sweep",
-        )
+        rows = j.items(out.get(name), len(DAMPINGS), f"the {name} sweep")
         for d, row in zip(DAMPINGS, rows, strict=True):
             err, peak = j.array(row, f"track(..., damping={d:g}) on the {name} target", (2,))
-            want_err, want_peak = dls_track(q0, np.array(p), np.array(r), d, STEPS)
+            want_err, want_peak = _reference(q0, tuple(p), tuple(r), d)
             if name == "stretched" or d >= 1e-3:
-                _same(j, f"the final error ({name} target, damping {d:g})", err, want_err)
-                _same(j, f"the largest joint step ({name} target, damping {d:g})", peak, want_peak)
-            elif peak < 0.1 * want_peak:
-                j.fail(
-                    f"the largest joint step beyond reach at damping {d:g} is far too small: "
-                    f"without enough damping the step along the weakest direction explodes"
+                if not _same(err, want_err, 1e-3):
+                    problems.append(f"the final error ({name} target, damping {d:g})")
+                if not _same(peak, want_peak, 1e-3):
+                    problems.append(f"the largest joint step ({name} target, damping {d:g})")
+            elif d >= 1e-4:  # beyond reach: the end point is chaotic, the largest step is not
+                if not _same(peak, want_peak, 0.05):
+                    problems.append(f"the largest joint step ({name} target, damping {d:g})")
+            elif peak < _reference(q0, tuple(p), tuple(r), 1e-4)[1]:
+                problems.append(
+                    f"the largest joint step beyond reach at damping {d:g} (far too small: "
+                    f"without enough damping the step along the weakest direction explodes)"
                 )
+    if not problems:
+        return
+    first = j.inputs["first"]
+    J, e = np.array(first["J"]), np.array(first["e"])
+    steps = out.get("first_steps")
+    try:
+        step_ok = all(
+            np.allclose(np.asarray(g, float), dls(J, e, d), rtol=1e-5, atol=1e-9)
+            for g, d in zip(j.items(steps, len(DAMPINGS), "dls_step"), DAMPINGS, strict=True)
+        )
+    except (ValueError, TypeError, CheckFailed):
+        step_ok = False
+    if not step_ok:
+        j.fail(
+            "track's table differs from the grader's run, and dls_step is wrong too (see "
+            "ex02.dls_step): fix dls_step first"
+        )
+    problems.sort(key=lambda p: not p.startswith("the final error"))  # the error first
+    j.fail(
+        f"{problems[0]} differs from the grader's run of the same loop"
+        + (f" (and {len(problems) - 1} more)" if len(problems) > 1 else "")
+        + ": full steps q <- q + dls_step(J(q), e(q), damping), `steps` of them from q_start; "
+        "the largest |dq_i| over steps and joints; the final tool position error"
+    )
 
 
 # ------------------------------------------------------------------ written answers
@@ -176,9 +265,12 @@ EX.written(
 EX.written(
     "q2",
     "Read your table: which damping would you choose for this arm, and what does it cost?",
-    "Around 1e-4 ... 1e-2 (lambda 1e-2 ... 1e-1): small enough that the reachable stretched "
-    "target converges (error grows with damping: micrometres at 1e-6, millimetres at 1e-1 after "
-    "100 steps), large enough that beyond reach the steps stay bounded (1e-6 / 1e-5 give steps "
-    "of tens of rad and the arm flails). The cost is a slower, biased approach along the weak "
-    "direction; adaptive damping raises lambda only when sigma_min is small.",
+    "Around 1e-3 ... 1e-2 (lambda 3e-2 ... 1e-1), as the public table prints it: beyond reach "
+    "the largest joint step is then 0.404 / 0.244 rad per control period, close to the "
+    "approach's own step on the reachable target (0.312 / 0.269 rad); 1e-4 is not enough "
+    "(still 1.144 rad), 1e-5 and 1e-6 give 5.029 and 26.305 rad (the arm flails). The "
+    "stretched target is still reached to 0.0435 / 0.4187 mm after 100 steps. The cost is a "
+    "slower, biased approach along the weak direction (3.0862 mm at 1e-1); adaptive damping "
+    "raises lambda only when sigma_min is small. Full marks: a choice inside 1e-3 ... 1e-2 "
+    "read from the table (both targets), and the accuracy cost.",
 )
