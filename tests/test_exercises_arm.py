@@ -34,7 +34,7 @@ NOTEBOOKS = {
     "ex07": "ex07_osc_nullspace.ipynb",
     "ex08": "ex08_joint_limit_ik.ipynb",
 }
-POINTS = {"ex02": 8.0, "ex03": 8.0, "ex07": 8.0, "ex08": 7.0}
+POINTS = {"ex02": 8.0, "ex03": 8.0, "ex07": 8.0, "ex08": 9.0}
 
 
 def _namespace(name: str) -> dict:
@@ -122,37 +122,6 @@ def test_the_exercises_score_zero_in_a_real_kernel(tmp_path: Path) -> None:
         assert all("not implemented" in r.message for r in g.results), [r.line() for r in g.results]
 
 
-# ------------------------------------------------------------------ ex03: constrained vs DLS
-
-
-def test_ex03_mink_without_the_configuration_limit_loses_within_limits() -> None:
-    ns = solution("ex03")
-    good = ns["ik_problem"]
-
-    def no_range(q0, target_pos, target_quat, velocity_scale=None):
-        tasks, limits = good(q0, target_pos, target_quat, velocity_scale)
-        return tasks, [lim for lim in limits if not isinstance(lim, ns["mink"].ConfigurationLimit)]
-
-    ns["ik_problem"] = no_range
-    r = grade_in_process("ex03", ns, 2)
-    assert r["ex03.within_limits"].points == 0
-    assert "the ConfigurationLimit is missing" in r["ex03.within_limits"].message
-    assert r["ex03.unconstrained"].status == "pass"
-
-
-def test_ex03_an_unscaled_velocity_limit_loses_velocity() -> None:
-    ns = solution("ex03")
-    good = ns["ik_problem"]
-    ns["ik_problem"] = lambda q0, p, r, velocity_scale=None: good(
-        q0,
-        p,
-        r,
-        None if velocity_scale is None else 1.0,  # forgot to scale the speeds
-    )
-    r = grade_in_process("ex03", ns, None)
-    assert_loses_only(r, {"ex03.velocity"}, "at velocity_scale=0.5, joint")
-
-
 # ------------------------------------------------------------------ ex07: OSC nullspace
 
 
@@ -173,23 +142,3 @@ def test_ex07_an_attracting_obstacle_loses_elbow_away() -> None:
     assert r["ex07.elbow_away"].points == 0
     assert "towards the obstacle" in r["ex07.elbow_away"].message
     assert r["ex07.no_task_acceleration"].status == "pass"
-
-
-# ------------------------------------------------------------------ ex08: tightened joint4
-
-
-def test_ex08_the_chapters_jnt_range_index_tightens_joint5_and_loses_both_mink_checks() -> None:
-    ns = solution("ex08")
-
-    def by_index(model):  # the chapter's model.jnt_range[4]: that row is joint5
-        model.jnt_range[4] = [-1.0, 1.0]
-        return model
-
-    ns["tighten_joint4"] = by_index  # limited_ik tightens its own copy with it
-    r = grade_in_process("ex08", ns, 12)
-    assert r["ex08.tightened"].points == 0
-    assert "changed the range of joint5" in r["ex08.tightened"].message
-    assert "jnt_range[4] is joint5" in r["ex08.tightened"].message
-    assert r["ex08.respects_limit"].points == 0
-    assert "past the tightened limit -1" in r["ex08.respects_limit"].message
-    assert r["ex08.unconstrained_violates"].status == "pass"

@@ -120,3 +120,26 @@ def dls_trajectory(
         q = q + gain * dls(J, pose_error(pos, quat, target_pos, target_quat), damping)
         qs.append(q.copy())
     return np.array(qs)
+
+
+def clipped_dls_trajectory(
+    q0: np.ndarray,
+    target_pos: np.ndarray,
+    target_quat: np.ndarray,
+    steps: int,
+    gain: float,
+    damping: float,
+    joint_range: np.ndarray,
+) -> np.ndarray:
+    """mjctrl's loop: the DLS step, then q clipped to ``joint_range`` (``np.clip`` in mjctrl's
+    ``diffik.py``); ``(steps + 1, 7)``. It stays inside the ranges without knowing them."""
+    lo, hi = np.asarray(joint_range).T
+    q = np.array(q0, float)
+    qs = [q.copy()]
+    for _ in range(steps):
+        pos, quat, J = tool(q)
+        q = np.clip(
+            q + gain * dls(J, pose_error(pos, quat, target_pos, target_quat), damping), lo, hi
+        )
+        qs.append(q.copy())
+    return np.array(qs)

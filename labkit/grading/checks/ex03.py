@@ -1,26 +1,34 @@
 """Checks of exercise 3 (S2.3): constrained (mink) versus unconstrained IK (8 points).
 
-Two probes run the student's two IK loops; three checks judge them against
+Three probes run the student's two IK loops; three checks judge them against
 the grader's own runs of the same problems (:mod:`labkit.grading.checks.arm_reference`:
 mink with the exercise's task set, NumPy damped least squares).
 
 | check | points | probe | what |
 |---|---|---|---|
-| ``ex03.within_limits`` | 3 | ``near_limits`` | mink stays in the ranges, ends as close |
-| ``ex03.unconstrained`` | 2 | ``near_limits`` | the DLS run = the grader's; it leaves them |
-| ``ex03.velocity`` | 3 | ``speed_limited`` | speeds within 100 % / 50 %; about 2x slower |
+| ``ex03.within_limits`` | 3 | ``near_mink`` | mink stays in the ranges on the grader's mink path |
+| ``ex03.unconstrained`` | 2 | ``near_dls`` | the DLS run = the grader's, no clip; it leaves them |
+| ``ex03.velocity`` | 3 | ``speed_limited`` | speeds within 100 % / 50 %; the grader's path |
 
-Hidden inputs: three targets whose exact solution puts ``joint2``, ``joint4``
-or ``joint6`` 0.2-0.4 rad outside its range, each with a start inside the
-ranges near it; and a target about a radian per joint away for the speed test.
+A clip to the ranges after the DLS step (mjctrl's ``diffik.py`` does that: ``np.clip(q,
+*model.jnt_range.T)``) also stays inside, so staying inside proves nothing: ``within_limits``
+compares the path with the grader's mink run (and names the clipped DLS loop when it sees it).
+
+Hidden inputs: two targets, one whose exact solution puts ``joint2``, ``joint4`` or
+``joint6`` 0.2-0.4 rad below its range, one above it, each with a start inside the ranges
+near it (60 control periods); and a target 0.3-0.5 rad away in joint1, joint2 and joint4 for
+the speed test (80 control periods).
 """
 
 from __future__ import annotations
+
+from functools import lru_cache
 
 import numpy as np
 
 from labkit.grading.checks.arm_reference import (
     PANDA_SPEEDS,
+    clipped_dls_trajectory,
     dls_trajectory,
     limit_excess,
     mink_track,
@@ -35,11 +43,12 @@ EX = Exercise("ex03", "Constrained (mink) versus unconstrained IK near the joint
 
 #: The exercise's constants, restated here so that a student's edits cannot move them.
 DT = 0.01  # control period [s]
-STEPS = 150  # 1.5 s
+STEPS = 150  # 1.5 s (the public runs)
+NEAR_STEPS, FAR_STEPS = 60, 80  # the hidden runs: long enough to show it, cheap to grade
 DLS_GAIN, DLS_DAMPING = 0.5, 1e-4
 SCALES = (1.0, 0.5)  # velocity limits: 100 % and 50 % of the datasheet speeds
-NEAR = 0.01  # "reached": the tool within 1 cm of the target
 LIMIT_TOL = 1e-6  # rad; mink's limit rows keep the configuration inside to rounding
+SAME_PATH = 1e-3  # rad: any exact QP solver gives the grader's mink run to this
 
 
 def _speeds(scale: float) -> dict[str, float]:
@@ -47,145 +56,204 @@ def _speeds(scale: float) -> dict[str, float]:
     return {n: scale * v for n, v in zip(arm.joint_names, PANDA_SPEEDS, strict=True)}
 
 
-def _trajectory(j: Judge, value, what: str) -> np.ndarray:
-    return j.array(value, what, (STEPS + 1, 7))
+def _args(case: dict, steps: int) -> tuple:
+    return (
+        np.array(case["q0"]),
+        np.array(case["target_pos"]),
+        np.array(case["target_quat"]),
+        steps,
+    )
+
+
+@lru_cache(maxsize=256)
+def _mink_run(q0: tuple, pos: tuple, quat: tuple, steps: int, scale: float | None) -> np.ndarray:
+    """The grader's mink run (cached: the verdict matrix grades many answers on one draw)."""
+    model, _ = panda()
+    speeds = None if scale is None else _speeds(scale)
+    return mink_track(model, np.array(q0), np.array(pos), np.array(quat), steps, DT, speeds)
+
+
+def _ref(case: dict, steps: int, scale: float | None = None) -> np.ndarray:
+    key = (tuple(case["q0"]), tuple(case["target_pos"]), tuple(case["target_quat"]))
+    return _mink_run(*key, steps, scale)
+
+
+def _runs(j: Judge, what: str):
+    """``(k, case, trajectory)`` for each case, the trajectory checked for shape and start."""
+    steps = j.inputs["steps"]
+    outs = j.items(j.output, len(j.inputs["cases"]), "the probe")
+    for k, (case, out) in enumerate(zip(j.inputs["cases"], outs, strict=True)):
+        qs = j.array(out, what, (steps + 1, 7))
+        if not np.allclose(qs[0], case["q0"], atol=1e-9):
+            j.fail(f"{what}'s first row should be the start q0")
+        yield k, case, qs
 
 
 # ------------------------------------------------------------------ 1.-2. near the limits
 
 
-def draw_near_limits(rng: np.random.Generator) -> dict:
-    """Three targets that need joint2, joint4 or joint6 beyond its range, and starts inside."""
-    model, arm = panda()
+def _near_case(rng: np.random.Generator, below: bool) -> dict | None:
+    """A target that needs joint2, joint4 or joint6 beyond one end of its range (or None)."""
+    _, arm = panda()
     lo, hi = arm.joint_range.T
     home = arm.keyframe_q("home")
+    i = int(rng.choice([1, 3, 5]))
+    q_goal = np.clip(home + rng.uniform(-0.3, 0.3, 7), lo + 0.1, hi - 0.1)
+    q_goal[i] = lo[i] - rng.uniform(0.2, 0.4) if below else hi[i] + rng.uniform(0.2, 0.4)
+    q0 = q_goal.copy()
+    q0[i] = np.clip(q_goal[i], lo[i] + 0.2, hi[i] - 0.2)
+    q0 = np.clip(q0 + rng.uniform(-0.3, 0.3, 7), lo + 0.05, hi - 0.05)
+    pos, quat, _ = tool(q_goal)
+    qs = dls_trajectory(q0, pos, quat, NEAR_STEPS, DLS_GAIN, DLS_DAMPING)
+    # The unconstrained answer must leave, past the end the target is beyond.
+    beyond = lo[i] - qs[:, i].min() if below else qs[:, i].max() - hi[i]
+    if beyond < 0.1:
+        return None
+    return {"q0": q0, "target_pos": pos, "target_quat": quat}
+
+
+def draw_near_limits(rng: np.random.Generator) -> dict:
+    """Two targets: one beyond a lower end of joint2/4/6, one beyond an upper end."""
     cases = []
-    while len(cases) < 3:
-        i = int(rng.choice([1, 3, 5]))
-        q_goal = np.clip(home + rng.uniform(-0.3, 0.3, 7), lo + 0.1, hi - 0.1)
-        q_goal[i] = lo[i] - rng.uniform(0.2, 0.4) if rng.random() < 0.5 else hi[i] + 0.2
-        q0 = q_goal.copy()
-        q0[i] = np.clip(q_goal[i], lo[i] + 0.2, hi[i] - 0.2)
-        q0 = np.clip(q0 + rng.uniform(-0.3, 0.3, 7), lo + 0.05, hi - 0.05)
-        pos, quat, _ = tool(q_goal)
-        qs = dls_trajectory(q0, pos, quat, STEPS, DLS_GAIN, DLS_DAMPING)
-        if limit_excess(qs, arm.joint_range) > 0.1:  # the unconstrained answer must leave
-            cases.append({"q0": q0, "target_pos": pos, "target_quat": quat})
-    return {"cases": cases}
+    for below in (True, False):
+        case = None
+        while case is None:
+            case = _near_case(rng, below)
+        cases.append(case)
+    return {"cases": cases, "steps": NEAR_STEPS}
 
 
-@EX.probe(draw_near_limits, timeout=300)
-def near_limits(student: Student, cases: list) -> list:
-    """``constrained_ik`` (no speed limit) and ``unconstrained_ik`` on each case."""
-    mink_ik, dls_ik = student.function("constrained_ik"), student.function("unconstrained_ik")
-    out = []
-    for c in cases:
-        args = (np.array(c["q0"]), np.array(c["target_pos"]), np.array(c["target_quat"]), STEPS)
-        out.append({"constrained": mink_ik(*args), "unconstrained": dls_ik(*args)})
-    return out
-
-
-def _cases(j: Judge) -> list:
-    return j.items(j.output, len(j.inputs["cases"]), "the probe")
-
-
-@EX.check("within_limits", points=3, probe=near_limits)
-def within_limits(j: Judge) -> None:
-    """constrained_ik never leaves the joint ranges and ends as close as the grader's mink run."""
-    model, arm = panda()
-    for k, (case, out) in enumerate(zip(j.inputs["cases"], _cases(j), strict=True)):
-        qs = _trajectory(j, out.get("constrained"), "constrained_ik(...)")
-        if not np.allclose(qs[0], case["q0"], atol=1e-9):
-            j.fail("constrained_ik's first row should be the start q0")
-        excess = limit_excess(qs, arm.joint_range)
-        if excess > LIMIT_TOL:
-            j.fail(
-                f"constrained_ik leaves the joint ranges by {excess:.3g} rad on target {k + 1}: "
-                f"the ConfigurationLimit is missing or not passed to solve_ik"
-            )
-        pos = np.array(case["target_pos"])
-        ref = mink_track(model, case["q0"], pos, case["target_quat"], STEPS, DT)
-        got_err = np.linalg.norm(tool(qs[-1])[0] - pos)
-        want_err = np.linalg.norm(tool(ref[-1])[0] - pos)
-        if got_err > want_err + 0.005:
-            j.fail(
-                f"constrained_ik ends {1e3 * (got_err - want_err):.0f} mm further from target "
-                f"{k + 1} than the grader's mink run of the same task set"
-            )
-
-
-@EX.check("unconstrained", points=2, probe=near_limits)
-def unconstrained(j: Judge) -> None:
-    """unconstrained_ik is the DLS loop (gain 0.5, damping 1e-4) and leaves the joint ranges."""
+def _public_near() -> dict:
+    """The notebook's own case: joint6 at -0.3 rad (below its range), from joint6 = 0.3."""
     _, arm = panda()
-    for k, (case, out) in enumerate(zip(j.inputs["cases"], _cases(j), strict=True)):
-        qs = _trajectory(j, out.get("unconstrained"), "unconstrained_ik(...)")
-        ref = dls_trajectory(
-            case["q0"], case["target_pos"], case["target_quat"], STEPS, DLS_GAIN, DLS_DAMPING
-        )
+    q_goal, q0 = arm.keyframe_q("home"), arm.keyframe_q("home")
+    q_goal[5], q0[5] = -0.3, 0.3
+    pos, quat, _ = tool(q_goal)
+    return {"cases": [{"q0": q0, "target_pos": pos, "target_quat": quat}], "steps": STEPS}
+
+
+@EX.probe(draw_near_limits, public=_public_near(), timeout=300)
+def near_mink(student: Student, cases: list, steps: int) -> list:
+    """``constrained_ik`` (no speed limit) on each case."""
+    f = student.function("constrained_ik")
+    return [f(*_args(c, steps)) for c in cases]
+
+
+@EX.probe(draw_near_limits, public=_public_near(), timeout=300)
+def near_dls(student: Student, cases: list, steps: int) -> list:
+    """``unconstrained_ik`` on each case (the same cases as ``near_mink``)."""
+    f = student.function("unconstrained_ik")
+    return [f(*_args(c, steps)) for c in cases]
+
+
+@EX.check("within_limits", points=3, probe=near_mink)
+def within_limits(j: Judge) -> None:
+    """constrained_ik never leaves the joint ranges (either end) and is the grader's mink run."""
+    _, arm = panda()
+    steps = j.inputs["steps"]
+    for k, case, qs in _runs(j, "constrained_ik(...)"):
+        if limit_excess(qs, arm.joint_range) > LIMIT_TOL:
+            lo, hi = arm.joint_range.T
+            out = np.maximum(lo - qs, 0).max(0) + np.maximum(qs - hi, 0).max(0)
+            name = arm.joint_names[int(np.argmax(out))]
+            end = "below" if (lo - qs).max(0)[int(np.argmax(out))] > 0 else "above"
+            j.fail(
+                f"constrained_ik takes {name} {end} its range on target {k + 1}: is the "
+                f"ConfigurationLimit missing from the limits passed to solve_ik?"
+            )
+        if np.abs(qs - _ref(case, steps)).max() > SAME_PATH:
+            clipped = clipped_dls_trajectory(
+                *_args(case, steps), DLS_GAIN, DLS_DAMPING, arm.joint_range
+            )
+            if np.abs(qs - clipped).max() < 1e-3:
+                j.fail(
+                    f"constrained_ik on target {k + 1} is the DLS step clipped to the ranges "
+                    f"(mjctrl's loop): it stays inside, but it is not mink's QP"
+                )
+            j.fail(
+                f"constrained_ik's path to target {k + 1} is not the grader's mink run of the "
+                f"task set (frame task costs 1, lm_damping 1, target pose as SE3 with the "
+                f"quaternion w, x, y, z; posture towards q0, cost 1e-2; ConfigurationLimit; "
+                f"solve_ik with damping 1e-3; integrate v over DT)"
+            )
+
+
+@EX.check("unconstrained", points=2, probe=near_dls)
+def unconstrained(j: Judge) -> None:
+    """unconstrained_ik is the DLS loop (gain 0.5, damping 1e-4, no clip) and leaves the ranges."""
+    _, arm = panda()
+    steps = j.inputs["steps"]
+    for k, case, qs in _runs(j, "unconstrained_ik(...)"):
+        if limit_excess(qs, arm.joint_range) < 0.05:
+            j.fail(
+                f"unconstrained_ik stays inside the joint ranges on target {k + 1}: it is the DLS "
+                f"step alone, without mjctrl's clip to the ranges"
+            )
+        ref = dls_trajectory(*_args(case, steps), DLS_GAIN, DLS_DAMPING)
         j.close(f"unconstrained_ik's trajectory (target {k + 1})", qs, ref, rtol=1e-4, atol=1e-4)
-        if limit_excess(qs, arm.joint_range) < 0.1:
-            j.fail(f"unconstrained_ik stays inside the joint ranges on target {k + 1}")
 
 
 # ------------------------------------------------------------------ 3. the velocity limit
 
 
-def draw_far(rng: np.random.Generator) -> dict:
-    """A start near home and a reachable target 0.6-1 rad away in joint1, joint2 and joint4."""
+def _far(q0: np.ndarray, move: np.ndarray) -> dict:
     _, arm = panda()
     lo, hi = arm.joint_range.T
-    q0 = arm.keyframe_q("home") + rng.uniform(-0.2, 0.2, 7)
     q_goal = q0.copy()
-    q_goal[[0, 1, 3]] += rng.choice([-1, 1], 3) * rng.uniform(0.6, 1.0, 3)
+    q_goal[[0, 1, 3]] += move
     q_goal = np.clip(q_goal, lo + 0.2, hi - 0.2)
     pos, quat, _ = tool(q_goal)
     return {"q0": q0, "target_pos": pos, "target_quat": quat}
 
 
-@EX.probe(draw_far, timeout=300)
-def speed_limited(student: Student, q0: list, target_pos: list, target_quat: list) -> list:
-    """``constrained_ik(..., velocity_scale=s)`` for s = 1 and 0.5."""
+def draw_far(rng: np.random.Generator) -> dict:
+    """A start near home and a reachable target 0.3-0.5 rad away in joint1, joint2 and joint4."""
+    _, arm = panda()
+    q0 = arm.keyframe_q("home") + rng.uniform(-0.2, 0.2, 7)
+    case = _far(q0, rng.choice([-1, 1], 3) * rng.uniform(0.3, 0.5, 3))
+    return {"cases": [case], "steps": FAR_STEPS}
+
+
+def _public_far() -> dict:
+    """The notebook's own case (section 4)."""
+    _, arm = panda()
+    return {
+        "cases": [_far(arm.keyframe_q("home"), np.array([0.9, -0.6, 0.8]))],
+        "steps": STEPS,
+    }
+
+
+@EX.probe(draw_far, public=_public_far(), timeout=300)
+def speed_limited(student: Student, cases: list, steps: int) -> list:
+    """``constrained_ik(..., velocity_scale=s)`` for s = 1 and 0.5 (one case)."""
     f = student.function("constrained_ik")
-    args = (np.array(q0), np.array(target_pos), np.array(target_quat), STEPS)
-    return [f(*args, velocity_scale=s) for s in SCALES]
-
-
-def _reach_time(qs: np.ndarray, pos: np.ndarray) -> float:
-    """Seconds until the tool is first within NEAR of ``pos`` (inf: never)."""
-    errs = np.array([np.linalg.norm(tool(q)[0] - pos) for q in qs])
-    hit = np.flatnonzero(errs < NEAR)
-    return float(hit[0] * DT) if len(hit) else np.inf
+    return [f(*_args(cases[0], steps), velocity_scale=s) for s in SCALES]
 
 
 @EX.check("velocity", points=3, probe=speed_limited)
 def velocity(j: Judge) -> None:
-    """Joint speeds stay within 100 % and 50 % of the datasheet; at 50 % the tool arrives later,
-    as the grader's run of the same task set predicts (about twice as late)."""
-    model, _ = panda()
-    pos = np.array(j.inputs["target_pos"])
+    """Joint speeds stay within 100 % and 50 % of the datasheet, and each run is the grader's
+    mink run with that VelocityLimit."""
+    _, arm = panda()
+    case, steps = j.inputs["cases"][0], j.inputs["steps"]
     runs = j.items(j.output, len(SCALES), "the probe")
-    times = []
     for s, out in zip(SCALES, runs, strict=True):
-        qs = _trajectory(j, out, f"constrained_ik(..., velocity_scale={s:g})")
+        what = f"constrained_ik(..., velocity_scale={s:g})"
+        qs = j.array(out, what, (steps + 1, 7))
         speed = np.abs(np.diff(qs, axis=0)).max(axis=0) / DT
         over = speed / (s * PANDA_SPEEDS)
         if over.max() > 1.0 + 1e-4:
-            i = int(np.argmax(over))
+            fast = [n for n, o in zip(arm.joint_names, over, strict=True) if o > 1.0 + 1e-4]
             j.fail(
-                f"at velocity_scale={s:g}, joint{i + 1} moves at {speed[i]:.2f} rad/s, above its "
-                f"limit {s * PANDA_SPEEDS[i]:.2f} rad/s: is the VelocityLimit scaled and passed?"
+                f"at velocity_scale={s:g}, {', '.join(fast)} move{'s' if len(fast) == 1 else ''} "
+                f"faster than {s:.0%} of the datasheet speed: is the VelocityLimit scaled by "
+                f"velocity_scale and passed to solve_ik?"
             )
-        ref = mink_track(model, j.inputs["q0"], pos, j.inputs["target_quat"], STEPS, DT, _speeds(s))
-        got, want = _reach_time(qs, pos), _reach_time(ref, pos)
-        if not abs(got - want) <= 3 * DT:
+        if np.abs(qs - _ref(case, steps, s)).max() > SAME_PATH:
             j.fail(
-                f"at velocity_scale={s:g} the tool reaches 1 cm of the target after "
-                f"{got:.2f} s; the grader's mink run of the same task set predicts a different time"
+                f"at velocity_scale={s:g} the path is not the grader's mink run of the same task "
+                f"set with that VelocityLimit (is it velocity_scale times PANDA_SPEEDS, by name?)"
             )
-        times.append(got)
-    if not times[1] >= 1.5 * times[0]:
-        j.fail("with half the joint speed the tool should arrive about twice as late")
 
 
 # ------------------------------------------------------------------ written answers
@@ -194,17 +262,22 @@ EX.written(
     "q1",
     "Why can the closed-form DLS step not respect a joint limit, and what does mink add?",
     "DLS is the minimiser of an unconstrained least-squares cost: a formula with no place for "
-    "inequalities; clipping afterwards breaks the tool motion the other joints were computed "
-    "for. mink keeps the same cost but solves a QP with the limits as linear inequalities "
+    "inequalities. mjctrl clips the commanded q to the ranges afterwards (np.clip in diffik.py "
+    "and diffik_nullspace.py), so its arm stays inside, but each clipped step was computed as if "
+    "the blocked joint moved; the notebook's clipped loop ends 24.8 mm from the target, mink "
+    "103.3 mm (out of reach inside the ranges; mink's posture task pulls towards the start). "
+    "mink keeps the same cost but solves a QP with the limits as linear inequalities "
     "(ConfigurationLimit: q + v dt within the range, with a gain; VelocityLimit: |v| <= v_max), "
-    "so every step is feasible; near a limit the tool error grows instead (the target is out "
-    "of reach inside the range).",
+    "so every step is the best feasible one, and it takes limits a clip cannot express (speeds, "
+    "collisions). Full marks: no inequality in the closed form; a clip is not a constrained "
+    "step (it does not say mjctrl violates the limits); what the QP adds.",
 )
 EX.written(
     "q2",
     "How much slower is tracking at 50 % of the joint speeds, and why exactly that much?",
-    "About twice as slow while the speed limit binds: the largest joint motion divided by its "
-    "speed limit sets the time, so halving the limit doubles it (the printout: ~2x). Near the "
-    "end the motion is no longer speed-saturated (the task gain sets it), so the ratio is a "
-    "little below 2.",
+    "Twice as slow while the speed limit binds: the printout gives 0.39 s at 100 % and 0.78 s "
+    "at 50 % to come within 1 cm (ratio 2.00), the fastest joint at 100 % of its limit in "
+    "both. The largest joint motion divided by its speed limit sets the time, so halving the "
+    "limit doubles it; only the end of the approach, where the task gain and not the limit "
+    "sets the speed, would not scale (here it comes after the 1 cm mark).",
 )
