@@ -14,6 +14,10 @@ Hidden inputs: Jacobians at random configurations within 0.05 rad of the
 elbow singularity (``joint4`` = -0.467 rad, the other joints anywhere near the
 chapter's pose) with random errors; a random start and a random stretched
 target (reachable at the singularity) and the same target 3 cm further out.
+
+The messages name the slip (the largest or squared singular value, the rank-6 ``J^T J``, a
+missing, squared or off-diagonal damping); ``sweep`` also calls ``dls_step`` at the start, so
+that a table spoilt by a wrong step says to fix the step rather than the loop.
 """
 
 from __future__ import annotations
@@ -191,7 +195,7 @@ def _reference(q_start: tuple, p: tuple, r: tuple, damping: float) -> tuple[floa
 
 
 def _same(got: float, want: float, rtol: float) -> bool:
-    """Whether ``got`` is within ``rtol`` (or 1e-7) of the grader's run."""
+    """Whether ``got`` is within ``rtol`` (or 1e-8 absolute) of the grader's run."""
     return abs(got - want) <= rtol * abs(want) + 1e-8
 
 
