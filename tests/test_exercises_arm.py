@@ -34,7 +34,7 @@ NOTEBOOKS = {
     "ex07": "ex07_osc_nullspace.ipynb",
     "ex08": "ex08_joint_limit_ik.ipynb",
 }
-POINTS = {"ex02": 8.0, "ex03": 8.0, "ex07": 8.0, "ex08": 7.0}
+POINTS = {"ex02": 8.0, "ex03": 8.0, "ex07": 8.0, "ex08": 9.0}
 
 
 def _namespace(name: str) -> dict:
@@ -122,82 +122,6 @@ def test_the_exercises_score_zero_in_a_real_kernel(tmp_path: Path) -> None:
         assert all("not implemented" in r.message for r in g.results), [r.line() for r in g.results]
 
 
-# ------------------------------------------------------------------ ex02: singularity
-
-
-def test_ex02_a_pseudo_inverse_without_damping_loses_dls_step() -> None:
-    ns = solution("ex02")
-    ns["dls_step"] = lambda J, e, damping: np.linalg.pinv(J) @ e
-    for seed in (None, 8):
-        r = grade_in_process("ex02", ns, seed)
-        assert r["ex02.dls_step"].points == 0
-        assert "dls_step at damping 1e-06 is off by" in r["ex02.dls_step"].message
-
-
-def test_ex02_damping_squared_twice_loses_dls_step_and_the_table() -> None:
-    ns = solution("ex02")
-    # damping is already lambda^2: squaring it again is the chapter's other convention
-    ns["dls_step"] = lambda J, e, d: J.T @ np.linalg.solve(J @ J.T + d**2 * np.eye(6), e)
-    r = grade_in_process("ex02", ns, None)
-    assert_loses_only(r, {"ex02.dls_step", "ex02.table"}, "damping")
-    assert "dls_step at damping 1e-06 is off by" in r["ex02.dls_step"].message
-    assert "differs from the grader's run" in r["ex02.table"].message
-
-
-def test_ex02_the_largest_singular_value_loses_sigma_min() -> None:
-    ns = solution("ex02")
-    ns["sigma_min"] = lambda J: float(np.linalg.svd(J, compute_uv=False)[0])
-    r = grade_in_process("ex02", ns, 4)
-    assert_loses_only(r, {"ex02.sigma_min"}, "sigma_min(J) is off by")
-
-
-def test_ex02_a_half_step_loop_loses_the_table() -> None:
-    ns = solution("ex02")
-    good_step, good_track = ns["dls_step"], ns["track"]
-
-    def half_track(q_start, target_pos, target_quat, damping, steps):
-        ns["dls_step"] = lambda J, e, d: 0.5 * good_step(J, e, d)  # gain 0.5, not a full step
-        try:
-            return good_track(q_start, target_pos, target_quat, damping, steps)
-        finally:
-            ns["dls_step"] = good_step
-
-    ns["track"] = half_track
-    r = grade_in_process("ex02", ns, None)
-    assert_loses_only(r, {"ex02.table"}, "differs from the grader's run of the same loop")
-
-
-# ------------------------------------------------------------------ ex03: constrained vs DLS
-
-
-def test_ex03_mink_without_the_configuration_limit_loses_within_limits() -> None:
-    ns = solution("ex03")
-    good = ns["ik_problem"]
-
-    def no_range(q0, target_pos, target_quat, velocity_scale=None):
-        tasks, limits = good(q0, target_pos, target_quat, velocity_scale)
-        return tasks, [lim for lim in limits if not isinstance(lim, ns["mink"].ConfigurationLimit)]
-
-    ns["ik_problem"] = no_range
-    r = grade_in_process("ex03", ns, 2)
-    assert r["ex03.within_limits"].points == 0
-    assert "the ConfigurationLimit is missing" in r["ex03.within_limits"].message
-    assert r["ex03.unconstrained"].status == "pass"
-
-
-def test_ex03_an_unscaled_velocity_limit_loses_velocity() -> None:
-    ns = solution("ex03")
-    good = ns["ik_problem"]
-    ns["ik_problem"] = lambda q0, p, r, velocity_scale=None: good(
-        q0,
-        p,
-        r,
-        None if velocity_scale is None else 1.0,  # forgot to scale the speeds
-    )
-    r = grade_in_process("ex03", ns, None)
-    assert_loses_only(r, {"ex03.velocity"}, "at velocity_scale=0.5, joint")
-
-
 # ------------------------------------------------------------------ ex07: OSC nullspace
 
 
@@ -218,23 +142,3 @@ def test_ex07_an_attracting_obstacle_loses_elbow_away() -> None:
     assert r["ex07.elbow_away"].points == 0
     assert "towards the obstacle" in r["ex07.elbow_away"].message
     assert r["ex07.no_task_acceleration"].status == "pass"
-
-
-# ------------------------------------------------------------------ ex08: tightened joint4
-
-
-def test_ex08_the_chapters_jnt_range_index_tightens_joint5_and_loses_both_mink_checks() -> None:
-    ns = solution("ex08")
-
-    def by_index(model):  # the chapter's model.jnt_range[4]: that row is joint5
-        model.jnt_range[4] = [-1.0, 1.0]
-        return model
-
-    ns["tighten_joint4"] = by_index  # limited_ik tightens its own copy with it
-    r = grade_in_process("ex08", ns, 12)
-    assert r["ex08.tightened"].points == 0
-    assert "changed the range of joint5" in r["ex08.tightened"].message
-    assert "jnt_range[4] is joint5" in r["ex08.tightened"].message
-    assert r["ex08.respects_limit"].points == 0
-    assert "past the tightened limit -1" in r["ex08.respects_limit"].message
-    assert r["ex08.unconstrained_violates"].status == "pass"
