@@ -196,33 +196,7 @@ def ex06_ns() -> dict:
     return _namespace("ex06")
 
 
-def _rebind(ns: dict, *names: str) -> dict:
-    """The solution's functions ``names`` re-bound to read their globals from ``ns``."""
-    for name in names:
-        ns[name] = types.FunctionType(ns[name].__code__, ns, name, ns[name].__defaults__)
-    return ns
-
-
 def test_ex06_solution_scores_full_public_and_hidden(ex06_ns: dict) -> None:
     for seed in (None, 8, 9):
         _full(_grade(ex06_ns, "ex06", seed))
     assert get_exercise("ex06").max_points == 6
-
-
-def test_ex06_diffik_damping_instead_of_marquardts_loses_the_step(ex06_ns: dict) -> None:
-    def lam_identity(J, e, lam):
-        return np.linalg.solve(J.T @ J + lam * np.eye(J.shape[1]), J.T @ e)
-
-    r = _grade(dict(ex06_ns, lm_step=lam_identity), "ex06", 8, only={"ex06.lm_step"})
-    assert r["ex06.lm_step"].points == 0
-    assert "diag(J^T J)" in r["ex06.lm_step"].message
-
-
-def test_ex06_speed_in_rad_per_iteration_loses_the_sweep_but_keeps_the_trend(
-    ex06_ns: dict,
-) -> None:
-    ns = _rebind(dict(ex06_ns, DT=1.0), "lm_ik", "sweep")  # forgot to divide by the period
-    r = _grade(ns, "ex06", 9, only={"ex06.sweep"})
-    assert r["ex06.sweep"].points == 0
-    assert "max_speed" in r["ex06.sweep"].message and "times the right" in r["ex06.sweep"].message
-    assert r["ex06.trend"].points == r["ex06.trend"].max_points

@@ -11,13 +11,20 @@ and its fixed-damping solver, ``solve_ik(method="lm", IKParams(lm_adaptive=
 False, step_tol=0, ...))``, on the Panda's tool site (``panda_position_scene``),
 which takes every step, clips to the joint limits and stops at ``|e| < TOL``.
 
+The sweep's probe runs the student's ``sweep`` with the grader's LM step in
+place of the notebook's ``lm_step`` (restored afterwards), so the two sweep
+checks judge the loop and a wrong step costs ``lm_step`` alone.
+
 Hidden inputs: Jacobians with a drawn smallest singular value, errors and
-dampings; a reachable target near the stretched-elbow singularity (elbow angle
-drawn) and a start, both perturbed.
+dampings; the notebook's near-singular move (the elbow, almost straight,
+bent by about 0.1 rad), with the start's elbow angle, the move and the other
+joints drawn.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from functools import lru_cache
 
 import mujoco
@@ -33,7 +40,8 @@ EX = Exercise("ex06", "The Levenberg-Marquardt damping sweep")
 LAMS = [1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0]
 TOL, DT, MAX_ITERS, FLOOR = 1e-6, 0.01, 80, 1e-9
 Q_STRAIGHT = np.array([0.0, 0.8, 0.0, -0.467, 0.0, 1.2, 0.785])
-Q_START = np.array([0.0, 0.8, 0.0, -1.0, 0.0, 1.2, 0.785])
+#: The notebook's near start: the elbow 0.033 rad from straight; the target bends it 0.1 rad.
+Q_START = Q_STRAIGHT + np.array([0.0, 0.0, 0.0, -0.033, 0.0, 0.0, 0.0])
 
 
 @lru_cache(maxsize=1)
@@ -114,6 +122,11 @@ def lm_step(j: Judge) -> None:
                     f"at lam = {lam:.3g} this is the lam I damping of Gauss-Newton / diffIK: "
                     f"LM scales the damping by diag(J^T J)"
                 )
+            if lam != 1.0 and np.allclose(dq, reference_step(J, e, lam**2), rtol=1e-5, atol=1e-12):
+                j.fail(
+                    f"at lam = {lam:.3g} the damping is lam^2 diag(J^T J): LM's damping is "
+                    f"lam itself (diffIK's lam^2 is another convention)"
+                )
             j.close(f"lm_step at lam = {lam:.3g}", dq, want, rtol=1e-5, atol=1e-9)
 
 
@@ -121,28 +134,51 @@ def lm_step(j: Judge) -> None:
 
 
 def draw_target(rng: np.random.Generator) -> dict:
-    """A reachable target near the stretched elbow and a perturbed start."""
+    """The notebook's near-singular move, drawn: elbow almost straight, bent by about 0.1 rad."""
     from labkit.robot import site_pose
 
     model, arm = _panda()
-    q = Q_STRAIGHT + rng.uniform(-0.05, 0.05, 7)
-    q[3] = rng.uniform(-0.75, -0.5)  # elbow almost straight
+    q0 = Q_STRAIGHT + rng.uniform(-0.05, 0.05, 7)
+    q0[3] = Q_STRAIGHT[3] - rng.uniform(0.02, 0.05)  # sigma_min small at the start
+    q = q0.copy()
+    q[3] -= rng.uniform(0.08, 0.12)
     data = mujoco.MjData(model)
     data.qpos[arm.qpos_adr] = q
     mujoco.mj_kinematics(model, data)
     pos, quat = site_pose(model, data, arm.site)
-    return {"q0": Q_START + rng.uniform(-0.05, 0.05, 7), "target_pos": pos, "target_quat": quat}
+    return {"q0": q0, "target_pos": pos, "target_quat": quat}
+
+
+@contextmanager
+def _reference_step(student: Student) -> Iterator[None]:
+    """The grader's LM step in place of the notebook's ``lm_step`` while the sweep runs."""
+    g = getattr(student.function("lm_ik"), "__globals__", None)
+    if g is None or "lm_step" not in g:  # a loop that does not call lm_step: its own step
+        yield
+        return
+    theirs = g["lm_step"]
+    g["lm_step"] = lambda J, e, lam: reference_step(np.asarray(J, float), np.asarray(e, float), lam)
+    try:
+        yield
+    finally:
+        g["lm_step"] = theirs
 
 
 @EX.probe(draw_target)
 def sweep_at(student: Student, q0: list, target_pos: list, target_quat: list) -> list:
-    """``sweep(LAMS, q0, target_pos, target_quat, MAX_ITERS)``."""
-    return student.call(
-        "sweep", list(LAMS), np.array(q0), np.array(target_pos), np.array(target_quat), MAX_ITERS
-    )
+    """``sweep(LAMS, q0, target_pos, target_quat, MAX_ITERS)`` with the grader's ``lm_step``."""
+    with _reference_step(student):
+        return student.call(
+            "sweep",
+            list(LAMS),
+            np.array(q0),
+            np.array(target_pos),
+            np.array(target_quat),
+            MAX_ITERS,
+        )
 
 
-@lru_cache(maxsize=4)
+@lru_cache(maxsize=32)  # a batch, or a test, grades many submissions on the same draws
 def _reference(key: str) -> list[dict]:
     import json
 
@@ -167,6 +203,15 @@ def _rows(j: Judge) -> tuple[list[dict], list[dict]]:
 def sweep(j: Judge) -> None:
     """Each row agrees with labkit's fixed-damping LM from the same start on the same target."""
     rows, ref = _rows(j)
+    if any(r["iterations"] == 0 for r in rows[1:]):
+        j.fail(
+            "a run after the first starts at the target (0 iterations): the loop changed q0 in "
+            "place, so each damping starts where the previous one ended (copy q0)"
+        )
+    speeds = np.array([float(r["max_speed"]) for r in rows])
+    want = np.array([w["max_speed"] for w in ref])
+    if np.allclose(speeds, want * DT, rtol=1e-3):
+        j.fail("max_speed is the step in rad per iteration: the joint speed is the step / DT")
     for lam, r, w in zip(LAMS, rows, ref, strict=True):
         where = f"at lam = {lam:.0e}"
         if (r["iterations"] is None) != (w["iterations"] is None):
@@ -174,8 +219,13 @@ def sweep(j: Judge) -> None:
                 f"{where} the run should {'not ' if w['iterations'] is None else ''}converge "
                 f"(|e| < {TOL:g}) within {MAX_ITERS} iterations"
             )
-        if w["iterations"] is not None and abs(int(r["iterations"]) - w["iterations"]) > 1:
-            j.fail(f"{where} iterations is off: count the steps taken until |e| < {TOL:g}")
+        if w["iterations"] is not None and int(r["iterations"]) != w["iterations"]:
+            off = int(r["iterations"]) - w["iterations"]
+            how = f"one {'too many' if off > 0 else 'too few'}" if abs(off) == 1 else "off"
+            j.fail(
+                f"{where} iterations is {how}: count the steps taken until |e| < {TOL:g} "
+                f"(0 if the start already is)"
+            )
         if w["iterations"] is None:
             j.close(f"the final error {where}", r["error"], w["error"], rtol=1e-3, atol=1e-9)
         elif not float(r["error"]) < TOL:
@@ -219,11 +269,14 @@ def trend(j: Judge) -> None:
 EX.written(
     "q1",
     "Where is the best fixed damping, and why? Does it move for a target far from singularities?",
-    "Small lam (<= 1e-3) is Gauss-Newton: fast, largest joint speeds near the singularity "
-    "(gain 1/sigma_min); large lam (>= 1e-2) keeps 1/(1 + rho) of the step along the weak "
-    "direction, so it stalls near the singularity and slows far from it. Best: the smallest lam "
-    "with acceptable speeds (about 1e-4 - 1e-3 near); far from singularities any small lam works, "
-    "so the best value moves down. Full marks need numbers from the student's table.",
+    "Near the singularity small lam is Gauss-Newton: few iterations but the weak direction gets "
+    "the gain 1/sigma_min and overshoots (the worked run, sigma_min = 0.0047: 36.79 rad/s at "
+    "1e-6 for a 10 rad/s move); damping cuts the speed (8.92 at 1e-4, 4.22 at 1e-3) for more "
+    "iterations (6, 33), and from 1e-2 it stalls (keeps 1/(1 + rho) of the weak step). Best near: "
+    "about 1e-4. Far (sigma_min = 0.1377) the speed hardly changes for lam <= 1e-3 (11.07 to "
+    "10.59 rad/s) and damping only costs iterations (3 at 1e-6, 10 at 1e-2, 60 at 1e-1), so the "
+    "best value moves down (anything up to 1e-3). Full marks need the student's own table and "
+    "the amplification argument.",
 )
 EX.written(
     "q2",
