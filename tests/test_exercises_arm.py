@@ -201,23 +201,7 @@ def test_ex03_an_unscaled_velocity_limit_loses_velocity() -> None:
 # ------------------------------------------------------------------ ex07: OSC nullspace
 
 
-def test_ex07_a_kinematic_projector_accelerates_the_task_and_loses_those_checks() -> None:
-    ns = solution("ex07")
-    ns["dynamic_nullspace_projector"] = lambda J, M: (np.eye(7) - np.linalg.pinv(J) @ J).T
-    r = grade_in_process("ex07", ns, 6)
-    assert r["ex07.no_task_acceleration"].points == 0
-    assert "dynamically consistent inverse" in r["ex07.no_task_acceleration"].message
-    assert r["ex07.elbow_away"].points == 0
-
-
-def test_ex07_an_attracting_obstacle_loses_elbow_away() -> None:
-    ns = solution("ex07")
-    good = ns["elbow_repulsion"]
-    ns["elbow_repulsion"] = lambda elbow, obstacle: -good(elbow, obstacle)  # sign error
-    r = grade_in_process("ex07", ns, 9)
-    assert r["ex07.elbow_away"].points == 0
-    assert "towards the obstacle" in r["ex07.elbow_away"].message
-    assert r["ex07.no_task_acceleration"].status == "pass"
+# (ex07's mistakes: tests/test_verdicts_ex07.py)
 
 
 # ------------------------------------------------------------------ ex08: tightened joint4
