@@ -12,8 +12,6 @@ from __future__ import annotations
 import contextlib
 import io
 import json
-import time
-import types
 from pathlib import Path
 
 import nbformat
@@ -93,39 +91,7 @@ def test_ex01_solution_scores_full_public_and_hidden(ex01_ns: dict) -> None:
     assert get_exercise("ex01").max_points == 6
 
 
-def test_ex01_a_harness_that_records_the_best_sample_loses_the_curves(ex01_ns: dict) -> None:
-    ns = dict(ex01_ns)
-    planners = ns["planners"]
-
-    def run_planner(name, settings, x0, iterations, seed, horizon):  # the best sample's cost
-        planner = planners.make(name, ns["swing"], seed=seed, horizon=horizon, **settings)
-        costs, times = [], []
-        for _ in range(iterations):
-            start = time.perf_counter()
-            it = planner.iterate(x0)
-            times.append(time.perf_counter() - start)
-            costs.append(it.stats.cost if costs else it.stats.nominal_cost)
-        plan = planner.nominal(planner.policy.t0)
-        costs.append(float(planner.evaluate(x0, plan[None]).cost.total[0]))
-        planner.close()
-        return {"costs": np.array(costs), "times": np.array(times), "plan": plan}
-
-    ns["run_planner"] = run_planner
-    ns["compare"] = types.FunctionType(ns["compare"].__code__, ns)  # calls this run_planner
-    r = _grade(ns, "ex01", 11, only={"ex01.curves"})
-    assert r["ex01.curves"].points == 0
-    assert "MPPI" in r["ex01.curves"].message and "stats.cost" in r["ex01.curves"].message
-    assert r["ex01.plan"].points == r["ex01.plan"].max_points  # the plan itself is right
-    assert r["ex01.times"].points == r["ex01.times"].max_points
-
-
-def test_ex01_roughness_of_the_level_instead_of_the_change_loses_that_check(
-    ex01_ns: dict,
-) -> None:
-    ns = dict(ex01_ns, roughness=lambda u: float(np.sqrt(np.mean(np.square(u)))))  # RMS of u
-    r = _grade(ns, "ex01", 11, only={"ex01.roughness"})
-    assert r["ex01.roughness"].points == 0
-    assert "step-to-step" in r["ex01.roughness"].message
+# (ex01's and ex06's mistakes: tests/test_verdicts_ex01.py, tests/test_verdicts_ex06.py)
 
 
 # ------------------------------------------------------------------ exercise 4

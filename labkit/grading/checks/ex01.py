@@ -5,17 +5,20 @@ predictive sampling and MPPI, with drawn settings, seed and start); the judges
 rerun the same planners with the same settings and seed in the grader
 (:func:`reference_run`, labkit's planners on ``cartpole-swingup``) and compare
 the cost curves and plans. A second probe calls ``roughness`` on drawn control
-sequences.
+sequences, a third ``flicker`` on drawn pairs of successive plans.
 
 | check | points | probe | what |
 |---|---|---|---|
 | ``ex01.curves`` | 3 | ``compare_at`` | each cost curve = the grader's run (plan costs) |
 | ``ex01.plan`` | 1 | ``compare_at`` | each final plan = the grader's |
-| ``ex01.times`` | 1 | ``compare_at`` | one positive, finite planning time per iteration |
 | ``ex01.roughness`` | 1 | ``roughness_at`` | RMS of the step-to-step change |
+| ``ex01.flicker`` | 1 | ``flicker_at`` | RMS of the change between successive plans |
 
 Hidden inputs: a seed, a start near hanging, the sample count and MPPI's
 temperature (0.1 or 0.01); the self-checks use one fixed draw.
+
+The planning times are recorded for the notebook's printout and graded by
+nothing: the grader cannot verify a wall time, so no point depends on it.
 """
 
 from __future__ import annotations
@@ -59,7 +62,7 @@ def reference_run(name: str, settings: dict, x0: np.ndarray, seed: int) -> dict:
     )
 
 
-@lru_cache(maxsize=16)  # three checks judge one probe: run each planner once
+@lru_cache(maxsize=96)  # two checks judge one probe, a batch many: run each planner once
 def _reference_run(name: str, settings: tuple, x0: tuple, seed: int) -> dict:
     from labkit.mpc import planners, tasks
 
@@ -123,7 +126,7 @@ def curves(j: Judge) -> None:
             i = int(bad[0])
             hint = (
                 "costs[0] should be the initial plan's cost (stats.nominal_cost of the first "
-                "iteration)"
+                "iteration) of a fresh planner made with the given seed and horizon"
                 if i == 0
                 else "record the cost of the plan the planner keeps (stats.nominal_cost of the "
                 "next iteration, or the final plan evaluated from x0), not stats.cost (the best "
@@ -137,15 +140,6 @@ def plan(j: Judge) -> None:
     """Every final plan equals the grader's (same planner, settings and seed)."""
     for label, got, ref in _runs(j):
         j.close(f"{label} plan", got["plan"], ref["plan"], rtol=1e-6, atol=1e-8)
-
-
-@EX.check("times", points=1, probe=compare_at)
-def times(j: Judge) -> None:
-    """One positive, finite planning time (seconds) per iteration."""
-    for label, got, _ in _runs(j):
-        t = j.array(got["times"], f"{label} times", (ITERATIONS,))
-        if not np.all(t > 0) or np.any(t > 60):
-            j.fail(f"{label}: every planning time should be a positive number of seconds")
 
 
 # ------------------------------------------------------------------ 2. roughness
@@ -179,19 +173,93 @@ def roughness(j: Judge) -> None:
         j.fail("a constant control sequence has roughness 0: use the step-to-step change")
     for i, (u, got) in enumerate(zip(j.inputs["sequences"], outs, strict=True)):
         u = np.asarray(u, float).reshape(len(u), -1)
-        want = np.sqrt(np.mean(np.sum(np.diff(u, axis=0) ** 2, axis=1)))
+        sq = np.sum(np.diff(u, axis=0) ** 2, axis=1)
+        want = np.sqrt(np.mean(sq))
+        g = float(j.array(got, f"roughness of sequence {i}", ()))
+        if np.isclose(g, np.sqrt(np.sum(sq) / len(u)), rtol=1e-9) and not np.isclose(g, want):
+            j.fail(f"roughness of sequence {i}: average over the T - 1 changes, not the T steps")
         j.close(f"roughness of sequence {i}", got, want, rtol=1e-9, atol=1e-12)
+
+
+# ------------------------------------------------------------------ 3. flicker
+
+
+def reference_flicker(before: np.ndarray, after: np.ndarray) -> float:
+    """RMS over re-plans and window steps of the norm of the change ``after - before``."""
+    before, after = (np.asarray(a, float) for a in (before, after))
+    d = (after - before).reshape(len(after), after.shape[1], -1)
+    return float(np.sqrt(np.mean(np.sum(d**2, axis=-1))))
+
+
+def draw_plan_pairs(rng: np.random.Generator) -> dict:
+    """Pairs of successive plans on common windows: one control, two controls, no control axis."""
+    pairs = []
+    for shape in ((int(rng.integers(5, 12)), int(rng.integers(6, 15)), 1), (8, 10, 2), (6, 9)):
+        before = np.cumsum(rng.normal(0, 0.3, shape), axis=1)  # smooth-ish plans
+        after = before + rng.normal(0, rng.uniform(0.05, 0.5), shape) * rng.uniform(
+            0.5, 2.0, shape[-1]
+        )
+        pairs.append({"before": before, "after": after})
+    return {"pairs": pairs}
+
+
+@EX.probe(draw_plan_pairs)
+def flicker_at(student: Student, pairs: list) -> list:
+    """``flicker(before, after)`` of each pair."""
+    f = student.function("flicker")
+    return [f(np.array(p["before"]), np.array(p["after"])) for p in pairs]
+
+
+@EX.check("flicker", points=1, probe=flicker_at)
+def flicker(j: Judge) -> None:
+    """flicker(before, after) = sqrt(mean over re-plans k and window steps w of
+    |after[k, w] - before[k, w]|^2)."""
+    pairs = j.inputs["pairs"]
+    outs = j.items(j.output, len(pairs), "the flicker values")
+    for i, (p, got) in enumerate(zip(pairs, outs, strict=True)):
+        b, a = np.array(p["before"]), np.array(p["after"])
+        g = float(j.array(got, f"flicker of pair {i}", ()))
+        want = reference_flicker(b, a)
+        if np.isclose(g, want, rtol=1e-9, atol=1e-12):
+            continue
+        d = (a - b).reshape(len(a), a.shape[1], -1)
+        sq = np.sum(d**2, axis=-1)
+        along = "it measures the change along each plan (np.diff of one plan: its roughness); "
+        along += "flicker compares the new plan with the previous one, after - before"
+        wrong = {
+            along: reference_flicker(a[:, :-1], a[:, 1:]),
+            "it compares successive new plans with each other; compare each new plan with the "
+            "previous plan on the same times (after[k] - before[k])": reference_flicker(
+                a[:-1], a[1:]
+            ),
+            "take the square root of the mean square (RMS)": float(np.mean(sq)),
+            "it averages each re-plan's RMS; take one RMS over all re-plans and steps "
+            "together": float(np.mean(np.sqrt(np.mean(sq, axis=1)))),
+            "it is a mean absolute value; flicker is the root mean square": float(
+                np.mean(np.sqrt(sq))
+            ),
+            "with several controls, use the Euclidean norm of each step's change (sum of squares "
+            "over the controls)": float(np.sqrt(np.mean(np.sum(np.abs(d), axis=-1) ** 2))),
+        }
+        for why, value in wrong.items():
+            if np.isclose(g, value, rtol=1e-9, atol=1e-12):
+                j.fail(f"flicker of pair {i}: {why}")
+        j.close(f"flicker of pair {i}", got, want, rtol=1e-9, atol=1e-12)
 
 
 # ------------------------------------------------------------------ written answers
 
 EX.written(
     "q1",
-    "Why are the sampling planners' trajectories rougher than iLQG's?",
-    "Full marks: (1) sampling keeps the best of N noisy perturbations, so the winner carries "
-    "noise and nothing but the cost filters it (a random search); (2) iLQG's step comes from "
-    "derivatives through the Riccati recursion (smooth k, K) scaled by a line search, so the plan "
-    "is smooth; (3) the student's numbers: roughness and cost for the runs, 1024 samples smoother "
-    "and better but slower per iteration, MPPI at 0.1 averages more samples (smoother), at 0.01 "
-    "it approaches the pick-the-best of predictive sampling.",
+    "In closed loop, why do the sampling planners' successive plans flicker more than iLQG's, "
+    "and what do 128 samples and lambda = 0.01 change?",
+    "Full marks: (1) sampling redraws noise at every re-plan and keeps the best (or a weighted "
+    "average) of N candidates, so the plan changes from one re-plan to the next although the "
+    "state barely moves; (2) iLQG's step is a deterministic function of the state (Riccati "
+    "gains, line search), so once converged the warm-started plan moves only with the state; "
+    "(3) the student's closed-loop numbers (the worked run's steady state: flicker 0.0451 with "
+    "32 samples, 0.0343 with 128, 0.0044 for iLQG; mean cost 0.035 and 0.012), MPPI at "
+    "lambda = 0.1 flickers least of the sampling planners (0.0106) but costs most (0.065), at "
+    "0.01 it moves towards pick-the-best (0.0149, 0.028); (4) one plan is a smooth spline, "
+    "so its roughness (iLQG's swing-up plan is the roughest) cannot see flicker.",
 )
