@@ -23,7 +23,6 @@ nothing: the grader cannot verify a wall time, so no point depends on it.
 
 from __future__ import annotations
 
-import time
 from functools import lru_cache
 
 import mujoco
@@ -56,7 +55,8 @@ def start_state(angle: float) -> np.ndarray:
 
 
 def reference_run(name: str, settings: dict, x0: np.ndarray, seed: int) -> dict:
-    """The grader's harness: plan costs before each iteration and after the last, final plan."""
+    """The grader's harness: plan costs before each iteration and after the last, final plan
+    (no times: nothing grades them)."""
     return _reference_run(
         name, tuple(sorted(settings.items())), tuple(np.asarray(x0).tolist()), seed
     )
@@ -68,15 +68,11 @@ def _reference_run(name: str, settings: tuple, x0: tuple, seed: int) -> dict:
 
     x0 = np.array(x0)
     planner = planners.make(name, tasks.make(TASK), seed=seed, horizon=HORIZON, **dict(settings))
-    costs, times = [], []
-    for _ in range(ITERATIONS):
-        t = time.perf_counter()
-        costs.append(planner.iterate(x0).stats.nominal_cost)
-        times.append(time.perf_counter() - t)
+    costs = [planner.iterate(x0).stats.nominal_cost for _ in range(ITERATIONS)]
     plan = planner.nominal(planner.policy.t0)
     costs.append(float(planner.evaluate(x0, plan[None]).cost.total[0]))
     planner.close()
-    return {"costs": np.array(costs), "times": np.array(times), "plan": plan}
+    return {"costs": np.array(costs), "plan": plan}
 
 
 # ------------------------------------------------------------------ 1. the harness
@@ -111,7 +107,7 @@ def _runs(j: Judge):
     x0 = np.array(j.inputs["x0"])
     for label, (name, settings) in j.inputs["configs"].items():
         got = j.output.get(label)
-        if not isinstance(got, dict) or not {"costs", "times", "plan"} <= set(got):
+        if not isinstance(got, dict) or not {"costs", "plan"} <= set(got):
             j.fail(f"compare(...)[{label!r}] should be a dict with costs, times and plan")
         yield label, got, reference_run(name, settings, x0, j.inputs["seed"])
 
