@@ -16,7 +16,6 @@ from pathlib import Path
 
 import matplotlib
 import nbformat
-import numpy as np
 import pytest
 
 from labkit.grading import get_exercise
@@ -122,23 +121,4 @@ def test_the_exercises_score_zero_in_a_real_kernel(tmp_path: Path) -> None:
         assert all("not implemented" in r.message for r in g.results), [r.line() for r in g.results]
 
 
-# ------------------------------------------------------------------ ex07: OSC nullspace
-
-
-def test_ex07_a_kinematic_projector_accelerates_the_task_and_loses_those_checks() -> None:
-    ns = solution("ex07")
-    ns["dynamic_nullspace_projector"] = lambda J, M: (np.eye(7) - np.linalg.pinv(J) @ J).T
-    r = grade_in_process("ex07", ns, 6)
-    assert r["ex07.no_task_acceleration"].points == 0
-    assert "dynamically consistent inverse" in r["ex07.no_task_acceleration"].message
-    assert r["ex07.elbow_away"].points == 0
-
-
-def test_ex07_an_attracting_obstacle_loses_elbow_away() -> None:
-    ns = solution("ex07")
-    good = ns["elbow_repulsion"]
-    ns["elbow_repulsion"] = lambda elbow, obstacle: -good(elbow, obstacle)  # sign error
-    r = grade_in_process("ex07", ns, 9)
-    assert r["ex07.elbow_away"].points == 0
-    assert "towards the obstacle" in r["ex07.elbow_away"].message
-    assert r["ex07.no_task_acceleration"].status == "pass"
+# (ex02, ex03, ex07 and ex08's mistakes: tests/test_verdicts_exNN.py)

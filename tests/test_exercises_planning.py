@@ -12,8 +12,6 @@ from __future__ import annotations
 import contextlib
 import io
 import json
-import time
-import types
 from pathlib import Path
 
 import nbformat
@@ -93,39 +91,7 @@ def test_ex01_solution_scores_full_public_and_hidden(ex01_ns: dict) -> None:
     assert get_exercise("ex01").max_points == 6
 
 
-def test_ex01_a_harness_that_records_the_best_sample_loses_the_curves(ex01_ns: dict) -> None:
-    ns = dict(ex01_ns)
-    planners = ns["planners"]
-
-    def run_planner(name, settings, x0, iterations, seed, horizon):  # the best sample's cost
-        planner = planners.make(name, ns["swing"], seed=seed, horizon=horizon, **settings)
-        costs, times = [], []
-        for _ in range(iterations):
-            start = time.perf_counter()
-            it = planner.iterate(x0)
-            times.append(time.perf_counter() - start)
-            costs.append(it.stats.cost if costs else it.stats.nominal_cost)
-        plan = planner.nominal(planner.policy.t0)
-        costs.append(float(planner.evaluate(x0, plan[None]).cost.total[0]))
-        planner.close()
-        return {"costs": np.array(costs), "times": np.array(times), "plan": plan}
-
-    ns["run_planner"] = run_planner
-    ns["compare"] = types.FunctionType(ns["compare"].__code__, ns)  # calls this run_planner
-    r = _grade(ns, "ex01", 11, only={"ex01.curves"})
-    assert r["ex01.curves"].points == 0
-    assert "MPPI" in r["ex01.curves"].message and "stats.cost" in r["ex01.curves"].message
-    assert r["ex01.plan"].points == r["ex01.plan"].max_points  # the plan itself is right
-    assert r["ex01.times"].points == r["ex01.times"].max_points
-
-
-def test_ex01_roughness_of_the_level_instead_of_the_change_loses_that_check(
-    ex01_ns: dict,
-) -> None:
-    ns = dict(ex01_ns, roughness=lambda u: float(np.sqrt(np.mean(np.square(u)))))  # RMS of u
-    r = _grade(ns, "ex01", 11, only={"ex01.roughness"})
-    assert r["ex01.roughness"].points == 0
-    assert "step-to-step" in r["ex01.roughness"].message
+# (ex01's and ex06's mistakes: tests/test_verdicts_ex01.py, tests/test_verdicts_ex06.py)
 
 
 # ------------------------------------------------------------------ exercise 4
@@ -196,33 +162,7 @@ def ex06_ns() -> dict:
     return _namespace("ex06")
 
 
-def _rebind(ns: dict, *names: str) -> dict:
-    """The solution's functions ``names`` re-bound to read their globals from ``ns``."""
-    for name in names:
-        ns[name] = types.FunctionType(ns[name].__code__, ns, name, ns[name].__defaults__)
-    return ns
-
-
 def test_ex06_solution_scores_full_public_and_hidden(ex06_ns: dict) -> None:
     for seed in (None, 8, 9):
         _full(_grade(ex06_ns, "ex06", seed))
     assert get_exercise("ex06").max_points == 6
-
-
-def test_ex06_diffik_damping_instead_of_marquardts_loses_the_step(ex06_ns: dict) -> None:
-    def lam_identity(J, e, lam):
-        return np.linalg.solve(J.T @ J + lam * np.eye(J.shape[1]), J.T @ e)
-
-    r = _grade(dict(ex06_ns, lm_step=lam_identity), "ex06", 8, only={"ex06.lm_step"})
-    assert r["ex06.lm_step"].points == 0
-    assert "diag(J^T J)" in r["ex06.lm_step"].message
-
-
-def test_ex06_speed_in_rad_per_iteration_loses_the_sweep_but_keeps_the_trend(
-    ex06_ns: dict,
-) -> None:
-    ns = _rebind(dict(ex06_ns, DT=1.0), "lm_ik", "sweep")  # forgot to divide by the period
-    r = _grade(ns, "ex06", 9, only={"ex06.sweep"})
-    assert r["ex06.sweep"].points == 0
-    assert "max_speed" in r["ex06.sweep"].message and "times the right" in r["ex06.sweep"].message
-    assert r["ex06.trend"].points == r["ex06.trend"].max_points
