@@ -96,11 +96,19 @@ def _first_line(exc: BaseException) -> str:
     return lines[0][:300] if lines else ""
 
 
-def run(probe: Probe, namespace: Mapping[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
+def run(
+    probe: Probe,
+    namespace: Mapping[str, Any],
+    inputs: dict[str, Any],
+    raised: list[BaseException] | None = None,
+) -> dict[str, Any]:
     """Run ``probe`` on ``namespace``: ``{"output": data}`` or ``{"error": why}``.
 
     Never raises for anything the student's code does (exceptions, ``sys.exit``,
     non-plain return values, an endless loop within the probe's timeout).
+    When the student's code raised (other than its stub's
+    ``NotImplementedError``), the exception is appended to ``raised`` (if
+    given), so a self-check can show the student their own traceback.
     """
     try:
         with _time_limit(probe.timeout):
@@ -115,6 +123,8 @@ def run(probe: Probe, namespace: Mapping[str, Any], inputs: dict[str, Any]) -> d
     except BaseException as exc:  # the student's code raised, exited or was interrupted
         if isinstance(exc, TypeError) and str(exc).startswith("the value returned"):
             return {"error": str(exc)}
+        if raised is not None:
+            raised.append(exc)
         return {"error": f"{type(exc).__name__}{_where(exc)}: {_first_line(exc)}"}
 
 

@@ -11,6 +11,12 @@ the catalogue ``labkit/i18n/zh/grading.json``, and so do the probe's own
 messages (not implemented yet, a missing name, a time limit); the message a
 check's judge writes stays English. Only what is printed is translated: the
 results keep the English text the grader reads.
+
+What a notebook shows is kept to what the student needs: a passing call
+prints one line and its returned results are not echoed under it; a failing
+call shows the student's own traceback (when their code raised; the
+self-check's frames above it are left out) and then the one-line verdict,
+through IPython's ``_render_traceback_`` hook.
 """
 
 from __future__ import annotations
@@ -19,9 +25,13 @@ import json
 import os
 import re
 import sys
+import traceback
 from collections.abc import Mapping
+from pathlib import Path
+from types import TracebackType
 from typing import Any
 
+import labkit
 from labkit.errors import UnknownNameError
 from labkit.grading import probe
 from labkit.grading.judge import CheckResult, judge
@@ -71,17 +81,85 @@ def translated(message: str) -> str:
     return message
 
 
+_LABKIT_DIR = Path(labkit.__file__).resolve().parent
+
+
+def _in_labkit(tb: TracebackType) -> bool:
+    return Path(tb.tb_frame.f_code.co_filename).resolve().is_relative_to(_LABKIT_DIR)
+
+
+def student_frames(exc: BaseException) -> TracebackType | None:
+    """The traceback of ``exc`` from the first frame outside labkit (the student's code) on.
+
+    The frames above it are the self-check's own (``self_check``, the probe);
+    what the student's code called, labkit included, stays.
+    """
+    tb = exc.__traceback__
+    while tb is not None and _in_labkit(tb):
+        tb = tb.tb_next
+    return tb
+
+
+def student_traceback(exc: BaseException) -> list[str]:
+    """The lines of ``exc``'s traceback the student wrote, coloured as IPython shows errors."""
+    tb = student_frames(exc)
+    try:
+        from IPython import get_ipython
+    except ImportError:  # plain Python
+        get_ipython = None  # type: ignore[assignment]
+    shell = get_ipython() if get_ipython is not None else None
+    if shell is not None:
+        # tb_offset=0: IPython otherwise drops the first frame (its own, in a cell's traceback)
+        return list(shell.InteractiveTB.structured_traceback(type(exc), exc, tb, tb_offset=0))
+    return "".join(traceback.format_exception(type(exc), exc, tb)).rstrip("\n").splitlines()
+
+
 class SelfCheckFailed(AssertionError):
-    """A self-check did not pass; the message says what is wrong."""
+    """A self-check did not pass; the message says what is wrong.
+
+    Parameters
+    ----------
+    message
+        The verdict: one line per check that did not pass.
+    raised
+        What the student's code raised while it was checked (its traceback is
+        shown above the verdict in a notebook).
+    """
+
+    def __init__(self, message: str, raised: tuple[BaseException, ...] = ()):
+        super().__init__(message)
+        self.raised = tuple(raised)
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (type(self), (str(self),))  # the student's exceptions stay in this process
+
+    def _render_traceback_(self) -> list[str]:
+        """What IPython shows for this error: the student's traceback, then the verdict."""
+        lines: list[str] = []
+        for exc in self.raised:
+            lines += [*student_traceback(exc), ""]
+        return [*lines, *str(self).splitlines()]
 
 
-def _run(checks: list[Check], namespace: Mapping[str, Any]) -> list[CheckResult]:
+class SelfCheckResults(list):
+    """The results of one :func:`self_check` call; a notebook cell does not echo them.
+
+    The call already printed its one line; IPython would print the list under it.
+    """
+
+    def _ipython_display_(self) -> None:
+        """Show nothing: the printed line already said it."""
+
+
+def _run(
+    checks: list[Check], namespace: Mapping[str, Any], raised: list[BaseException]
+) -> list[CheckResult]:
     cache: dict[str, Any] = {}
     results = []
     for chk in checks:
         inputs = chk.probe.inputs(None)
         if chk.probe.name not in cache:
-            raw = probe.run(chk.probe, namespace, inputs)
+            raw = probe.run(chk.probe, namespace, inputs, raised)
             cache[chk.probe.name] = json.loads(json.dumps(raw))  # as the grader would see it
         results.append(judge(chk, inputs, cache[chk.probe.name], public=True))
     return results
@@ -97,10 +175,11 @@ def _failed_line(r: CheckResult) -> str:
     return t("FAIL {name}: {message}", name=r.name, message=message)
 
 
-def self_check(*names: str, namespace: Mapping[str, Any] | None = None) -> list[CheckResult]:
+def self_check(*names: str, namespace: Mapping[str, Any] | None = None) -> SelfCheckResults:
     """Run public self-checks (``"ex05.linearize"``, or ``"ex05"`` for all) and print the result.
 
     Checks named in one call that share a probe run the student's code once.
+    When all pass, one line names them and their points.
 
     Parameters
     ----------
@@ -111,8 +190,9 @@ def self_check(*names: str, namespace: Mapping[str, Any] | None = None) -> list[
 
     Returns
     -------
-    list of CheckResult
-        One per check run (empty in a grading kernel, where self-checks are skipped).
+    SelfCheckResults
+        A list of :class:`CheckResult`, one per check run (empty in a grading
+        kernel, where self-checks are skipped); a notebook does not echo it.
 
     Raises
     ------
@@ -131,15 +211,15 @@ def self_check(*names: str, namespace: Mapping[str, Any] | None = None) -> list[
         )
     if os.environ.get(GRADING_ENV) == "1":
         print(t("self-checks are skipped while grading (the grader runs its own checks)"))
-        return []
+        return SelfCheckResults()
     ns = sys._getframe(1).f_globals if namespace is None else namespace
-    results = _run(checks, ns)
-    for r in results:
-        if r.status == "pass":
-            msg = "PASS {name} on the public inputs ({points:g} points when graded)"
-            print(t(msg, name=r.name, points=r.max_points))
+    raised: list[BaseException] = []
+    results = SelfCheckResults(_run(checks, ns, raised))
     failed = [r for r in results if r.status != "pass"]
     if failed:
         lines = [_failed_line(r) for r in failed]
-        raise SelfCheckFailed("\n".join(lines))
+        raise SelfCheckFailed("\n".join(lines), tuple(raised))
+    msg = "PASS {name} on the public inputs ({points:g} points when graded)"
+    names_ = ", ".join(r.name for r in results)
+    print(t(msg, name=names_, points=sum(r.max_points for r in results)))
     return results
