@@ -182,9 +182,10 @@ def test_free_port_is_bindable() -> None:
         s.bind(("127.0.0.1", port))
 
 
-def test_the_checkout_is_served_in_place_with_exercises_beside_the_notebooks() -> None:
+def test_the_checkout_is_never_served_in_place(tmp_path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
     root = course.course_dir(None)
-    assert root == REPO.resolve()
+    assert root == (tmp_path / "labkit-course").resolve() and root != REPO.resolve()
     # The index links ../exercises/ and ../solutions/: both are under the served root.
     assert all((root / name).is_dir() for name in course.COURSE_FOLDERS)
 
@@ -205,6 +206,7 @@ def _shipped(tmp_path: Path) -> dict[str, Path]:
 def test_a_shipped_course_is_copied_into_the_students_folder(tmp_path, monkeypatch) -> None:
     shipped = _shipped(tmp_path)
     monkeypatch.setattr(course, "DEFAULT_COURSE_DIR", tmp_path / "home" / "labkit-course")
+    monkeypatch.chdir(tmp_path / "_notebooks")  # inside the shipped course: the home folder
     root = course.course_dir(None, shipped)
     assert root == (tmp_path / "home" / "labkit-course").resolve()
     assert (root / "notebooks" / "S2_01_x.ipynb").is_file()

@@ -9,9 +9,9 @@ students' servers use with the local spawners below)::
 
 What every student gets (README.md beside this file says why and how much):
 
-* the course (notebooks, exercises, solutions), copied into ``~/labkit-course`` on
-  their first start
-  and never overwritten afterwards (their edits survive restarts);
+* the course (notebooks, exercises, solutions), copied into ``~/labkit-course`` and
+  updated at each start where they have not changed it (their edits survive
+  restarts; ``labkit.course.copy_course``);
 * JupyterLab opening the course index, and the live 3-D viewer served through
   ``jupyter-server-proxy`` at ``/user/<name>/proxy/<port>/`` behind their login;
 * fast mode off (full-length runs), one core and 2 GiB of memory each where the
@@ -87,7 +87,7 @@ elif spawner in ("systemd", "local"):
         c.JupyterHub.spawner_class = "jupyterhub.spawner.LocalProcessSpawner"
 
     def give_the_course(spawner) -> None:
-        """Copy the course into the student's home (files already there are kept)."""
+        """Copy or update the course in the student's home (their changed files are kept)."""
         from labkit.course import copy_course
 
         home = getattr(spawner, "home_dir", None) or os.path.expanduser(f"~{spawner.user.name}")
@@ -104,6 +104,11 @@ elif spawner in ("systemd", "local"):
             os.chown(path, pw.pw_uid, pw.pw_gid)
 
     c.Spawner.pre_spawn_hook = give_the_course
+    # The students' JupyterLab runs in this environment: labkit's Jupyter config
+    # turns off the announcements plugin (no news prompt), as `labkit course` does.
+    from labkit.course import JUPYTER_CONFIG
+
+    c.Spawner.environment["JUPYTER_CONFIG_PATH"] = str(JUPYTER_CONFIG)
 else:
     raise ValueError(f"LABKIT_HUB_SPAWNER={spawner!r}: use docker, systemd or local")
 

@@ -8,15 +8,17 @@ which turns on inline matplotlib figures, prints whether fast mode is on and
 the versions that matter, and seeds NumPy's global generator so the
 experiments repeat.
 
-``labkit course`` opens JupyterLab on the course: the section notebooks,
-the exercises and the worked solutions, side by side as in the repository
-(``notebooks/``, ``exercises/``, ``solutions/``), so the index's links to an
-exercise open it. In a repository checkout it serves the checkout in place;
-when that is read-only, or labkit was installed from a wheel (which carries
-the three folders as ``labkit/_notebooks``, ``labkit/_exercises`` and
-``labkit/_solutions``), it first copies them into a folder the user owns
-(``--dir``, default ``~/labkit-course``), never overwriting a file that is
-already there, so a student's edits survive a re-run. The server binds
+``labkit course`` opens JupyterLab on the student's copy of the course: the
+section notebooks, the exercises and the worked solutions, side by side as in
+the repository (``notebooks/``, ``exercises/``, ``solutions/``), so the index's
+links to an exercise open it. It never serves the shipped files (a checkout's
+git-tracked notebooks, or a wheel's ``labkit/_notebooks`` ...) in place: it
+copies them into the student's folder (``--dir``; default
+``./labkit-course``, or the current directory when it is a copy already, or
+``~/labkit-course``), prints where, and on later runs updates the copy with
+the checksums ``python -m labkit.grading generate`` uses: a notebook the
+student has not changed gets the new version, one they changed (edited, ran,
+saved) is kept as it is. The server binds
 127.0.0.1 unless ``--host`` or ``LABKIT_HOST`` asks for another address, and
 takes a free port unless ``--port`` names one.
 """
@@ -26,7 +28,6 @@ from __future__ import annotations
 import argparse
 import os
 import secrets
-import shutil
 import signal
 import socket
 import subprocess
@@ -34,11 +35,15 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from labkit.course.copying import CourseCopy, copy_notebooks, writable
 from labkit.errors import InvalidInputError, LabkitError
 from labkit.network import bind_host
 
-#: Folder ``labkit course`` copies the notebooks into when it cannot serve them in place.
+#: The student's course folder when the current directory cannot hold one.
 DEFAULT_COURSE_DIR = Path("~/labkit-course")
+
+#: The file that marks a folder as a student's copy of the course.
+COPY_MARKER = ".labkit-course"
 
 #: The notebook JupyterLab opens first.
 INDEX_NOTEBOOK = "00_index.ipynb"
@@ -47,6 +52,15 @@ INDEX_NOTEBOOK = "00_index.ipynb"
 COURSE_FOLDERS = ("notebooks", "exercises", "solutions")
 
 _DEFAULT_HOST = "127.0.0.1"
+
+#: The installed ``labkit`` package folder (a wheel's course ships inside it).
+_PACKAGE = Path(__file__).resolve().parent.parent
+
+#: A Jupyter configuration folder ``labkit course`` adds to ``JUPYTER_CONFIG_PATH``.
+#: Its ``labconfig/page_config.json`` turns off JupyterLab's announcements plugin,
+#: whose "Would you like to get notified about official Jupyter news?" would sit
+#: on every page of the course (and whose news feed needs the internet).
+JUPYTER_CONFIG = Path(__file__).resolve().parent / "jupyter_config"
 
 
 class SetupInfo(dict):
@@ -142,7 +156,7 @@ def source_notebooks_dir() -> Path:
     LabkitError
         When neither folder exists.
     """
-    here = Path(__file__).resolve().parent
+    here = _PACKAGE
     for candidate in (here.parent / "notebooks", here / "_notebooks"):
         if (candidate / INDEX_NOTEBOOK).is_file():
             return candidate
@@ -150,54 +164,6 @@ def source_notebooks_dir() -> Path:
         f"the course notebooks are missing (looked in {here.parent / 'notebooks'} and "
         f"{here / '_notebooks'}); reinstall labkit with `pip install .`"
     )
-
-
-def _writable(folder: Path) -> bool:
-    return folder.is_dir() and os.access(folder, os.W_OK | os.X_OK)
-
-
-def copy_notebooks(source: Path, target: Path) -> list[Path]:
-    """Copy the course notebooks into ``target``; keep any file already there.
-
-    Parameters
-    ----------
-    source
-        The folder holding the shipped notebooks.
-    target
-        The user's course folder (created if needed).
-
-    Returns
-    -------
-    list of Path
-        The files that were copied (those missing from ``target``).
-
-    Raises
-    ------
-    LabkitError
-        When ``target`` cannot be created or written.
-    """
-    try:
-        target.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise LabkitError(f"cannot create the course folder {target}: {exc}; pass --dir") from exc
-    if not _writable(target):
-        raise LabkitError(f"the course folder {target} is not writable; pass --dir")
-    copied: list[Path] = []
-    for src in sorted(source.rglob("*")):
-        rel = src.relative_to(source)
-        if any(part.startswith(".") or part == "__pycache__" for part in rel.parts):
-            continue
-        if rel.name == "conftest.py":  # test set-up, not course material
-            continue
-        dst = target / rel
-        if src.is_dir():
-            dst.mkdir(parents=True, exist_ok=True)
-        elif not dst.exists():
-            dst.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(src, dst)
-            dst.chmod(dst.stat().st_mode | 0o200)  # wheels may install read-only files
-            copied.append(dst)
-    return copied
 
 
 def shipped_course() -> dict[str, Path]:
@@ -211,12 +177,11 @@ def shipped_course() -> dict[str, Path]:
     notebooks = source_notebooks_dir()
     if notebooks.name == "notebooks":  # a checkout: its siblings
         return {name: notebooks.parent / name for name in COURSE_FOLDERS}
-    here = Path(__file__).resolve().parent
-    return {name: here / f"_{name}" for name in COURSE_FOLDERS}
+    return {name: _PACKAGE / f"_{name}" for name in COURSE_FOLDERS}
 
 
-def copy_course(target: Path, source: dict[str, Path] | None = None) -> list[Path]:
-    """Copy the course folders into ``target/notebooks`` etc.; keep any file already there.
+def copy_course(target: Path, source: dict[str, Path] | None = None) -> CourseCopy:
+    """Copy or update the course in ``target/notebooks`` etc. (see :func:`copy_notebooks`).
 
     Parameters
     ----------
@@ -228,28 +193,51 @@ def copy_course(target: Path, source: dict[str, Path] | None = None) -> list[Pat
 
     Returns
     -------
-    list of Path
-        The files copied.
+    CourseCopy
+        What was written (true when anything was) and what was kept.
     """
     source = shipped_course() if source is None else source
-    copied: list[Path] = []
+    done = CourseCopy()
     for name, folder in source.items():
         if folder.is_dir():
-            copied += copy_notebooks(folder, Path(target) / name)
-    return copied
+            copy_notebooks(folder, Path(target) / name, done)
+    (Path(target) / COPY_MARKER).write_text(
+        "A copy of the labkit course, made and updated by `labkit course`.\n", encoding="utf-8"
+    )
+    return done
+
+
+def default_course_dir(source: dict[str, Path] | None = None) -> Path:
+    """The student's course folder when ``--dir`` is not given.
+
+    The current directory when it is a copy already (it holds
+    :data:`COPY_MARKER`); else ``labkit-course`` in the current directory, when
+    that is writable and not inside the shipped course (a checkout); else
+    :data:`DEFAULT_COURSE_DIR` in the home folder.
+    """
+    source = shipped_course() if source is None else source
+    here = Path.cwd().resolve()
+    if (here / COPY_MARKER).is_file():
+        return here
+    shipped_root = source["notebooks"].parent.resolve()
+    if writable(here) and not here.is_relative_to(shipped_root):
+        return here / DEFAULT_COURSE_DIR.name
+    return DEFAULT_COURSE_DIR.expanduser().resolve()
 
 
 def course_dir(
     requested: str | os.PathLike[str] | None, source: dict[str, Path] | None = None
 ) -> Path:
-    """Decide which folder JupyterLab serves, copying the course there if needed.
+    """Copy or update the course in the student's folder; return that folder.
+
+    JupyterLab never serves the shipped files in place: a checkout's notebooks
+    are tracked by git (autosave would write outputs into them), a wheel's are
+    the installed package.
 
     Parameters
     ----------
     requested
-        ``--dir``: serve this folder, after copying the course into it.
-        ``None``: serve the checkout in place when it is writable, otherwise
-        copy into :data:`DEFAULT_COURSE_DIR`.
+        ``--dir``, or ``None`` for :func:`default_course_dir`.
     source
         Where the course folders ship (default :func:`shipped_course`).
 
@@ -258,19 +246,26 @@ def course_dir(
     Path
         The folder to serve (absolute); it holds ``notebooks/``, ``exercises/``
         and ``solutions/``.
+
+    Raises
+    ------
+    LabkitError
+        When the folder is the shipped course itself, or inside one of its folders.
     """
     source = shipped_course() if source is None else source
-    root = source["notebooks"].parent
-    in_place = all(folder == root / name for name, folder in source.items())  # a checkout
-    if requested is None and in_place and _writable(source["notebooks"]):
-        return root.resolve()
-    target = Path(requested if requested is not None else DEFAULT_COURSE_DIR).expanduser()
-    target = target.resolve()
-    if in_place and target == root.resolve():
-        return target
-    copied = copy_course(target, source)
-    if copied:
-        print(f"labkit course: copied {len(copied)} file(s) into {target}")
+    if requested is None:
+        target = default_course_dir(source)
+    else:
+        target = Path(requested).expanduser().resolve()
+    for folder in source.values():
+        folder = folder.resolve()
+        if target == folder.parent or target.is_relative_to(folder):
+            raise LabkitError(
+                f"--dir {target} is the course labkit ships ({folder.parent}); "
+                "a student's copy goes elsewhere, e.g. --dir ~/labkit-course"
+            )
+    done = copy_course(target, source)
+    print(done.summary(target))
     return target
 
 
@@ -379,6 +374,15 @@ def edition_index(root: Path, lang: str | None) -> str:
     return index
 
 
+def course_env(host: str, base: dict[str, str] | None = None) -> dict[str, str]:
+    """The environment JupyterLab runs in: ``LABKIT_HOST`` and :data:`JUPYTER_CONFIG` added."""
+    env = dict(os.environ if base is None else base)
+    env.setdefault("LABKIT_HOST", host)
+    paths = [p for p in env.get("JUPYTER_CONFIG_PATH", "").split(os.pathsep) if p]
+    env["JUPYTER_CONFIG_PATH"] = os.pathsep.join([str(JUPYTER_CONFIG), *paths])
+    return env
+
+
 def course_main(args: argparse.Namespace) -> int:
     """Run ``labkit course``: serve the notebooks with JupyterLab until Ctrl-C.
 
@@ -400,8 +404,7 @@ def course_main(args: argparse.Namespace) -> int:
             "JupyterLab is not installed; run `python -m pip install jupyterlab`"
         ) from exc
     plan = plan_course(args)
-    env = dict(os.environ)
-    env.setdefault("LABKIT_HOST", plan.host)
+    env = course_env(plan.host)
     print(f"labkit course: serving {plan.root}")
     print(f"labkit course: open {plan.url}")
     if plan.host not in ("127.0.0.1", "localhost", "::1"):
