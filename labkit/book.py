@@ -88,6 +88,10 @@ def pytest_configure(config: Any) -> None:
             rel = path.relative_to(rootdir)
         except ValueError:
             rel = Path(path.name)
+        from labkit.fast import fast_mode
+
+        # The book hides what a fast-mode run printed (see hide_fast_outputs).
+        result.nb.metadata.setdefault("labkit", {})[CAPTURED_FAST] = fast_mode()
         save_executed(result.nb, root / "src" / rel)
         return result
 
@@ -111,12 +115,165 @@ def save_executed(nb: Any, dest: Path) -> None:
 # --------------------------------------------------------------- the build
 
 _COURSE_ORDER = re.compile(r"^(00_|S\d+_)")
+_EXERCISE = re.compile(r"^ex\d\d_")
+#: The folders of the book, in reading order: (folder, file pattern, part caption).
+PARTS: tuple[tuple[str, re.Pattern[str], str], ...] = (
+    ("notebooks", _COURSE_ORDER, "Course"),
+    ("exercises", _EXERCISE, "Exercises"),
+    ("solutions", _EXERCISE, "Worked solutions"),
+    ("notebooks/zh", _COURSE_ORDER, "课程（中文版）"),
+    ("exercises/zh", _EXERCISE, "练习"),
+    ("solutions/zh", _EXERCISE, "参考解答"),
+)
+#: ``metadata.labkit`` key the capture sets: was the notebook run in fast mode?
+CAPTURED_FAST = "captured_fast"
+#: What stands in for an output the book leaves out.
+HIDDEN_NOTE = (
+    "(output of a shortened test run left out; run the notebook, or build the book "
+    "with `labkit book DIR --capture`, for the full-length result)"
+)
+_FAST_BANNER = "FAST mode (LABKIT_FAST=1)"
 
 
 def pages(src: Path) -> list[Path]:
     """The captured course notebooks under ``src``, in reading order (index first)."""
     found = sorted(p for p in (src / "notebooks").glob("*.ipynb") if _COURSE_ORDER.match(p.name))
     return sorted(found, key=lambda p: (not p.name.startswith("00_"), p.name))
+
+
+def book_parts(book: Path) -> list[tuple[str, list[Path]]]:
+    """The parts of the book (:data:`PARTS`) and their pages in order; empty parts left out."""
+    parts = []
+    for folder, pattern, caption in PARTS:
+        found = sorted(p for p in (book / folder).glob("*.ipynb") if pattern.match(p.name))
+        found.sort(key=lambda p: (not p.name.startswith("00_"), p.name))
+        if found:
+            parts.append((caption, found))
+    return parts
+
+
+def add_twins(book: Path, shipped: dict[str, Path]) -> list[Path]:
+    """Write each captured notebook's Chinese twin into ``book``, with the English outputs.
+
+    The twins are never executed: their code is the English code
+    (``labkit i18n check``), so each code cell takes the outputs of the
+    English cell with the same id and the same code; a cell whose code
+    differs keeps none.
+
+    Parameters
+    ----------
+    book
+        The book's source folder (``notebooks/``, ``exercises/``, ``solutions/``).
+    shipped
+        Where the course folders ship (:func:`labkit.course.shipped_course`).
+
+    Returns
+    -------
+    list of Path
+        The twins written.
+    """
+    import nbformat
+
+    written = []
+    for name, folder in shipped.items():
+        for english_path in sorted((book / name).glob("*.ipynb")):
+            twin_path = folder / "zh" / english_path.name
+            if not twin_path.is_file():
+                continue
+            english = nbformat.read(english_path, as_version=4)
+            twin = nbformat.read(twin_path, as_version=4)
+            by_id = {c.get("id"): c for c in english.cells if c.cell_type == "code"}
+            for cell in twin.cells:
+                source = by_id.get(cell.get("id"))
+                if cell.cell_type == "code" and source is not None:
+                    if source.source == cell.source:
+                        cell.outputs = source.outputs
+                        cell.execution_count = source.execution_count
+            twin.metadata.setdefault("labkit", {})[CAPTURED_FAST] = english.metadata.get(
+                "labkit", {}
+            ).get(CAPTURED_FAST, _printed_fast_banner(english))
+            dest = book / name / "zh" / english_path.name
+            save_executed(twin, dest)
+            written.append(dest)
+    return written
+
+
+def _printed_fast_banner(nb: Any) -> bool:
+    return any(
+        _FAST_BANNER in str(out.get("text", ""))
+        for cell in nb.cells
+        if cell.cell_type == "code"
+        for out in cell.get("outputs", [])
+    )
+
+
+def _names(source: str) -> tuple[set[str], set[str]]:
+    """The names a cell assigns (or defines) and the names it reads."""
+    import ast
+
+    try:
+        tree = ast.parse(source)
+    except SyntaxError:  # IPython magics
+        return set(), set()
+    stored, loaded = set(), set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Name):
+            (loaded if isinstance(node.ctx, ast.Load) else stored).add(node.id)
+        elif isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
+            stored.add(node.name)
+    return stored, loaded
+
+
+_FAST_CALL = re.compile(r"\b(pick|fast_mode)\(")
+
+
+def fast_cells(nb: Any) -> list[int]:
+    """Indices of the code cells whose output depends on fast mode.
+
+    A cell that calls :func:`labkit.fast.pick` or :func:`labkit.fast.fast_mode`,
+    prints the fast-mode banner, or reads a name such a cell assigned (and so
+    on down the notebook).
+    """
+    tainted: set[str] = set()
+    found = []
+    for i, cell in enumerate(nb.cells):
+        if cell.cell_type != "code":
+            continue
+        stored, loaded = _names(cell.source)
+        banner = any(_FAST_BANNER in str(o.get("text", "")) for o in cell.get("outputs", []))
+        if _FAST_CALL.search(cell.source) or banner or loaded & tainted:
+            found.append(i)
+            tainted |= stored
+    return found
+
+
+def hide_fast_outputs(nb: Any) -> int:
+    """Replace the outputs of a fast-mode capture's :func:`fast_cells` by :data:`HIDDEN_NOTE`.
+
+    A notebook captured in full mode is left as it is. Returns the number of
+    cells whose outputs were replaced.
+    """
+    import nbformat
+
+    if not nb.metadata.get("labkit", {}).get(CAPTURED_FAST, _printed_fast_banner(nb)):
+        return 0
+    hidden = 0
+    for i in fast_cells(nb):
+        cell = nb.cells[i]
+        if cell.get("outputs"):
+            cell.outputs = [nbformat.v4.new_output("stream", name="stdout", text=HIDDEN_NOTE)]
+            hidden += 1
+    return hidden
+
+
+def _prepare(book: Path) -> None:
+    """Hide fast-mode outputs in every page of ``book`` (rewritten in place)."""
+    import nbformat
+
+    for path in sorted(book.rglob("*.ipynb")):
+        nb = nbformat.read(path, as_version=4)
+        if hide_fast_outputs(nb):
+            nbformat.write(nb, path)
 
 
 def _link_playbacks(src: Path, book_root: Path) -> None:
@@ -130,10 +287,22 @@ def _link_playbacks(src: Path, book_root: Path) -> None:
         path.write_text(text, encoding="utf-8")
 
 
-def write_book_config(book: Path, pages_in_order: list[Path], extra: Path) -> None:
-    """Write Jupyter Book's ``_config.yml`` and ``_toc.yml`` (JSON is valid YAML)."""
-    rel = [p.relative_to(book).with_suffix("").as_posix() for p in pages_in_order]
-    toc = {"format": "jb-book", "root": rel[0], "chapters": [{"file": r} for r in rel[1:]]}
+def write_book_config(book: Path, parts: list[tuple[str, list[Path]]], extra: Path) -> None:
+    """Write Jupyter Book's ``_config.yml`` and ``_toc.yml`` (JSON is valid YAML).
+
+    ``parts`` are :func:`book_parts`: the first page of the first part is the
+    book's root (the course map).
+    """
+
+    def rel(p: Path) -> str:
+        return p.relative_to(book).with_suffix("").as_posix()
+
+    (caption, first), *rest = parts
+    toc_parts = [(caption, first[1:]), *rest]
+    toc_parts = [
+        {"caption": c, "chapters": [{"file": rel(p)} for p in ps]} for c, ps in toc_parts if ps
+    ]
+    toc = {"format": "jb-book", "root": rel(first[0]), "parts": toc_parts}
     config = {
         "title": TITLE,
         "author": "labkit",
@@ -148,15 +317,21 @@ def write_book_config(book: Path, pages_in_order: list[Path], extra: Path) -> No
 def build(out: str | os.PathLike[str], *, capture: bool = False, quiet: bool = False) -> Path:
     """Build the static edition from the notebooks captured under ``out``.
 
+    The book has the course, the exercises and the worked solutions, in
+    English and Chinese (:func:`add_twins`), each live lab as its recorded
+    playback; outputs of a fast-mode capture that depend on fast mode are
+    left out (:func:`hide_fast_outputs`). Jupyter Book's log goes to
+    ``out/build.log`` and its warnings, one a line, to ``out/warnings.txt``.
+
     Parameters
     ----------
     out
         The ``--labkit-book`` folder.
     capture
-        Execute the course notebooks first (under pytest, saving them into
-        ``out``); otherwise the captured ones are used as they are.
+        Execute the course notebooks first, in full mode (under pytest,
+        saving them into ``out``); otherwise the captured ones are used.
     quiet
-        Keep Jupyter Book's log off the terminal.
+        Print nothing (otherwise: the number of warnings, if any).
 
     Returns
     -------
@@ -168,6 +343,8 @@ def build(out: str | os.PathLike[str], *, capture: bool = False, quiet: bool = F
     LabkitError
         When nothing was captured, or Jupyter Book is missing or fails.
     """
+    from labkit.course import shipped_course
+
     out = Path(out).resolve()
     if capture:
         _capture(out)
@@ -184,6 +361,8 @@ def build(out: str | os.PathLike[str], *, capture: bool = False, quiet: bool = F
     if book.exists():
         shutil.rmtree(book)
     shutil.copytree(src, book)  # the captured notebooks stay as nbmake left them
+    add_twins(book, shipped_course())
+    _prepare(book)
     extra = out / "extra"
     if extra.exists():
         shutil.rmtree(extra)
@@ -192,18 +371,25 @@ def build(out: str | os.PathLike[str], *, capture: bool = False, quiet: bool = F
     for page in sorted(playback.glob("*.html")) if playback.is_dir() else []:
         shutil.copy2(page, extra / "_playback" / page.name)
     _link_playbacks(book, book)
-    write_book_config(book, pages(book), extra)
+    write_book_config(book, book_parts(book), extra)
     # Jupyter Book's command, run by this interpreter (the package has no __main__).
     cmd = [sys.executable, "-c", "from jupyter_book.cli.main import main; main()"]
-    cmd += ["build", str(book), "--path-output", str(out)]
-    run = subprocess.run(cmd, capture_output=quiet, text=True)
+    cmd += ["build", str(book), "--path-output", str(out), "--all"]
+    # Its own log (and the path it prints, which is not where the site ends up) goes
+    # to build.log: labkit prints the one path.
+    run = subprocess.run(cmd, capture_output=True, text=True)
+    log = (run.stdout or "") + (run.stderr or "")
+    (out / "build.log").write_text(log, encoding="utf-8")
+    warnings = [line for line in log.splitlines() if "WARNING" in line or "ERROR:" in line]
+    (out / "warnings.txt").write_text("".join(w + "\n" for w in warnings), encoding="utf-8")
     if run.returncode != 0:
-        tail = (run.stdout or "")[-3000:] + (run.stderr or "")[-3000:]
-        raise LabkitError(f"jupyter-book build failed (exit {run.returncode}):\n{tail}")
+        raise LabkitError(f"jupyter-book build failed (exit {run.returncode}):\n{log[-5000:]}")
     html = out / "_build" / "html"
     if (out / "html").exists():
         shutil.rmtree(out / "html")
     shutil.move(str(html), out / "html")
+    if warnings and not quiet:
+        print(f"labkit book: {len(warnings)} warning(s), listed in {out / 'warnings.txt'}")
     return out / "html" / "index.html"
 
 
@@ -214,12 +400,15 @@ def _module(name: str) -> bool:
 
 
 def _capture(out: Path) -> None:
-    from labkit.course import source_notebooks_dir
+    from labkit.course import shipped_course
 
-    notebooks = source_notebooks_dir()
-    cmd = [sys.executable, "-m", "pytest", str(notebooks), f"--labkit-book={out}", "-q"]
+    shipped = shipped_course()
+    root = shipped["notebooks"].parent
+    folders = [str(folder) for folder in shipped.values() if folder.is_dir()]
+    cmd = [sys.executable, "-m", "pytest", *folders, f"--labkit-book={out}", "-q"]
     cmd += ["-p", "no:cacheprovider", "--nbmake", "-p", "labkit.book"]
-    if subprocess.run(cmd, cwd=notebooks.parent).returncode != 0:
+    env = dict(os.environ, LABKIT_FAST="0")  # the full-length runs: nothing to hide
+    if subprocess.run(cmd, cwd=root, env=env).returncode != 0:
         raise LabkitError("some course notebooks failed; the book was not built")
 
 

@@ -198,6 +198,7 @@ class Viewer:
 
     def stop(self) -> None:
         """Stop the render thread and the server; the port is free afterwards."""
+        playback.finish(self)  # a book playback records its full length first
         self._stop.set()
         t = self._thread
         if t is not None and t is not threading.current_thread():
@@ -407,6 +408,8 @@ class Viewer:
         rec, self._recorder = self._recorder, None
         if rec is None:
             return self.server.scene.as_html()
+        # The playback lasts as long as the recording did, not up to its last frame.
+        rec.insert_sleep(max(0.0, time.perf_counter() - self._rec_last))
         return rec.as_html()
 
     def record(self, seconds: float) -> str:
