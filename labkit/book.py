@@ -183,6 +183,8 @@ def add_twins(book: Path, shipped: dict[str, Path]) -> list[Path]:
             english = nbformat.read(english_path, as_version=4)
             twin = nbformat.read(twin_path, as_version=4)
             by_id = {c.get("id"): c for c in english.cells if c.cell_type == "code"}
+            if not set(by_id) & {c.get("id") for c in twin.cells if c.cell_type == "code"}:
+                continue  # another notebook of the same name, not this one's twin
             for cell in twin.cells:
                 source = by_id.get(cell.get("id"))
                 if cell.cell_type == "code" and source is not None:

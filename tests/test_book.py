@@ -10,13 +10,17 @@ sees their executed outputs and a recorded 3-D playback render.
 
 from __future__ import annotations
 
+import base64
 import contextlib
 import functools
+import html.parser
 import http.server
+import re
 import subprocess
 import sys
 import threading
 from pathlib import Path
+from urllib.parse import unquote, urlsplit
 
 import pytest
 from jupyterlab_driver import REPO, kernel_env, wait_for
@@ -110,8 +114,10 @@ def test_book_pages_show_outputs_and_play_their_labs(site, browser):  # noqa: F8
         page = browser.new_page(viewport={"width": 420, "height": 860})  # a phone
         try:
             page.goto(f"{url}/{path.relative_to(root).as_posix()}")
-            # Executed outputs and figures, as nbmake left them.
-            assert page.get_by_text("FAST mode").count() >= 1
+            # Executed outputs and figures, as nbmake left them; the fast-mode banner
+            # (what a fast-mode capture printed) left out with a note.
+            assert page.get_by_text("FAST mode").count() == 0
+            assert page.get_by_text("output of a shortened test run left out").count() >= 1
             assert page.locator("img").count() >= 1
             holder = page.locator(".labkit-playback iframe").first
             holder.scroll_into_view_if_needed()
@@ -143,3 +149,150 @@ def test_repo_notebooks_are_the_book_pages():
     names = [p.name for p in book.pages(REPO)]
     assert names[0] == "00_index.ipynb" and names[1].startswith("S2_01")
     assert names == [names[0], *sorted(names[1:])]
+
+
+# ------------------------------------------------------------------ links and playbacks
+
+
+class _Links(html.parser.HTMLParser):
+    """Every ``href`` and ``src`` of a page."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.found: list[str] = []
+
+    def handle_starttag(self, tag, attrs):
+        for key, value in attrs:
+            if key in ("href", "src") and value:
+                self.found.append(value)
+
+
+def _dead_links(root: Path) -> list[str]:
+    dead = []
+    for page in sorted(root.rglob("*.html")):
+        if "_playback" in page.parts or "_static" in page.parts:
+            continue  # viser's own bundle and Sphinx's theme: not course pages
+        parser = _Links()
+        parser.feed(page.read_text(encoding="utf-8"))
+        for link in parser.found:
+            parts = urlsplit(link)
+            if parts.scheme or link.startswith(("#", "//", "data:", "mailto:", "javascript:")):
+                continue
+            target = (page.parent / unquote(parts.path)).resolve()
+            if parts.path and not (target.is_file() or (target / "index.html").is_file()):
+                dead.append(f"{page.relative_to(root)} -> {link}")
+    return dead
+
+
+def test_the_site_has_no_dead_link_and_no_warning(site, captured):
+    root, _ = site
+    assert (captured / "warnings.txt").read_text(encoding="utf-8") == ""
+    dead = _dead_links(root)
+    assert not dead, f"{len(dead)} dead links, e.g. {dead[:10]}"
+    # What the course map links is built: the exercises, the solutions, the Chinese edition
+    # (the twin of every captured course notebook; the test's own notebooks have none).
+    src = captured / "src"
+    for folder in ("notebooks", "exercises", "solutions"):
+        for nb in sorted((src / folder).glob("*.ipynb")) if (src / folder).is_dir() else []:
+            assert (root / folder / f"{nb.stem}.html").is_file(), nb
+            if (
+                _is_the_repos(nb, REPO / folder / nb.name)
+                and (REPO / folder / "zh" / nb.name).is_file()
+            ):
+                assert (root / folder / "zh" / f"{nb.stem}.html").is_file(), nb
+
+
+def _is_the_repos(captured: Path, repo: Path) -> bool:
+    """True when a captured notebook is the repository's (the same code cells)."""
+    if not repo.is_file():
+        return False
+
+    def code(path: Path) -> list[str]:
+        nb = nbformat.read(path, as_version=4)
+        return [c.source for c in nb.cells if c.cell_type == "code"]
+
+    return code(captured) == code(repo)
+
+
+def test_the_dead_link_check_finds_a_dead_link(tmp_path):
+    (tmp_path / "a.html").write_text('<a href="b.html">b</a><a href="c.html#x">c</a>')
+    (tmp_path / "b.html").write_text("<p>b</p>")
+    assert _dead_links(tmp_path) == ["a.html -> c.html#x"]
+
+
+def playback_seconds(page: Path) -> float:
+    """The length of a recorded playback, read as viser's player reads it."""
+    import msgspec
+    import zstandard
+
+    text = page.read_text(encoding="utf-8")
+    data = base64.b64decode(re.search(r'__VISER_EMBED_DATA__="([^"]*)"', text).group(1))
+    size = int.from_bytes(data[:8], "little")
+    inner = zstandard.ZstdDecompressor().decompressobj().decompress(data[8:])
+    assert len(inner) == size
+    n = int.from_bytes(inner[:8], "little")
+    return float(msgspec.msgpack.decode(inner[8 : 8 + n])["durationSeconds"])
+
+
+def test_every_playback_lasts_as_long_as_the_recording(captured):
+    recordings = sorted((captured / "playback").glob("*.html"))
+    assert recordings
+    lengths = {p.name: round(playback_seconds(p), 2) for p in recordings}
+    short = {name: s for name, s in lengths.items() if s < book.PLAYBACK_SECONDS}
+    assert not short, f"playbacks shorter than {book.PLAYBACK_SECONDS} s: {short}"
+
+
+# ------------------------------------------------------------------ pages (no build)
+
+
+def _nb(*sources: str, fast: bool = True):
+    v4 = nbformat.v4
+    nb = v4.new_notebook(cells=[v4.new_code_cell(s) for s in sources])
+    for i, cell in enumerate(nb.cells):
+        cell.outputs = [v4.new_output("stream", name="stdout", text=f"out {i}")]
+    nb.metadata["labkit"] = {book.CAPTURED_FAST: fast}
+    return nb
+
+
+def test_fast_mode_outputs_and_what_depends_on_them_are_hidden():
+    nb = _nb(
+        "from labkit.fast import pick\nimport numpy as np",
+        "n = pick(200, 20)\nprint(n)",
+        "xs = np.arange(n)",
+        "print(xs.sum())",
+        "print('unrelated', np.pi)",
+    )
+    assert book.fast_cells(nb) == [1, 2, 3]
+    assert book.hide_fast_outputs(nb) == 3
+    texts = [c.outputs[0]["text"] for c in nb.cells]
+    assert texts[0] == "out 0" and texts[4] == "out 4"
+    assert texts[1] == texts[2] == texts[3] == book.HIDDEN_NOTE
+    full = _nb("n = pick(200, 20)\nprint(n)", fast=False)
+    assert book.hide_fast_outputs(full) == 0 and full.cells[0].outputs[0]["text"] == "out 0"
+
+
+def test_a_chinese_twin_takes_the_english_outputs_cell_by_cell(tmp_path):
+    v4 = nbformat.v4
+    english = _nb("print(1)", "print(2)")
+    english.cells.insert(0, v4.new_markdown_cell("# One"))
+    (tmp_path / "book" / "notebooks").mkdir(parents=True)
+    nbformat.write(english, tmp_path / "book" / "notebooks" / "S2_01_x.ipynb")
+    twin = nbformat.reads(nbformat.writes(english), as_version=4)
+    twin.cells[0].source = "# 一"
+    for cell in twin.cells[1:]:
+        cell.outputs = []
+    twin.cells[2].source = "print(3)"  # out of step: keeps no output
+    shipped = tmp_path / "ship" / "notebooks"
+    (shipped / "zh").mkdir(parents=True)
+    nbformat.write(twin, shipped / "zh" / "S2_01_x.ipynb")
+    written = book.add_twins(tmp_path / "book", {"notebooks": shipped})
+    assert written == [tmp_path / "book" / "notebooks" / "zh" / "S2_01_x.ipynb"]
+    page = nbformat.read(written[0], as_version=4)
+    assert page.cells[0].source == "# 一"
+    assert [o["text"] for o in page.cells[1].outputs] == ["out 0"]
+    assert page.cells[2].outputs == []
+    assert page.metadata["labkit"][book.CAPTURED_FAST] is True
+    # A notebook that only shares the name (no cell in common) is not the twin.
+    nbformat.write(_nb("print(1)"), tmp_path / "book" / "notebooks" / "S2_01_x.ipynb")
+    (tmp_path / "book" / "notebooks" / "zh" / "S2_01_x.ipynb").unlink()
+    assert book.add_twins(tmp_path / "book", {"notebooks": shipped}) == []
