@@ -24,6 +24,7 @@ Two steps:
 
 from __future__ import annotations
 
+import copy
 import json
 import os
 import re
@@ -34,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from labkit.errors import LabkitError
+from labkit.i18n import t
 from labkit.viewer.playback import BOOK_ENV, PLACEHOLDER, PLAYBACK_SECONDS  # noqa: F401
 
 #: Book title.
@@ -127,11 +129,30 @@ PARTS: tuple[tuple[str, re.Pattern[str], str], ...] = (
 )
 #: ``metadata.labkit`` key the capture sets: was the notebook run in fast mode?
 CAPTURED_FAST = "captured_fast"
-#: What stands in for an output the book leaves out.
+#: What stands in for an output the book leaves out (English; see :func:`hidden_note`).
 HIDDEN_NOTE = (
     "(output of a shortened test run left out; run the notebook, or build the book "
     "with `labkit book DIR --capture`, for the full-length result)"
 )
+
+
+def hidden_note(lang: str) -> str:
+    """:data:`HIDDEN_NOTE` in language ``lang``."""
+    return t(
+        "(output of a shortened test run left out; run the notebook, or build the book "
+        "with `labkit book DIR --capture`, for the full-length result)",
+        lang=lang,
+    )
+
+
+def _playback_caption(lang: str) -> str:
+    return t(
+        "recorded 3-D playback of the lab ({seconds:g} s); run the notebook for the live viewer",
+        lang=lang,
+        seconds=PLAYBACK_SECONDS,
+    )
+
+
 _FAST_BANNER = "FAST mode (LABKIT_FAST=1)"
 
 
@@ -189,7 +210,7 @@ def add_twins(book: Path, shipped: dict[str, Path]) -> list[Path]:
                 source = by_id.get(cell.get("id"))
                 if cell.cell_type == "code" and source is not None:
                     if source.source == cell.source:
-                        cell.outputs = source.outputs
+                        cell.outputs = [_in_chinese(o) for o in source.outputs]
                         cell.execution_count = source.execution_count
             twin.metadata.setdefault("labkit", {})[CAPTURED_FAST] = english.metadata.get(
                 "labkit", {}
@@ -198,6 +219,16 @@ def add_twins(book: Path, shipped: dict[str, Path]) -> list[Path]:
             save_executed(twin, dest)
             written.append(dest)
     return written
+
+
+def _in_chinese(output: Any) -> Any:
+    """An English output for a Chinese page: labkit's playback caption translated."""
+    html = output.get("data", {}).get("text/html")
+    english = _playback_caption("en")
+    if isinstance(html, str) and english in html:
+        output = copy.deepcopy(output)
+        output["data"]["text/html"] = html.replace(english, _playback_caption("zh"))
+    return output
 
 
 def _printed_fast_banner(nb: Any) -> bool:
@@ -249,8 +280,8 @@ def fast_cells(nb: Any) -> list[int]:
     return found
 
 
-def hide_fast_outputs(nb: Any) -> int:
-    """Replace the outputs of a fast-mode capture's :func:`fast_cells` by :data:`HIDDEN_NOTE`.
+def hide_fast_outputs(nb: Any, lang: str = "en") -> int:
+    """Replace the outputs of a fast-mode capture's :func:`fast_cells` by :func:`hidden_note`.
 
     A notebook captured in full mode is left as it is. Returns the number of
     cells whose outputs were replaced.
@@ -263,7 +294,8 @@ def hide_fast_outputs(nb: Any) -> int:
     for i in fast_cells(nb):
         cell = nb.cells[i]
         if cell.get("outputs"):
-            cell.outputs = [nbformat.v4.new_output("stream", name="stdout", text=HIDDEN_NOTE)]
+            note = hidden_note(lang)
+            cell.outputs = [nbformat.v4.new_output("stream", name="stdout", text=note)]
             hidden += 1
     return hidden
 
@@ -274,7 +306,7 @@ def _prepare(book: Path) -> None:
 
     for path in sorted(book.rglob("*.ipynb")):
         nb = nbformat.read(path, as_version=4)
-        if hide_fast_outputs(nb):
+        if hide_fast_outputs(nb, "zh" if "zh" in path.relative_to(book).parts else "en"):
             nbformat.write(nb, path)
 
 

@@ -26,7 +26,7 @@ import pytest
 from jupyterlab_driver import REPO, kernel_env, wait_for
 from test_browser import _canvas_std
 
-from labkit import book
+from labkit import book, i18n
 
 pytest.importorskip("jupyter_book", reason='Jupyter Book is missing (pip install -e ".[test]")')
 nbformat = pytest.importorskip("nbformat")
@@ -267,6 +267,7 @@ def test_fast_mode_outputs_and_what_depends_on_them_are_hidden():
     texts = [c.outputs[0]["text"] for c in nb.cells]
     assert texts[0] == "out 0" and texts[4] == "out 4"
     assert texts[1] == texts[2] == texts[3] == book.HIDDEN_NOTE
+    assert book.hidden_note("zh") == i18n.catalogue("zh")[book.HIDDEN_NOTE]
     full = _nb("n = pick(200, 20)\nprint(n)", fast=False)
     assert book.hide_fast_outputs(full) == 0 and full.cells[0].outputs[0]["text"] == "out 0"
 
@@ -275,6 +276,10 @@ def test_a_chinese_twin_takes_the_english_outputs_cell_by_cell(tmp_path):
     v4 = nbformat.v4
     english = _nb("print(1)", "print(2)")
     english.cells.insert(0, v4.new_markdown_cell("# One"))
+    caption = "recorded 3-D playback of the lab (4 s); run the notebook for the live viewer"
+    english.cells[1].outputs.append(
+        v4.new_output("display_data", data={"text/html": f"<div>{caption}</div>"})
+    )
     (tmp_path / "book" / "notebooks").mkdir(parents=True)
     nbformat.write(english, tmp_path / "book" / "notebooks" / "S2_01_x.ipynb")
     twin = nbformat.reads(nbformat.writes(english), as_version=4)
@@ -289,7 +294,10 @@ def test_a_chinese_twin_takes_the_english_outputs_cell_by_cell(tmp_path):
     assert written == [tmp_path / "book" / "notebooks" / "zh" / "S2_01_x.ipynb"]
     page = nbformat.read(written[0], as_version=4)
     assert page.cells[0].source == "# 一"
-    assert [o["text"] for o in page.cells[1].outputs] == ["out 0"]
+    assert page.cells[1].outputs[0]["text"] == "out 0"
+    # labkit's own caption speaks Chinese; the catalogue is the reference
+    chinese = i18n.t(caption.replace("(4 s)", "({seconds:g} s)"), lang="zh", seconds=4)
+    assert page.cells[1].outputs[1]["data"]["text/html"] == f"<div>{chinese}</div>" != chinese
     assert page.cells[2].outputs == []
     assert page.metadata["labkit"][book.CAPTURED_FAST] is True
     # A notebook that only shares the name (no cell in common) is not the twin.
