@@ -18,8 +18,19 @@ Two steps:
    command does this, so CI's one nbmake run also feeds the book.
 2. **Build.** ``labkit book DIR`` writes the book's table of contents and
    configuration and runs ``jupyter-book build`` with execution off; the
-   site is ``DIR/html/index.html``. ``labkit book DIR --capture`` runs step 1
-   first (``python -m pytest notebooks --labkit-book=DIR``).
+   site is ``DIR/html/index.html`` (the one path printed; Jupyter Book's own
+   log is ``DIR/build.log``, its warnings ``DIR/warnings.txt``).
+   ``labkit book DIR --capture`` runs step 1 first, in full mode, on the
+   course, the exercises and the solutions.
+
+The book has every part the course map links: the sections, the exercises
+(executed as handed out, so their checks fail), the worked solutions and the
+Chinese edition. The Chinese twins are never executed (their code is the
+English code): each page takes the English outputs cell by cell. A capture in
+fast mode (the test run) prints shortened results; their outputs, and those
+of the cells that use them, are replaced by a note (:func:`fast_cells`).
+Each playback lasts :data:`PLAYBACK_SECONDS`, even when the notebook stops
+its lab sooner (the viewer completes the recording first).
 """
 
 from __future__ import annotations
