@@ -70,7 +70,12 @@ def build_parser() -> argparse.ArgumentParser:
     course.add_argument("--host", default=None, help=_HOST_HELP)
     course.add_argument("--port", type=int, default=None, help="port (default: a free one)")
     course.add_argument("--no-browser", action="store_true", help="do not open a browser tab")
-    course.add_argument("--dir", default=None, help="where to copy the notebooks")
+    course.add_argument(
+        "--dir",
+        default=None,
+        help="your course folder: the course is copied there and updated, your changes kept "
+        "(default: ./labkit-course, the current folder if it is a copy, or ~/labkit-course)",
+    )
     _add_lang(course, "the edition to open (zh: 中文版, notebooks/zh/00_index.ipynb; default: en)")
 
     replay = sub.add_parser("replay", help="replay an episode log")
