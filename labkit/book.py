@@ -223,6 +223,9 @@ def add_twins(book: Path, shipped: dict[str, Path]) -> list[Path]:
                     if source.source == cell.source:
                         cell.outputs = [_in_chinese(o) for o in source.outputs]
                         cell.execution_count = source.execution_count
+            for key in ("kernelspec", "language_info"):  # the code's lexer (IPython's `!`)
+                if key in english.metadata:
+                    twin.metadata[key] = english.metadata[key]
             twin.metadata.setdefault("labkit", {})[CAPTURED_FAST] = english.metadata.get(
                 "labkit", {}
             ).get(CAPTURED_FAST, _printed_fast_banner(english))

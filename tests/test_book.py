@@ -110,15 +110,21 @@ def test_book_pages_show_outputs_and_play_their_labs(site, browser):  # noqa: F8
     for path in with_playback:  # every frame points at a recording that was written
         text = path.read_text(encoding="utf-8")
         assert book.PLACEHOLDER not in text
+    # Figures that do not depend on fast mode are kept.
+    assert list((root / "_images").glob("*.png")), "no figure in the whole site"
     for path in with_playback[:2]:
         page = browser.new_page(viewport={"width": 420, "height": 860})  # a phone
         try:
             page.goto(f"{url}/{path.relative_to(root).as_posix()}")
-            # Executed outputs and figures, as nbmake left them; the fast-mode banner
-            # (what a fast-mode capture printed) left out with a note.
-            assert page.get_by_text("FAST mode").count() == 0
+            # Executed outputs as nbmake left them; what a fast-mode capture printed
+            # because of fast mode (the banner first) left out with a note.
+            banner = page.locator(".cell_output").filter(has_text="FAST mode (LABKIT_FAST=1)")
+            assert banner.count() == 0
             assert page.get_by_text("output of a shortened test run left out").count() >= 1
-            assert page.locator("img").count() >= 1
+            assert (
+                page.locator(".cell_output").count()
+                > page.get_by_text("output of a shortened test run left out").count()
+            )
             holder = page.locator(".labkit-playback iframe").first
             holder.scroll_into_view_if_needed()
             frame = page.frame_locator(".labkit-playback iframe").first
