@@ -37,8 +37,16 @@ def add_grade_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--seed", type=int, default=None, help="batch seed (default: random)")
     box = parser.add_mutually_exclusive_group()
-    box.add_argument("--sandbox", action="store_true", help="require the bubblewrap sandbox")
-    box.add_argument("--no-sandbox", action="store_true", help="never use the sandbox")
+    box.add_argument(
+        "--sandbox",
+        action="store_true",
+        help="require the bubblewrap sandbox (the default: grading stops without a working one)",
+    )
+    box.add_argument(
+        "--no-sandbox",
+        action="store_true",
+        help="run kernels as your own user, unsandboxed: trusted work only (reports say so)",
+    )
     parser.add_argument(
         "--fast", action="store_true", help="run the notebooks with LABKIT_FAST=1 (short runs)"
     )
@@ -69,7 +77,7 @@ def grade_main(args: argparse.Namespace) -> int:
         cell_timeout=args.timeout or DEFAULT_CELL_TIMEOUT,
         time_limit=args.time_limit or DEFAULT_TIME_LIMIT,
         fast=True if args.fast else None,
-        sandbox=True if args.sandbox else (False if args.no_sandbox else None),
+        sandbox=not args.no_sandbox,
         seed=args.seed if args.seed is not None else secrets.randbits(32),
     )
     grades = grade(

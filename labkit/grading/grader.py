@@ -16,6 +16,11 @@ For one submission the grader
 
 :func:`grade` does this for a whole class in parallel (one worker per core by
 default); any failure of one submission becomes its status.
+
+Submissions are data: a symbolic link, a file too large, a notebook of too
+many cells or an answer too long gets a status or a note, never a say in what
+the grader reads, hides or runs. The exercise comes from the notebook's own
+metadata (generation wrote it); a file name that disagrees is noted.
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ import hashlib
 import json
 import multiprocessing
 import os
+import re
 import secrets
 import shutil
 import sys
@@ -49,6 +55,7 @@ from labkit.grading.registry import (
     exercise_id_from_path,
     get_exercise,
 )
+from labkit.grading.sandbox import Limits
 from labkit.grading.selfcheck import GRADING_ENV
 
 #: Default per-cell timeout of a graded notebook, seconds.
@@ -63,8 +70,19 @@ DIED = "kernel died"
 NOT_A_NOTEBOOK = "not a notebook"
 CORRUPT = "corrupt"
 UNKNOWN = "unknown exercise"
+REFUSED = "refused"
 #: Statuses whose points are meaningful (the notebook ran to its probes).
 SCORED = (GRADED, EDITED)
+
+#: What one submission may be: larger ones are refused before anything runs.
+MAX_NOTEBOOK_BYTES = 20 * 2**20
+MAX_CELLS = 2000
+#: Characters of a written answer kept (the rest is cut, with a note).
+MAX_ANSWER_CHARS = 20_000
+#: Notes kept per submission, and characters per note.
+MAX_NOTES, MAX_NOTE_CHARS = 40, 300
+#: Nesting of a probe's JSON reply the grader reads.
+MAX_REPLY_DEPTH = 64
 
 
 @dataclass
@@ -93,6 +111,8 @@ class NotebookGrade:
         Wall time of grading it.
     name
         Its name within the batch (its path below the folder graded).
+    sandboxed
+        Whether its kernel ran in the sandbox (reports say so when not).
     """
 
     path: Path
@@ -104,6 +124,14 @@ class NotebookGrade:
     seed: int = 0
     seconds: float = 0.0
     name: str = ""
+    sandboxed: bool = True
+
+    def note(self, text: str) -> None:
+        """Add a note, within :data:`MAX_NOTES` notes of :data:`MAX_NOTE_CHARS` each."""
+        if len(self.notes) < MAX_NOTES:
+            self.notes.append(str(text)[:MAX_NOTE_CHARS])
+        elif len(self.notes) == MAX_NOTES:
+            self.notes.append("more notes were left out")
 
     @property
     def points(self) -> float:
@@ -183,15 +211,44 @@ def grading_notebook(
 
 def _probe_result(cell: nbformat.NotebookNode, token: str) -> dict:
     """The probe's JSON result from its cell's output (untrusted data), or an error."""
+    from labkit.grading.probe import MAX_OUTPUT_CHARS
+
     for line in reversed(stream_text(cell).splitlines()):
         if line.startswith(token):
+            text = line[len(token) :]
+            if len(text) > MAX_OUTPUT_CHARS + 100:
+                return {"error": "the probe's reply is too large"}
+            if _depth(text) > MAX_REPLY_DEPTH:
+                return {"error": "the probe's reply is nested too deeply"}
             try:
-                data = json.loads(line[len(token) :])
-            except ValueError:
+                data = json.loads(text)
+            except (ValueError, RecursionError):
                 break
             return data if isinstance(data, dict) else {"error": "the probe gave no result"}
     err = cell_error(cell)
     return {"error": f"{err[0]}: {err[1]}" if err else "the probe gave no result"}
+
+
+def _depth(text: str) -> int:
+    """The deepest nesting of brackets in JSON text (strings skipped), without parsing it."""
+    depth = deepest = 0
+    in_string = escaped = False
+    for ch in text:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif ch == "\\":
+                escaped = True
+            elif ch == '"':
+                in_string = False
+        elif ch == '"':
+            in_string = True
+        elif ch in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif ch in "]}":
+            depth -= 1
+    return deepest
 
 
 @dataclass(frozen=True)
@@ -207,19 +264,52 @@ class Options:
     fast
         ``LABKIT_FAST`` for the kernels (``None``: inherited).
     sandbox
-        ``True``: require one; ``False``: never; ``None``: use it when available.
+        ``True`` (the default): every kernel runs in the sandbox, which must
+        pass its self-test first; ``False``: no sandbox (trusted work only;
+        every report says "not sandboxed").
     seed
         The batch seed the submissions' seeds derive from.
     hide
         Folders the sandboxed kernel must not see (submissions, gradebook).
+    limits
+        Each kernel's resource limits in the sandbox.
     """
 
     cell_timeout: float = DEFAULT_CELL_TIMEOUT
     time_limit: float = DEFAULT_TIME_LIMIT
     fast: bool | None = None
-    sandbox: bool | None = None
+    sandbox: bool = True
     seed: int = 0
     hide: tuple[str, ...] = ()
+    limits: Limits = field(default_factory=Limits)
+
+
+def notebook_exercise(nb: nbformat.NotebookNode) -> str | None:
+    """The exercise id generation wrote into a handed-out notebook's metadata, if any."""
+    meta = nb.get("metadata", {}).get("labkit", {})
+    ex = meta.get("exercise") if isinstance(meta, dict) else None
+    return ex.lower() if isinstance(ex, str) and _EXERCISE_ID.fullmatch(ex.lower()) else None
+
+
+_EXERCISE_ID = re.compile(r"ex\d{2}")
+#: What only the worked solution holds (generation removes it from the exercise).
+_SOLUTION_MARK = "BEGIN SOLUTION"
+
+
+def _kernel_env(seed_env: dict[str, str], hide: tuple[str, ...]) -> dict[str, str]:
+    """The kernel's extra environment: one thread per library, no path into hidden folders."""
+    env = dict(seed_env)
+    # The grader runs one kernel per core: a kernel's own thread pools would only fight them.
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        env[var] = "1"
+    hidden = [Path(h) for h in hide]
+    kept = [
+        p
+        for p in os.environ.get("PYTHONPATH", "").split(os.pathsep)
+        if p and not any(Path(p).resolve().is_relative_to(h) for h in hidden)
+    ]
+    env["PYTHONPATH"] = os.pathsep.join(kept)
+    return env
 
 
 def grade_submission(
@@ -229,6 +319,7 @@ def grade_submission(
     handout: Handout | None,
     options: Options,
     name: str | None = None,
+    refused: str | None = None,
 ) -> NotebookGrade:
     """Grade one submission (its bytes read beforehand); never raises for a bad submission.
 
@@ -246,43 +337,75 @@ def grade_submission(
         Limits, sandbox and the batch seed.
     name
         Its name within the batch (the per-submission seed derives from it).
+    refused
+        Why the batch refused it before reading it (a symbolic link, too large).
     """
     start = time.perf_counter()
     seed = _seed(options.seed, name or path.name)
-    grade = NotebookGrade(Path(path), exercise or "", NOT_A_NOTEBOOK, seed=seed)
+    grade = NotebookGrade(
+        Path(path), exercise or "", NOT_A_NOTEBOOK, seed=seed, sandboxed=options.sandbox
+    )
     ex = get_exercise(exercise) if exercise else None
     if ex is not None:
         grade.results = [
             CheckResult(c.name, 0.0, c.points, "fail", "not run") for c in ex.checks.values()
         ]
+    if refused is not None:
+        grade.status = REFUSED
+        grade.note(refused)
+        return grade
     if data is None:
-        grade.notes.append("not a readable .ipynb file")
+        grade.note("not a readable .ipynb file")
         return grade
     try:
         nb = parse_notebook(data, str(path))
     except GradingError as exc:
-        grade.status, grade.notes = CORRUPT, [str(exc)]
+        grade.status = CORRUPT
+        grade.note(str(exc))
         return grade
     if ex is None or handout is None:
         grade.status = UNKNOWN
-        grade.notes.append("cannot tell the exercise: name the file exNN_... or pass --exercise")
+        grade.note("cannot tell the exercise: hand in the exercise notebook or pass --exercise")
         return grade
     token = f"@@labkit-probe-{secrets.token_hex(8)}@@"
     probes = [(p, p.inputs(_seed(seed, p.name))) for p in probes_of(ex)]
-    run, probe_cells, notes, grade.answers = grading_notebook(nb, handout, probes, token)
-    grade.notes += notes
+    run, probe_cells, notes, answers = grading_notebook(nb, handout, probes, token)
+    for note in notes:
+        grade.note(note)
+    if any(_SOLUTION_MARK in c.source for c in nb.cells):
+        grade.note(
+            "the hand-in still holds the worked solution's markers (BEGIN SOLUTION): "
+            "compare it with the solution before marking"
+        )
+    for question, text in answers.items():
+        if len(text) > MAX_ANSWER_CHARS:
+            grade.note(f"the answer to {question} was cut to {MAX_ANSWER_CHARS} characters")
+            text = text[:MAX_ANSWER_CHARS]
+        grade.answers[question] = text
     work = Path(tempfile.mkdtemp(prefix="labkit-grade-"))
     try:
         (work / "submission.ipynb").write_bytes(data)
-        wrapper = sandbox.wrapper(work, options.sandbox, [Path(h) for h in options.hide])
+        wrapper: list[str] = []
+        uid = None
+        if options.sandbox:
+            uid = sandbox.kernel_uid()
+            sandbox.prepare(work, uid)
+            exe = sandbox.available()
+            if exe is None:
+                raise sandbox.SandboxError("the sandbox stopped working during the batch")
+            hide = [Path(h) for h in options.hide]
+            wrapper = sandbox.command(exe, work, hide, options.limits, uid)
+        extra = {GRADING_ENV: "1", "HOME": str(work), "IPYTHONDIR": str(work / ".ipython")}
         done = execute(
             run,
             work,
             options.cell_timeout,
             options.fast,
             limit=options.time_limit,
-            env={GRADING_ENV: "1", "HOME": str(work), "IPYTHONDIR": str(work / ".ipython")},
+            env=_kernel_env(extra, options.hide),
             wrapper=wrapper,
+            keep=token,
+            owner=uid,
         )
     finally:
         shutil.rmtree(work, ignore_errors=True)
@@ -290,7 +413,7 @@ def grade_submission(
     for cell in done.nb.cells[:n_student]:
         err = cell_error(cell) if cell.cell_type == "code" else None
         if err:
-            grade.notes.append(f"cell {cell.get('id')} raised {err[0]}: {err[1]}"[:300])
+            grade.note(f"cell {cell.get('id')} raised {err[0]}: {err[1]}")
     results = {}
     for probe, inputs in probes:
         probed = _probe_result(done.nb.cells[probe_cells[probe.name]], token)
@@ -305,13 +428,27 @@ def grade_submission(
     else:
         grade.status = EDITED if any("check cell" in n for n in notes) else GRADED
     if done.fatal:
-        grade.notes.append(done.fatal)
+        grade.note(done.fatal)
     grade.seconds = time.perf_counter() - start
     return grade
 
 
+def _submission_files(folder: Path) -> list[Path]:
+    """Every ``*.ipynb`` entry below ``folder``, links included, never followed."""
+    found = []
+    for top, dirs, files in os.walk(folder, followlinks=False):
+        dirs[:] = sorted(d for d in dirs if d != ".ipynb_checkpoints")
+        here = Path(top)
+        found += [here / f for f in sorted(files) if f.endswith(".ipynb")]
+        # a linked folder is an entry too: it is refused, not searched
+        found += [here / d for d in dirs if (here / d).is_symlink() and d.endswith(".ipynb")]
+    return found
+
+
 def find_notebooks(paths: list[str | Path]) -> list[Path]:
     """Submissions under ``paths``: files as given, folders searched for ``*.ipynb``.
+
+    Symbolic links are listed (and refused when read), never followed.
 
     Raises
     ------
@@ -320,14 +457,12 @@ def find_notebooks(paths: list[str | Path]) -> list[Path]:
     """
     found: list[Path] = []
     for p in map(Path, paths):
-        if p.is_dir():
-            inside = sorted(
-                q for q in p.rglob("*.ipynb") if ".ipynb_checkpoints" not in q.parts and q.is_file()
-            )
+        if p.is_dir() and not p.is_symlink():
+            inside = _submission_files(p)
             if not inside:
                 raise GradingError(f"{p}: no notebooks (.ipynb) to grade in this folder")
             found += inside
-        elif p.exists():
+        elif p.exists() or p.is_symlink():
             found.append(p)
         else:
             raise GradingError(f"{p}: no such file or folder")
@@ -348,9 +483,9 @@ def _batch_names(paths: list[Path], roots: list[Path]) -> list[str]:
         )
         if name is None:
             try:
-                name = path.resolve().relative_to(Path.cwd().resolve()).as_posix()
+                name = path.absolute().relative_to(Path.cwd().absolute()).as_posix()
             except ValueError:
-                name = path.resolve().as_posix()
+                name = path.absolute().as_posix()
         base, n = name, 2
         while name in names:
             name, n = f"{base}#{n}", n + 1
@@ -358,26 +493,90 @@ def _batch_names(paths: list[Path], roots: list[Path]) -> list[str]:
     return names
 
 
-def _read(path: Path) -> bytes | None:
+def _read(path: Path) -> tuple[bytes | None, str | None]:
+    """A submission's bytes, or why it is refused; links are never read."""
+    if any(p.is_symlink() for p in (path, *path.parents)):
+        return None, "a symbolic link, not a file: hand in the notebook itself"
     if path.suffix != ".ipynb" or not path.is_file():
-        return None
+        return None, None
     try:
-        return path.read_bytes()
+        size = path.stat().st_size
+        if size > MAX_NOTEBOOK_BYTES:
+            return None, (
+                f"{size / 2**20:.0f} MiB, over the {MAX_NOTEBOOK_BYTES // 2**20} MiB a "
+                f"submission may be: clear its outputs and hand it in again"
+            )
+        data = path.read_bytes()
     except OSError:
-        return None
+        return None, None
+    try:
+        cells = json.loads(data).get("cells", [])
+    except (ValueError, RecursionError, AttributeError, UnicodeDecodeError):
+        return data, None  # parsing says what is wrong with it
+    if isinstance(cells, list) and len(cells) > MAX_CELLS:
+        return None, f"{len(cells)} cells, over the {MAX_CELLS} a submission may have"
+    return data, None
+
+
+def _exercise_of(path: Path, data: bytes | None, given: str | None) -> tuple[str | None, str]:
+    """The submission's exercise (the option, else its metadata, else its file name), and a note."""
+    if given:
+        return given.lower(), ""
+    from_meta = None
+    if data is not None:
+        try:
+            from_meta = notebook_exercise(nbformat.reads(data.decode("utf-8"), as_version=4))
+        except Exception:
+            from_meta = None  # a corrupt notebook: parsing it later says so
+    try:
+        from_name = exercise_id_from_path(path)
+    except GradingError:
+        from_name = None
+    if from_meta and from_name and from_meta != from_name:
+        return from_meta, (
+            f"the file name says {from_name}, the notebook is the {from_meta} handout: "
+            f"graded as {from_meta}"
+        )
+    return from_meta or from_name, ""
 
 
 def _grade_one(job: tuple) -> NotebookGrade:
     """One worker's task (module level so that worker processes can run it)."""
-    path, data, exercise, handout, options, name = job
+    path, data, exercise, handout, options, name, refused, note = job
     start = time.perf_counter()
     try:
-        g = grade_submission(path, data, exercise, handout, options, name)
+        g = grade_submission(path, data, exercise, handout, options, name, refused)
     except Exception as exc:  # a grader bug must not stop the batch either
         g = NotebookGrade(path, exercise or "", DIED, notes=[f"grader error: {exc!r}"[:300]])
+    if note:
+        g.note(note)
     g.seconds = time.perf_counter() - start
     g.name = name
     return g
+
+
+def _died(job: tuple, why: str) -> NotebookGrade:
+    path, _, ex, *_ = job
+    g = NotebookGrade(path, ex or "", DIED, name=job[5], sandboxed=job[4].sandbox)
+    g.note(why)
+    return g
+
+
+def _pool_grade(jobs: dict[int, tuple], workers: int, done) -> dict[int, tuple]:
+    """Grade ``jobs`` in one fresh pool; return the jobs a dead worker left ungraded."""
+    ctx = multiprocessing.get_context("spawn")
+    left: dict[int, tuple] = {}
+    with cf.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+        futures = {pool.submit(_grade_one, job): i for i, job in jobs.items()}
+        for fut in cf.as_completed(futures):
+            i = futures[fut]
+            try:
+                done(i, fut.result())
+            except cf.process.BrokenProcessPool:
+                left[i] = jobs[i]
+            except Exception as exc:
+                done(i, _died(jobs[i], repr(exc)))
+    return left
 
 
 def grade(
@@ -396,7 +595,8 @@ def grade(
     paths
         Notebooks and/or folders of submissions.
     exercise
-        The exercise id of all of them; by default each file name's ``exNN``.
+        The exercise id of all of them; by default each notebook's own
+        (generation wrote it into the metadata), else its file name's ``exNN``.
     exercises_dir
         Where the handed-out exercises are (default: the checkout's ``exercises/``).
     options
@@ -414,7 +614,10 @@ def grade(
     Raises
     ------
     GradingError
-        When ``paths`` name nothing at all, or no exercise can be found.
+        When ``paths`` name nothing at all, or no exercise can be found, or
+        a folder to hide holds the grader's own Python or labkit.
+    SandboxError
+        When the sandbox is required (the default) and its self-test fails.
     """
     from tqdm.auto import tqdm
 
@@ -423,42 +626,71 @@ def grade(
     roots = [Path(p) for p in paths]
     notebooks = find_notebooks(list(paths))
     options = options or Options(seed=secrets.randbits(32))
-    hide = {str(r.resolve()) for r in roots if r.is_dir()}
-    hide |= {str(p.resolve().parent) for p in notebooks}
-    options = Options(**{**options.__dict__, "hide": tuple(sorted(set(options.hide) | hide))})
+    hide = hidden_folders(roots, notebooks) | set(options.hide)
+    _refuse_hiding_the_grader(hide)
+    options = Options(**{**options.__dict__, "hide": tuple(sorted(hide))})
+    if options.sandbox:
+        sandbox.self_test([Path(h) for h in options.hide], options.limits)
     handouts: dict[str, Handout] = {}
     jobs = []
     for path, name in zip(notebooks, _batch_names(notebooks, roots), strict=True):
         # everything is read before any kernel runs
+        data, refused = _read(path)
+        ex, note = _exercise_of(path, data, exercise)
         try:
-            ex = (exercise or exercise_id_from_path(path)).lower()
-            get_exercise(ex)
-        except (GradingError, UnknownNameError):
+            if ex:
+                get_exercise(ex)
+        except UnknownNameError:
             ex = None
         if ex and ex not in handouts:
             handouts[ex] = find_handout(ex, exercises_dir)
-        jobs.append((path, _read(path), ex, handouts.get(ex), options, name))
+        jobs.append((path, data, ex, handouts.get(ex), options, name, refused, note))
     workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
     show = sys.stderr.isatty() if progress is None else progress
     bar = tqdm(total=len(jobs), desc="grading", unit="notebook", disable=not show)
     grades: list[NotebookGrade | None] = [None] * len(jobs)
+
+    def done(i: int, g: NotebookGrade) -> None:
+        grades[i] = g
+        bar.update()
+
     try:
         if workers == 1 or len(jobs) == 1:
             for i, job in enumerate(jobs):
-                grades[i] = _grade_one(job)
-                bar.update()
+                done(i, _grade_one(job))
         else:
-            ctx = multiprocessing.get_context("spawn")
-            with cf.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-                futures = {pool.submit(_grade_one, job): i for i, job in enumerate(jobs)}
-                for fut in cf.as_completed(futures):
-                    i = futures[fut]
-                    try:
-                        grades[i] = fut.result()
-                    except Exception as exc:  # a worker process died
-                        path, _, ex, *_ = jobs[i]
-                        grades[i] = NotebookGrade(path, ex or "", DIED, notes=[repr(exc)[:300]])
-                    bar.update()
+            left = _pool_grade(dict(enumerate(jobs)), workers, done)
+            if left:  # a worker died: re-grade the rest in a fresh pool, then one by one
+                left = _pool_grade(left, workers, done)
+            for i, job in left.items():
+                again = _pool_grade({i: job}, 1, done)
+                for j in again:
+                    done(j, _died(jobs[j], "its grading process was killed (twice, alone)"))
     finally:
         bar.close()
     return [g for g in grades if g is not None]
+
+
+def hidden_folders(roots: list[Path], notebooks: list[Path]) -> set[str]:
+    """The folders no kernel may see: those given, and those holding the files given.
+
+    Computed from the paths as given, never from where a link points (a link
+    to the standard library must not hide the standard library).
+    """
+    hide = {str(r.absolute().resolve()) for r in roots if r.is_dir() and not r.is_symlink()}
+    hide |= {str(p.absolute().parent.resolve()) for p in notebooks}
+    return hide
+
+
+def _refuse_hiding_the_grader(hide: set[str]) -> None:
+    """A folder to hide may not hold the interpreter or labkit: every kernel would die."""
+    import labkit
+
+    needed = [Path(sys.prefix).resolve(), Path(labkit.__file__).resolve().parent]
+    for folder in map(Path, hide):
+        for path in needed:
+            if path.is_relative_to(folder):
+                raise GradingError(
+                    f"the submissions folder {folder} holds the grader's own {path}: "
+                    f"put the submissions in a folder of their own and grade that"
+                )

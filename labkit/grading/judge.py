@@ -134,7 +134,11 @@ class Judge:
         if self.public:
             rel = f" ({float(err.max()) / scale:.2g} of its size)" if scale > 0 else ""
             raise CheckFailed(f"{what} is off by up to {float(err.max()):.3g}{rel}{at}")
-        size = "slightly (within a percent of its size)" if float(err.max()) < 0.01 * scale else "clearly"
+        size = (
+            "slightly (within a percent of its size)"
+            if float(err.max()) < 0.01 * scale
+            else "clearly"
+        )
         raise CheckFailed(f"{what} is wrong{at}: off the reference {size}")
 
 

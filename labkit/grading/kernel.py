@@ -23,6 +23,8 @@ from labkit.grading.registry import GradingError
 
 #: Kernel used for every run: the grader's own environment, which has labkit.
 KERNEL_NAME = "python3"
+#: Characters of output kept per cell; past it only lines starting with ``keep`` are kept.
+MAX_CELL_OUTPUT = 1_000_000
 
 
 @dataclass
@@ -81,6 +83,8 @@ def execute(
     limit: float | None = None,
     env: dict[str, str] | None = None,
     wrapper: Sequence[str] = (),
+    keep: str | None = None,
+    owner: int | None = None,
 ) -> Execution:
     """Execute ``nb`` in place in a fresh kernel, running on after cells that raise.
 
@@ -103,11 +107,21 @@ def execute(
     wrapper
         A command prefix for the kernel (the sandbox); the kernel then talks
         over Unix sockets in ``cwd`` instead of TCP.
+    keep
+        Past :data:`MAX_CELL_OUTPUT` characters of a cell's output, only its
+        errors and the stream lines that start with ``keep`` (the grader's
+        probe token) are kept, so a flood of output cannot fill the
+        grader's memory.
+    owner
+        The user id the sandboxed kernel runs as (a root grader's): it is
+        given the connection file.
     """
     from jupyter_client.manager import AsyncKernelManager
 
     class _Manager(AsyncKernelManager):
         def format_kernel_cmd(self, extra_arguments=None):
+            if owner is not None:  # written by now, readable by its writer only
+                os.chown(self.connection_file, owner, owner)
             return [*wrapper, *super().format_kernel_cmd(extra_arguments)]
 
     km = _Manager(kernel_name=KERNEL_NAME)
@@ -119,18 +133,44 @@ def execute(
         # kernel to interrupt itself instead.
         km.kernel_spec.interrupt_mode = "message"
     start = time.perf_counter()
-    fatal, expired = asyncio.run(_execute(nb, km, cwd, timeout, kernel_env(fast, env), limit))
+    fatal, expired = asyncio.run(_execute(nb, km, cwd, timeout, kernel_env(fast, env), limit, keep))
     if expired:
         fatal = f"timed out after {limit:g} s"
     return Execution(nb, fatal, expired, time.perf_counter() - start)
 
 
-async def _execute(nb, km, cwd: Path, timeout: float, env: dict, limit: float | None):
-    """Run the notebook; past ``limit`` kill the kernel's group and cancel. -> (fatal, expired)."""
+def _capped_client():
+    """nbclient's client, keeping at most :data:`MAX_CELL_OUTPUT` characters a cell."""
     from nbclient import NotebookClient
+
+    class CappedClient(NotebookClient):
+        keep: str | None = None
+        sizes: dict[int, int]
+
+        def output(self, outs, msg, display_id, cell_index):
+            content = msg.get("content", {})
+            size = len(str(content.get("text", ""))) + len(str(content.get("data", "")))
+            self.sizes = getattr(self, "sizes", {})
+            self.sizes[cell_index] = self.sizes.get(cell_index, 0) + size
+            if self.sizes[cell_index] <= MAX_CELL_OUTPUT or msg["msg_type"] == "error":
+                return super().output(outs, msg, display_id, cell_index)
+            text = content.get("text", "") if msg["msg_type"] == "stream" else ""
+            wanted = [ln for ln in text.splitlines(True) if self.keep and ln.startswith(self.keep)]
+            if not wanted:
+                return None
+            msg = {**msg, "content": {**content, "text": "".join(wanted)}}
+            return super().output(outs, msg, display_id, cell_index)
+
+    return CappedClient
+
+
+async def _execute(
+    nb, km, cwd: Path, timeout: float, env: dict, limit: float | None, keep: str | None = None
+):
+    """Run the notebook; past ``limit`` kill the kernel's group and cancel. -> (fatal, expired)."""
     from nbclient.exceptions import DeadKernelError
 
-    client = NotebookClient(
+    client = _capped_client()(
         nb,
         km=km,
         timeout=int(timeout),
@@ -144,6 +184,7 @@ async def _execute(nb, km, cwd: Path, timeout: float, env: dict, limit: float | 
         },
         resources={"metadata": {"path": str(cwd)}},
     )
+    client.keep = keep
     task = asyncio.ensure_future(client.async_execute(env=env))
     done, _ = await asyncio.wait({task}, timeout=limit)
     expired = not done

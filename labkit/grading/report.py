@@ -9,12 +9,20 @@
   timing, the written answers, and notes.
 * :func:`write_answers`: for the instructor, every question with its rubric
   and each student's answer, for manual marking.
+
+Everything a submission wrote (its name, answers, messages quoting it) is
+data: CSV cells that a spreadsheet would run as a formula are neutralised,
+and Markdown quotes it in code blocks, so no answer can forge a heading, a
+rubric or a classmate's section. Grades of kernels that ran without the
+sandbox say so in the table, the CSV and the page.
 """
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import re
+import unicodedata
 from pathlib import Path
 
 from labkit.grading.grader import SCORED, NotebookGrade
@@ -26,13 +34,44 @@ def _pts(x: float) -> str:
 
 
 def _label(g: NotebookGrade) -> str:
-    return g.name or g.path.name
+    """The submission's name, with control characters (a newline in a file name) made visible."""
+    name = g.name or g.path.name
+    return "".join(ch if unicodedata.category(ch)[0] != "C" else "\ufffd" for ch in name)
+
+
+#: The first characters with which a spreadsheet (Excel, LibreOffice, Sheets) starts a formula.
+_FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
+_NUMBER = re.compile(r"^[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?$")
+
+
+def csv_cell(value: object) -> str:
+    """A CSV cell no spreadsheet runs as a formula (a leading ``'`` where one would start)."""
+    text = str(value)
+    if text.startswith(_FORMULA_START) and not _NUMBER.match(text):
+        return "'" + text
+    return text
+
+
+def quoted(text: str) -> str:
+    """``text`` as a Markdown code block that nothing inside can close."""
+    longest = max((len(m) for m in re.findall(r"`+|~+", text)), default=0)
+    fence = "`" * max(3, longest + 1)
+    return f"{fence}text\n{text}\n{fence}"
+
+
+def _inline(text: str) -> str:
+    """One line of submission text inside Markdown prose or a table cell, inert."""
+    text = " ".join(str(text).split())
+    return re.sub(r"([\\`*_{}\[\]()#+\-.!|<>~])", r"\\\1", text)
 
 
 def format_table(grades: list[NotebookGrade]) -> str:
     """A plain-text summary: one line per submission, then the failed checks' messages."""
     width = max([len(_label(g)) for g in grades] + [10])
-    lines = [f"{'submission':<{width}}  {'status':<18}  {'points':>9}  seconds"]
+    lines = []
+    if any(not g.sandboxed for g in grades):
+        lines.append("NOT SANDBOXED: these kernels ran as the grader's user (--no-sandbox)")
+    lines.append(f"{'submission':<{width}}  {'status':<18}  {'points':>9}  seconds")
     for g in grades:
         score = f"{_pts(g.points)}/{_pts(g.max_points)}" if g.results else "-"
         lines.append(f"{_label(g):<{width}}  {g.status:<18}  {score:>9}  {g.seconds:7.1f}")
@@ -74,43 +113,55 @@ def write_csv(grades: list[NotebookGrade], path: str | Path) -> Path:
                 *[c for q in questions for c in (f"{q} answer", f"{q} manual mark")],
                 "seconds",
                 "seed",
+                "sandboxed",
                 "notes",
             ]
         )
         for g in grades:
             by_name = {r.name: _pts(r.points) for r in g.results}
-            w.writerow(
-                [
-                    _label(g),
-                    g.exercise,
-                    g.status,
-                    _pts(g.points),
-                    _pts(g.max_points) if g.results else "",
-                    *[by_name.get(n, "") for n in checks],
-                    *[c for q in questions for c in (g.answers.get(q, ""), "")],
-                    f"{g.seconds:.1f}",
-                    g.seed,
-                    "; ".join(g.notes),
-                ]
-            )
+            row = [
+                _label(g),
+                g.exercise,
+                g.status,
+                _pts(g.points),
+                _pts(g.max_points) if g.results else "",
+                *[by_name.get(n, "") for n in checks],
+                *[c for q in questions for c in (g.answers.get(q, ""), "")],
+                f"{g.seconds:.1f}",
+                g.seed,
+                "yes" if g.sandboxed else "no (not sandboxed)",
+                "; ".join(g.notes),
+            ]
+            w.writerow([csv_cell(c) for c in row])
     return path
 
 
 def feedback_name(g: NotebookGrade) -> str:
-    """The feedback page's file name: the submission's batch path, flattened, ``.md``."""
-    stem = re.sub(r"[^A-Za-z0-9._-]+", "_", _label(g).removesuffix(".ipynb"))
-    return f"{stem}.md"
+    """The feedback page's file name: the batch path flattened (Unicode kept) + a short hash.
+
+    The hash of the whole name keeps two submissions apart whose names
+    flatten alike (``a/b.ipynb`` and ``a_b.ipynb``).
+    """
+    label = _label(g)
+    stem = "".join(
+        ch if ch.isalnum() or ch in "._-" else "_" for ch in label.removesuffix(".ipynb")
+    )
+    digest = hashlib.sha256(label.encode()).hexdigest()[:8]
+    return f"{stem.strip('._')[:80] or 'submission'}-{digest}.md"
 
 
 def feedback_page(g: NotebookGrade) -> str:
     """One submission's feedback as Markdown."""
     head = f"{_pts(g.points)}/{_pts(g.max_points)} points" if g.results else "not graded"
-    lines = [f"# {_label(g)}", "", f"**{g.exercise or 'unknown exercise'}: {head}** ({g.status})"]
+    lines = [f"# {_inline(_label(g))}", ""]
+    lines += [f"**{g.exercise or 'unknown exercise'}: {head}** ({_inline(g.status)})"]
     lines += ["", f"Graded in {g.seconds:.1f} s (seed {g.seed}).", ""]
+    if not g.sandboxed:
+        lines += ["**Not sandboxed**: this kernel ran as the grader's user (--no-sandbox).", ""]
     if g.results:
         lines += ["| check | points | result | what is wrong |", "|---|---|---|---|"]
         for r in g.results:
-            msg = r.message.replace("|", "\\|").replace("\n", " ")
+            msg = _inline(r.message)
             lines.append(
                 f"| `{r.name}` | {_pts(r.points)}/{_pts(r.max_points)} | {r.status} | {msg} |"
             )
@@ -120,9 +171,10 @@ def feedback_page(g: NotebookGrade) -> str:
         questions = get_exercise(g.exercise).questions if g.exercise else {}
         for name, text in g.answers.items():
             q = questions.get(name)
-            lines += [f"**{name}.** {q.question if q else ''}", "", text or "*(no answer)*", ""]
+            lines += [f"**{name}.** {q.question if q else ''}", ""]
+            lines += [quoted(text) if text else "*(no answer)*", ""]
     if g.notes:
-        lines += ["## Notes", "", *[f"- {n}" for n in g.notes], ""]
+        lines += ["## Notes", "", *[f"- {_inline(n)}" for n in g.notes], ""]
     return "\n".join(lines)
 
 
@@ -149,7 +201,9 @@ def write_answers(grades: list[NotebookGrade], path: str | Path) -> Path | None:
         lines += [f"## {name}: {q.question}", "", f"*Rubric.* {q.rubric}", ""]
         for g in grades:
             if name in g.answers:
-                lines += [f"### {_label(g)}", "", g.answers[name] or "*(no answer)*", ""]
+                answer = g.answers[name]
+                lines += [f"### {_inline(_label(g))}", ""]
+                lines += [quoted(answer) if answer else "*(no answer)*", ""]
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(lines), encoding="utf-8")

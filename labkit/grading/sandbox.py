@@ -1,109 +1,353 @@
-"""The sandbox a graded kernel runs in, when the machine has one: bubblewrap (``bwrap``).
+"""The sandbox a graded kernel runs in: bubblewrap (``bwrap``), for a root grader or not.
 
-Inside it the whole filesystem is read-only except the submission's own
-temporary work folder; ``/tmp`` is empty, the folders passed as ``hide``
-(the submissions, the gradebook's folder) are replaced by empty ones, there
-is no network (its own network namespace, no interfaces but loopback), and
-the kernel cannot see or signal other processes (its own PID namespace). The
-sandbox dies with the grader (``--die-with-parent``).
+A kernel sees only what it needs to run, read-only: the system's programs and
+libraries (``/usr``, ``/etc``), the interpreter's environment, the import path
+(of a source checkout only the ``labkit`` package and its ``models``, never its
+``solutions/``), and, writable, its own work folder and an empty ``/tmp`` of a
+fixed size. Nothing else of the machine is there: no home folders, no
+submissions, no gradebook. It has no network (only a loopback of its own), its
+own PID namespace (it cannot see or signal the grader; when the kernel is
+killed everything it started dies with it) and a session of its own.
 
-Without bubblewrap the kernel runs as the grader's user with the work folder
-as its current directory; ``docs/grading.md`` says what that does not protect.
+It holds when the grader is root (containers, CI): bubblewrap sets the
+sandbox up, then the kernel drops to a user id of its own (:func:`kernel_uid`)
+with no capabilities and no way to gain any (``no_new_privs``), so it cannot
+remount a read-only folder, write the grader's files or outlive the batch. A
+grader that is not root runs the kernel in a user namespace with every
+capability dropped and no nested user namespaces.
+
+Per-kernel resource limits (:class:`Limits`): address space, processes
+(threads count), file size, CPU seconds, open files, no core dumps, the size
+of ``/tmp``. :func:`self_test` proves all of this in a real sandbox before a
+batch; when it fails, grading stops (``--no-sandbox`` grades without one, and
+every report then says so).
 """
 
 from __future__ import annotations
 
 import functools
+import json
+import os
+import secrets
 import shutil
 import subprocess
 import sys
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 from labkit.grading.registry import GradingError
 
-
-@functools.lru_cache(maxsize=1)
-def available() -> str | None:
-    """The path of a ``bwrap`` that works here (it can start a process), else ``None``."""
-    exe = shutil.which("bwrap")
-    if exe is None:
-        return None
-    try:
-        probe = subprocess.run(
-            [*_args(exe, Path("/"), ()), "true"], capture_output=True, timeout=30, check=False
-        )
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return exe if probe.returncode == 0 else None
+MiB = 1 << 20
 
 
-def _hideable(folder: Path) -> bool:
-    """A folder that may be hidden: not under /tmp (hidden anyway), holding no import path."""
-    folder = folder.resolve()
-    if not folder.is_dir() or folder.is_relative_to("/tmp"):
-        return False
-    needed = [Path(p or ".").resolve() for p in sys.path] + [Path(sys.prefix).resolve()]
-    return not any(p.is_relative_to(folder) for p in needed)
+class SandboxError(GradingError):
+    """No working sandbox: the grader refuses to run kernels unsandboxed unless told to."""
 
 
-def _import_roots() -> list[Path]:
-    """What the kernel runs from: the interpreter's environment, the import path, labkit.
+@dataclass(frozen=True)
+class Limits:
+    """Resource limits of one graded kernel (and everything it starts).
 
-    The environment is ``sys.prefix`` as it is spelled (a virtual environment's
-    ``bin/python`` is a link, and its ``pyvenv.cfg`` sits beside ``bin``), so a
-    venv under /tmp still starts inside the sandbox.
+    Attributes
+    ----------
+    memory
+        Address space of each process, bytes (``RLIMIT_AS``).
+    processes
+        Processes and threads of the kernel's own user id (``RLIMIT_NPROC``;
+        exact when the grader is root, as each kernel has a user id of its own).
+    file_size
+        Largest file a process may write, bytes (``RLIMIT_FSIZE``).
+    cpu_seconds
+        CPU seconds of each process (``RLIMIT_CPU``).
+    open_files
+        Open file descriptors per process (``RLIMIT_NOFILE``).
+    tmp_size
+        Size of the kernel's ``/tmp``, bytes.
+    """
+
+    memory: int = 4096 * MiB
+    processes: int = 64
+    file_size: int = 256 * MiB
+    cpu_seconds: int = 900
+    open_files: int = 1024
+    tmp_size: int = 256 * MiB
+
+    def __post_init__(self) -> None:
+        for name in ("memory", "processes", "file_size", "cpu_seconds", "open_files", "tmp_size"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value <= 0:
+                raise GradingError(
+                    f"sandbox limit {name} must be a positive integer, got {value!r}"
+                )
+
+    def prlimit(self) -> list[str]:
+        """``prlimit`` options that set these limits (soft = hard)."""
+        return [
+            f"--as={self.memory}",
+            f"--nproc={self.processes}",
+            f"--fsize={self.file_size}",
+            f"--cpu={self.cpu_seconds}",
+            f"--nofile={self.open_files}",
+            "--core=0",
+        ]
+
+
+#: What a kernel may not change even as root: these decide what the sandbox sees.
+_SYSTEM = ("/usr", "/etc")
+_LINKED = ("/bin", "/sbin", "/lib", "/lib64", "/lib32", "/libx32")
+
+
+def _is_root() -> bool:
+    return os.geteuid() == 0
+
+
+def kernel_uid() -> int | None:
+    """A fresh unprivileged user id for one kernel when the grader is root, else ``None``.
+
+    Each kernel gets its own, so that its process limit counts its processes
+    only and no kernel can signal or write another's files.
+    """
+    return 200_000 + secrets.randbelow(800_000) if _is_root() else None
+
+
+def _inside(path: Path, folders: Sequence[Path]) -> bool:
+    return any(path == f or path.is_relative_to(f) for f in folders)
+
+
+def _import_roots(hide: Sequence[Path]) -> list[Path]:
+    """Folders the kernel imports from, read-only; none inside a hidden folder.
+
+    A source checkout on the import path (an editable install) contributes
+    only its ``labkit`` package and ``models`` folder: its ``solutions/`` and
+    ``exercises/`` stay outside the sandbox.
     """
     import labkit
 
-    roots = {Path(p).resolve() for p in sys.path if p and Path(p).is_dir()}
-    roots.add(Path(labkit.__file__).resolve().parents[1])
-    roots.update(Path(p).absolute() for p in (sys.prefix, sys.exec_prefix))
-    return sorted(roots)
+    package = Path(labkit.__file__).resolve().parent
+    roots: set[Path] = set()
+    for p in (sys.prefix, sys.exec_prefix, sys.base_prefix, sys.base_exec_prefix):
+        roots.add(Path(p).absolute())
+        roots.add(Path(p).resolve())
+    roots.add(Path(sys.executable).resolve().parent.parent)
+    # sys.path[0] is the grader's script folder or working folder, never the kernel's
+    for entry in sys.path[1:]:
+        if not entry or not Path(entry).is_dir():
+            continue
+        path = Path(entry).resolve()
+        if (path / "pyproject.toml").is_file() and (path / "labkit").is_dir():
+            continue  # a labkit checkout: only the package in use (below) and its models
+        roots.add(path)
+    roots.add(package)
+    if (package.parent / "models").is_dir():
+        roots.add(package.parent / "models")
+    hide = [Path(h).resolve() for h in hide]
+    kept = sorted(r for r in roots if not _inside(r, hide) and not _inside(r, [Path("/usr")]))
+    # a folder inside another kept folder is bound with it
+    return [r for r in kept if not any(r != o and r.is_relative_to(o) for o in kept)]
 
 
-def _args(exe: str, work: Path, hide: Sequence[Path]) -> list[str]:
-    args = [exe, "--unshare-all", "--die-with-parent"]
-    # ipykernel polls its parent's pid, which reads as 1 in the new PID namespace: say so.
-    args += ["--setenv", "JPY_PARENT_PID", "1"]
-    args += ["--ro-bind", "/", "/", "--dev", "/dev", "--proc", "/proc", "--tmpfs", "/tmp"]
-    # The empty /tmp must still hold what the kernel runs (a venv or checkout under /tmp).
-    for path in _import_roots():
-        if path.is_relative_to("/tmp"):
-            args += ["--ro-bind", str(path), str(path)]
-    for folder in hide:
-        if _hideable(Path(folder)):
-            args += ["--tmpfs", str(Path(folder).resolve())]
-    if work != Path("/"):
-        args += ["--bind", str(work), str(work), "--chdir", str(work)]
-    return args
+def _ancestors(paths: Sequence[Path]) -> list[Path]:
+    """Folders to create (mode 0755) so that a kernel of another user id can reach ``paths``."""
+    out: list[Path] = []
+    for path in paths:
+        for parent in reversed(path.parents):
+            if parent != Path("/") and parent not in out and parent != Path("/tmp"):
+                out.append(parent)
+    return out
 
 
-def wrapper(work: Path, want: bool | None, hide: Sequence[Path] = ()) -> list[str]:
-    """The command prefix that runs a kernel in the sandbox, or ``[]`` without one.
+def command(
+    exe: str,
+    work: Path,
+    hide: Sequence[Path] = (),
+    limits: Limits | None = None,
+    uid: int | None = None,
+) -> list[str]:
+    """The command prefix that runs a process in the sandbox (see the module docstring).
 
     Parameters
     ----------
+    exe
+        The ``bwrap`` to run.
     work
-        The submission's work folder (the only writable place).
-    want
-        ``True``: a sandbox is required; ``False``: none; ``None``: when available.
+        The kernel's work folder: its only writable place besides ``/tmp``.
     hide
-        Folders the kernel must not see (replaced by empty ones).
+        Folders the kernel must never see (the submissions, the gradebook).
+    limits
+        Resource limits (default :class:`Limits`).
+    uid
+        The kernel's user id when the grader is root (:func:`kernel_uid`).
+    """
+    limits = limits or Limits()
+    work = Path(work).resolve()
+    args = [exe, "--unshare-pid", "--unshare-net", "--unshare-ipc", "--unshare-uts"]
+    args += ["--unshare-cgroup-try", "--die-with-parent", "--new-session"]
+    if uid is None:  # not root: a user namespace of our own, every capability dropped
+        args += ["--unshare-user", "--disable-userns", "--cap-drop", "ALL"]
+    else:  # root: keep only what dropping to the kernel's own user id needs
+        args += ["--cap-drop", "ALL"]
+        args += ["--cap-add", "CAP_SETUID", "--cap-add", "CAP_SETGID", "--cap-add", "CAP_SETPCAP"]
+    # ipykernel polls its parent's pid, which reads as 1 in the new PID namespace: say so.
+    args += ["--setenv", "JPY_PARENT_PID", "1"]
+    for folder in _SYSTEM:
+        if Path(folder).is_dir():
+            args += ["--ro-bind", folder, folder]
+    for link in _LINKED:
+        path = Path(link)
+        if path.is_symlink():
+            args += ["--symlink", os.readlink(path), link]
+        elif path.is_dir():
+            args += ["--ro-bind", link, link]
+    args += ["--dev", "/dev", "--proc", "/proc", "--size", str(limits.tmp_size), "--tmpfs", "/tmp"]
+    roots = _import_roots(hide)
+    for folder in _ancestors([*roots, work]):
+        if not _inside(folder, [Path(s) for s in _SYSTEM]):
+            args += ["--perms", "0755", "--dir", str(folder)]
+    for root in roots:
+        args += ["--ro-bind", str(root), str(root)]
+    for folder in sorted({Path(h).resolve() for h in hide}):
+        if any(folder.is_relative_to(r) for r in roots):
+            args += ["--tmpfs", str(folder)]  # inside something bound: emptied
+    args += ["--bind", str(work), str(work), "--chdir", str(work)]
+    args += ["prlimit", *limits.prlimit(), "--"]
+    if uid is not None:
+        args += ["setpriv", f"--reuid={uid}", f"--regid={uid}", "--clear-groups"]
+        args += ["--inh-caps=-all", "--bounding-set=-all", "--no-new-privs", "--"]
+    return args
+
+
+def prepare(work: Path, uid: int | None) -> None:
+    """Give the kernel's user id its work folder (root grader); a no-op otherwise."""
+    if uid is None:
+        return
+    for path in [work, *Path(work).rglob("*")]:
+        os.chown(path, uid, uid, follow_symlinks=False)
+    # bubblewrap, as root without capabilities, must still enter it to start there
+    os.chmod(work, 0o711)
+
+
+@functools.lru_cache(maxsize=1)
+def available() -> str | None:
+    """The path of a ``bwrap`` that can start a process in this sandbox here, else ``None``."""
+    exe = shutil.which("bwrap")
+    if exe is None:
+        return None
+    work = Path(_tempdir())
+    try:
+        uid = kernel_uid()
+        prepare(work, uid)
+        probe = subprocess.run(
+            [*command(exe, work, uid=uid), "true"], capture_output=True, timeout=60, check=False
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return exe if probe.returncode == 0 else None
+
+
+def _tempdir() -> str:
+    import tempfile
+
+    return tempfile.mkdtemp(prefix="labkit-sandbox-")
+
+
+_SELF_TEST = r"""
+import ctypes, json, os, resource, socket, sys
+hidden = json.loads(sys.argv[1])
+out = {}
+try:
+    open(os.path.join(sys.prefix, ".labkit-write-test"), "w")
+    out["write_prefix"] = True
+except OSError:
+    out["write_prefix"] = False
+libc = ctypes.CDLL(None, use_errno=True)
+MS_REMOUNT, MS_BIND = 32, 4096
+out["remount"] = libc.mount(None, sys.prefix.encode(), None, MS_REMOUNT | MS_BIND, None) == 0
+out["seen"] = [h for h in hidden if os.path.exists(h) and (not os.path.isdir(h) or os.listdir(h))]
+out["interfaces"] = [name for _, name in socket.if_nameindex()]
+status = dict(l.split(":", 1) for l in open("/proc/self/status").read().splitlines() if ":" in l)
+out["caps"] = int(status["CapEff"].strip(), 16)
+out["uid"] = os.getuid()
+out["limits"] = {
+    n: resource.getrlimit(getattr(resource, "RLIMIT_" + n.upper()))[1]
+    for n in ("as", "nproc", "fsize", "cpu", "nofile", "core")
+}
+print(json.dumps(out))
+"""
+
+
+def self_test(hide: Sequence[Path] = (), limits: Limits | None = None) -> None:
+    """Prove the sandbox in a real one: read-only system, hidden folders, no network, limits.
 
     Raises
     ------
-    GradingError
-        When ``want`` is True and no working bubblewrap is installed.
+    SandboxError
+        Naming what does not hold, and what to do (install bubblewrap, allow
+        user namespaces, or grade with ``--no-sandbox`` knowing what that exposes).
     """
-    if want is False:
-        return []
+    limits = limits or Limits()
     exe = available()
     if exe is None:
-        if want:
-            raise GradingError(
-                "no working bubblewrap sandbox (`bwrap`): install it (Debian: apt-get install "
-                "bubblewrap) or grade with --no-sandbox"
-            )
-        return []
-    return _args(exe, Path(work).resolve(), hide)
+        raise SandboxError(
+            "no working bubblewrap sandbox here (`bwrap` is missing or cannot create its "
+            "namespaces: Debian/Ubuntu `apt-get install bubblewrap`; in Docker allow user "
+            "namespaces; on Ubuntu 24.04 allow bwrap in AppArmor). Grading untrusted notebooks "
+            "without one lets a kernel read other submissions and change the batch: pass "
+            "--no-sandbox only for trusted work (docs/grading.md, section 4)"
+        )
+    work = Path(_tempdir())
+    hidden = [str(Path(h).resolve()) for h in hide]
+    try:
+        uid = kernel_uid()
+        prepare(work, uid)
+        run = subprocess.run(
+            [
+                *command(exe, work, hide, limits, uid),
+                sys.executable,
+                "-I",
+                "-c",
+                _SELF_TEST,
+                json.dumps(hidden),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            check=False,
+        )
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    try:
+        found = json.loads(run.stdout.strip().splitlines()[-1])
+    except (ValueError, IndexError):
+        raise SandboxError(
+            f"the sandbox's self-test did not run (exit {run.returncode}): "
+            f"{run.stderr.strip()[-300:]}"
+        ) from None
+    want = {
+        "as": limits.memory,
+        "nproc": limits.processes,
+        "fsize": limits.file_size,
+        "cpu": limits.cpu_seconds,
+        "nofile": limits.open_files,
+        "core": 0,
+    }
+    wrong = []
+    if found["write_prefix"]:
+        wrong.append("the interpreter's folder is writable")
+    if found["remount"]:
+        wrong.append("a read-only folder could be remounted read-write")
+    if found["seen"]:
+        wrong.append(f"hidden folders are visible: {', '.join(found['seen'])}")
+    if found["interfaces"] != ["lo"]:
+        wrong.append(f"network interfaces {found['interfaces']} (want loopback only)")
+    if found["caps"]:
+        wrong.append(f"the kernel holds capabilities ({found['caps']:#x})")
+    if uid is not None and found["uid"] != uid:
+        wrong.append(f"the kernel runs as uid {found['uid']}, not its own {uid}")
+    off = [k for k, v in want.items() if found["limits"].get(k) != v]
+    if off:
+        wrong.append(f"limits not in force: {', '.join(off)}")
+    if wrong:
+        raise SandboxError("the sandbox's self-test failed: " + "; ".join(wrong))
