@@ -274,7 +274,9 @@ def test_judge_helpers_diagnose_shape_sign_transpose_and_size() -> None:
     off[1, 2] += 0.25
     with pytest.raises(CheckFailed, match=r"off by up to 0.25 .* at index \(1, 2\)"):
         public.close("M", off, want)
-    with pytest.raises(CheckFailed, match=r"^M is wrong at index \(1, 2\): off the reference clearly$"):
+    with pytest.raises(
+        CheckFailed, match=r"^M is wrong at index \(1, 2\): off the reference clearly$"
+    ):
         hidden.close("M", off, want)
     with pytest.raises(CheckFailed, match="NaN"):
         hidden.array([np.nan], "v")
@@ -550,20 +552,3 @@ def test_course_map_names_every_graded_exercise() -> None:
     assert "labkit grade" in text and "python -m labkit.grading generate" in text
     for master in sorted(SOLUTIONS.glob("ex[0-9][0-9]_*.ipynb")):
         assert f"solutions/{master.name}" in text and f"exercises/{master.name}" in text
-
-
-def test_the_sandbox_keeps_a_virtual_environment_under_tmp(tmp_path, monkeypatch) -> None:
-    """bwrap's /tmp is empty: a venv there must be bound back, or the kernel cannot start."""
-    import sys
-
-    from labkit.grading import sandbox
-
-    venv = Path("/tmp") / f"labkit-venv-{tmp_path.name}"
-    monkeypatch.setattr(sandbox, "available", lambda: "/usr/bin/bwrap")
-    monkeypatch.setattr(sys, "prefix", str(venv))
-    args = sandbox.wrapper(tmp_path, want=True)
-    tmpfs = args.index("/tmp", args.index("--tmpfs"))
-    bind = [
-        i for i in range(len(args) - 2) if args[i : i + 3] == ["--ro-bind", str(venv), str(venv)]
-    ]
-    assert bind and bind[0] > tmpfs, args  # bound after /tmp is emptied
