@@ -13,7 +13,12 @@ from labkit.errors import LabkitError
 
 def add_grade_arguments(parser: argparse.ArgumentParser) -> None:
     """The arguments of ``labkit grade``."""
-    parser.add_argument("path", nargs="+", help="submitted notebooks or folders of them")
+    parser.add_argument(
+        "path",
+        nargs="+",
+        help="submitted notebooks or folders of them; `labkit grade merge A.csv B.csv ... "
+        "--csv ALL.csv` joins shard gradebooks",
+    )
     parser.add_argument(
         "--csv", default=None, help="write the gradebook here, and feedback pages next to it"
     )
@@ -36,6 +41,12 @@ def add_grade_arguments(parser: argparse.ArgumentParser) -> None:
         help="hard wall-clock seconds per submission (default 600)",
     )
     parser.add_argument("--seed", type=int, default=None, help="batch seed (default: random)")
+    parser.add_argument(
+        "--shard",
+        default=None,
+        metavar="K/N",
+        help="grade the K-th of N deterministic parts of the batch (same --seed on every shard)",
+    )
     box = parser.add_mutually_exclusive_group()
     box.add_argument(
         "--sandbox",
@@ -57,10 +68,36 @@ def _positive(value: float | None, flag: str) -> None:
         raise LabkitError(f"{flag} must be > 0, got {value:g}")
 
 
+def _shard(text: str | None) -> tuple[int, int] | None:
+    if text is None:
+        return None
+    try:
+        k, n = (int(x) for x in text.split("/"))
+    except ValueError:
+        raise LabkitError(f"--shard takes K/N, e.g. --shard 2/3; got {text!r}") from None
+    if not 1 <= k <= n:
+        raise LabkitError(f"--shard K/N needs 1 <= K <= N, got {text!r}")
+    return k, n
+
+
+def merge_main(args: argparse.Namespace) -> int:
+    """``labkit grade merge A.csv B.csv ... --csv ALL.csv``: one gradebook from shard gradebooks."""
+    from labkit.grading.report import merge_csv
+
+    if not args.csv:
+        raise LabkitError("labkit grade merge needs --csv OUT.csv, the merged gradebook to write")
+    rows = merge_csv(args.path[1:], args.csv)
+    print(f"merged {len(args.path) - 1} gradebooks, {rows} submissions: {args.csv}")
+    return 0
+
+
 def grade_main(args: argparse.Namespace) -> int:
     """Grade, print the table, write CSV + feedback; 0 when every submission was scored, else 2."""
     import secrets
+    import time
 
+    if args.path[0] == "merge" and not Path("merge").exists():
+        return merge_main(args)
     from labkit.grading.grader import (
         DEFAULT_CELL_TIMEOUT,
         DEFAULT_TIME_LIMIT,
@@ -68,6 +105,7 @@ def grade_main(args: argparse.Namespace) -> int:
         Options,
         grade,
     )
+    from labkit.grading.html import write_html
     from labkit.grading.report import format_table, write_answers, write_csv, write_feedback
 
     _positive(args.timeout, "--timeout")
@@ -80,20 +118,30 @@ def grade_main(args: argparse.Namespace) -> int:
         sandbox=not args.no_sandbox,
         seed=args.seed if args.seed is not None else secrets.randbits(32),
     )
+    start = time.perf_counter()
     grades = grade(
         args.path,
         exercise=args.exercise,
         exercises_dir=args.exercises,
         options=options,
         workers=args.workers,
+        shard=_shard(args.shard),
     )
+    wall = time.perf_counter() - start
     print(format_table(grades), end="")
+    slowest = sorted(grades, key=lambda g: -g.seconds)[:3]
+    print(
+        f"\n{len(grades)} submissions in {wall:.0f} s (seed {options.seed}); slowest: "
+        + ", ".join(f"{g.name or g.path.name} {g.seconds:.0f} s" for g in slowest)
+    )
     if args.csv:
         csv_path = write_csv(grades, args.csv)
         folder = csv_path.with_name(csv_path.stem + "-feedback")
         write_feedback(grades, folder)
+        index = write_html(grades, folder)
         answers = write_answers(grades, csv_path.with_name(csv_path.stem + "-answers.md"))
-        print(f"gradebook: {csv_path}; feedback pages: {folder}{os.sep}")
+        print(f"gradebook: {csv_path}; feedback pages (HTML and Markdown): {folder}{os.sep}")
+        print(f"the class at a glance: {index}")
         if answers:
             print(f"written answers with rubric, to mark by hand: {answers}")
     bad = [g for g in grades if g.status not in SCORED]

@@ -587,6 +587,7 @@ def grade(
     options: Options | None = None,
     workers: int | None = None,
     progress: bool | None = None,
+    shard: tuple[int, int] | None = None,
 ) -> list[NotebookGrade]:
     """Grade every submission under ``paths``; one bad submission is a status, never an error.
 
@@ -604,7 +605,12 @@ def grade(
     workers
         Submissions graded at once (default: one per core; 1: in this process).
     progress
-        Show a tqdm bar (default: on a terminal).
+        Show a tqdm bar with the submissions done, running and left, and a
+        line per submission as it finishes (default: on a terminal).
+    shard
+        ``(k, n)``: grade only the k-th of n deterministic parts of the batch
+        (:func:`in_shard`), for a class spread over several machines; each
+        submission keeps the seed it has in the whole batch.
 
     Returns
     -------
@@ -634,6 +640,8 @@ def grade(
     handouts: dict[str, Handout] = {}
     jobs = []
     for path, name in zip(notebooks, _batch_names(notebooks, roots), strict=True):
+        if shard is not None and not in_shard(name, *shard):
+            continue
         # everything is read before any kernel runs
         data, refused = _read(path)
         ex, note = _exercise_of(path, data, exercise)
@@ -653,6 +661,10 @@ def grade(
     def done(i: int, g: NotebookGrade) -> None:
         grades[i] = g
         bar.update()
+        left = bar.total - bar.n
+        bar.set_postfix(running=min(workers, left), left=max(0, left - workers), refresh=False)
+        if show:
+            bar.write(status_line(g), file=sys.stderr)
 
     try:
         if workers == 1 or len(jobs) == 1:
@@ -669,6 +681,28 @@ def grade(
     finally:
         bar.close()
     return [g for g in grades if g is not None]
+
+
+def in_shard(name: str, k: int, n: int) -> bool:
+    """Whether the submission ``name`` belongs to shard ``k`` of ``n`` (1-based).
+
+    Decided by a hash of the name alone, so every machine that grades the
+    same batch agrees, whatever order it lists the files in.
+
+    Raises
+    ------
+    GradingError
+        Unless ``1 <= k <= n``.
+    """
+    if not (isinstance(k, int) and isinstance(n, int) and 1 <= k <= n):
+        raise GradingError(f"a shard is K/N with 1 <= K <= N, got {k}/{n}")
+    return int(hashlib.sha256(name.encode()).hexdigest(), 16) % n == k - 1
+
+
+def status_line(g: NotebookGrade) -> str:
+    """One line for a finished submission: name, status, points, time."""
+    score = f"{g.points:g}/{g.max_points:g}" if g.results else "-"
+    return f"{g.name or g.path.name}: {g.status}, {score} points, {g.seconds:.0f} s"
 
 
 def hidden_folders(roots: list[Path], notebooks: list[Path]) -> set[str]:

@@ -208,3 +208,57 @@ def write_answers(grades: list[NotebookGrade], path: str | Path) -> Path | None:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(lines), encoding="utf-8")
     return path
+
+
+def merge_csv(paths: list[str | Path], out: str | Path) -> int:
+    """Join shard gradebooks (same exercise and seed) into one CSV; return its number of rows.
+
+    Columns are the union in first-seen order; rows keep their shard's values.
+
+    Raises
+    ------
+    GradingError
+        For no input, a missing file, a file that is not a labkit gradebook,
+        or a submission that appears in two of them (overlapping shards).
+    """
+    from labkit.grading.registry import GradingError
+
+    if not paths:
+        raise GradingError("nothing to merge: name the shard gradebooks (A.csv B.csv ...)")
+    header: list[str] = []
+    rows: list[dict[str, str]] = []
+    seen: dict[str, str] = {}
+    for path in map(Path, paths):
+        if not path.is_file():
+            raise GradingError(f"{path}: no such gradebook")
+        with path.open(newline="", encoding="utf-8") as f:
+            reader = csv.DictReader(f)
+            if not reader.fieldnames or reader.fieldnames[:3] != [
+                "submission",
+                "exercise",
+                "status",
+            ]:
+                raise GradingError(
+                    f"{path}: not a labkit gradebook (its first column is not 'submission')"
+                )
+            header += [c for c in reader.fieldnames if c not in header]
+            for row in reader:
+                name = row["submission"]
+                if name in seen:
+                    raise GradingError(
+                        f"{name} is in both {seen[name]} and {path}: the shards overlap "
+                        f"(grade each with the same N and a different K)"
+                    )
+                seen[name] = str(path)
+                rows.append(row)
+    rows.sort(key=lambda r: r["submission"])
+    # the bookkeeping columns stay last, as in one run's gradebook
+    tail = [c for c in ("seconds", "seed", "sandboxed", "notes") if c in header]
+    header = [c for c in header if c not in tail] + tail
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with out.open("w", newline="", encoding="utf-8") as f:
+        w = csv.DictWriter(f, fieldnames=header)
+        w.writeheader()
+        w.writerows(rows)  # cells were neutralised when each shard wrote them
+    return len(rows)

@@ -1,0 +1,212 @@
+"""Grading the way instructors work: pytest items and junit XML, shards, HTML feedback.
+
+One folder of ex09 hand-ins (solved, half-solved, blank) is graded by
+``python -m pytest --labkit-grade`` and by ``labkit grade`` on the same seed;
+the HTML feedback is opened in Chromium.
+"""
+
+from __future__ import annotations
+
+import csv
+import shutil
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import nbformat
+import pytest
+
+from labkit import cli
+from labkit.grading import grader, html, report
+from labkit.grading.grader import NotebookGrade, Options, grade
+from labkit.grading.judge import CheckResult
+
+REPO = Path(__file__).resolve().parents[1]
+EX09 = "ex09_loop_modes.ipynb"
+SEED = 5
+
+
+def _half_solved() -> nbformat.NotebookNode:
+    """The exercise with the solution's first solved cell put back (one function written)."""
+    sol = {c.get("id"): c for c in nbformat.read(REPO / "solutions" / EX09, as_version=4).cells}
+    nb = nbformat.read(REPO / "exercises" / EX09, as_version=4)
+    for cell in nb.cells:
+        if cell.cell_type == "code" and "NotImplementedError" in cell.source:
+            cell.source = sol[cell.get("id")].source
+            break
+    return nb
+
+
+@pytest.fixture(scope="module")
+def hand_ins(tmp_path_factory) -> Path:
+    subs = tmp_path_factory.mktemp("hand-ins") / "subs"
+    subs.mkdir()
+    shutil.copy(REPO / "solutions" / EX09, subs / "ex09_alice.ipynb")
+    nbformat.write(_half_solved(), subs / "ex09_bob.ipynb")
+    shutil.copy(REPO / "exercises" / EX09, subs / "ex09_carol.ipynb")
+    # nothing else in the folder is run or imported while grading
+    (subs / "conftest.py").write_text("raise SystemExit('a hand-in conftest ran')\n")
+    (subs / "test_points.py").write_text("def test_full_marks():\n    pass\n")
+    return subs
+
+
+@pytest.fixture(scope="module")
+def pytest_run(hand_ins: Path, tmp_path_factory) -> dict:
+    out = tmp_path_factory.mktemp("pytest-grade")
+    run = subprocess.run(
+        [
+            sys.executable, "-m", "pytest", "--labkit-grade", str(hand_ins),
+            "--labkit-seed", str(SEED), "--labkit-csv", str(out / "grades.csv"),
+            "--junitxml", str(out / "junit.xml"), "-p", "no:cacheprovider", "-q",
+        ],
+        capture_output=True, text=True, timeout=600, check=False, cwd=out,
+    )  # fmt: skip
+    return {"run": run, "out": out}
+
+
+def _csv(path: Path) -> dict[str, dict[str, str]]:
+    return {r["submission"]: r for r in csv.DictReader(path.open(encoding="utf-8"))}
+
+
+def test_pytest_grades_each_check_as_a_test_with_points_in_junit_xml(pytest_run) -> None:
+    run, out = pytest_run["run"], pytest_run["out"]
+    assert "a hand-in conftest ran" not in run.stdout + run.stderr
+    assert run.returncode == 1, run.stdout[-3000:]  # some checks fail: a failing session
+    cases = {}
+    for case in ET.parse(out / "junit.xml").getroot().iter("testcase"):
+        props = {p.get("name"): p.get("value") for p in case.iter("property")}
+        failed = case.find("failure") is not None
+        cases[(Path(case.get("classname", "")).name, case.get("name"))] = (props, failed)
+    names = {name for _, name in cases}
+    assert names == {"ex09.sleep", "ex09.no_drift"}  # the test file was not collected
+    by_sub: dict[str, dict[str, tuple]] = {}
+    for (_, check), (props, failed) in cases.items():
+        by_sub.setdefault(props["submission"], {})[check] = (float(props["points"]), failed)
+    assert by_sub["ex09_alice.ipynb"] == {"ex09.sleep": (2.0, False), "ex09.no_drift": (3.0, False)}
+    assert by_sub["ex09_carol.ipynb"] == {"ex09.sleep": (0.0, True), "ex09.no_drift": (0.0, True)}
+    bob = by_sub["ex09_bob.ipynb"]
+    assert bob["ex09.sleep"] == (2.0, False) and bob["ex09.no_drift"][1]
+    assert "0/3 points" in run.stdout and "not implemented" in run.stdout
+
+
+def test_pytest_and_labkit_grade_give_the_same_scores_on_the_same_seed(
+    pytest_run, hand_ins: Path, tmp_path: Path
+) -> None:
+    from_pytest = _csv(pytest_run["out"] / "grades.csv")
+    assert (
+        cli.main(["grade", str(hand_ins), "--seed", str(SEED), "--csv", str(tmp_path / "g.csv")])
+        == 0
+    )
+    from_cli = _csv(tmp_path / "g.csv")
+    assert (
+        set(from_pytest) == set(from_cli) == {f"ex09_{n}.ipynb" for n in ("alice", "bob", "carol")}
+    )
+    for name, row in from_cli.items():
+        for key in ("status", "points", "max_points", "ex09.sleep", "ex09.no_drift", "seed"):
+            assert from_pytest[name][key] == row[key], (name, key)
+    assert (pytest_run["out"] / "grades-feedback" / "index.html").is_file()
+
+
+def test_nbmake_on_hand_ins_points_to_labkit_grade(hand_ins: Path, tmp_path: Path) -> None:
+    only = tmp_path / "subs"
+    only.mkdir()
+    shutil.copy(hand_ins / "ex09_carol.ipynb", only)
+    run = subprocess.run(
+        [sys.executable, "-m", "pytest", "--nbmake", str(only), "-p", "no:cacheprovider", "-q"],
+        capture_output=True, text=True, timeout=300, check=False, cwd=tmp_path,
+    )  # fmt: skip
+    assert "passed" in run.stdout  # nbmake passes a blank hand-in ...
+    assert "--labkit-grade" in run.stdout  # ... and says how to grade it
+
+
+def test_three_shards_merged_equal_one_run_row_for_row(hand_ins: Path, tmp_path: Path) -> None:
+    parts = []
+    for k in (1, 2, 3):
+        path = tmp_path / f"shard{k}.csv"
+        code = cli.main(
+            ["grade", str(hand_ins), "--seed", "9", "--shard", f"{k}/3", "--csv", str(path)]
+        )
+        assert code == 0
+        parts.append(path)
+    assert cli.main(["grade", "merge", *map(str, parts), "--csv", str(tmp_path / "all.csv")]) == 0
+    assert (
+        cli.main(["grade", str(hand_ins), "--seed", "9", "--csv", str(tmp_path / "one.csv")]) == 0
+    )
+    merged, one = _csv(tmp_path / "all.csv"), _csv(tmp_path / "one.csv")
+    assert set(merged) == set(one)
+    for name in one:
+        for key, value in one[name].items():
+            if key != "seconds":
+                assert merged[name][key] == value, (name, key)
+
+
+def test_shards_partition_any_batch_and_bad_shards_are_refused() -> None:
+    names = [f"student{i}/ex05.ipynb" for i in range(200)]
+    owners = [[k for k in (1, 2, 3) if grader.in_shard(n, k, 3)] for n in names]
+    assert all(len(o) == 1 for o in owners)
+    assert min(sum(o == [k] for o in owners) for k in (1, 2, 3)) > 40  # roughly even
+    with pytest.raises(grader.GradingError, match="1 <= K <= N"):
+        grader.in_shard("x", 4, 3)
+    assert cli.main(["grade", "x", "--shard", "0/3"]) != 0
+
+
+def test_merging_overlapping_shards_is_an_error(tmp_path: Path) -> None:
+    g = NotebookGrade(Path("a.ipynb"), "ex09", "graded", name="a.ipynb")
+    one = report.write_csv([g], tmp_path / "a.csv")
+    with pytest.raises(grader.GradingError, match="shards overlap"):
+        report.merge_csv([one, one], tmp_path / "m.csv")
+    (tmp_path / "x.csv").write_text("name,score\nbob,3\n")
+    with pytest.raises(grader.GradingError, match="not a labkit gradebook"):
+        report.merge_csv([tmp_path / "x.csv"], tmp_path / "m.csv")
+
+
+def test_progress_shows_each_submission_as_it_finishes(hand_ins: Path, capsys) -> None:
+    grades = grade(hand_ins / "ex09_carol.ipynb", options=Options(seed=1), progress=True)
+    err = capsys.readouterr().err
+    assert grader.status_line(grades[0]) in err and "0/5 points" in err
+
+
+# ------------------------------------------------------------------ HTML feedback
+
+
+def _grade_with_maths() -> NotebookGrade:
+    g = NotebookGrade(Path("ex05_dana.ipynb"), "ex05", grader.GRADED, name="ex05_dana.ipynb")
+    g.results = [
+        CheckResult("ex05.linearize", 2, 2, "pass"),
+        CheckResult("ex05.gains", 0, 2, "fail", "the gains use $Q_{uu}^{-1}$ without $\\mu I$"),
+    ]
+    g.answers = {
+        "ex05.q1": "It grows: $\\mu \\leftarrow \\mu f$. <script>window.owned = 1</script>"
+    }
+    return g
+
+
+def test_the_feedback_page_renders_maths_and_no_raw_markdown_in_chromium(
+    browser, tmp_path: Path
+) -> None:
+    other = NotebookGrade(Path("ex05_erin.ipynb"), "ex05", grader.GRADED, name="ex05_erin.ipynb")
+    other.results = [CheckResult("ex05.linearize", 0, 2, "fail", "A is transposed"),
+                     CheckResult("ex05.gains", 2, 2, "pass")]  # fmt: skip
+    index = html.write_html([_grade_with_maths(), other], tmp_path)
+    page = browser.new_page()
+    dana = next(tmp_path.glob("ex05_dana-*.html"))
+    page.goto(dana.as_uri())
+    maths = page.eval_on_selector_all(
+        "math", "els => els.map(e => e.getBoundingClientRect().width)"
+    )
+    assert len(maths) == 3 and all(w > 5 for w in maths), maths  # MathML laid out, not text
+    text = page.inner_text("body")
+    assert "$" not in text and "**" not in text and "\\mu" not in text
+    assert "<script>" in text and page.evaluate("window.owned") is None  # shown, never run
+    assert "2/4 points" in text and "sandboxed" in text
+    page.goto(index.as_uri())
+    assert page.locator("img[alt='full points per check']").count() == 1
+    first = lambda: page.inner_text("tbody tr:first-child td:first-child")  # noqa: E731
+    page.click("th:has-text('ex05.linearize')")
+    assert first() == "ex05_erin.ipynb"  # 0 points first
+    page.click("th:has-text('ex05.linearize')")
+    assert first() == "ex05_dana.ipynb"
+    page.click(f"text={first()}")
+    assert page.url.endswith(".html") and "ex05_dana" in page.url
+    page.close()
