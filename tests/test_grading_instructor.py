@@ -210,3 +210,86 @@ def test_the_feedback_page_renders_maths_and_no_raw_markdown_in_chromium(
     page.click(f"text={first()}")
     assert page.url.endswith(".html") and "ex05_dana" in page.url
     page.close()
+
+
+# ------------------------------------------------------------------ LMS gradebooks
+
+
+def _g(name: str, ex: str, points: float) -> NotebookGrade:
+    g = NotebookGrade(Path(name), ex, grader.GRADED, name=name)
+    g.results = [CheckResult(f"{ex}.x", points, 5, "pass" if points == 5 else "fail")]
+    return g
+
+
+def _roster(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "roster.csv"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def test_the_roster_maps_folders_files_and_names_to_lms_ids_and_lists_the_rest(
+    tmp_path: Path,
+) -> None:
+    from labkit.grading import lms
+
+    roster = _roster(
+        tmp_path,
+        "submission,lms_id,name,email,section\n"
+        "alice,101,Alice A,alice@uni.edu,S1\nbob,102,Bob B,bob@uni.edu,S1\n"
+        "张三,103,张三,zhang@uni.edu,S2\ndave,104,Dave D,dave@uni.edu,S2\n",
+    )
+    grades = [
+        _g("alice/ex09_loop_modes.ipynb", "ex09", 5),  # a folder per student
+        _g("alice/ex10_control_rates.ipynb", "ex10", 4),
+        _g("ex09_bob.ipynb", "ex09", 3),  # the exercise id, then the name
+        _g("ex09_张三.ipynb", "ex09", 2),
+        _g("ex09_mallory.ipynb", "ex09", 5),  # in no roster row
+    ]
+    m = lms.match(grades, lms.read_roster(roster))
+    assert m.points == {"101": {"ex09": 5, "ex10": 4}, "102": {"ex09": 3}, "103": {"ex09": 2}}
+    assert m.unmatched == ["ex09_mallory.ipynb"]
+    assert [s.submission for s in m.missing] == ["dave"]
+    canvas = list(csv.reader(lms.write_canvas(m, tmp_path / "c.csv").open(encoding="utf-8")))
+    assert canvas[0][:5] == ["Student", "ID", "SIS User ID", "SIS Login ID", "Section"]
+    assert canvas[0][5].startswith("ex09 ") and canvas[0][6].startswith("ex10 ")
+    assert canvas[1][0] == "Points Possible"
+    assert canvas[1][5] == f"{grader.get_exercise('ex09').max_points:g}"
+    assert canvas[2][:2] == ["Alice A", "101"] and canvas[2][5:] == ["5", "4"]
+    assert canvas[5][:2] == ["Dave D", "104"] and canvas[5][5:] == ["", ""]  # no hand-in: blank
+    moodle = list(csv.reader(lms.write_moodle(m, tmp_path / "m.csv").open(encoding="utf-8")))
+    assert moodle[0][:2] == ["ID number", "Email address"]
+    assert moodle[3] == ["103", "zhang@uni.edu", "2", ""]
+
+
+def test_two_hand_ins_of_one_exercise_for_one_student_are_never_guessed(tmp_path: Path) -> None:
+    from labkit.grading import lms
+
+    roster = lms.read_roster(_roster(tmp_path, "submission,lms_id\nalice,1\n"))
+    grades = [_g("alice/ex09_a.ipynb", "ex09", 5), _g("alice/ex09_b.ipynb", "ex09", 0)]
+    with pytest.raises(grader.GradingError, match="both ex09 of alice"):
+        lms.match(grades, roster)
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("name,id\nalice,1\n", "needs the columns 'submission' and 'lms_id'"),
+        ("submission,lms_id\nalice,\n", "line 2"),
+        ("submission,lms_id\nalice,1\nalice,2\n", "submission listed twice: alice"),
+        ("submission,lms_id\nalice,1\nbob,1\n", "lms_id listed twice: 1"),
+    ],
+)
+def test_a_bad_roster_is_a_clear_error(tmp_path: Path, text: str, match: str) -> None:
+    from labkit.grading import lms
+
+    with pytest.raises(grader.GradingError, match=match):
+        lms.read_roster(_roster(tmp_path, text))
+
+
+def test_a_roster_name_cannot_become_a_spreadsheet_formula(tmp_path: Path) -> None:
+    from labkit.grading import lms
+
+    roster = lms.read_roster(_roster(tmp_path, 'submission,lms_id,name\nx,1,"=HYPERLINK(""a"")"\n'))
+    m = lms.match([_g("x/ex09_a.ipynb", "ex09", 5)], roster)
+    rows = list(csv.reader(lms.write_canvas(m, tmp_path / "c.csv").open(encoding="utf-8")))
+    assert rows[2][0].startswith("'=")

@@ -42,6 +42,12 @@ def add_grade_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--seed", type=int, default=None, help="batch seed (default: random)")
     parser.add_argument(
+        "--roster",
+        default=None,
+        help="a CSV mapping submissions to LMS ids (columns submission, lms_id, ...): also "
+        "write Canvas and Moodle import files next to --csv",
+    )
+    parser.add_argument(
         "--shard",
         default=None,
         metavar="K/N",
@@ -80,6 +86,21 @@ def _shard(text: str | None) -> tuple[int, int] | None:
     return k, n
 
 
+def _lms_exports(grades, roster: str, csv_path: Path) -> None:
+    """Canvas and Moodle import files from the roster; what did not match is listed."""
+    from labkit.grading.lms import match, read_roster, write_canvas, write_moodle
+
+    m = match(grades, read_roster(roster))
+    canvas = write_canvas(m, csv_path.with_name(csv_path.stem + "-canvas.csv"))
+    moodle = write_moodle(m, csv_path.with_name(csv_path.stem + "-moodle.csv"))
+    print(f"LMS imports: {canvas} (Canvas), {moodle} (Moodle)")
+    if m.unmatched:
+        print(f"labkit: in no roster row: {', '.join(m.unmatched)}", file=sys.stderr)
+    if m.missing:
+        names = ", ".join(s.submission for s in m.missing)
+        print(f"labkit: roster students without a graded hand-in: {names}", file=sys.stderr)
+
+
 def merge_main(args: argparse.Namespace) -> int:
     """``labkit grade merge A.csv B.csv ... --csv ALL.csv``: one gradebook from shard gradebooks."""
     from labkit.grading.report import merge_csv
@@ -111,6 +132,8 @@ def grade_main(args: argparse.Namespace) -> int:
     _positive(args.timeout, "--timeout")
     _positive(args.time_limit, "--time-limit")
     _positive(args.workers, "--workers")
+    if args.roster and not args.csv:
+        raise LabkitError("--roster needs --csv: the LMS files are written next to the gradebook")
     options = Options(
         cell_timeout=args.timeout or DEFAULT_CELL_TIMEOUT,
         time_limit=args.time_limit or DEFAULT_TIME_LIMIT,
@@ -142,6 +165,8 @@ def grade_main(args: argparse.Namespace) -> int:
         answers = write_answers(grades, csv_path.with_name(csv_path.stem + "-answers.md"))
         print(f"gradebook: {csv_path}; feedback pages (HTML and Markdown): {folder}{os.sep}")
         print(f"the class at a glance: {index}")
+        if args.roster:
+            _lms_exports(grades, args.roster, csv_path)
         if answers:
             print(f"written answers with rubric, to mark by hand: {answers}")
     bad = [g for g in grades if g.status not in SCORED]
