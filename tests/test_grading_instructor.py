@@ -293,3 +293,68 @@ def test_a_roster_name_cannot_become_a_spreadsheet_formula(tmp_path: Path) -> No
     m = lms.match([_g("x/ex09_a.ipynb", "ex09", 5)], roster)
     rows = list(csv.reader(lms.write_canvas(m, tmp_path / "c.csv").open(encoding="utf-8")))
     assert rows[2][0].startswith("'=")
+
+
+# ------------------------------------------------------------------ GitHub Classroom
+
+
+CLASSROOM = REPO / "deploy" / "github-classroom" / "template"
+
+
+def _workflow() -> dict:
+    import yaml
+
+    return yaml.safe_load((CLASSROOM / ".github" / "workflows" / "classroom.yml").read_text())
+
+
+def test_the_classroom_workflow_is_valid_and_wires_the_grader_to_the_reporter() -> None:
+    flow = _workflow()
+    assert set(flow["on"]) >= {"push"}
+    (job,) = flow["jobs"].values()
+    steps = {s.get("id") or s.get("name"): s for s in job["steps"]}
+    assert "labkit" in steps and "--github-classroom" in steps["labkit"]["run"]
+    reporter = next(s for s in job["steps"] if "autograding-grading-reporter" in s.get("uses", ""))
+    runners = [r.strip() for r in reporter["with"]["runners"].split(",")]
+    for runner in runners:  # the reporter reads <RUNNER>_RESULTS for each runner id
+        assert runner in steps
+        assert reporter["env"][f"{runner.upper()}_RESULTS"] == (
+            "${{ steps." + runner + ".outputs.result }}"
+        )
+    assert reporter.get("if") == "always()"  # report even when a notebook did not run
+    assert job["env"]["EXERCISE"].startswith("ex")
+
+
+@pytest.mark.parametrize(("notebook", "full"), [("solutions", True), ("exercises", False)])
+def test_the_workflows_command_grades_a_fresh_clone(tmp_path: Path, notebook: str, full: bool):
+    """The Grade step's own command, run in a copy of the template with a hand-in."""
+    import base64
+    import json
+    import os
+
+    clone = tmp_path / "assignment"
+    shutil.copytree(CLASSROOM, clone)
+    shutil.copy(REPO / notebook / EX09, clone / EX09)
+    (job,) = _workflow()["jobs"].values()
+    step = next(s for s in job["steps"] if s.get("id") == "labkit")
+    output = tmp_path / "github_output"
+    env = {
+        **os.environ,
+        "EXERCISE": "ex09",
+        "GITHUB_OUTPUT": str(output),
+        "RUNNER_TEMP": str(tmp_path / "runner"),
+        "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}",
+    }
+    # The runner's sudo keeps the named variables; here (root, or not) run the command as is.
+    script = 'sudo() { shift; "$@"; }\n' + step["run"]
+    run = subprocess.run(
+        ["bash", "-e", "-c", script], cwd=clone, env=env, capture_output=True, text=True,
+        timeout=400, check=False,
+    )  # fmt: skip
+    assert run.returncode == 0, run.stderr[-2000:]
+    line = output.read_text().strip().splitlines()[-1]
+    result = json.loads(base64.b64decode(line.removeprefix("result=")))
+    assert result["max_score"] == grader.get_exercise("ex09").max_points
+    scores = {t["name"]: t["score"] for t in result["tests"]}
+    assert set(scores) == set(grader.get_exercise("ex09").checks)
+    assert (sum(scores.values()) == result["max_score"]) is full
+    assert result["status"] == ("pass" if full else "fail")

@@ -42,6 +42,12 @@ def add_grade_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--seed", type=int, default=None, help="batch seed (default: random)")
     parser.add_argument(
+        "--github-classroom",
+        action="store_true",
+        help="report the points as GitHub Classroom's autograding reporter reads them "
+        "(the step output `result`, in $GITHUB_OUTPUT)",
+    )
+    parser.add_argument(
         "--roster",
         default=None,
         help="a CSV mapping submissions to LMS ids (columns submission, lms_id, ...): also "
@@ -132,6 +138,11 @@ def grade_main(args: argparse.Namespace) -> int:
     _positive(args.timeout, "--timeout")
     _positive(args.time_limit, "--time-limit")
     _positive(args.workers, "--workers")
+    if args.github_classroom and not os.environ.get("GITHUB_OUTPUT"):
+        raise LabkitError(
+            "--github-classroom writes the step output in GitHub Actions: $GITHUB_OUTPUT is "
+            "not set here (set it to a file to try it locally)"
+        )
     if args.roster and not args.csv:
         raise LabkitError("--roster needs --csv: the LMS files are written next to the gradebook")
     options = Options(
@@ -169,6 +180,10 @@ def grade_main(args: argparse.Namespace) -> int:
             _lms_exports(grades, args.roster, csv_path)
         if answers:
             print(f"written answers with rubric, to mark by hand: {answers}")
+    if args.github_classroom:
+        from labkit.grading.classroom import write_output
+
+        print(f"GitHub Classroom result: {write_output(grades)}")
     bad = [g for g in grades if g.status not in SCORED]
     for g in bad:
         print(f"labkit: {g.name or g.path}: {g.status}", file=sys.stderr)
