@@ -5,8 +5,11 @@ The class mixes solved, half-solved, blank and hostile notebooks of exercise 5
 not JSON). Prints the wall time per submission of each run and the speed-up
 of parallel (``--workers``, default one per core) over serial grading, both
 measured here on the same class, and checks that both give the same scores.
+From the parallel run it gives the throughput in submissions per minute per
+core and what that makes of a class of 200 on a 16-core server (assuming the
+per-core rate holds, which the serial/parallel ratio here checks for 2 cores).
 
-Run: ``python bench/grading.py [--copies 30] [--workers N]``.
+Run: ``python bench/grading.py [--copies 30] [--workers N] [--no-sandbox]``.
 """
 
 from __future__ import annotations
@@ -68,10 +71,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--copies", type=int, default=30, help="submissions in the class")
     parser.add_argument("--workers", type=int, default=os.cpu_count(), help="parallel workers")
+    parser.add_argument("--no-sandbox", action="store_true", help="grade without the sandbox")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="labkit-bench-grading-") as tmp:
         kinds = write_class(Path(tmp), args.copies)
-        options = Options(seed=1, cell_timeout=120, time_limit=600)
+        options = Options(seed=1, cell_timeout=120, time_limit=600, sandbox=not args.no_sandbox)
         runs = {}
         for label, workers in (("serial", 1), (f"parallel ({args.workers} workers)", args.workers)):
             start = time.perf_counter()
@@ -84,6 +88,10 @@ def main() -> None:
     for label, (wall, _) in runs.items():
         print(f"{label:<24} {wall:7.1f} s in all, {wall / n:5.2f} s per submission")
     print(f"parallel over serial speed-up: {t_serial / t_par:.2f}x")
+    cores = min(args.workers, os.cpu_count() or 1)
+    per_core = n / (t_par / 60) / cores
+    print(f"throughput: {per_core:.2f} submissions per minute per core ({cores} cores)")
+    print(f"a class of 200 on 16 cores at that rate: {200 / (per_core * 16):.1f} min")
     print(f"same scores serial and parallel: {serial == par}")
 
 

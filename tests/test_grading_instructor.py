@@ -358,3 +358,23 @@ def test_the_workflows_command_grades_a_fresh_clone(tmp_path: Path, notebook: st
     assert set(scores) == set(grader.get_exercise("ex09").checks)
     assert (sum(scores.values()) == result["max_score"]) is full
     assert result["status"] == ("pass" if full else "fail")
+
+
+def test_the_shard_recipes_cover_every_shard_once_with_one_seed() -> None:
+    import yaml
+
+    folder = REPO / "deploy" / "grading-shards"
+    job = yaml.safe_load((folder / "kubernetes-indexed-job.yaml").read_text())
+    assert job["kind"] == "Job" and job["spec"]["completionMode"] == "Indexed"
+    (container,) = job["spec"]["template"]["spec"]["containers"]
+    env = {e["name"]: e["value"] for e in container["env"]}
+    assert int(env["SHARDS"]) == job["spec"]["completions"]
+    command = " ".join(container["args"])
+    assert '--shard "$((JOB_COMPLETION_INDEX + 1))/$SHARDS"' in command and '"$SEED"' in command
+    flow = yaml.safe_load((folder / "github-actions-matrix.yml").read_text())
+    shard = flow["jobs"]["shard"]
+    assert shard["strategy"]["matrix"]["shard"] == list(range(1, int(shard["env"]["SHARDS"]) + 1))
+    runs = " ".join(s.get("run", "") for s in shard["steps"])
+    assert '--shard "${{ matrix.shard }}/$SHARDS"' in runs and '--seed "$SEED"' in runs
+    merge = " ".join(s.get("run", "") for s in flow["jobs"]["merge"]["steps"])
+    assert "labkit grade merge" in merge and flow["jobs"]["merge"]["needs"] == "shard"
