@@ -438,3 +438,34 @@ def test_a_grader_that_is_not_root_grades_in_its_own_user_namespace() -> None:
     assert rows["ex09_bob.ipynb"]["points"] == "0"
     assert {r["sandboxed"] for r in rows.values()} == {"yes"}
     shutil.rmtree(home, ignore_errors=True)
+
+
+# ------------------------------------------------------------------ similarity, never points
+
+
+def test_similarity_finds_the_solution_labkits_source_and_a_classmate_never_the_handout(
+    tmp_path: Path,
+) -> None:
+    from labkit.grading.similarity import compare
+
+    ex05 = "ex05_ilqg_from_scratch.ipynb"
+    sol = nbformat.read(REPO / "solutions" / ex05, as_version=4)
+    renamed = nbformat.read(REPO / "solutions" / ex05, as_version=4)
+    for cell in renamed.cells:  # the same solution with other names
+        cell.source = cell.source.replace("Quu", "H").replace("ks", "gains_ff")
+    wrapper = nbformat.read(REPO / "exercises" / ex05, as_version=4)
+    library = (REPO / "labkit" / "mpc" / "planners" / "backward_pass.py").read_text()
+    wrapper.cells.append(nbformat.v4.new_code_cell(library))
+    for name, nb in {"copy": sol, "renamed": renamed, "wrapper": wrapper}.items():
+        nbformat.write(nb, tmp_path / f"ex05_{name}.ipynb")
+    shutil.copy(REPO / "exercises" / ex05, tmp_path / "ex05_blank.ipynb")
+    grades = [
+        NotebookGrade(p, "ex05", grader.GRADED, name=p.name) for p in sorted(tmp_path.glob("*"))
+    ]
+    found = {(p.submission, p.other) for p in compare(grades)}
+    assert ("ex05_copy.ipynb", "solution") in found
+    assert ("ex05_renamed.ipynb", "solution") in found
+    assert ("ex05_copy.ipynb", "ex05_renamed.ipynb") in found  # classmates, both ways
+    assert ("ex05_renamed.ipynb", "ex05_copy.ipynb") in found
+    assert ("ex05_wrapper.ipynb", "labkit:labkit/mpc/planners/backward_pass.py") in found
+    assert not any(s == "ex05_blank.ipynb" for s, _ in found)  # the handout is boilerplate

@@ -178,6 +178,12 @@ def grade_main(args: argparse.Namespace) -> int:
         print(f"the class at a glance: {index}")
         if args.roster:
             _lms_exports(grades, args.roster, csv_path)
+        from labkit.grading.similarity import compare, write_report
+
+        pairs = compare(grades, exercises_dir=args.exercises)
+        similar = write_report(pairs, csv_path.with_name(csv_path.stem + "-similarity.csv"))
+        print(f"code found elsewhere (half or more of a submission's, to read): {len(pairs)} "
+              f"pairs in {similar}")  # fmt: skip
         if answers:
             print(f"written answers with rubric, to mark by hand: {answers}")
     if args.github_classroom:
