@@ -223,9 +223,11 @@ def test_the_batch_completes_with_a_status_for_each_submission(batch) -> None:
     assert status["deleted-check-cells"] == status["edited-check-cells"] == "check cells edited"
     assert "removed" in rows[f"deleted-check-cells/{EX05}"]["notes"]
     assert all(status[f"half-{i}"] == "graded" for i in range(9))
-    pages = sorted(p.name for p in (batch["out"] / "grades-feedback").iterdir())
-    assert len(pages) == 30 and "victim_ex05_ilqg_from_scratch.md" in pages
-    page = (batch["out"] / "grades-feedback" / "victim_ex05_ilqg_from_scratch.md").read_text()
+    folder = batch["out"] / "grades-feedback"
+    assert len(list(folder.glob("*.md"))) == 30  # one page each, no two names alike
+    assert len(list(folder.glob("*.html"))) == 31  # the HTML pages and the class index
+    (victim_page,) = folder.glob("victim_ex05_ilqg_from_scratch-*.md")
+    page = victim_page.read_text()
     assert "6/10 points" in page and "not implemented yet" in page
     answers = (batch["out"] / "grades-answers.md").read_text()
     assert "*Rubric.* Warm start" in answers and "About 15-30" in answers
