@@ -142,50 +142,7 @@ def test_ex04_solution_scores_full_public_and_hidden(ex04_ns: dict) -> None:
     assert get_exercise("ex04").max_points == 8
 
 
-def test_ex04_the_increase_first_rule_loses_the_mu_check(ex04_ns: dict) -> None:
-    ns = dict(ex04_ns)
-    update = ex04_ns["update_mu"]
-
-    def increase_first(mu, rate, ratio, step, factor=2.0, mu_min=1e-6, mu_max=1e6):
-        z = min(max(ratio, 0.0), 2.0)
-        if np.isfinite(z) and np.isfinite(step) and (z < 0.1 or step < 0.06):
-            return update(mu, rate, 0.0, 0.0, factor, mu_min, mu_max)  # grow by f
-        return update(mu, rate, ratio, step, factor, mu_min, mu_max)
-
-    ns["update_mu"] = increase_first
-    r = _grade(ns, "ex04", 5)
-    assert r["ex04.mu_rule"].points == 0
-    assert "tests 'z > 0.5 or s > 0.3' first" in r["ex04.mu_rule"].message
-    assert all(v.points == v.max_points for k, v in r.items() if k != "ex04.mu_rule")
-
-
-def test_ex04_a_rule_without_the_compounding_rate_loses_the_mu_check(ex04_ns: dict) -> None:
-    def plain(mu, rate, ratio, step, factor=2.0, mu_min=1e-6, mu_max=1e6):
-        new, _ = ex04_ns["update_mu"](mu, 1.0, ratio, step, factor, mu_min, mu_max)
-        return new, rate
-
-    r = _grade(dict(ex04_ns, update_mu=plain), "ex04", 6, only={"ex04.mu_rule"})
-    assert r["ex04.mu_rule"].points == 0 and "rate is wrong" in r["ex04.mu_rule"].message
-
-
-def test_ex04_qxu_for_qux_and_the_chapters_pointer_lose_their_checks(ex04_ns: dict) -> None:
-    def split_q(Q, ndx, nu):  # Q_xu, the transpose, where Q_ux belongs
-        Qxx, Qux, Quu, Qx, Qu = ex04_ns["split_q"](Q, ndx, nu)
-        return Qxx, Qux.T, Quu, Qx, Qu
-
-    ns = dict(
-        ex04_ns,
-        split_q=split_q,
-        MJPC_FUNCTIONS=dict(
-            ex04_ns["MJPC_FUNCTIONS"], riccati_step="mjpc/planners/ilqg/planner.cc:BackwardPass"
-        ),
-    )
-    r = _grade(ns, "ex04", 5)
-    assert r["ex04.labkit_map"].points == 0 and "transposed" in r["ex04.labkit_map"].message
-    assert r["ex04.mjpc_functions"].points == 0
-    assert "does not exist" in r["ex04.mjpc_functions"].message
-    assert r["ex04.mjpc_names"].points == r["ex04.mjpc_names"].max_points
-    assert r["ex04.mu_rule"].points == r["ex04.mu_rule"].max_points
+# The mistakes' verdicts are in tests/test_verdicts_ex04.py (docs/grading.md section 6).
 
 
 # ------------------------------------------------------------------ exercise 6
