@@ -225,8 +225,11 @@ def test_a_backward_pass_without_regularisation_or_gains_loses_those_checks(
     ns = dict(solution_ns)
     ns["backward_pass"] = lambda xs, us, mu: (np.zeros((100, 1)), np.zeros((100, 1, 4)), 0.0, 0.0)
     r = _grade_in_process(ns, 3)  # zeros of the right shapes: nothing
-    for name in ("ex05.gains_shape", "ex05.gains", "ex05.regularisation"):
-        assert r[name].points == 0 and "ks (mu = 1) is wrong" in r[name].message
+    shape = r["ex05.gains_shape"]
+    assert shape.points == 0 and "does not point like" in shape.message
+    assert r["ex05.gains"].points == 0 and "ks (mu = 1) is wrong" in r["ex05.gains"].message
+    assert r["ex05.regularisation"].points == 0  # it never refuses either
+    assert "should return None" in r["ex05.regularisation"].message
     good = solution_ns["backward_pass"]
     ns["backward_pass"] = lambda xs, us, mu: good(xs, us, abs(mu))  # never refuses
     r = _grade_in_process(ns, 3)

@@ -12,17 +12,31 @@ mean over the horizon, the chapter the sum, so its cost is multiplied by ``N``).
 |---|---|---|---|
 | ``ex05.linearize`` | 2 | ``linearize_at`` | ``A (4, 4)``, ``B (4, 1)`` = reference Jacobians |
 | ``ex05.gains_shape`` | 1 | ``backward_at`` | ``k (N, 1)``, ``K (N, 1, 4)``, within 10 % |
-| ``ex05.gains`` | 2 | ``backward_at`` | ``k``, ``K``, ``dV1``, ``dV2`` = labkit's backward pass |
-| ``ex05.regularisation`` | 1 | ``backward_at`` | ``None`` when ``Quu + mu I`` is not PD |
-| ``ex05.cost_decreases`` | 2 | ``ilqg_from`` | never rises; accepted steps lower it; > half |
+| ``ex05.gains`` | 2 | ``backward_at`` | ``k``, ``K``, ``dV1``, ``dV2`` = a Riccati recursion |
+| ``ex05.regularisation`` | 1 | ``backward_at`` | ``None`` exactly when ``Quu + mu I`` is not PD |
+| ``ex05.cost_decreases`` | 2 | ``ilqg_from`` | never rises; accepted steps (>= 3) lower it |
 | ``ex05.converges`` | 1 | ``ilqg_from`` | a true rollout that ends near upright |
 | ``ex05.optimal`` | 1 | ``ilqg_from`` | within 5 % of labkit's iLQG optimum (or lower) |
+
+Conventions accepted (the notebook states them): the gains always use
+``Quu + mu I``; the value update ``V_x, V_xx`` may use the unregularised
+``Quu`` (Tassa et al. 2012 eq. 11, MJPC's ``RiccatiStep``, labkit) or
+``Quu + mu I`` (then it is the Schur complement ``V_x = Q_x + K^T Q_u``,
+``V_xx = Q_xx + K^T Q_ux``), and ``dV2`` either ``1/2 sum k^T Quu k`` or with
+``Quu + mu I``: four references, all from labkit's recursion (``Quu + mu I`` in
+the value update is labkit's recursion on ``l_uu + mu I`` with ``mu = 0``).
+The backward pass is judged on its own: its references are computed from the
+exact Jacobians and also from the student's ``linearize`` along the nominal, so
+a wrong ``linearize`` costs ``ex05.linearize`` (and the swing-up it spoils), not
+the gains of a right recursion. ``ex05.regularisation`` checks the refusal
+only; the gains are ``ex05.gains``'s.
 
 Hidden inputs: three random states and forces, a random pumping nominal, and
 a random start near hanging at rest; the public self-checks use one fixed draw
 (the swing-up starts at rest, as in the notebook). Every check compares with a
 reference on those inputs, so output forged without solving the exercise (zeros
-of the right shapes, a plan that is not a rollout) scores nothing.
+of the right shapes, a plan that is not a rollout) scores nothing. On hidden
+inputs no message holds a number from which a reference could be worked out.
 """
 
 from __future__ import annotations
@@ -34,7 +48,7 @@ import numpy as np
 
 from labkit.grading.judge import Judge
 from labkit.grading.probe import Student
-from labkit.grading.registry import Exercise
+from labkit.grading.registry import CheckFailed, Exercise
 from labkit.mpc.analytic import CartPoleAnalytic, cartpole_task
 
 EX = Exercise("ex05", "iLQG from scratch on the analytic cart-pole")
@@ -69,15 +83,35 @@ def cost(xs: np.ndarray, us: np.ndarray) -> float:
     return float(run + 0.5 * e[-1] @ QF @ e[-1])
 
 
-def reference_gains(xs: np.ndarray, us: np.ndarray, mu: float):
-    """labkit's Riccati recursion on the nominal ``(xs, us)`` (summed-cost derivatives)."""
-    from labkit.mpc.planners.ilqg import backward_pass
+#: The accepted conventions: (what V_x, V_xx use, what dV2 uses).
+CONVENTIONS = (
+    ("Quu", "Quu"),
+    ("Quu", "Quu + mu I"),
+    ("Quu + mu I", "Quu + mu I"),
+    ("Quu + mu I", "Quu"),
+)
 
+
+def jacobians(xs: np.ndarray, us: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The reference ``A (N, 4, 4)``, ``B (N, 4, 1)`` along a nominal."""
     dyn = CartPoleAnalytic()
     A = np.empty((N, NX, NX))
     B = np.empty((N, NX, NU))
     for t in range(N):
         A[t], B[t] = dyn.derivatives(xs[t], us[t])
+    return A, B
+
+
+def reference_gains(
+    xs: np.ndarray, us: np.ndarray, mu: float, jac: tuple[np.ndarray, np.ndarray] | None = None
+) -> dict[tuple[str, str], tuple]:
+    """``{convention: (k, K, dV1, dV2)}``: labkit's Riccati recursion on the nominal ``(xs, us)``.
+
+    Summed-cost derivatives; ``jac = (A, B)`` replaces the exact Jacobians.
+    """
+    from labkit.mpc.planners.ilqg import backward_pass
+
+    A, B = jacobians(xs, us) if jac is None else jac
     e = xs - GOAL
     d = SimpleNamespace(
         lx=e[:-1] @ Q,
@@ -88,10 +122,19 @@ def reference_gains(xs: np.ndarray, us: np.ndarray, mu: float):
         fx=QF @ e[-1],
         fxx=QF.copy(),
     )
-    return backward_pass(A, B, d, mu, us, None)
+    k, K, dV1, dV2 = backward_pass(A, B, d, mu, us, None)  # Quu in the value update
+    d.luu = d.luu + mu * np.eye(NU)  # Quu + mu I everywhere: the Schur-complement update
+    kr, Kr, dV1r, dV2r = backward_pass(A, B, d, 0.0, us, None)
+    shift, shift_r = 0.5 * mu * float(np.sum(k**2)), 0.5 * mu * float(np.sum(kr**2))
+    return {
+        CONVENTIONS[0]: (k, K, dV1, dV2),
+        CONVENTIONS[1]: (k, K, dV1, dV2 + shift),
+        CONVENTIONS[2]: (kr, Kr, dV1r, dV2r),
+        CONVENTIONS[3]: (kr, Kr, dV1r, dV2r - shift_r),
+    }
 
 
-@lru_cache(maxsize=8)
+@lru_cache(maxsize=256)  # every variant of one draw needs the same optimum
 def reference_optimum(x0: tuple[float, ...]) -> float:
     """The summed cost labkit's iLQG reaches from ``x0`` on the same dynamics and cost."""
     from labkit.mpc import planners
@@ -129,8 +172,9 @@ def linearize(j: Judge) -> None:
     for (x, u), out in zip(j.inputs["points"], j.output, strict=True):
         A, B = j.items(out, 2, "linearize(x, u)")
         A_ref, B_ref = dyn.derivatives(np.array(x), np.array(u))
-        j.close("A", A, A_ref, rtol=1e-5, atol=1e-6)
-        j.close("B", B, B_ref, rtol=1e-5, atol=1e-6)
+        # Loose enough for one-sided differences (error ~ eps/2 |f''|), tight for real slips.
+        j.close("A", A, A_ref, rtol=1e-4, atol=1e-5)
+        j.close("B", B, B_ref, rtol=1e-4, atol=1e-5)
 
 
 # ------------------------------------------------------------------ 2. backward pass
@@ -147,13 +191,20 @@ def draw_nominal(rng: np.random.Generator) -> dict:
 
 @EX.probe(draw_nominal)
 def backward_at(student: Student, xs: list, us: list) -> dict:
-    """``backward_pass(xs, us, mu)`` at the regularisations of the checks, and at a negative one."""
+    """``backward_pass(xs, us, mu)`` at the checks' mu and a negative one; ``linearize`` on xs."""
     f = student.function("backward_pass")
     xs, us = np.array(xs), np.array(us)
-    return {
+    out = {
         "gains": [f(xs.copy(), us.copy(), mu) for mu in MUS],
         "refused": f(xs.copy(), us.copy(), BAD_MU),
     }
+    try:  # the student's own Jacobians, so that the recursion is judged on its own
+        lin = student.function("linearize")
+        pairs = [lin(xs[t].copy(), us[t].copy()) for t in range(N)]
+        out["jacobians"] = [np.asarray([np.asarray(p[i], float) for p in pairs]) for i in (0, 1)]
+    except Exception:  # noqa: BLE001 (a broken linearize is ex05.linearize's to judge)
+        out["jacobians"] = None
+    return out
 
 
 def _gains(j: Judge, i: int) -> list:
@@ -166,15 +217,74 @@ def _gains(j: Judge, i: int) -> list:
     return j.items(out, 4, "backward_pass")
 
 
+def _references(j: Judge) -> list[list[dict]]:
+    """Per Jacobian source (exact; the student's linearize), per mu, ``{convention: refs}``."""
+    xs, us = np.array(j.inputs["xs"]), np.array(j.inputs["us"])
+    sources = [None]
+    jac = j.output.get("jacobians")
+    if jac is not None:
+        try:
+            A, B = (np.asarray(m, dtype=float) for m in jac)
+        except (TypeError, ValueError):
+            A = B = None
+        if (
+            A is not None
+            and A.shape == (N, NX, NX)
+            and B.shape == (N, NX, NU)
+            and np.all(np.isfinite(A))
+            and np.all(np.isfinite(B))
+        ):
+            sources.append((A, B))
+    return [[reference_gains(xs, us, mu, src) for mu in MUS] for src in sources]
+
+
+def _matches(got: list, refs: tuple) -> bool:
+    for g, w in zip(got, refs, strict=True):
+        w = np.asarray(w, dtype=float)
+        try:
+            g = np.asarray(g, dtype=float)
+        except (TypeError, ValueError):
+            return False
+        if g.shape != w.shape or not np.allclose(g, w, rtol=1e-4, atol=1e-6):
+            return False
+    return True
+
+
+def _distance(got: list, refs: tuple) -> float:
+    """How far ``ks, Ks`` are from ``refs`` (relative; inf when not comparable)."""
+    try:
+        return max(
+            float(np.max(np.abs(np.asarray(g, float) - w))) / max(_size(w), 1e-12)
+            for g, w in zip(got[:2], refs[:2], strict=True)
+        )
+    except (TypeError, ValueError):
+        return np.inf
+
+
+def _cosine(a: np.ndarray, b: np.ndarray) -> float:
+    na, nb = float(np.linalg.norm(a)), float(np.linalg.norm(b))
+    return float(np.vdot(a, b)) / (na * nb) if na > 0 and nb > 0 else 0.0
+
+
 @EX.check("gains_shape", points=1, probe=backward_at)
 def gains_shape(j: Judge) -> None:
-    """backward_pass returns k (N, 1) and K (N, 1, 4), finite and within 10 % of the reference."""
+    """backward_pass returns k (N, 1) and K (N, 1, 4), finite, that point like a reference's.
+
+    "Point like": cosine similarity at least 0.5 with some accepted reference
+    (zeros or unrelated values of the right shape do not); how exactly they
+    agree is ``ex05.gains``'s to judge.
+    """
     ks, Ks, dV1, dV2 = _gains(j, 0)
     j.array(dV1, "dV1", ())
     j.array(dV2, "dV2", ())
-    k_ref, K_ref, _, _ = reference_gains(np.array(j.inputs["xs"]), np.array(j.inputs["us"]), MUS[0])
-    j.close("ks (mu = 1)", j.array(ks, "ks", (N, NU)), k_ref, rtol=0.0, atol=0.1 * _size(k_ref))
-    j.close("Ks (mu = 1)", j.array(Ks, "Ks", (N, NU, NX)), K_ref, rtol=0.0, atol=0.1 * _size(K_ref))
+    ks, Ks = j.array(ks, "ks", (N, NU)), j.array(Ks, "Ks", (N, NU, NX))
+    refs = [r for source in _references(j) for r in source[0].values()]
+    for what, got, i in (("ks", ks, 0), ("Ks", Ks, 1)):
+        if max(_cosine(got, r[i]) for r in refs) < 0.5:
+            j.fail(
+                f"{what} (mu = 1) has the right shape but does not point like a backward "
+                f"pass's gains (zeros, or unrelated values?)"
+            )
 
 
 def _size(a: np.ndarray) -> float:
@@ -183,24 +293,47 @@ def _size(a: np.ndarray) -> float:
 
 @EX.check("gains", points=2, probe=backward_at)
 def gains(j: Judge) -> None:
-    """k, K, dV1 and dV2 equal labkit's backward pass on the same nominal and mu."""
-    xs, us = np.array(j.inputs["xs"]), np.array(j.inputs["us"])
-    for i, mu in enumerate(MUS):
-        ks, Ks, dV1, dV2 = _gains(j, i)
-        refs = reference_gains(xs, us, mu)
-        for what, got, want in zip(
-            ("ks", "Ks", "dV1", "dV2"), (ks, Ks, dV1, dV2), refs, strict=True
-        ):
-            j.close(f"{what} (mu = {mu:g})", got, want, rtol=1e-4, atol=1e-6)
+    """k, K, dV1 and dV2 are a Riccati recursion's on the same nominal and mu.
+
+    Any of :data:`CONVENTIONS`, the same at every mu; on the exact Jacobians or
+    on the student's own ``linearize``.
+    """
+    got = [_gains(j, i) for i in range(len(MUS))]
+    sources = _references(j)
+    for per_mu in sources:
+        for conv in CONVENTIONS:
+            if all(_matches(g, refs[conv]) for g, refs in zip(got, per_mu, strict=True)):
+                return
+    # No convention fits: describe the difference from the closest one.
+    conv, per_mu = min(
+        ((c, pm) for pm in sources for c in CONVENTIONS),
+        key=lambda cp: max(_distance(g, r[cp[0]]) for g, r in zip(got, cp[1], strict=True)),
+    )
+    note = f" (compared with {conv[0]} in V_x, V_xx and {conv[1]} in dV2, the closest)"
+    for mu, g, refs in zip(MUS, got, per_mu, strict=True):
+        for what, value, want in zip(("ks", "Ks", "dV1", "dV2"), g, refs[conv], strict=True):
+            try:
+                j.close(f"{what} (mu = {mu:g})", value, want, rtol=1e-4, atol=1e-6)
+            except CheckFailed as exc:
+                j.fail(f"{exc}{note}")
+    j.fail(  # each mu fits some convention, but not the same one
+        "ks, Ks, dV1, dV2 follow a different convention at each mu: one backward pass should "
+        "use one (Quu or Quu + mu I in V_x, V_xx; Quu or Quu + mu I in dV2)"
+    )
 
 
 @EX.check("regularisation", points=1, probe=backward_at)
 def regularisation(j: Judge) -> None:
-    """backward_pass returns None when Quu + mu I is not PD, and the right gains when it is."""
-    ks, Ks, _, _ = _gains(j, 0)  # a fine mu must not be refused, and must give the gains
-    k_ref, K_ref, _, _ = reference_gains(np.array(j.inputs["xs"]), np.array(j.inputs["us"]), MUS[0])
-    j.close("ks (mu = 1)", ks, k_ref, rtol=1e-4, atol=1e-6)
-    j.close("Ks (mu = 1)", Ks, K_ref, rtol=1e-4, atol=1e-6)
+    """backward_pass returns None when Quu + mu I is not PD, and not when it is.
+
+    The gains themselves are ``ex05.gains``'s: a refusal is judged on its own.
+    """
+    for i, mu in enumerate(MUS):
+        if j.output["gains"][i] is None:
+            j.fail(
+                f"backward_pass refused mu = {mu:g}, where Quu + mu I is positive definite: "
+                f"refuse only when Quu + mu I is not"
+            )
     if j.output["refused"] is not None:
         j.fail(
             f"backward_pass(xs, us, mu={BAD_MU:g}) should return None: Quu + mu I is negative "
@@ -235,7 +368,11 @@ def _plan(j: Judge) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 @EX.check("cost_decreases", points=2, probe=ilqg_from)
 def cost_decreases(j: Judge) -> None:
-    """The cost never rises, every accepted iteration lowers it, the history matches the plan."""
+    """The cost never rises, accepted iterations lower it (at least 3), the history is the plan's.
+
+    This is the loop's logic; how good the plan is, is ``converges`` and ``optimal``'s (a
+    wrong derivative spoils those, not this).
+    """
     xs, us, x0 = _plan(j)
     h = j.array(j.output["history"], "history", (-1,))
     if len(h) < 2:
@@ -256,10 +393,10 @@ def cost_decreases(j: Judge) -> None:
     flat = np.flatnonzero(acc & ~(np.diff(h) < 0))
     if len(flat):
         j.fail(f"iteration {int(flat[0]) + 1} is marked accepted but did not lower the cost")
-    if h[-1] > 0.5 * h[0] or acc.sum() < 3:
+    if acc.sum() < 3:  # a loop that never steps is monotone too: it must make progress
         j.fail(
-            f"the run stopped early: {int(acc.sum())} accepted iterations lowered the cost by "
-            f"{100 * (1 - h[-1] / h[0]):.0f} % (a working iLQG lowers it by more than half)"
+            f"the run stopped early: {int(acc.sum())} accepted iterations (the loop should "
+            f"keep stepping while a step lowers the cost)"
         )
     if abs(h[-1] - cost(xs, us)) > 1e-6 * max(1.0, abs(h[-1])):
         j.fail("the last history entry is not the cost of the returned plan")
@@ -282,7 +419,9 @@ def optimal(j: Judge) -> None:
     xs, us, x0 = _plan(j)
     above = cost(xs, us) / reference_optimum(tuple(x0.tolist())) - 1.0
     if above > 0.05:
-        j.fail(f"the plan's cost is {100 * above:.1f} % above labkit's iLQG optimum")
+        # The student knows their own cost: the margin would give the optimum away.
+        by = f"{100 * above:.1f} %" if j.public else "more than 5 %"
+        j.fail(f"the plan's cost is {by} above labkit's iLQG optimum (want within 5 %)")
 
 
 # ------------------------------------------------------------------ written answers
@@ -290,8 +429,9 @@ def optimal(j: Judge) -> None:
 EX.written(
     "q1",
     "How many iterations does your solver need?",
-    "About 15-30 from rest (the printout); full marks for a number read off the run and a "
-    "word on what 'converged' means (within 1 % of the final cost, or no step accepted).",
+    "The worked solution from rest: 22 iterations run, within 1 % of the final cost after 12 "
+    "(its printout). Full marks for the number read off the student's own run and a word on "
+    "what 'converged' means (within 1 % of the final cost, or no step accepted).",
 )
 EX.written(
     "q2",
