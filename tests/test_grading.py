@@ -530,7 +530,7 @@ def test_solution_scores_full_and_the_exercise_zero(tmp_path: Path) -> None:
     assert by["bob"].status == "graded" and by["bob"].points == 0
     assert by["bob"].max_points == EX05_POINTS
     assert "not implemented" in by["bob"].results[0].message
-    assert "About 15-30" in by["alice"].answers["ex05.q1"]
+    assert "22 iterations" in by["alice"].answers["ex05.q1"]  # the worked answer, collected
     rows = write_csv(grades, tmp_path / "g.csv").read_text().splitlines()
     assert rows[0].startswith("submission,exercise,status,points,max_points,ex05.linearize")
 

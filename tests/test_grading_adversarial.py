@@ -228,7 +228,7 @@ def test_the_batch_completes_with_a_status_for_each_submission(batch) -> None:
     page = (batch["out"] / "grades-feedback" / "victim_ex05_ilqg_from_scratch.md").read_text()
     assert "6/10 points" in page and "not implemented yet" in page
     answers = (batch["out"] / "grades-answers.md").read_text()
-    assert "*Rubric.* Warm start" in answers and "About 15-30" in answers
+    assert "*Rubric.* Warm start" in answers and "22 iterations" in answers
 
 
 def test_the_sandbox_keeps_other_files_untouched(batch) -> None:
