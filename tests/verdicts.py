@@ -99,11 +99,19 @@ def redefine(ns: dict, ex: str, cell_id: str, *edits: tuple[str, str]) -> dict:
 
 
 def _names(code: types.CodeType) -> set[str]:
-    """Every global name and string constant a code object (and its nested code) mentions."""
+    """Every global name and string constant a code object (and its nested code) mentions.
+
+    String constants inside tuples and frozensets count too
+    (``for f in ("split_q", "riccati")`` names both).
+    """
     out = set(code.co_names)
-    for const in code.co_consts:
+    todo = list(code.co_consts)
+    while todo:
+        const = todo.pop()
         if isinstance(const, str):
             out.add(const)
+        elif isinstance(const, tuple | frozenset):
+            todo.extend(const)
         elif isinstance(const, types.CodeType):
             out |= _names(const)
     return out
