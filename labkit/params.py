@@ -205,6 +205,23 @@ def shown_name(name: str) -> str:
     return name
 
 
+def shown_choice(name: str, value: Any) -> str:
+    """A choice of parameter ``name`` as a GUI shows it (label language; the value stays).
+
+    The catalogue key is ``"<name> = <value>"`` (``"form = bias"``): the same
+    word may be two different things in two parameters. A Chinese label keeps
+    the value in it (``偏置项 bias``), since code sets the value by its name.
+    """
+    from labkit.i18n import catalogue
+    from labkit.i18n.fonts import label_language
+
+    text = str(value)
+    lang = label_language()
+    if lang == "en":
+        return text
+    return catalogue(lang).get(f"{name} = {text}", text)
+
+
 def shown_unit(unit: str) -> str:
     """A unit as a GUI shows it (``N m/rad`` is ``N·m/rad`` in Chinese)."""
     from labkit.i18n.fonts import tl

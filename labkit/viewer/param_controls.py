@@ -14,7 +14,7 @@ from typing import Any
 
 from labkit.errors import InvalidInputError
 from labkit.i18n.fonts import tl
-from labkit.params import Param, ParamSet, shown_name, shown_unit
+from labkit.params import Param, ParamSet, shown_choice, shown_name, shown_unit
 
 
 def bind_viser(
@@ -67,13 +67,14 @@ def bind_viser(
             ctx.__exit__(None, None, None)
 
     def to_widget(p: Param, v: Any) -> Any:
-        return str(v) if p.kind == "choice" else v  # viser dropdowns hold strings
+        # viser dropdowns hold strings: the choice's label in the label language
+        return shown_choice(p.name, v) if p.kind == "choice" else v
 
     def from_widget(p: Param, w: Any) -> Any:
         if p.kind == "int":
             return int(round(float(w)))
         if p.kind == "choice":
-            return {str(c): c for c in p.choices or ()}.get(w, w)
+            return {shown_choice(p.name, c): c for c in p.choices or ()}.get(w, w)
         return w
 
     def edited(p: Param, handle: Any, value: Any, shown: Any) -> None:
@@ -143,13 +144,16 @@ def _viser_control(p: Param, value: Any, gui: Any) -> Any:
     if p.kind == "bool":
         return gui.add_checkbox(p.label, bool(value), hint=hint)
     if p.kind == "choice":
-        # Dropdowns hold strings; the binder maps them back to the choice objects.
-        options = [str(c) for c in p.choices or ()]
+        # Dropdowns hold strings (each choice's label in the label language); the
+        # binder maps them back to the choice objects.
+        options = [shown_choice(p.name, c) for c in p.choices or ()]
         if len(set(options)) != len(options):
             raise InvalidInputError(
                 f"parameter {p.name!r}: choices must have distinct string forms for a dropdown"
             )
-        return gui.add_dropdown(p.label, options, initial_value=str(value), hint=hint)
+        return gui.add_dropdown(
+            p.label, options, initial_value=shown_choice(p.name, value), hint=hint
+        )
     bounded = p.low is not None and p.high is not None
     if p.kind == "float" and p.log:  # the value in its unit; a log slider follows below
         return gui.add_number(p.label, float(value), min=p.low, max=p.high, hint=hint)
