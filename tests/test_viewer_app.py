@@ -129,7 +129,7 @@ def test_target_gizmo_posts_set_mocap():
         class Ev:
             phase = "end"
 
-        asyncio.run(g._on_update(Ev()))
+        asyncio.run(g._on_gizmo(Ev()))
         deadline = time.time() + 5
         while time.time() < deadline:
             if abs(lab.session.snapshot().mocap_pos[g.mocap][1] - 0.1) < 1e-9:
@@ -323,8 +323,10 @@ def test_camera_frames_what_moves_and_small_scenes_do_not_look_tiny(name, kw):
         mid = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
         size = np.linalg.norm(pts - mid, axis=1).max()
         assert np.arcsin(size / np.linalg.norm(mid - eye)) > half_fov / 3
-        if lab.viewer.gizmo is not None:  # the target gizmo grows with the scene
+        if lab.viewer.gizmo is not None:
+            # Handles of a fixed size on the screen; the grab ball grows with the scene.
             handle = lab.viewer.gizmo.handle
-            assert handle.scale > 0.2 * size and handle.line_width >= 5
+            assert handle.fixed and handle.scale >= 100 and handle.line_width >= 5
+            assert lab.viewer.gizmo.ball.radius > 0.05 * size
     finally:
         lab.stop()

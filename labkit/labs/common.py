@@ -15,6 +15,17 @@ from labkit.robot import Arm, orientation_error
 
 TOOL = "attachment_site"
 
+#: The Panda scene's obstacle sphere is for the obstacle exercises (S2.11's
+#: elbow, S2.12's collision rows); no lab uses it, so no lab draws it.
+PANDA_HIDDEN = ("obstacle",)
+
+
+def panda_legend() -> list[str]:
+    """What the Panda labs' scene shows besides the arm (label language, read now)."""
+    from labkit.i18n.fonts import tl
+
+    return [tl("translucent red cube: the target pose the tool follows")]
+
 
 def side_push(body: str, magnitude: float = 40.0, duration: float = 0.1) -> dict[str, Any]:
     """The arm labs' Push button: ``magnitude`` N sideways (+y) on ``body``."""

@@ -11,10 +11,12 @@ import numpy as np
 from labkit import models
 from labkit.labs.common import (
     ERROR_PLOT,
+    PANDA_HIDDEN,
     TOOL,
     FromParams,
     ToolError,
     mocap_index,
+    panda_legend,
     quantity_reader,
     side_push,
 )
@@ -69,7 +71,14 @@ def _diffik_spec(nullspace: bool) -> LabSpec:
             quantities=ToolError(arm, target),
             keyframe="home",
         ),
-        ViewSpec(target="target", sites=[TOOL], push=side_push("link7"), plots=[ERROR_PLOT]),
+        ViewSpec(
+            target="target",
+            hidden_bodies=PANDA_HIDDEN,
+            legend=panda_legend(),
+            sites=[TOOL],
+            push=side_push("link7"),
+            plots=[ERROR_PLOT],
+        ),
     )
 
 
@@ -153,6 +162,8 @@ def mink_ik_lab() -> LabSpec:
         ),
         ViewSpec(
             target="target",
+            hidden_bodies=PANDA_HIDDEN,
+            legend=panda_legend(),
             sites=[TOOL],
             push=side_push("hand"),
             plots=[ERROR_PLOT, PlotSpec("active limit rows", ["rows"], quantity_reader("active"))],

@@ -8,7 +8,7 @@ import mujoco
 import numpy as np
 
 from labkit import models
-from labkit.labs.common import quantity_reader, side_push
+from labkit.labs.common import PANDA_HIDDEN, quantity_reader, side_push
 from labkit.labs.registry import register
 from labkit.labs.spec import LabSpec, PlotSpec, SessionSpec, ViewSpec
 from labkit.params import ParamSet, bool_param, float_param
@@ -86,6 +86,8 @@ def joint_pd_lab() -> LabSpec:
         ),
         ViewSpec(
             target=None,
+            # Joint targets only: the scene's task-space target and obstacle are not used.
+            hidden_bodies=("target", *PANDA_HIDDEN),
             push=side_push("link7"),
             gain_param="kp",
             plots=[

@@ -149,6 +149,9 @@ class Lab:
             gain_param=view.gain_param,
             traces=view.traces,
             reset_keyframe=self.spec.session.keyframe,
+            hidden_bodies=view.hidden_bodies,
+            param_target=view.param_target,
+            legend=view.legend,
             start=False,
         )
         try:

@@ -207,6 +207,11 @@ class MPCControl:
         session.subscribe(sync_sliders)
 
 
+def _mocap_body(model: mujoco.MjModel, name: str) -> bool:
+    bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)
+    return bid >= 0 and model.body_mocapid[bid] >= 0
+
+
 def _trace_hook(agent: Any, max_samples: int = 24) -> Callable:
     def hook(viewer: Any, snap: Any) -> None:
         if viewer.traces is None or not viewer.traces.visible:
@@ -266,11 +271,24 @@ def mpc_lab(
         )
     # Scalar task parameters that no mocap body drives (MJPC's residual
     # parameters, e.g. the cart-pole's goal position).
+    marker = None
     for n, v in t.parameters.items():
         if np.size(v) == 1 and n not in t.mocap:
             v = float(np.asarray(v).ravel()[0])
             span = 1.5 * max(1.0, abs(v))
             decls.append(float_param(f"p_{n}", v, v - span, v + span, doc="task parameter"))
+            if marker is None and _mocap_body(model, n):
+                # A mocap body of the parameter's name marks it (the cart-pole's
+                # goal ball): drawn where the parameter puts it, dragged along x.
+                marker = (f"p_{n}", n, 0)
+    bound = {body for body, _ in t.mocap.values()}
+    unused = [
+        model.body(b).name
+        for b in range(model.nbody)
+        if model.body_mocapid[b] >= 0
+        and model.body(b).name not in bound
+        and (marker is None or model.body(b).name != marker[1])
+    ]
     params = ParamSet(decls)
     mpc = MPCControl(agent, t, params, tuple(p.name for p in sliders), planning)
     act_names = [
@@ -293,6 +311,8 @@ def mpc_lab(
             # Drag the mocap body a task parameter follows (panda-reach's
             # target, the particle's goal); tasks without one get no gizmo.
             target=next((body for body, _ in t.mocap.values()), None),
+            param_target=marker,
+            hidden_bodies=unused,  # mocap props the task does not use (the Panda's obstacle)
             # The cart-pole's most telling experiment: knock the pole, watch it recover.
             push=tip_push(model),
             traces=True,

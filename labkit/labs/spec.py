@@ -59,6 +59,10 @@ class ViewSpec:
     ----------
     target, sites, push, gain_param, traces
         Viewer options (see :class:`labkit.viewer.Viewer`).
+    hidden_bodies, param_target, legend
+        Viewer options (see :class:`labkit.viewer.Viewer`): bodies not drawn,
+        a draggable marker bound to a parameter, and lines that explain what
+        else the scene shows (in the label language: ``tl(...)`` when built).
     plots
         Live plots.
     frame_hooks
@@ -70,6 +74,9 @@ class ViewSpec:
     push: dict[str, Any] | None = None
     gain_param: str | None = None
     traces: bool = False
+    hidden_bodies: Sequence[str] = ()
+    param_target: tuple[str, str, int] | None = None
+    legend: Sequence[str] = ()
     plots: list[PlotSpec] = field(default_factory=list)
     frame_hooks: list[Callable] = field(default_factory=list)
 

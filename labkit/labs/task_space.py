@@ -11,10 +11,12 @@ import numpy as np
 from labkit import models
 from labkit.labs.common import (
     ERROR_PLOT,
+    PANDA_HIDDEN,
     TOOL,
     FromParams,
     ToolError,
     mocap_index,
+    panda_legend,
     quantity_reader,
     side_push,
 )
@@ -73,6 +75,8 @@ def opspace_lab() -> LabSpec:
         ),
         ViewSpec(
             target="target",
+            hidden_bodies=PANDA_HIDDEN,
+            legend=panda_legend(),
             sites=[TOOL],
             push=side_push("link7"),
             gain_param="pos_stiffness",
@@ -142,6 +146,8 @@ def impedance_push_lab() -> LabSpec:
 
     view = ViewSpec(
         target="target",
+        hidden_bodies=PANDA_HIDDEN,
+        legend=panda_legend(),
         sites=[TOOL],
         push=side_push("hand", duration=0.15),
         gain_param="pos_stiffness",

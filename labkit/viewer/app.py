@@ -43,9 +43,17 @@ import mujoco
 import numpy as np
 import viser
 
+from labkit.i18n.fonts import tl
 from labkit.viewer import embed, playback
 from labkit.viewer.geometry import DEFAULT_GROUPS_VISIBLE, moving_bounds
-from labkit.viewer.overlays import AppliedForces, Contacts, SiteFrames, TargetGizmo, Traces
+from labkit.viewer.overlays import (
+    AppliedForces,
+    Contacts,
+    ParamGizmo,
+    SiteFrames,
+    TargetGizmo,
+    Traces,
+)
 from labkit.viewer.panels import build_panels
 from labkit.viewer.plots import LivePlot
 from labkit.viewer.scene import SceneBridge
@@ -61,9 +69,8 @@ def stop_all() -> None:
             v.stop()
 
 
-#: Frames smaller than this (width, height in CSS pixels) start with the panel
-#: minimized: the notebook's 520 px frame, a phone.
-SMALL_FRAME = (700, 600)
+#: Width in CSS pixels of the control panel, docked on the right of the scene.
+PANEL_WIDTH = 300
 
 
 class Viewer:
@@ -99,6 +106,16 @@ class Viewer:
         Geom groups shown at start.
     reset_keyframe
         Keyframe the Reset button and the R key return to (``None``: qpos0).
+    hidden_bodies
+        Bodies not drawn (scene props a lab does not use, such as the Panda
+        scene's obstacle sphere outside the obstacle exercises).
+    param_target
+        ``(param, body, axis)``: draw a draggable marker for the scalar
+        parameter ``param`` in place of the mocap body ``body``, moved along
+        world axis ``axis`` (the cart-pole's goal, ``("p_goal", "goal", 0)``).
+    legend
+        Lines, in the label language, that explain what else the scene shows
+        (the lab's props); the viewer adds its own overlays' lines.
     start
         Start the render thread now.
     """
@@ -120,6 +137,9 @@ class Viewer:
         gain_param: str | None = None,
         groups_visible: Sequence[bool] = DEFAULT_GROUPS_VISIBLE,
         reset_keyframe: str | None = None,
+        hidden_bodies: Sequence[str] = (),
+        param_target: tuple[str, str, int] | None = None,
+        legend: Sequence[str] = (),
         start: bool = True,
     ) -> None:
         self.session = session
@@ -131,6 +151,7 @@ class Viewer:
         self.push_spec = push or None
         self.gain_param = gain_param
         self.reset_keyframe = reset_keyframe
+        self.legend = list(legend)
         self.error: str | None = None
         self.frames = 0
         self.frame_times: deque[float] = deque(maxlen=600)
@@ -152,9 +173,15 @@ class Viewer:
         try:
             self.port = int(self.server.get_port())
             self.server.gui.configure_theme(control_width="medium", show_logo=False)
-            self.bridge = SceneBridge(self.server, self.model, groups_visible=groups_visible)
+            hidden = list(hidden_bodies)
+            if param_target is not None:
+                hidden.append(param_target[1])  # the marker takes the body's place
+            self.bridge = SceneBridge(
+                self.server, self.model, groups_visible=groups_visible, hidden_bodies=hidden
+            )
             self._init_camera()
             self.gizmo = self._make_gizmo(target)
+            self.param_gizmo = self._make_param_gizmo(param_target)
             self.traces = Traces(self.server) if traces else None
             self.applied = AppliedForces(self.server)
             self.contacts = Contacts(self.server) if contacts else None
@@ -167,7 +194,7 @@ class Viewer:
             self.readout = None
             if panels:
                 build_panels(self)
-                self.server.on_client_connect(self._fit_panel)
+                self._dock_panel()
             self.render(session.snapshot())
         except BaseException:
             self.stop()  # frees the port and the session subscription
@@ -254,6 +281,8 @@ class Viewer:
             self.bridge.update(snap.xpos, snap.xquat, flush=False)
             if self.gizmo is not None:
                 self.gizmo.sync(snap)
+            if self.param_gizmo is not None:
+                self.param_gizmo.sync(snap)
             if self.contacts is not None:
                 self.contacts.update(snap)
             self.applied.update(snap)
@@ -276,7 +305,7 @@ class Viewer:
             return
         self._last_text = now
         words = self._words
-        lines = [f"**t** = {snap.time:7.3f} s &nbsp; **RTF** = {snap.rtf:4.2f}"]
+        lines = [words["status"].format(t=snap.time, rtf=snap.rtf)]
         if snap.paused:
             lines[0] += f" &nbsp; *{words['paused']}*"
         q = snap.quantities or {}
@@ -313,16 +342,36 @@ class Viewer:
             cam.position = tuple(center + distance * view)
             cam.look_at = tuple(center)
 
-    def _fit_panel(self, client: Any) -> None:
-        # In a small frame the open panel would hide a third of the scene.
+    def _dock_panel(self) -> None:
+        # Docked, the panel sits beside the scene: the canvas is what is left of
+        # the page, so nothing the panel shows covers what moves (a floating
+        # panel covered the right third of the notebook's frame, where the
+        # cart goes and the hand is pushed), and it starts open in every frame.
+        main = self.server.gui.main_panel
+        main.dock_right()
+        main.set_width(PANEL_WIDTH)
+        main.expand()
+        self.server.gui.set_panel_label(tl("Controls"))  # its title bar; viser's "Connected"
+        self.server.on_client_connect(self._fit_camera)
+
+    def _fit_camera(self, client: Any) -> None:
+        # The initial camera fills the frame's height with what moves; a canvas
+        # narrower than it is high (a narrow notebook, a phone) would cut it at
+        # the sides, so step back until its width holds the same sphere.
         seen = threading.Event()
 
         def first_camera(camera: Any) -> None:
-            if seen.is_set():
+            if seen.is_set() or camera.image_width <= 0 or camera.image_height <= 0:
                 return
             seen.set()
-            if 0 < camera.image_height < SMALL_FRAME[1] or 0 < camera.image_width < SMALL_FRAME[0]:
-                client.gui.main_panel.minimize()
+            aspect = camera.image_width / camera.image_height
+            if aspect >= 1.0:
+                return
+            half_h = 0.5 * float(camera.fov)
+            half_w = np.arctan(np.tan(half_h) * aspect)
+            look = np.asarray(camera.look_at, dtype=float)
+            pos = np.asarray(camera.position, dtype=float)
+            camera.position = tuple(look + (pos - look) * np.sin(half_h) / np.sin(half_w))
 
         client.camera.on_update(first_camera)
 
@@ -334,8 +383,25 @@ class Viewer:
             if bid < 0 or self.model.body_mocapid[bid] < 0:
                 return None
             target = "target"
-        # A third of the framed scene: as easy to grab on the particle as on the arm.
-        return TargetGizmo(self.server, self.session, target, scale=self.frame_radius / 3.0)
+        # Handles of a fixed screen size; a grab ball a tenth of the framed scene:
+        # as easy to grab on the particle as on the arm.
+        return TargetGizmo(self.server, self.session, target, grab_radius=self.frame_radius / 10.0)
+
+    def _make_param_gizmo(self, spec: tuple[str, str, int] | None) -> ParamGizmo | None:
+        if spec is None:
+            return None
+        param, body, axis = spec
+        bid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, body)
+        if bid < 0:
+            from labkit.errors import UnknownNameError
+
+            raise UnknownNameError(f"param_target names no body {body!r} of this model")
+        # The marker's line goes through where the model puts the body.
+        origin = np.array(self.model.body_pos[bid], dtype=float)
+        origin[axis] = 0.0
+        return ParamGizmo(
+            self.server, self.session, param, origin, axis, radius=self.frame_radius / 12.0
+        )
 
     # -- actions (any thread; they only post commands) -----------------------
 

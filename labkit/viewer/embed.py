@@ -123,6 +123,18 @@ def notebook_url(host: str, port: int, mode: str | None = None) -> str:
     return browser_url(host, port)
 
 
+def controls_note() -> str:
+    """The line under every live frame: where the controls are.
+
+    The first cell that opens a lab in a notebook shows it, in the course's language.
+    """
+    return t(
+        "Controls: the panel on the right of the 3-D view (pause, step, reset, push, "
+        "sliders, live plots; its list 'In the scene' explains what is drawn). Mouse: "
+        "drag the view to turn it, scroll to zoom, drag a target's ball to move it."
+    )
+
+
 class LiveFrame:
     """A notebook display of a live viewer, with a link to open it in a tab.
 
@@ -165,6 +177,7 @@ class LiveFrame:
             f'data-labkit-url="{html.escape(src, quote=True)}" '
             f'width="100%" height="{self.height}" style="border:1px solid #ddd" '
             'allow="fullscreen"></iframe>'
+            f'<div style="font-size:12px;color:#555">{html.escape(controls_note())}</div>'
             f'<div style="font-size:12px;color:#555">{html.escape(t("viewer:"))} '
             f'<a href="{esc}" target="_blank" rel="noopener">{html.escape(self.src)}</a></div>'
             "</div>"

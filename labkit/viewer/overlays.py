@@ -4,8 +4,11 @@ Each overlay owns a few reused scene nodes (new node names each frame
 would grow viser's message buffer) and is updated from a
 :class:`labkit.sim.Snapshot` or from arrays, on the viewer's render thread.
 
-* :class:`TargetGizmo` -- a draggable transform gizmo on a mocap body; drags
-  post ``session.set_mocap`` through the session's command buffer.
+* :class:`TargetGizmo` -- a draggable transform gizmo and grab ball on a
+  mocap body; drags post ``session.set_mocap`` through the session's command
+  buffer.
+* :class:`ParamGizmo` -- a goal marker on a line bound to a scalar parameter;
+  drags post ``session.set_param``.
 * :class:`Traces` -- planner traces: best trajectory (magenta) and sampled
   rollouts (white line segments).
 * :class:`Contacts` -- contact points and force (or normal) arrows.
@@ -37,8 +40,131 @@ def _segments(path: np.ndarray) -> np.ndarray:
     return np.stack([path[:-1], path[1:]], axis=1)
 
 
-class TargetGizmo:
-    """A transform gizmo bound to a mocap body.
+class _DragHandle:
+    """A gizmo plus a grab ball: two ways to drag one point of the scene.
+
+    * the transform gizmo (arrows, planes and rings of viser's transform
+      controls) is drawn at a fixed size on the screen (``fixed``; ``scale``
+      is in pixels), so its handles are as easy to hit on the particle as on
+      the arm, zoomed in or out; its invisible hit cylinders are about
+      ``0.18 * scale`` pixels wide;
+    * the grab ball (``grab_radius`` metres, translucent) is a scene node with
+      a drag callback: a press on it claims the pointer (viser holds the
+      camera still for the whole drag), so a grab that would have missed the
+      thin handles moves the point instead of orbiting the camera. Its drag
+      moves the point in the plane facing the camera.
+
+    Subclasses say what a move does (:meth:`_moved`) and where the point is
+    now (:meth:`_current`); every move only posts a session command.
+    """
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        name: str,
+        position: np.ndarray,
+        wxyz: np.ndarray,
+        *,
+        scale: float,
+        line_width: float,
+        grab_radius: float,
+        color: tuple[int, int, int],
+        rotations: bool = True,
+        active_axes: tuple[bool, bool, bool] = (True, True, True),
+        disable_sliders: bool = False,
+    ) -> None:
+        self._dragging = False
+        self._drag_end = 0.0
+        self._lock = threading.Lock()
+        self._grab: tuple[np.ndarray, np.ndarray] | None = None
+        self.moves = 0
+        self.handle = server.scene.add_transform_controls(
+            name,
+            scale=scale,
+            fixed=True,  # scale in screen pixels: the same size at any zoom
+            line_width=line_width,
+            active_axes=active_axes,
+            disable_sliders=disable_sliders,
+            disable_rotations=not rotations,
+            depth_test=False,
+            position=position,
+            wxyz=wxyz,
+        )
+        # A child of the gizmo: it moves with it, in the browser too, while dragged.
+        self.ball = server.scene.add_icosphere(
+            f"{name}/grab",
+            radius=float(grab_radius),
+            color=color,
+            opacity=0.35,
+            subdivisions=2,
+        )
+        self.handle.on_update(self._on_gizmo)
+        self.ball.on_drag("left")(self._on_ball)
+
+    def _set_dragging(self, phase: str) -> None:
+        with self._lock:
+            self._dragging = phase != "end"
+            if phase == "end":
+                self._drag_end = time.perf_counter()
+
+    async def _on_gizmo(self, event: Any) -> None:
+        # async: viser awaits it on its event loop, so start/update/end arrive
+        # in order (thread-pool callbacks may not). It only posts a command.
+        self._set_dragging(getattr(event, "phase", "update"))
+        self._post(np.asarray(self.handle.position, float), np.asarray(self.handle.wxyz, float))
+
+    async def _on_ball(self, event: Any) -> None:
+        phase = event.phase
+        if phase == "start":
+            # Where the point was and where the ball was caught: the point then
+            # follows the pointer's move on the plane facing the camera.
+            self._grab = (
+                np.asarray(self.handle.position, float).copy(),
+                np.asarray(event.start_position, float).copy(),
+            )
+        self._set_dragging(phase)
+        if self._grab is None:
+            return
+        start, caught = self._grab
+        pos = start + (np.asarray(event.end_position, float) - caught)
+        pos = self._constrain(start, pos)
+        self.handle.position = pos
+        self._post(pos, np.asarray(self.handle.wxyz, float))
+        if phase == "end":
+            self._grab = None
+
+    def _constrain(self, start: np.ndarray, pos: np.ndarray) -> np.ndarray:
+        return pos
+
+    def _post(self, pos: np.ndarray, quat: np.ndarray) -> None:
+        try:
+            self._moved(pos, quat)
+            self.moves += 1
+        except Exception:  # a bad drag value must never kill the GUI thread
+            pass
+
+    def _moved(self, pos: np.ndarray, quat: np.ndarray) -> None:
+        raise NotImplementedError
+
+    def _busy(self) -> bool:
+        """Whether a user drags the point (or just let go of it)."""
+        with self._lock:
+            return self._dragging or time.perf_counter() - self._drag_end < 0.3
+
+    def _follow(self, pos: np.ndarray, quat: np.ndarray | None = None) -> None:
+        """Move the gizmo to where the point is."""
+        self.handle.position = pos
+        if quat is not None:
+            self.handle.wxyz = quat
+
+    def remove(self) -> None:
+        """Remove the gizmo and its grab ball."""
+        self.ball.remove()
+        self.handle.remove()
+
+
+class TargetGizmo(_DragHandle):
+    """A transform gizmo and a grab ball bound to a mocap body.
 
     Parameters
     ----------
@@ -49,11 +175,14 @@ class TargetGizmo:
     body
         Name of the mocap body.
     scale
-        Size of the gizmo in metres (the viewer scales it with the scene).
-    line_width
-        Width of its handles in pixels: wide enough to grab at the first try.
+        Length of the gizmo's arrows in screen pixels.
+    grab_radius
+        Radius of the grab ball in metres (the viewer sizes it with the
+        scene: a tenth of the framed radius).
     rotations
         Allow rotating the target (orientation tasks).
+    line_width
+        Width of its handles in pixels.
 
     Notes
     -----
@@ -67,7 +196,8 @@ class TargetGizmo:
         session: Any,
         body: str,
         *,
-        scale: float = 0.15,
+        scale: float = 120.0,
+        grab_radius: float = 0.06,
         rotations: bool = True,
         line_width: float = 6.0,
     ) -> None:
@@ -82,53 +212,124 @@ class TargetGizmo:
         self.body = body
         snap = session.snapshot()
         self._last = (snap.mocap_pos[self.mocap].copy(), snap.mocap_quat[self.mocap].copy())
-        self._dragging = False
-        self._drag_end = 0.0
-        self._lock = threading.Lock()
-        self.moves = 0
-        self.handle = server.scene.add_transform_controls(
+        super().__init__(
+            server,
             f"/overlays/target/{body}",
+            self._last[0],
+            self._last[1],
             scale=scale,
-            line_width=line_width,  # thick handles: a grab that misses orbits the camera
-            disable_rotations=not rotations,
-            depth_test=False,
-            position=self._last[0],
-            wxyz=self._last[1],
+            line_width=line_width,
+            grab_radius=grab_radius,
+            color=(255, 170, 0),
+            rotations=rotations,
         )
-        self.handle.on_update(self._on_update)
 
-    async def _on_update(self, event: Any) -> None:
-        # async: viser awaits it on its event loop, so start/update/end arrive
-        # in order (thread-pool callbacks may not). It only posts a command.
-        phase = getattr(event, "phase", "update")
-        with self._lock:
-            self._dragging = phase != "end"
-            if phase == "end":
-                self._drag_end = time.perf_counter()
-        pos = np.asarray(self.handle.position, dtype=float)
-        quat = np.asarray(self.handle.wxyz, dtype=float)
-        try:
-            self.session.set_mocap(self.body, pos=pos, quat=quat)
-            self.moves += 1
-        except Exception:  # a bad drag value must never kill the GUI thread
-            pass
+    def _moved(self, pos: np.ndarray, quat: np.ndarray) -> None:
+        self.session.set_mocap(self.body, pos=pos, quat=quat)
 
     def sync(self, snapshot: Any) -> None:
         """Follow the mocap body when it moved for another reason."""
-        with self._lock:
-            if self._dragging or time.perf_counter() - self._drag_end < 0.3:
-                return
+        if self._busy():
+            return
         pos = snapshot.mocap_pos[self.mocap]
         quat = snapshot.mocap_quat[self.mocap]
         if np.allclose(pos, self._last[0], atol=1e-6) and np.allclose(quat, self._last[1]):
             return
         self._last = (pos.copy(), quat.copy())
-        self.handle.position = pos
-        self.handle.wxyz = quat
+        self._follow(pos, quat)
 
-    def remove(self) -> None:
-        """Remove the gizmo."""
-        self.handle.remove()
+
+class ParamGizmo(_DragHandle):
+    """A goal marker on a line, bound to a scalar parameter (the cart-pole's ``p_goal``).
+
+    The marker sits at ``origin + value * e_axis``; dragging it (its one
+    arrow, or the ball, which is the marker) posts ``session.set_param``
+    with the new coordinate, clipped to the parameter's range, and it
+    follows the parameter when the slider or code changes it.
+
+    Parameters
+    ----------
+    server
+        The viser server.
+    session
+        A :class:`labkit.sim.Session` with the parameter.
+    param
+        The parameter's name.
+    origin
+        Where the marker is when the parameter is 0.
+    axis
+        The world axis (0, 1, 2) the parameter moves it along.
+    radius
+        Radius of the marker ball in metres.
+    color
+        Its colour.
+    """
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        session: Any,
+        param: str,
+        origin: Sequence[float],
+        axis: int = 0,
+        *,
+        radius: float = 0.06,
+        color: tuple[int, int, int] = (0, 200, 0),
+        scale: float = 90.0,
+    ) -> None:
+        from labkit.errors import InvalidInputError
+
+        if axis not in (0, 1, 2):
+            raise InvalidInputError(f"axis must be 0, 1 or 2 (x, y, z), got {axis!r}")
+        self.session, self.param, self.axis = session, param, int(axis)
+        self.spec = session.params.spec(param)  # unknown name: the ParamSet's clear error
+        self.origin = np.asarray(origin, dtype=float).reshape(3)
+        self._value = float(session.params[param])
+        active = tuple(i == self.axis for i in range(3))
+        super().__init__(
+            server,
+            f"/overlays/param/{param}",
+            self._where(self._value),
+            np.array([1.0, 0.0, 0.0, 0.0]),
+            scale=scale,
+            line_width=6.0,
+            grab_radius=radius,
+            color=color,
+            rotations=False,
+            active_axes=active,  # type: ignore[arg-type]
+            disable_sliders=True,
+        )
+
+    def _where(self, value: float) -> np.ndarray:
+        pos = self.origin.copy()
+        pos[self.axis] += value
+        return pos
+
+    def _clip(self, value: float) -> float:
+        lo, hi = self.spec.low, self.spec.high
+        if lo is not None:
+            value = max(value, float(lo))
+        if hi is not None:
+            value = min(value, float(hi))
+        return value
+
+    def _constrain(self, start: np.ndarray, pos: np.ndarray) -> np.ndarray:
+        # The ball moves only along the axis, inside the parameter's range.
+        return self._where(self._clip(float(pos[self.axis] - self.origin[self.axis])))
+
+    def _moved(self, pos: np.ndarray, quat: np.ndarray) -> None:
+        value = self._clip(float(pos[self.axis] - self.origin[self.axis]))
+        if value != float(self.session.params[self.param]):
+            self.session.set_param(self.param, value)
+
+    def sync(self, snapshot: Any) -> None:
+        """Follow the parameter when the slider or code changed it."""
+        if self._busy():
+            return
+        value = float(self.session.params[self.param])
+        if value != self._value:
+            self._value = value
+            self._follow(self._where(value))
 
 
 class Traces:

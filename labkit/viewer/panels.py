@@ -25,10 +25,11 @@ def build_panels(viewer: Any) -> None:
         "paused": tl("paused"),
         "planner": tl("**planner** {ms:6.2f} ms/iteration"),
         "error": tl("**error:**"),
+        "status": tl("**t** = {t:7.3f} s &nbsp; **RTF** = {rtf:4.2f}"),
     }
     gui = viewer.server.gui
     gui.add_markdown(f"### {viewer.title}")
-    viewer.readout = gui.add_markdown("t = 0")
+    viewer.readout = gui.add_markdown(viewer._words["status"].format(t=0.0, rtf=0.0))
     s = viewer.session
     with gui.add_folder(tl("Simulation")):
         pause = gui.add_button(viewer._words["pause"], hint=tl("space: pause / resume"))
@@ -47,6 +48,10 @@ def build_panels(viewer: Any) -> None:
             handles = bind_viser(s.params, gui, on_change=s.set_param)
         viewer._unbind = handles.pop("_unbind", None)
         viewer.controls.update({f"param:{k}": h for k, h in handles.items()})
+    lines = legend_lines(viewer)
+    if lines:
+        with gui.add_folder(tl("In the scene")):
+            viewer.controls["legend"] = gui.add_markdown("\n".join(f"* {x}" for x in lines))
     with gui.add_folder(tl("Visual"), expand_by_default=False):
         for g in range(6):
             cb = gui.add_checkbox(tl("geom group {g}", g=g), viewer.bridge.groups_visible[g])
@@ -67,6 +72,40 @@ def build_panels(viewer: Any) -> None:
             sf.on_update(lambda _: setattr(viewer.site_frames.handle, "visible", sf.value))
             viewer.controls["site_frames"] = sf
     add_hotkeys(viewer)
+
+
+def legend_lines(viewer: Any) -> list[str]:
+    """What the scene shows besides the model, one line each: the overlays, then the lab's."""
+    lines = []
+    if viewer.gizmo is not None:
+        lines.append(
+            tl(
+                "orange ball and arrows on the target: drag the ball (it moves in the "
+                "plane facing you) or an arrow or ring of the gizmo"
+            )
+        )
+    if viewer.param_gizmo is not None:
+        name = viewer.param_gizmo.param
+        lines.append(tl("green ball: {name}; drag it along its line", name=f"`{name}`"))
+    if viewer.site_frames is not None:
+        lines.append(tl("red, green, blue axes: the x, y, z axes of the tool frame"))
+    if viewer.traces is not None:
+        lines.append(tl("magenta line: the planner's best plan; white lines: sampled rollouts"))
+    if viewer.contacts is not None:
+        lines.append(
+            tl(
+                "orange dots and red lines: contact points and contact forces ({mm:g} mm per N)",
+                mm=1e3 * viewer.contacts.force_scale,
+            )
+        )
+    if viewer.push_spec is not None:
+        lines.append(
+            tl(
+                "yellow arrow: a push on a body while it lasts ({cm:g} cm per N)",
+                cm=1e2 * viewer.applied.scale,
+            )
+        )
+    return lines + list(viewer.legend)
 
 
 def add_hotkeys(viewer: Any) -> None:

@@ -89,6 +89,8 @@ class SceneBridge:
     sites
         Draw sites (spheres, boxes ... as MuJoCo does); textures are not
         mirrored, materials give colour and reflectance.
+    hidden_bodies
+        Names of bodies whose geoms and sites are not drawn at all.
 
     Examples
     --------
@@ -104,8 +106,17 @@ class SceneBridge:
         root: str = "/mujoco",
         groups_visible: Sequence[bool] = DEFAULT_GROUPS_VISIBLE,
         sites: bool = True,
+        hidden_bodies: Sequence[str] = (),
     ) -> None:
+        from labkit.errors import UnknownNameError
+
         self.server = server
+        self.hidden_bodies: set[int] = set()
+        for name in hidden_bodies:
+            bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)
+            if bid < 0:
+                raise UnknownNameError(f"hidden_bodies: no body named {name!r} in this model")
+            self.hidden_bodies.add(int(bid))
         self.sites = bool(sites)
         self.scene = server.scene
         self.root = root.rstrip("/")
@@ -131,7 +142,11 @@ class SceneBridge:
         moving = moving_bodies(model)
         per_key: dict[tuple[int, int], list[int]] = {}
         for g in range(model.ngeom):
-            if int(model.geom_type[g]) not in SUPPORTED_GEOMS or geom_rgba(model, g)[3] <= 0:
+            if (
+                int(model.geom_type[g]) not in SUPPORTED_GEOMS
+                or geom_rgba(model, g)[3] <= 0
+                or int(model.geom_bodyid[g]) in self.hidden_bodies
+            ):
                 self.skipped_geoms.append(g)
                 continue
             per_key.setdefault((int(model.geom_bodyid[g]), int(model.geom_group[g])), []).append(g)
@@ -139,7 +154,7 @@ class SceneBridge:
             # Sites are drawn like MuJoCo does (groups 0-2 by default), merged into
             # their body's shape, so they cost no extra message per frame.
             for site in range(model.nsite):
-                if model.site_rgba[site, 3] <= 0:
+                if model.site_rgba[site, 3] <= 0 or model.site_bodyid[site] in self.hidden_bodies:
                     continue
                 key = (int(model.site_bodyid[site]), int(model.site_group[site]))
                 per_key.setdefault(key, []).append(-site - 1)
