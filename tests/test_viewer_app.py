@@ -7,6 +7,7 @@ import socket
 import threading
 import time
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -294,10 +295,25 @@ def test_push_shows_an_applied_force_arrow():
 
 
 def _moving_points(model, snap) -> np.ndarray:
-    """Surface bounds of every geom on a body that moves (the reference, from the snapshot)."""
+    """Surface bounds of every geom on a body that moves (the reference, from the snapshot).
+
+    With the model's limited slide joints at either end of their range too:
+    a cart can be sent to the end of its rail (a raised goal), and must stay
+    in view there.
+    """
     body = model.geom_bodyid
     keep = (model.body_weldid[body] != 0) & (model.geom_rbound > 0)
-    pos, r = snap.geom_xpos[keep], model.geom_rbound[keep]
+    states = [snap.geom_xpos]
+    data = mujoco.MjData(model)
+    for j in range(model.njnt):
+        if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_SLIDE and model.jnt_limited[j]:
+            for end in model.jnt_range[j]:
+                data.qpos[:] = snap.qpos
+                data.qpos[model.jnt_qposadr[j]] = end
+                mujoco.mj_kinematics(model, data)
+                states.append(data.geom_xpos.copy())
+    pos = np.concatenate([x[keep] for x in states])
+    r = np.tile(model.geom_rbound[keep], len(states))
     up = np.array([0.0, 0.0, 1.0])
     return np.concatenate([pos + r[:, None] * up, pos - r[:, None] * up])
 
@@ -318,8 +334,8 @@ def test_camera_frames_what_moves_and_small_scenes_do_not_look_tiny(name, kw):
         rays = (pts - eye) / np.linalg.norm(pts - eye, axis=1)[:, None]
         angles = np.arccos(np.clip(rays @ axis, -1.0, 1.0))
         assert angles.max() < half_fov  # all of it in view
-        # And not tiny: the model spans at least a third of the half field of view
-        # (the 1 m cart-pole on its 4 m rail used to take a sixth).
+        # And not tiny: what moves, over its travel, spans at least a third of the
+        # half field of view (a floor's or rail's extent would make it a sixth).
         mid = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
         size = np.linalg.norm(pts - mid, axis=1).max()
         assert np.arcsin(size / np.linalg.norm(mid - eye)) > half_fov / 3

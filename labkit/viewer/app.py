@@ -324,11 +324,11 @@ class Viewer:
     # -- building blocks ----------------------------------------------------
 
     def _init_camera(self) -> None:
-        # Frame what moves (the sphere its joints keep it in, swings included),
+        # Frame what moves (the sphere its joints keep it in, swings and slides included),
         # seen from the front-right and a little above; z is up. MuJoCo's
         # stat.extent, used when nothing moves, also covers floors and rails.
         snap = self.session.snapshot()
-        bounds = moving_bounds(self.model, snap.xpos, snap.geom_xpos)
+        bounds = moving_bounds(self.model, snap.xpos, snap.geom_xpos, snap.qpos)
         if bounds is None:
             bounds = (np.asarray(self.model.stat.center), 0.5 * (self.model.stat.extent or 1.0))
         center, radius = bounds

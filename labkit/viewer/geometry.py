@@ -230,7 +230,10 @@ def body_label(model: mujoco.MjModel, body: int) -> str:
 
 
 def moving_bounds(
-    model: mujoco.MjModel, xpos: np.ndarray, geom_xpos: np.ndarray
+    model: mujoco.MjModel,
+    xpos: np.ndarray,
+    geom_xpos: np.ndarray,
+    qpos: np.ndarray | None = None,
 ) -> tuple[np.ndarray, float] | None:
     """Centre and radius of a sphere the moving geoms stay in, whatever their joints do.
 
@@ -247,7 +250,40 @@ def moving_bounds(
     ----------
     xpos, geom_xpos
         Body and geom positions of one state (a snapshot's).
+    qpos
+        That state's joint positions: when given, each limited slide joint
+        is also moved to both ends of its range (the others kept), so what a
+        slide carries is framed wherever it can go (the cart at the end of
+        its rail, where a raised goal sends it).
     """
+    box = _moving_box(model, xpos, geom_xpos)
+    if box is None:
+        return None
+    lo, hi = box
+    if qpos is not None:
+        slides = [
+            j
+            for j in range(model.njnt)
+            if model.jnt_type[j] == int(mujoco.mjtJoint.mjJNT_SLIDE) and model.jnt_limited[j]
+        ]
+        data = mujoco.MjData(model) if slides else None
+        for j in slides:
+            for end in model.jnt_range[j]:
+                data.qpos[:] = qpos
+                data.qpos[model.jnt_qposadr[j]] = end
+                mujoco.mj_kinematics(model, data)
+                far = _moving_box(model, data.xpos, data.geom_xpos)
+                if far is not None:
+                    lo, hi = np.minimum(lo, far[0]), np.maximum(hi, far[1])
+    center = 0.5 * (lo + hi)
+    radius = 0.5 * float(np.max(hi - lo))  # the largest side fits the view
+    return center, radius
+
+
+def _moving_box(
+    model: mujoco.MjModel, xpos: np.ndarray, geom_xpos: np.ndarray
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The box (low, high corners) of :func:`moving_bounds` for one state."""
     body = model.geom_bodyid
     keep = (model.body_weldid[body] != 0) | (model.body_mocapid[body] >= 0)
     keep &= model.geom_rbound > 0  # planes have no bound
@@ -260,6 +296,4 @@ def moving_bounds(
     floors = (model.geom_bodyid == 0) & (model.geom_type == int(_T.mjGEOM_PLANE))
     if np.any(floors):  # nothing reaches below the floor: frame what is above it
         lo[2] = min(max(lo[2], float(model.geom_pos[floors, 2].max())), hi[2])
-    center = 0.5 * (lo + hi)
-    radius = 0.5 * float(np.max(hi - lo))  # the largest side fits the view
-    return center, radius
+    return lo, hi
