@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import socket
 import subprocess
 import sys
@@ -148,8 +149,9 @@ def connected_viewer(page, timeout_s: float = 60) -> str:
     link = output.locator("a")
     assert link.get_attribute("href") == src and link.inner_text().strip() == src
     frame = page.frame_locator(".labkit-viewer iframe").first
-    # The 520 px frame starts with the panel minimized to its "Connected" bar
-    # (no Pause button to wait for). Attached, not visible: a busy software
-    # renderer may lay the panel out late.
-    frame.get_by_text("Connected").first.wait_for(state="attached", timeout=timeout_s * 1000)
+    # The panel (docked beside the scene, open) gets its buttons from the server
+    # over the websocket: a Pause button means connected. Attached, not visible:
+    # a busy software renderer may lay the panel out late.
+    pause = frame.locator("button").filter(has_text=re.compile(r"^\s*(Pause|Resume|暂停|继续)\s*$"))
+    pause.first.wait_for(state="attached", timeout=timeout_s * 1000)
     return urljoin(page.url, src)

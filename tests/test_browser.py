@@ -101,7 +101,7 @@ def test_lab_page_renders_and_gui_reaches_the_session(browser):
         lab.stop()
 
 
-def test_hotkeys_do_not_fire_from_a_focused_slider_and_small_frames_hide_the_panel(browser):
+def test_hotkeys_do_not_fire_from_a_focused_slider_and_small_frames_dock_the_panel(browser):
     lab = labs.open("opspace")
     page = browser.new_page(viewport={"width": 960, "height": 800})
     try:
@@ -124,12 +124,15 @@ def test_hotkeys_do_not_fire_from_a_focused_slider_and_small_frames_hide_the_pan
         wait_for(lambda: lab.session.paused, 20, "the arrow key to single-step")
         page.close()
 
-        # The notebook's 520 px frame: the panel starts minimized, the scene is free.
+        # The notebook's 520 px frame: the panel starts open, docked beside the
+        # scene (the canvas ends where the panel begins), never over it.
         page = browser.new_page(viewport={"width": 900, "height": 520})
         page.goto(lab.url)
         pause = page.get_by_role("button", name="Resume")
-        pause.wait_for(state="attached", timeout=60_000)
-        wait_for(lambda: not pause.is_visible(), 20, "the panel to start minimized")
+        pause.wait_for(timeout=60_000)
+        canvas = page.locator("canvas[data-engine]").first.bounding_box(timeout=90_000)
+        panel = pause.bounding_box(timeout=90_000)
+        assert canvas["x"] + canvas["width"] <= panel["x"] + 1, (canvas, panel)
     finally:
         page.close()
         lab.stop()

@@ -194,7 +194,7 @@ def test_a_lab_opened_with_lang_zh_shows_chinese_labels_as_glyphs(browser, tmp_p
     port = free_port()
     cmd = [sys.executable, "-m", "labkit", "lab", "joint-pd", "--lang", "zh", "--port", str(port)]
     with running(cmd, port, cwd=REPO, env=kernel_env(), log=tmp_path / "lab.log"):
-        # The smallest page that keeps the panel open (labkit.viewer.app.SMALL_FRAME).
+        # A small page: the panel is docked open beside the scene.
         page = browser.new_page(viewport={"width": 760, "height": 640})
         page.set_default_timeout(90_000)
         try:
