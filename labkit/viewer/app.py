@@ -400,7 +400,7 @@ class Viewer:
         origin = np.array(self.model.body_pos[bid], dtype=float)
         origin[axis] = 0.0
         return ParamGizmo(
-            self.server, self.session, param, origin, axis, radius=self.frame_radius / 12.0
+            self.server, self.session, param, origin, axis, radius=self.frame_radius / 16.0
         )
 
     # -- actions (any thread; they only post commands) -----------------------
