@@ -15,7 +15,6 @@ import json
 from pathlib import Path
 
 import nbformat
-import numpy as np
 import pytest
 
 from labkit.grading import get_exercise

@@ -215,9 +215,7 @@ def grade_variant(ex: str, variant: Variant, seed: int | None) -> dict[str, Chec
             probed = json.loads(json.dumps(probing.run(p, ns, inputs)))
         else:
             if key not in _SOLUTION_PROBED:
-                _SOLUTION_PROBED[key] = json.loads(
-                    json.dumps(probing.run(p, solution(ex), inputs))
-                )
+                _SOLUTION_PROBED[key] = json.loads(json.dumps(probing.run(p, solution(ex), inputs)))
             probed = _SOLUTION_PROBED[key]
         for c in exercise.checks.values():
             if c.probe is p:
