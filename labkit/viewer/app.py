@@ -261,9 +261,10 @@ class Viewer:
                 self.site_frames.update(snap.site_xpos, snap.site_xmat)
             for hook in list(self.hooks):
                 hook(self, snap)
+        with self.server.atomic():  # a plot's new x/y ranges and data land together
+            for plot in self.plots:
+                plot.flush()
         self.server.flush()
-        for plot in self.plots:
-            plot.flush()
         self._refresh_text(snap)
         if self._recorder is not None:
             now = time.perf_counter()

@@ -9,6 +9,15 @@ uPlot labels its ticks with at most three decimals, so a tiny signal reads
 browser is sent instead: small signals are shown in a power-of-1000 unit
 (the legend says "x1e-6") and the y range is never narrower than three
 decimals can label.
+
+The x axis is sent too, as a fixed range: the window of the samples shown,
+ending at the newest sample's time. viser's plot component has its own
+logic to keep the x window "relative" across data pushes, and that logic
+breaks when the plot's options change while data streams in (every change
+of the y range does): the window freezes on stale bounds and no curve is
+drawn (``docs/decisions.md``, "Live plots send their x range"). A fixed x
+range turns that logic off; each push then sends both ranges, so the
+window always follows the simulation time.
 """
 
 from __future__ import annotations
@@ -76,6 +85,22 @@ def readable_axis(values: np.ndarray) -> tuple[float, tuple[float, float]]:
     return factor, (low, high)
 
 
+def _x_window(t: np.ndarray) -> tuple[float, float]:
+    """The x range that shows samples at times ``t``: first to newest sample.
+
+    A single instant (or no finite time) gets a 1 s window ending there, so
+    the range is never empty.
+    """
+    t = np.asarray(t, dtype=float)
+    t = t[np.isfinite(t)]
+    if t.size == 0:
+        return 0.0, 1.0
+    low, high = float(t.min()), float(t.max())
+    if high <= low:
+        low = high - 1.0
+    return low, high
+
+
 def _unit_suffix(factor: float) -> str:
     return "" if factor == 1.0 else f" [x1e{-round(np.log10(factor))}]"
 
@@ -119,6 +144,7 @@ class LivePlot:
         self._last_push = 0.0
         self._lock = threading.Lock()  # append (render thread) vs clear (GUI reset)
         data, self.factor, self.y_range = self._shown(self._data())
+        self.x_range = _x_window(data[0])
         self.handle = gui.add_uplot(
             data=data,
             series=self._series(),
@@ -137,8 +163,12 @@ class LivePlot:
         )
 
     def _scales(self) -> dict:
-        # A fixed y range (recomputed at each push): uPlot's own would be too narrow.
-        return {"x": {"time": False, "auto": True}, "y": {"auto": False, "range": self.y_range}}
+        # Both ranges fixed, recomputed at each push. y: uPlot's own would be too
+        # narrow to label. x: viser's automatic x window goes stale (module doc).
+        return {
+            "x": {"time": False, "range": self.x_range},
+            "y": {"auto": False, "range": self.y_range},
+        }
 
     @staticmethod
     def _shown(data: tuple[np.ndarray, ...]) -> tuple[tuple, float, tuple[float, float]]:
@@ -190,8 +220,9 @@ class LivePlot:
         if factor != self.factor:
             self.factor = factor
             self.handle.series = self._series()
-        if y_range != self.y_range:
-            self.y_range = y_range
+        x_range = _x_window(data[0])
+        if (x_range, y_range) != (self.x_range, self.y_range):
+            self.x_range, self.y_range = x_range, y_range
             self.handle.scales = self._scales()
         self.handle.data = data
         return True

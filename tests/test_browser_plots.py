@@ -1,0 +1,172 @@
+"""The live plots draw their curves, in a real browser, for one lab of each family.
+
+For each lab family (``labkit/labs/registry.py``: joint space, task space,
+IK, MPC, quadruped) a lab is opened in chromium and, after a few seconds of
+simulation, two screenshots are taken a couple of seconds apart. In each
+screenshot, inside every plot's drawing area (uPlot's overlay rectangle,
+axes and legend excluded), the pixels of each series' colour are counted:
+
+* every series that has data in view is drawn (its colour is there);
+* a plot whose data changed between the shots shows a changed curve;
+* the x axis follows the simulation time: its window ends at a recent
+  sample (within a few seconds of the session's time), spans the samples
+  Python sent, and moves forward by about the simulation time that passed.
+
+This is what failed in issue 20 (axes and legends only, an x window stuck
+on stale bounds): the earlier browser tests never looked at a plot's pixels.
+The browser's chart state is read through viser's own test hook
+(``window.__viserTestpoints.uplots``), the pixels from page screenshots.
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+import pytest
+from jupyterlab_driver import wait_for
+
+from labkit.viewer.headless import CHROMIUM
+from labkit.viewer.plots import PALETTE
+
+if not Path(CHROMIUM).exists():
+    pytest.skip(f"chromium not found at {CHROMIUM} (apt install chromium)", allow_module_level=True)
+sync_api = pytest.importorskip("playwright.sync_api", reason="Playwright for Python is missing")
+
+from labkit import labs  # noqa: E402
+
+pytestmark = [pytest.mark.timeout(400), pytest.mark.xdist_group("browser")]
+
+#: One lab per family of ``labkit lab --list`` (family: the module that registers it).
+FAMILY_LABS = {
+    "joint-space": "joint-pd",
+    "task-space": "opspace",
+    "ik": "diffik",
+    "mpc": "mpc",
+    "quadruped": "quadruped-push",
+}
+#: A series counts as drawn with at least this many pixels of its colour.
+MIN_SERIES_PIXELS = 15
+#: How far (sum of |dR|+|dG|+|dB|) an anti-aliased line pixel may be from its colour.
+COLOUR_TOLERANCE = 60
+#: Seconds of sim time a plot's newest sample may lag the session (5 Hz pushes,
+#: a busy 2-core machine rendering WebGL in software).
+MAX_LAG_S = 4.0
+
+# Each chart's title, x scale, data extent and drawing area (CSS pixels).
+_CHARTS_JS = """() => Object.values(window.__viserTestpoints?.uplots ?? {}).map(e => {
+  const c = e.chart, r = c.over.getBoundingClientRect(), x = c.data[0];
+  return {title: c.root.querySelector('.u-title')?.textContent ?? '',
+          xmin: c.scales.x.min, xmax: c.scales.x.max,
+          data_first: x[0], data_last: x[x.length - 1],
+          box: {x: r.x, y: r.y, width: r.width, height: r.height}};
+})"""
+
+
+def _rgb(colour: str) -> np.ndarray:
+    return np.array([int(colour[i : i + 2], 16) for i in (1, 3, 5)])
+
+
+def _shot(page, plots: dict) -> tuple[float, dict]:
+    """The session time and, per plot title, its chart state and series masks."""
+    from PIL import Image
+
+    # The last plot at the bottom of the panel: the plots come last, so all of them show.
+    page.evaluate(
+        "() => Object.values(window.__viserTestpoints.uplots).at(-1)"
+        ".chart.root.scrollIntoView({block: 'end'})"
+    )
+    charts = {c["title"]: c for c in page.evaluate(_CHARTS_JS)}
+    t = next(iter(plots.values())).session_time
+    png = page.screenshot(timeout=120_000)
+    img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=int)
+    out = {}
+    for title, plot in plots.items():
+        c = charts[title]
+        b = c["box"]
+        x0, y0 = int(round(b["x"])), int(round(b["y"]))
+        x1, y1 = x0 + int(b["width"]), y0 + int(b["height"])
+        assert 0 <= x0 < x1 <= img.shape[1] and 0 <= y0 < y1 <= img.shape[0], (
+            f"plot {title!r} is outside the screenshot: {b}"
+        )
+        area = img[y0:y1, x0:x1]
+        masks = {
+            name: np.abs(area - _rgb(PALETTE[i % len(PALETTE)])).sum(-1) < COLOUR_TOLERANCE
+            for i, name in enumerate(plot.names)
+        }
+        out[title] = {"chart": c, "masks": masks, "data": plot.shown()}
+    return t, out
+
+
+class _Plot:
+    """What Python sent to one browser plot (names, shown title, latest data)."""
+
+    def __init__(self, lab, key: str) -> None:
+        self.lab, self.live = lab, lab.plots[key]
+        self.names = [s["label"] for s in self.live.handle.series[1:]]
+        self.title = self.live.handle.title
+
+    @property
+    def session_time(self) -> float:
+        return float(self.lab.session.snapshot().time)
+
+    def shown(self) -> tuple[np.ndarray, ...]:
+        return tuple(np.asarray(a, dtype=float) for a in self.live.handle.data)
+
+
+@pytest.mark.parametrize("family", sorted(FAMILY_LABS))
+def test_every_plot_draws_its_series_and_follows_sim_time(browser, family):
+    lab = labs.open(FAMILY_LABS[family], render_hz=30.0)  # half the frames: kinder to 2 cores
+    page = browser.new_page(viewport={"width": 960, "height": 900})
+    try:
+        page.goto(lab.url)
+        page.get_by_role("button", name="Pause").wait_for(timeout=90_000)
+        plots = {p.title: p for p in (_Plot(lab, k) for k in lab.plots)}
+        assert plots, f"lab {lab.name} has no plots"
+        wait_for(
+            lambda: len(page.evaluate(_CHARTS_JS)) == len(plots),
+            60,
+            f"the {len(plots)} plots of {lab.name} in the page",
+        )
+        # A few seconds of samples in every plot.
+        wait_for(lambda: min(p.live._n for p in plots.values()) >= 60, 60, "samples in every plot")
+
+        t_a, first = _shot(page, plots)
+        push = page.get_by_role("button", name="Push", exact=True)
+        if push.count() == 1:
+            push.click(timeout=90_000)  # something to change in a lab that holds still
+        wait_for(lambda: lab.session.snapshot().time > t_a + 2.5, 60, "2.5 s more of sim time")
+        t_b, second = _shot(page, plots)
+
+        for title in plots:
+            a, b = first[title], second[title]
+            for shot, t in ((a, t_a), (b, t_b)):
+                c = shot["chart"]
+                # The window shows what Python sent: first to newest sample ...
+                assert c["xmin"] == pytest.approx(c["data_first"], abs=1e-6), (title, c)
+                assert c["xmax"] == pytest.approx(c["data_last"], abs=1e-6), (title, c)
+                # ... and the newest sample is recent sim time.
+                assert t - MAX_LAG_S <= c["xmax"] <= t + 0.5, (title, t, c)
+                assert c["xmax"] - c["xmin"] > 1.0, (title, c)
+                for name, mask in shot["masks"].items():
+                    assert mask.sum() >= MIN_SERIES_PIXELS, (
+                        f"{lab.name}: plot {title!r} shows no {name!r} curve "
+                        f"({int(mask.sum())} pixels of its colour at t = {t:.1f} s)"
+                    )
+            # The window moved with sim time (half of it at least: pushes lag on a busy machine).
+            moved = b["chart"]["xmax"] - a["chart"]["xmax"]
+            assert moved >= 0.5 * (t_b - t_a) - MAX_LAG_S / 2, (title, moved, t_b - t_a)
+            assert moved > 0.5, (title, moved)
+            # Data that changed give a changed curve.
+            data_a, data_b = a["data"], b["data"]
+            changed = any(
+                not np.allclose(ya[-10:], yb[-10:], rtol=0.02, atol=0.0)
+                for ya, yb in zip(data_a[1:], data_b[1:], strict=True)
+            )
+            if changed:
+                diff = sum(int((a["masks"][n] ^ b["masks"][n]).sum()) for n in a["masks"])
+                assert diff >= MIN_SERIES_PIXELS, f"{lab.name}: plot {title!r} did not redraw"
+    finally:
+        page.close()
+        lab.stop()
