@@ -143,17 +143,18 @@ def test_every_plot_draws_its_series_and_follows_sim_time(browser, family):
             a, b = first[title], second[title]
             for shot, t in ((a, t_a), (b, t_b)):
                 c = shot["chart"]
-                # The window shows what Python sent: first to newest sample ...
+                for name, mask in shot["masks"].items():
+                    assert mask.sum() >= MIN_SERIES_PIXELS, (
+                        f"{lab.name}: plot {title!r} shows no {name!r} curve "
+                        f"({int(mask.sum())} pixels of its colour at t = {t:.1f} s; "
+                        f"x window {c['xmin']:.2f} .. {c['xmax']:.2f})"
+                    )
+                # The window shows the samples in the chart: first to newest ...
                 assert c["xmin"] == pytest.approx(c["data_first"], abs=1e-6), (title, c)
                 assert c["xmax"] == pytest.approx(c["data_last"], abs=1e-6), (title, c)
                 # ... and the newest sample is recent sim time.
                 assert t - MAX_LAG_S <= c["xmax"] <= t + 0.5, (title, t, c)
                 assert c["xmax"] - c["xmin"] > 1.0, (title, c)
-                for name, mask in shot["masks"].items():
-                    assert mask.sum() >= MIN_SERIES_PIXELS, (
-                        f"{lab.name}: plot {title!r} shows no {name!r} curve "
-                        f"({int(mask.sum())} pixels of its colour at t = {t:.1f} s)"
-                    )
             # The window moved with sim time (half of it at least: pushes lag on a busy machine).
             moved = b["chart"]["xmax"] - a["chart"]["xmax"]
             assert moved >= 0.5 * (t_b - t_a) - MAX_LAG_S / 2, (title, moved, t_b - t_a)
