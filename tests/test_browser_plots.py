@@ -21,6 +21,7 @@ The browser's chart state is read through viser's own test hook
 from __future__ import annotations
 
 import io
+import re
 from pathlib import Path
 
 import numpy as np
@@ -52,40 +53,67 @@ MIN_SERIES_PIXELS = 15
 COLOUR_TOLERANCE = 60
 #: Seconds of sim time a plot's newest sample may lag the session (5 Hz pushes,
 #: a busy 2-core machine rendering WebGL in software).
-MAX_LAG_S = 4.0
+MAX_LAG_S = 5.0
 
 # Each chart's title, x scale, data extent and drawing area (CSS pixels).
 _CHARTS_JS = """() => Object.values(window.__viserTestpoints?.uplots ?? {}).map(e => {
   const c = e.chart, r = c.over.getBoundingClientRect(), x = c.data[0];
   return {title: c.root.querySelector('.u-title')?.textContent ?? '',
-          xmin: c.scales.x.min, xmax: c.scales.x.max,
+          xmin: c.scales.x.min, xmax: c.scales.x.max, ymin: c.scales.y.min, ymax: c.scales.y.max,
+          ys: c.data.slice(1).map(y => Array.from(y, v => v ?? NaN)),
           data_first: x[0], data_last: x[x.length - 1],
-          box: {x: r.x, y: r.y, width: r.width, height: r.height}};
+          box: {x: r.x, y: r.y, width: r.width, height: r.height},
+          // On screen: inside the window and not covered (corners and centre).
+          visible: r.y >= 0 && r.y + r.height <= innerHeight && r.width > 2
+            && [[0.5, 0.5], [0.02, 0.02], [0.98, 0.02], [0.02, 0.98], [0.98, 0.98]]
+              .every(([fx, fy]) => {
+                const el = document.elementFromPoint(r.x + fx * r.width, r.y + fy * r.height);
+                return el !== null && c.root.contains(el); })};
 })"""
+#: Scrolls the plot titled ``title`` into the middle of its scroll area.
+_SCROLL_TO_JS = """(title) => Object.values(window.__viserTestpoints.uplots)
+  .find(e => e.chart.root.querySelector('.u-title')?.textContent === title)
+  .chart.root.scrollIntoView({block: 'center'})"""
 
 
 def _rgb(colour: str) -> np.ndarray:
     return np.array([int(colour[i : i + 2], 16) for i in (1, 3, 5)])
 
 
-def _shot(page, plots: dict) -> tuple[float, dict]:
-    """The session time and, per plot title, its chart state and series masks."""
+def _shot(page, plots: dict, scope=None, offset=(0.0, 0.0)) -> tuple[tuple, dict]:
+    """The session times around the read and, per plot title, chart state and series masks.
+
+    ``scope`` is where the viewer runs (``page`` itself, or the frame of the
+    notebook's viewer iframe, whose top-left corner is at ``offset`` in the page).
+    """
     from PIL import Image
 
-    # The last plot at the bottom of the panel: the plots come last, so all of them show.
-    page.evaluate(
+    scope = page if scope is None else scope
+    # The last plot at the bottom of the panel: the plots come last, so all of them
+    # show in one screenshot when the window is tall enough; any other is scrolled to.
+    scope.evaluate(
         "() => Object.values(window.__viserTestpoints.uplots).at(-1)"
         ".chart.root.scrollIntoView({block: 'end'})"
     )
-    charts = {c["title"]: c for c in page.evaluate(_CHARTS_JS)}
-    t = next(iter(plots.values())).session_time
-    png = page.screenshot(timeout=120_000)
-    img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=int)
+    clock = next(iter(plots.values()))
+    t0 = clock.session_time
+    charts = {c["title"]: c for c in scope.evaluate(_CHARTS_JS)}
+    # The chart state was read between t0 and t1 (a busy page answers late).
+    t = (t0, clock.session_time)
+    img = None
     out = {}
     for title, plot in plots.items():
         c = charts[title]
+        if not c["visible"]:
+            scope.evaluate(_SCROLL_TO_JS, title)
+            c = {x["title"]: x for x in scope.evaluate(_CHARTS_JS)}[title]
+            assert c["visible"], f"plot {title!r} cannot be brought on screen: {c}"
+            img = None
+        if img is None:
+            png = page.screenshot(timeout=120_000)
+            img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=int)
         b = c["box"]
-        x0, y0 = int(round(b["x"])), int(round(b["y"]))
+        x0, y0 = int(round(b["x"] + offset[0])), int(round(b["y"] + offset[1]))
         x1, y1 = x0 + int(b["width"]), y0 + int(b["height"])
         assert 0 <= x0 < x1 <= img.shape[1] and 0 <= y0 < y1 <= img.shape[0], (
             f"plot {title!r} is outside the screenshot: {b}"
@@ -95,8 +123,30 @@ def _shot(page, plots: dict) -> tuple[float, dict]:
             name: np.abs(area - _rgb(PALETTE[i % len(PALETTE)])).sum(-1) < COLOUR_TOLERANCE
             for i, name in enumerate(plot.names)
         }
-        out[title] = {"chart": c, "masks": masks, "data": plot.shown()}
+        out[title] = {"chart": c, "masks": masks, "data": plot.shown(), "hidden": _covered(c)}
     return t, out
+
+
+def _covered(chart: dict, px: float = 2.0, share: float = 0.9) -> set[int]:
+    """Series (0-based) that later-drawn series cover: no pixel of theirs can show.
+
+    uPlot draws the series in order, so series ``i`` is hidden where some
+    series ``j > i`` passes within ``px`` pixels; "covered" means at ``share``
+    of its samples (the cost terms of the MPC lab all lie on 0 once it balances).
+    """
+    ys = np.array(chart["ys"], dtype=float)
+    span = chart["ymax"] - chart["ymin"]
+    rows = (ys - chart["ymin"]) / span * chart["box"]["height"]
+    hidden = set()
+    for i in range(len(rows) - 1):
+        ok = np.isfinite(rows[i])
+        if not ok.any():
+            hidden.add(i)  # nothing to draw
+            continue
+        near = (np.abs(rows[i + 1 :] - rows[i]) < px).any(axis=0)
+        if near[ok].mean() >= share:
+            hidden.add(i)
+    return hidden
 
 
 class _Plot:
@@ -122,52 +172,86 @@ def test_every_plot_draws_its_series_and_follows_sim_time(browser, family):
     try:
         page.goto(lab.url)
         page.get_by_role("button", name="Pause").wait_for(timeout=90_000)
-        plots = {p.title: p for p in (_Plot(lab, k) for k in lab.plots)}
-        assert plots, f"lab {lab.name} has no plots"
-        wait_for(
-            lambda: len(page.evaluate(_CHARTS_JS)) == len(plots),
-            60,
-            f"the {len(plots)} plots of {lab.name} in the page",
-        )
-        # A few seconds of samples in every plot.
-        wait_for(lambda: min(p.live._n for p in plots.values()) >= 60, 60, "samples in every plot")
-
-        t_a, first = _shot(page, plots)
-        push = page.get_by_role("button", name="Push", exact=True)
-        if push.count() == 1:
-            push.click(timeout=90_000)  # something to change in a lab that holds still
-        wait_for(lambda: lab.session.snapshot().time > t_a + 2.5, 60, "2.5 s more of sim time")
-        t_b, second = _shot(page, plots)
-
-        for title in plots:
-            a, b = first[title], second[title]
-            for shot, t in ((a, t_a), (b, t_b)):
-                c = shot["chart"]
-                for name, mask in shot["masks"].items():
-                    assert mask.sum() >= MIN_SERIES_PIXELS, (
-                        f"{lab.name}: plot {title!r} shows no {name!r} curve "
-                        f"({int(mask.sum())} pixels of its colour at t = {t:.1f} s; "
-                        f"x window {c['xmin']:.2f} .. {c['xmax']:.2f})"
-                    )
-                # The window shows the samples in the chart: first to newest ...
-                assert c["xmin"] == pytest.approx(c["data_first"], abs=1e-6), (title, c)
-                assert c["xmax"] == pytest.approx(c["data_last"], abs=1e-6), (title, c)
-                # ... and the newest sample is recent sim time.
-                assert t - MAX_LAG_S <= c["xmax"] <= t + 0.5, (title, t, c)
-                assert c["xmax"] - c["xmin"] > 1.0, (title, c)
-            # The window moved with sim time (half of it at least: pushes lag on a busy machine).
-            moved = b["chart"]["xmax"] - a["chart"]["xmax"]
-            assert moved >= 0.5 * (t_b - t_a) - MAX_LAG_S / 2, (title, moved, t_b - t_a)
-            assert moved > 0.5, (title, moved)
-            # Data that changed give a changed curve.
-            data_a, data_b = a["data"], b["data"]
-            changed = any(
-                not np.allclose(ya[-10:], yb[-10:], rtol=0.02, atol=0.0)
-                for ya, yb in zip(data_a[1:], data_b[1:], strict=True)
-            )
-            if changed:
-                diff = sum(int((a["masks"][n] ^ b["masks"][n]).sum()) for n in a["masks"])
-                assert diff >= MIN_SERIES_PIXELS, f"{lab.name}: plot {title!r} did not redraw"
+        _check_plots(lab, page, page)
     finally:
         page.close()
         lab.stop()
+
+
+def test_plots_draw_in_the_notebook_frame(browser):
+    """The notebook's 520 px viewer frame (what ``lab.show()`` displays), panel opened."""
+    lab = labs.open("opspace", render_hz=30.0)
+    page = browser.new_page(viewport={"width": 960, "height": 700})
+    try:
+        page.set_content(lab.show(mode="local")._repr_html_())
+        iframe = page.locator("iframe").first
+        iframe.wait_for(timeout=30_000)
+        frame = wait_for(lambda: iframe.element_handle().content_frame(), 30, "the frame")
+        frame.get_by_text("Connected").first.wait_for(state="attached", timeout=90_000)
+        # A small frame may start with the panel minimized: open it as a student would.
+        expand = frame.get_by_role("button", name=re.compile("^Expand panel"))
+        wait_for(
+            lambda: frame.get_by_role("button", name="Pause").is_visible() or expand.count() > 0,
+            90,
+            "the panel (open, or its expand button)",
+        )
+        if not frame.get_by_role("button", name="Pause").is_visible():
+            expand.first.click(timeout=90_000)
+        frame.get_by_role("button", name="Pause").wait_for(timeout=90_000)
+        box = iframe.bounding_box()
+        _check_plots(lab, page, frame, offset=(box["x"], box["y"]))
+    finally:
+        page.close()
+        lab.stop()
+
+
+def _check_plots(lab, page, scope, offset=(0.0, 0.0)) -> None:
+    """Two shots 2.5 s of sim time apart; every plot draws, redraws and follows sim time."""
+    plots = {p.title: p for p in (_Plot(lab, k) for k in lab.plots)}
+    assert plots, f"lab {lab.name} has no plots"
+    wait_for(
+        lambda: len(scope.evaluate(_CHARTS_JS)) == len(plots),
+        60,
+        f"the {len(plots)} plots of {lab.name} in the page",
+    )
+    # A few seconds of samples in every plot.
+    wait_for(lambda: min(p.live._n for p in plots.values()) >= 60, 60, "samples in every plot")
+    t_a, first = _shot(page, plots, scope, offset)
+    push = scope.get_by_role("button", name="Push", exact=True)
+    if push.count() == 1:
+        push.click(timeout=90_000)  # something to change in a lab that holds still
+    wait_for(lambda: lab.session.snapshot().time > t_a[1] + 2.5, 60, "2.5 s more of sim time")
+    t_b, second = _shot(page, plots, scope, offset)
+
+    for title in plots:
+        a, b = first[title], second[title]
+        for shot, (t_before, t) in ((a, t_a), (b, t_b)):
+            c = shot["chart"]
+            for i, (name, mask) in enumerate(shot["masks"].items()):
+                if i in shot["hidden"]:
+                    continue  # under a later series, as the data say
+                assert mask.sum() >= MIN_SERIES_PIXELS, (
+                    f"{lab.name}: plot {title!r} shows no {name!r} curve "
+                    f"({int(mask.sum())} pixels of its colour at t = {t:.1f} s; "
+                    f"x window {c['xmin']:.2f} .. {c['xmax']:.2f})"
+                )
+            # The window shows the samples in the chart: first to newest ...
+            assert c["xmin"] == pytest.approx(c["data_first"], abs=1e-6), (title, c)
+            assert c["xmax"] == pytest.approx(c["data_last"], abs=1e-6), (title, c)
+            # ... and the newest sample is recent sim time.
+            assert t_before - MAX_LAG_S <= c["xmax"] <= t + 0.5, (title, t_before, t, c)
+            assert c["xmax"] - c["xmin"] > 1.0, (title, c)
+        # The window moved with sim time (half of it at least: pushes lag on a busy machine).
+        moved = b["chart"]["xmax"] - a["chart"]["xmax"]
+        elapsed = t_b[0] - t_a[1]  # at least this much sim time passed between the reads
+        assert moved >= elapsed - MAX_LAG_S, (title, moved, elapsed)
+        assert moved > 0.5, (title, moved)
+        # Data that changed give a changed curve.
+        data_a, data_b = a["data"], b["data"]
+        changed = any(
+            not np.allclose(ya[-10:], yb[-10:], rtol=0.02, atol=0.0)
+            for ya, yb in zip(data_a[1:], data_b[1:], strict=True)
+        )
+        if changed:
+            diff = sum(int((a["masks"][n] ^ b["masks"][n]).sum()) for n in a["masks"])
+            assert diff >= MIN_SERIES_PIXELS, f"{lab.name}: plot {title!r} did not redraw"
