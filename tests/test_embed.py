@@ -124,6 +124,33 @@ def test_live_plot_ticks_are_readable(signal):
         server.stop()
 
 
+def test_live_plot_sends_the_latest_window_as_a_fixed_x_range():
+    """The x range is the window's first to newest sample, pushed with the data.
+
+    viser's automatic x window goes stale when options change while data
+    stream in (docs/decisions.md, D-view4); the browser test
+    (tests/test_browser_plots.py) checks the pixels, this the messages.
+    """
+    import viser
+
+    server = viser.ViserServer(port=0, verbose=False)
+    try:
+        plot = LivePlot(server.gui, "error", ["e"], window=50)
+        for i in range(120):  # 120 samples 10 ms apart: the last 50 are kept
+            plot.append(0.01 * i, [math.sin(i)])
+        plot.flush(force=True)
+        np.testing.assert_allclose(plot.handle.data[0], 0.01 * np.arange(70, 120))
+        x = plot.handle.scales["x"]
+        assert "auto" not in x and x["range"] == pytest.approx((0.70, 1.19))
+        # The simulation was reset: time went back, the window starts again at 0.
+        for i in range(3):
+            plot.append(0.01 * i, [1.0])
+        plot.flush(force=True)
+        assert plot.handle.scales["x"]["range"] == pytest.approx((0.0, 0.02))
+    finally:
+        server.stop()
+
+
 def test_the_tick_model_sees_the_old_problem():
     # uPlot's own range hugs the data: the labels the issue reported.
     assert uplot_tick_labels(-1e-5, 1e-5)[:3] == ["0", "0", "0"]
