@@ -242,7 +242,8 @@ def bench_first_frame_notebook(browser, runs: int) -> list[dict]:
         port = free_port()
         base = f"http://127.0.0.1:{port}"
         cmd = jupyterlab_cmd(root, port, token)
-        with running(cmd, port, cwd=root, env=kernel_env(), log=root / "lab.log"):
+        env = kernel_env()
+        with running(cmd, port, cwd=root, env=env, log=root / "lab.log", listen_timeout=300):
             for i in range(runs):
                 page = browser.new_page(viewport={"width": 1200, "height": 900})
                 try:
@@ -255,14 +256,21 @@ def bench_first_frame_notebook(browser, runs: int) -> list[dict]:
                     except Exception:
                         pass
                     page.get_by_text("Python 3 (ipykernel) | Idle").wait_for(timeout=120_000)
+                    # Keyboard only, as a student does: the first cell is the active one.
                     cells = page.locator(".jp-Notebook .jp-Cell")
-                    cells.nth(0).locator(".jp-InputArea-editor").click()
-                    page.keyboard.press("Shift+Enter")
+                    page.locator(".jp-Notebook").first.focus()
+                    page.keyboard.press("Escape")  # command mode
+                    page.keyboard.press("Shift+Enter")  # run the set-up cell, go to the lab cell
                     cells.nth(0).locator(".jp-InputPrompt", has_text="[1]").wait_for(
-                        timeout=120_000
+                        state="attached", timeout=120_000
                     )
                     page.get_by_text("Python 3 (ipykernel) | Idle").wait_for(timeout=120_000)
-                    cells.nth(1).locator(".jp-InputArea-editor").click()
+                    active = page.evaluate(
+                        "() => [...document.querySelectorAll('.jp-Notebook .jp-Cell')]"
+                        ".findIndex(c => c.classList.contains('jp-mod-active'))"
+                    )
+                    if active != 1:
+                        raise RuntimeError(f"the lab cell is not the active cell ({active})")
                     t0 = time.perf_counter()
                     page.keyboard.press("Shift+Enter")
 

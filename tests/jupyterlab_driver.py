@@ -81,12 +81,24 @@ def kernel_env(**extra: str) -> dict[str, str]:
 
 
 @contextlib.contextmanager
-def running(cmd: list[str], port: int, *, cwd: Path, env: dict[str, str], log: Path) -> Iterator:
+def running(
+    cmd: list[str],
+    port: int,
+    *,
+    cwd: Path,
+    env: dict[str, str],
+    log: Path,
+    listen_timeout: float = 60,
+) -> Iterator:
     """Run ``cmd`` until the block ends; wait until it listens on ``port``."""
     with open(log, "wb") as out:
         proc = subprocess.Popen(cmd, cwd=cwd, env=env, stdout=out, stderr=subprocess.STDOUT)
         try:
-            wait_for(lambda: listening(port) or proc.poll() is not None, 60, f"{cmd[2]} to listen")
+            wait_for(
+                lambda: listening(port) or proc.poll() is not None,
+                listen_timeout,
+                f"{cmd[2]} to listen",
+            )
             if proc.poll() is not None:
                 raise AssertionError(f"{' '.join(cmd[:3])} exited: {log.read_text()[-2000:]}")
             yield proc

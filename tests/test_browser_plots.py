@@ -37,7 +37,7 @@ sync_api = pytest.importorskip("playwright.sync_api", reason="Playwright for Pyt
 
 from labkit import labs  # noqa: E402
 
-pytestmark = [pytest.mark.timeout(400), pytest.mark.xdist_group("browser")]
+pytestmark = [pytest.mark.timeout(600), pytest.mark.xdist_group("browser")]
 
 #: One lab per family of ``labkit lab --list`` (family: the module that registers it).
 FAMILY_LABS = {
@@ -110,7 +110,7 @@ def _shot(page, plots: dict, scope=None, offset=(0.0, 0.0)) -> tuple[tuple, dict
             assert c["visible"], f"plot {title!r} cannot be brought on screen: {c}"
             img = None
         if img is None:
-            png = page.screenshot(timeout=120_000)
+            png = page.screenshot(timeout=240_000)  # software WebGL, busy machine
             img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=int)
         b = c["box"]
         x0, y0 = int(round(b["x"] + offset[0])), int(round(b["y"] + offset[1]))
