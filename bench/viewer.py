@@ -247,8 +247,9 @@ def bench_first_frame_notebook(browser, runs: int) -> list[dict]:
             for i in range(runs):
                 page = browser.new_page(viewport={"width": 1200, "height": 900})
                 try:
-                    page.goto(f"{base}/lab/tree/run{i}.ipynb?token={token}")
-                    page.locator(".jp-Notebook").first.wait_for(timeout=120_000)
+                    # ?reset: no notebook of an earlier run restored from the saved workspace.
+                    page.goto(f"{base}/lab/tree/run{i}.ipynb?reset&token={token}")
+                    page.locator(".jp-Notebook:visible").first.wait_for(timeout=120_000)
                     select = page.get_by_role("button", name="Select", exact=True)
                     try:  # JupyterLab may ask which kernel to start
                         select.wait_for(timeout=8_000)
@@ -256,21 +257,23 @@ def bench_first_frame_notebook(browser, runs: int) -> list[dict]:
                     except Exception:
                         pass
                     page.get_by_text("Python 3 (ipykernel) | Idle").wait_for(timeout=120_000)
-                    # Keyboard only, as a student does: the first cell is the active one.
-                    cells = page.locator(".jp-Notebook .jp-Cell")
-                    page.locator(".jp-Notebook").first.focus()
-                    page.keyboard.press("Escape")  # command mode
-                    page.keyboard.press("Shift+Enter")  # run the set-up cell, go to the lab cell
+                    # As a student does: click into the set-up cell, Shift+Enter (it runs,
+                    # the lab cell becomes the active one).
+                    cells = page.locator(".jp-Notebook:visible .jp-Cell")
+                    cells.nth(0).locator(".cm-content").click(timeout=120_000)
+                    page.keyboard.press("Shift+Enter")
                     cells.nth(0).locator(".jp-InputPrompt", has_text="[1]").wait_for(
                         state="attached", timeout=120_000
                     )
                     page.get_by_text("Python 3 (ipykernel) | Idle").wait_for(timeout=120_000)
                     active = page.evaluate(
                         "() => [...document.querySelectorAll('.jp-Notebook .jp-Cell')]"
+                        ".filter(c => c.offsetParent !== null)"
                         ".findIndex(c => c.classList.contains('jp-mod-active'))"
                     )
                     if active != 1:
                         raise RuntimeError(f"the lab cell is not the active cell ({active})")
+                    cells.nth(1).locator(".cm-content").click(timeout=120_000)
                     t0 = time.perf_counter()
                     page.keyboard.press("Shift+Enter")
 
