@@ -15,9 +15,9 @@ ending at the newest sample's time. viser's plot component has its own
 logic to keep the x window "relative" across data pushes, and that logic
 breaks when the plot's options change while data streams in (every change
 of the y range does): the window freezes on stale bounds and no curve is
-drawn (``docs/decisions.md``, "Live plots send their x range"). A fixed x
-range turns that logic off; each push then sends both ranges, so the
-window always follows the simulation time.
+drawn (``docs/decisions.md``, D-view4). A fixed x range turns that logic
+off; each push then sends both ranges, so the window always follows the
+simulation time.
 """
 
 from __future__ import annotations
