@@ -21,7 +21,6 @@ The browser's chart state is read through viser's own test hook
 from __future__ import annotations
 
 import io
-import re
 from pathlib import Path
 
 import numpy as np
@@ -179,7 +178,7 @@ def test_every_plot_draws_its_series_and_follows_sim_time(browser, family):
 
 
 def test_plots_draw_in_the_notebook_frame(browser):
-    """The notebook's 520 px viewer frame (what ``lab.show()`` displays), panel opened."""
+    """The notebook's 520 px viewer frame (what ``lab.show()`` displays), panel docked open."""
     lab = labs.open("opspace", render_hz=30.0)
     page = browser.new_page(viewport={"width": 960, "height": 700})
     try:
@@ -187,16 +186,7 @@ def test_plots_draw_in_the_notebook_frame(browser):
         iframe = page.locator("iframe").first
         iframe.wait_for(timeout=30_000)
         frame = wait_for(lambda: iframe.element_handle().content_frame(), 30, "the frame")
-        frame.get_by_text("Connected").first.wait_for(state="attached", timeout=90_000)
-        # A small frame may start with the panel minimized: open it as a student would.
-        expand = frame.get_by_role("button", name=re.compile("^Expand panel"))
-        wait_for(
-            lambda: frame.get_by_role("button", name="Pause").is_visible() or expand.count() > 0,
-            90,
-            "the panel (open, or its expand button)",
-        )
-        if not frame.get_by_role("button", name="Pause").is_visible():
-            expand.first.click(timeout=90_000)
+        # The panel is docked open beside the scene: its Pause button means connected.
         frame.get_by_role("button", name="Pause").wait_for(timeout=90_000)
         box = iframe.bounding_box()
         _check_plots(lab, page, frame, offset=(box["x"], box["y"]))

@@ -105,7 +105,8 @@ def fallen(
     return out
 
 
-def _baseline(t: np.ndarray, x: np.ndarray, push_time: float) -> float:
+def pre_push_baseline(t: np.ndarray, x: np.ndarray, push_time: float) -> float:
+    """The median of ``x`` over the 0.5 s before ``push_time`` (its first sample if none)."""
     before = (t < push_time) & (t >= push_time - 0.5)
     return float(np.median(x[before])) if before.any() else float(x[0])
 
@@ -124,7 +125,7 @@ def overshoot(time: Any, signal: Any, push_time: float, *, until: float | None =
     idx = np.flatnonzero((t >= push_time) & (t < end))
     if idx.size == 0:
         return float("nan")
-    dev = x[idx] - _baseline(t, x, push_time)
+    dev = x[idx] - pre_push_baseline(t, x, push_time)
     k = int(np.argmax(np.abs(dev)))
     peak = dev[k]
     if peak == 0:
@@ -235,8 +236,8 @@ def push_recovery(
     success = bool(not down.any() and standing)
     # Normalised error: 1 at the edge of the recovered band.
     err = np.maximum(
-        np.abs(h - _baseline(t, h, push_time)) / height_tol,
-        np.abs(a - _baseline(t, a, push_time)) / tilt_tol,
+        np.abs(h - pre_push_baseline(t, h, push_time)) / height_tol,
+        np.abs(a - pre_push_baseline(t, a, push_time)) / tilt_tol,
     )
     rec = recovery_time(t, err, push_time, 1.0, until=until) if success else math.inf
     ov = float("nan") if roll is None else overshoot(t, roll, push_time, until=until)
@@ -246,7 +247,7 @@ def push_recovery(
         fell_at=fell_at,
         recovery_time=float(rec),
         peak_tilt=float(a[window].max()),
-        peak_height_drop=float(_baseline(t, h, push_time) - h[window].min()),
+        peak_height_drop=float(pre_push_baseline(t, h, push_time) - h[window].min()),
         roll_overshoot=ov,
     )
 

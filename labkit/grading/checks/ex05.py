@@ -274,6 +274,11 @@ def gains_shape(j: Judge) -> None:
     (zeros or unrelated values of the right shape do not); how exactly they
     agree is ``ex05.gains``'s to judge.
     """
+    _points_like_a_backward_pass(j)
+
+
+def _points_like_a_backward_pass(j: Judge) -> None:
+    """Fail unless the gains at mu = 1 have the right shapes and point like a reference's."""
     ks, Ks, dV1, dV2 = _gains(j, 0)
     j.array(dV1, "dV1", ())
     j.array(dV2, "dV2", ())
@@ -326,7 +331,10 @@ def gains(j: Judge) -> None:
 def regularisation(j: Judge) -> None:
     """backward_pass returns None when Quu + mu I is not PD, and not when it is.
 
-    The gains themselves are ``ex05.gains``'s: a refusal is judged on its own.
+    How exactly the gains agree is ``ex05.gains``'s to judge; but a refusal
+    only counts from a function that computes a backward pass at all (gains
+    that point like one, as ``ex05.gains_shape`` asks), so that returning
+    zeros and None for a negative mu earns nothing.
     """
     for i, mu in enumerate(MUS):
         if j.output["gains"][i] is None:
@@ -339,6 +347,7 @@ def regularisation(j: Judge) -> None:
             f"backward_pass(xs, us, mu={BAD_MU:g}) should return None: Quu + mu I is negative "
             f"definite there, so the quadratic model has no minimum"
         )
+    _points_like_a_backward_pass(j)
 
 
 # ------------------------------------------------------------------ 3. the swing-up

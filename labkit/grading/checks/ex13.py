@@ -285,7 +285,7 @@ def success(j: Judge) -> None:
 def _settle(lg: dict, use_height: bool = True, use_tilt: bool = True) -> float:
     """labkit's recovery time on one log, from the chosen signals (inf when not a success)."""
     from labkit.log import recovery_time as settle
-    from labkit.log.quadruped_metrics import _baseline
+    from labkit.log.quadruped_metrics import pre_push_baseline
 
     if not reference(lg).success:
         return math.inf
@@ -293,22 +293,22 @@ def _settle(lg: dict, use_height: bool = True, use_tilt: bool = True) -> float:
     h, a = np.asarray(lg["height"], float), np.asarray(lg["tilt"], float)
     err = np.zeros_like(t)
     if use_height:
-        err = np.maximum(err, np.abs(h - _baseline(t, h, pt)) / HEIGHT_TOL)
+        err = np.maximum(err, np.abs(h - pre_push_baseline(t, h, pt)) / HEIGHT_TOL)
     if use_tilt:
-        err = np.maximum(err, np.abs(a - _baseline(t, a, pt)) / TILT_TOL)
+        err = np.maximum(err, np.abs(a - pre_push_baseline(t, a, pt)) / TILT_TOL)
     return settle(t, err, pt, 1.0)
 
 
 def _first_entry(lg: dict) -> float:
     """The first sample after the push inside both bands, after having left them."""
-    from labkit.log.quadruped_metrics import _baseline
+    from labkit.log.quadruped_metrics import pre_push_baseline
 
     if not reference(lg).success:
         return math.inf
     t, pt = np.asarray(lg["time"], float), lg["push_time"]
     h, a = np.asarray(lg["height"], float), np.asarray(lg["tilt"], float)
-    away = (np.abs(h - _baseline(t, h, pt)) > HEIGHT_TOL) | (
-        np.abs(a - _baseline(t, a, pt)) > TILT_TOL
+    away = (np.abs(h - pre_push_baseline(t, h, pt)) > HEIGHT_TOL) | (
+        np.abs(a - pre_push_baseline(t, a, pt)) > TILT_TOL
     )
     after = np.flatnonzero(t >= pt)
     out = after[away[after]]
