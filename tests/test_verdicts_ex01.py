@@ -18,7 +18,7 @@ import matplotlib
 import nbformat
 import numpy as np
 import pytest
-from verdicts import assert_verdict, correct, mistake, notebook, redefine
+from verdicts import assert_covers, assert_verdict, correct, mistake, notebook, redefine
 
 from labkit.grading import get_exercise
 
@@ -186,9 +186,7 @@ def test_verdict(variant) -> None:
 
 
 def test_the_matrix_covers_the_exercise() -> None:
-    assert sum(v.correct for v in VARIANTS) >= 3
-    assert sum(not v.correct for v in VARIANTS) >= 5
-    assert set().union(*(v.lost for v in VARIANTS)) == set(get_exercise(EX).checks)
+    assert_covers(EX, VARIANTS)
     assert "ex01.times" not in get_exercise(EX).checks  # nothing the judge cannot verify
     assert get_exercise(EX).max_points == 6
 

@@ -12,7 +12,7 @@ import nbformat
 import numpy as np
 import pytest
 import scipy.linalg
-from verdicts import assert_verdict, correct, mistake, notebook, redefine, solution
+from verdicts import assert_verdict, correct, edit, mistake, notebook, solution
 
 from labkit.grading import get_exercise
 
@@ -49,7 +49,7 @@ def _track_while(ns):
 
 
 def _edit(cell, *edits):
-    return lambda ns: redefine(ns, EX, cell, *edits)
+    return edit(EX, cell, *edits)
 
 
 SOLVE = "np.linalg.solve(J @ J.T + damping * np.eye(J.shape[0]), e)"

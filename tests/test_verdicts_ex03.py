@@ -10,7 +10,7 @@ import nbformat
 import numpy as np
 import pytest
 import scipy.linalg
-from verdicts import assert_verdict, correct, mistake, notebook, redefine, solution
+from verdicts import assert_verdict, chain, correct, edit, mistake, notebook, solution
 
 from labkit.grading import get_exercise
 
@@ -25,17 +25,10 @@ DLS = "q = q + 0.5 * dls_step(J, pose_error(pos, quat, target_pos, target_quat),
 
 
 def _edit(cell, *edits):
-    return lambda ns: redefine(ns, EX, cell, *edits)
+    return edit(EX, cell, *edits)
 
 
-def _both(*makers):
-    def make(ns):
-        out = {}
-        for m in makers:
-            out.update(m({**ns, **out}))
-        return out
-
-    return make
+_both = chain
 
 
 def _dls_cholesky(J, e, damping):

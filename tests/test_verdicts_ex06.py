@@ -17,7 +17,7 @@ import nbformat
 import numpy as np
 import pytest
 import scipy.linalg
-from verdicts import assert_verdict, correct, mistake, notebook, redefine
+from verdicts import assert_covers, assert_verdict, correct, mistake, notebook, redefine
 
 from labkit.grading import get_exercise
 
@@ -151,10 +151,7 @@ def test_verdict(variant) -> None:
 
 
 def test_the_matrix_covers_the_exercise() -> None:
-    assert sum(v.correct for v in VARIANTS) >= 3
-    assert sum(not v.correct for v in VARIANTS) >= 5
-    lost = set().union(*(v.lost for v in VARIANTS))
-    assert lost == set(get_exercise(EX).checks)
+    assert_covers(EX, VARIANTS)
 
 
 # ------------------------------------------------------------------ the worked answer's numbers

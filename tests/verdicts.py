@@ -240,3 +240,27 @@ def assert_verdict(ex: str, variant: Variant, seeds: Iterable[int | None] = HIDD
             elif r.points != r.max_points:
                 wrong.append(f"seed {seed}: lost {r.line()}")
     assert not wrong, f"{variant.name}:\n" + "\n".join(wrong)
+
+
+def edit(ex: str, cell_id: str, *edits: tuple[str, str]) -> Callable[[dict], dict]:
+    """A variant's ``make``: the solution's cell ``cell_id`` re-run with text edits."""
+    return lambda ns: redefine(ns, ex, cell_id, *edits)
+
+
+def chain(*makers: Callable[[dict], dict]) -> Callable[[dict], dict]:
+    """One ``make`` from several: each sees the names the ones before it replaced."""
+
+    def make(ns: dict) -> dict:
+        out: dict = {}
+        for m in makers:
+            out.update(m({**ns, **out}))
+        return out
+
+    return make
+
+
+def assert_covers(ex: str, variants: list[Variant], correct: int = 3, mistakes: int = 5) -> None:
+    """The matrix has enough rows of each kind, and some mistake loses every check."""
+    assert sum(v.correct for v in variants) >= correct
+    assert sum(not v.correct for v in variants) >= mistakes
+    assert set().union(*(v.lost for v in variants)) == set(get_exercise(ex).checks)
