@@ -143,3 +143,18 @@ def clipped_dls_trajectory(
         )
         qs.append(q.copy())
     return np.array(qs)
+
+
+def trajectories(j, what: str):
+    """``(k, case, qs)`` for each case of a trajectory probe, checked for shape and start.
+
+    ``j`` is the check's :class:`~labkit.grading.judge.Judge`; its inputs hold
+    ``steps`` and ``cases`` (each with ``q0``), its output one trajectory per case.
+    """
+    steps = j.inputs["steps"]
+    outs = j.items(j.output, len(j.inputs["cases"]), "the probe")
+    for k, (case, out) in enumerate(zip(j.inputs["cases"], outs, strict=True)):
+        qs = j.array(out, what, (steps + 1, 7))
+        if not np.allclose(qs[0], case["q0"], atol=1e-9):
+            j.fail(f"{what}'s first row should be the start q0")
+        yield k, case, qs

@@ -34,6 +34,7 @@ from labkit.grading.checks.arm_reference import (
     mink_track,
     panda,
     tool,
+    trajectories,
 )
 from labkit.grading.judge import Judge
 from labkit.grading.probe import Student
@@ -76,17 +77,6 @@ def _mink_run(q0: tuple, pos: tuple, quat: tuple, steps: int, scale: float | Non
 def _ref(case: dict, steps: int, scale: float | None = None) -> np.ndarray:
     key = (tuple(case["q0"]), tuple(case["target_pos"]), tuple(case["target_quat"]))
     return _mink_run(*key, steps, scale)
-
-
-def _runs(j: Judge, what: str):
-    """``(k, case, trajectory)`` for each case, the trajectory checked for shape and start."""
-    steps = j.inputs["steps"]
-    outs = j.items(j.output, len(j.inputs["cases"]), "the probe")
-    for k, (case, out) in enumerate(zip(j.inputs["cases"], outs, strict=True)):
-        qs = j.array(out, what, (steps + 1, 7))
-        if not np.allclose(qs[0], case["q0"], atol=1e-9):
-            j.fail(f"{what}'s first row should be the start q0")
-        yield k, case, qs
 
 
 # ------------------------------------------------------------------ 1.-2. near the limits
@@ -151,7 +141,7 @@ def within_limits(j: Judge) -> None:
     """constrained_ik never leaves the joint ranges (either end) and is the grader's mink run."""
     _, arm = panda()
     steps = j.inputs["steps"]
-    for k, case, qs in _runs(j, "constrained_ik(...)"):
+    for k, case, qs in trajectories(j, "constrained_ik(...)"):
         if limit_excess(qs, arm.joint_range) > LIMIT_TOL:
             lo, hi = arm.joint_range.T
             out = np.maximum(lo - qs, 0).max(0) + np.maximum(qs - hi, 0).max(0)
@@ -183,7 +173,7 @@ def unconstrained(j: Judge) -> None:
     """unconstrained_ik is the DLS loop (gain 0.5, damping 1e-4, no clip) and leaves the ranges."""
     _, arm = panda()
     steps = j.inputs["steps"]
-    for k, case, qs in _runs(j, "unconstrained_ik(...)"):
+    for k, case, qs in trajectories(j, "unconstrained_ik(...)"):
         if limit_excess(qs, arm.joint_range) < 0.05:
             j.fail(
                 f"unconstrained_ik stays inside the joint ranges on target {k + 1}: it is the DLS "

@@ -41,6 +41,7 @@ from labkit.grading.checks.arm_reference import (
     mink_track,
     panda,
     tool,
+    trajectories,
 )
 from labkit.grading.judge import Judge
 from labkit.grading.probe import Student
@@ -178,16 +179,6 @@ def _ref(case: dict, steps: int, speed: float | None = None) -> np.ndarray:
     return _mink_run(*key, steps, speed)
 
 
-def _runs(j: Judge, what: str):
-    steps = j.inputs["steps"]
-    outs = j.items(j.output, len(j.inputs["cases"]), "the probe")
-    for k, (case, out) in enumerate(zip(j.inputs["cases"], outs, strict=True)):
-        qs = j.array(out, what, (steps + 1, 7))
-        if not np.allclose(qs[0], case["q0"], atol=1e-9):
-            j.fail(f"{what}'s first row should be the start q0")
-        yield k, case, qs
-
-
 @EX.check("respects_limit", points=3, probe=bent_mink)
 def respects_limit(j: Judge) -> None:
     """limited_ik keeps joint4 >= -1 (and every joint in range) and is the grader's mink run on
@@ -195,7 +186,7 @@ def respects_limit(j: Judge) -> None:
     model = tightened()
     rng = model.jnt_range[[joint_id(model, f"joint{i}") for i in range(1, 8)]]
     steps = j.inputs["steps"]
-    for k, case, qs in _runs(j, "limited_ik(...)"):
+    for k, case, qs in trajectories(j, "limited_ik(...)"):
         if qs[:, JOINT4].min() < LIMIT[0] - 1e-6:
             j.fail(
                 f"limited_ik bends joint4 past the tightened limit -1 on target {k + 1}: is "
@@ -235,7 +226,7 @@ def respects_limit(j: Judge) -> None:
 def unconstrained_violates(j: Judge) -> None:
     """unconstrained_ik is the DLS loop (gain 0.5, damping 1e-4), and it bends joint4 past -1."""
     steps = j.inputs["steps"]
-    for k, case, qs in _runs(j, "unconstrained_ik(...)"):
+    for k, case, qs in trajectories(j, "unconstrained_ik(...)"):
         if qs[:, JOINT4].min() >= LIMIT[0]:
             j.fail(
                 f"unconstrained_ik keeps joint4 inside [-1, 1] on target {k + 1}: the DLS loop "
@@ -290,7 +281,7 @@ def velocity(j: Judge) -> None:
     run with that VelocityLimit on every joint."""
     steps = j.inputs["steps"]
     _, arm = panda()
-    for k, case, qs in _runs(j, "limited_ik(..., max_speed=0.5)"):
+    for k, case, qs in trajectories(j, "limited_ik(..., max_speed=0.5)"):
         speed = np.abs(np.diff(qs, axis=0)).max(axis=0) / DT
         if speed.max() > MAX_SPEED * (1 + 1e-4):
             fast = [
