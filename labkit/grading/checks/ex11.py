@@ -216,19 +216,31 @@ def _diagnose(j: Judge, wrong: list[tuple[str, float, float]], slips: list[list]
         j.fail(f"{what} is wrong: " + "; or ".join(found))
 
 
-@EX.check("recovery", points=2, probe=metrics_on_logs)
-def recovery(j: Judge) -> None:
-    """recovery_time: from the push until the error is within 10 % of the excursion for good."""
+def _answers(j: Judge, key: str, name: str, unit: str, slips_of) -> tuple[list, list]:
+    """Each log's ``(what, got, want)`` for the metric ``key``, and its usual slips.
+
+    ``slips_of(log)`` gets the log with ``time`` and the signals as float arrays.
+    """
     logs = j.inputs["logs"]
     outs = j.items(j.output, len(logs), "the logs")
     answers, slips = [], []
     for lg, out in zip(logs, outs, strict=True):
         z = lg["zeta"]
-        got = _value(j, out, "recovery", f"recovery_time (zeta = {z:g})")
-        want = reference_metrics(lg)["recovery"]
-        shown = f" (got {got:.4g} s, want {want:.4g} s)" if j.public else ""
-        answers.append((f"recovery_time of the log at zeta = {z:g}{shown}", got, want))
-        slips.append(recovery_slips(np.asarray(lg["time"], float), np.asarray(lg["err"], float)))
+        got = _value(j, out, key, f"{name} (zeta = {z:g})")
+        want = reference_metrics(lg)[key]
+        shown = f" (got {got:.4g}{unit}, want {want:.4g}{unit})" if j.public else ""
+        answers.append((f"{name} of the log at zeta = {z:g}{shown}", got, want))
+        arrays = {k: np.asarray(v, float) for k, v in lg.items() if k in ("time", "err", "y")}
+        slips.append(slips_of(arrays))
+    return answers, slips
+
+
+@EX.check("recovery", points=2, probe=metrics_on_logs)
+def recovery(j: Judge) -> None:
+    """recovery_time: from the push until the error is within 10 % of the excursion for good."""
+    answers, slips = _answers(
+        j, "recovery", "recovery_time", " s", lambda lg: recovery_slips(lg["time"], lg["err"])
+    )
     if all(_within_a_sample(got, want) for _, got, want in answers):
         return
     _diagnose(j, answers, slips, _within_a_sample)
@@ -275,16 +287,9 @@ def _same_fraction(a: float, b: float) -> bool:
 @EX.check("overshoot", points=2, probe=metrics_on_logs)
 def overshoot_check(j: Judge) -> None:
     """overshoot: swing past the pre-push value after the peak, over the peak excursion."""
-    logs = j.inputs["logs"]
-    outs = j.items(j.output, len(logs), "the logs")
-    answers, slips = [], []
-    for lg, out in zip(logs, outs, strict=True):
-        z = lg["zeta"]
-        got = _value(j, out, "overshoot", f"overshoot (zeta = {z:g})")
-        want = reference_metrics(lg)["overshoot"]
-        shown = f" (got {got:.4g}, want {want:.4g})" if j.public else ""
-        answers.append((f"overshoot of the log at zeta = {z:g}{shown}", got, want))
-        slips.append(overshoot_slips(np.asarray(lg["time"], float), np.asarray(lg["y"], float)))
+    answers, slips = _answers(
+        j, "overshoot", "overshoot", "", lambda lg: overshoot_slips(lg["time"], lg["y"])
+    )
     if all(_same_fraction(got, want) for _, got, want in answers):
         return
     _diagnose(j, answers, slips, _same_fraction)
