@@ -84,66 +84,83 @@ def _shot(page, plots: dict, scope=None, offset=(0.0, 0.0)) -> tuple[tuple, dict
 
     ``scope`` is where the viewer runs (``page`` itself, or the frame of the
     notebook's viewer iframe, whose top-left corner is at ``offset`` in the page).
+    The simulation is held still while the charts are read and photographed: on
+    a busy machine a screenshot can take seconds, and a push in between would
+    make the pixels show other data (another y range) than the state read.
     """
     from PIL import Image
 
     scope = page if scope is None else scope
-    # The last plot at the bottom of the panel: the plots come last, so all of them
-    # show in one screenshot when the window is tall enough; any other is scrolled to.
-    scope.evaluate(
-        "() => Object.values(window.__viserTestpoints.uplots).at(-1)"
-        ".chart.root.scrollIntoView({block: 'end'})"
-    )
     clock = next(iter(plots.values()))
     t0 = clock.session_time
-    charts = {c["title"]: c for c in scope.evaluate(_CHARTS_JS)}
-    # The chart state was read between t0 and t1 (a busy page answers late).
-    t = (t0, clock.session_time)
-    img = None
-    out = {}
-    for title, plot in plots.items():
-        c = charts[title]
-        if not c["visible"]:
-            scope.evaluate(_SCROLL_TO_JS, title)
-            c = {x["title"]: x for x in scope.evaluate(_CHARTS_JS)}[title]
-            assert c["visible"], f"plot {title!r} cannot be brought on screen: {c}"
-            img = None
-        if img is None:
-            png = page.screenshot(timeout=240_000)  # software WebGL, busy machine
-            img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=int)
-        b = c["box"]
-        x0, y0 = int(round(b["x"] + offset[0])), int(round(b["y"] + offset[1]))
-        x1, y1 = x0 + int(b["width"]), y0 + int(b["height"])
-        assert 0 <= x0 < x1 <= img.shape[1] and 0 <= y0 < y1 <= img.shape[0], (
-            f"plot {title!r} is outside the screenshot: {b}"
+    clock.lab.session.pause()
+    try:
+        # The last plot at the bottom of the panel: the plots come last, so all of them
+        # show in one screenshot when the window is tall enough; any other is scrolled to.
+        scope.evaluate(
+            "() => Object.values(window.__viserTestpoints.uplots).at(-1)"
+            ".chart.root.scrollIntoView({block: 'end'})"
         )
-        area = img[y0:y1, x0:x1]
-        masks = {
-            name: np.abs(area - _rgb(PALETTE[i % len(PALETTE)])).sum(-1) < COLOUR_TOLERANCE
-            for i, name in enumerate(plot.names)
-        }
-        out[title] = {"chart": c, "masks": masks, "data": plot.shown(), "hidden": _covered(c)}
+
+        def settled() -> dict | None:
+            # Every chart shows the newest samples Python sent (paused: no newer come).
+            charts = {c["title"]: c for c in scope.evaluate(_CHARTS_JS)}
+            newest = {title: float(p.shown()[0][-1]) for title, p in plots.items()}
+            ok = all(charts[k]["data_last"] == pytest.approx(newest[k], abs=1e-9) for k in newest)
+            return charts if ok else None
+
+        charts = wait_for(settled, 60, "the charts to show the newest samples")
+        # The chart state was read between t0 and t1.
+        t = (t0, clock.session_time)
+        img = None
+        out = {}
+        for title, plot in plots.items():
+            c = charts[title]
+            if not c["visible"]:
+                scope.evaluate(_SCROLL_TO_JS, title)
+                c = {x["title"]: x for x in scope.evaluate(_CHARTS_JS)}[title]
+                assert c["visible"], f"plot {title!r} cannot be brought on screen: {c}"
+                img = None
+            if img is None:
+                png = page.screenshot(timeout=240_000)  # software WebGL, busy machine
+                img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=int)
+            b = c["box"]
+            x0, y0 = int(round(b["x"] + offset[0])), int(round(b["y"] + offset[1]))
+            x1, y1 = x0 + int(b["width"]), y0 + int(b["height"])
+            assert 0 <= x0 < x1 <= img.shape[1] and 0 <= y0 < y1 <= img.shape[0], (
+                f"plot {title!r} is outside the screenshot: {b}"
+            )
+            area = img[y0:y1, x0:x1]
+            masks = {
+                name: np.abs(area - _rgb(PALETTE[i % len(PALETTE)])).sum(-1) < COLOUR_TOLERANCE
+                for i, name in enumerate(plot.names)
+            }
+            out[title] = {"chart": c, "masks": masks, "data": plot.shown(), "hidden": _covered(c)}
+    finally:
+        clock.lab.session.resume()
     return t, out
 
 
-def _covered(chart: dict, px: float = 2.0, share: float = 0.9) -> set[int]:
-    """Series (0-based) that later-drawn series cover: no pixel of theirs can show.
+def _covered(chart: dict, px: float = 3.0) -> set[int]:
+    """Series (0-based) that later-drawn series cover: too few of their pixels can show.
 
-    uPlot draws the series in order, so series ``i`` is hidden where some
-    series ``j > i`` passes within ``px`` pixels; "covered" means at ``share``
-    of its samples (the cost terms of the MPC lab all lie on 0 once it balances).
+    uPlot draws the series in order, so series ``i`` is hidden in a pixel
+    column where some series ``j > i`` passes within ``px`` pixels (a line's
+    width plus anti-aliasing). A series counts as covered when fewer than
+    twice :data:`MIN_SERIES_PIXELS` columns are left where it is finite and
+    uncovered (the MPC lab's cost terms all lie on 0 once it balances, and its
+    total lies on the term that dominates).
     """
     ys = np.array(chart["ys"], dtype=float)
     span = chart["ymax"] - chart["ymin"]
     rows = (ys - chart["ymin"]) / span * chart["box"]["height"]
+    # Sample index to pixel column: samples are evenly spaced in time.
+    cols = np.linspace(0, chart["box"]["width"] - 1, ys.shape[1]).astype(int)
     hidden = set()
     for i in range(len(rows) - 1):
         ok = np.isfinite(rows[i])
-        if not ok.any():
-            hidden.add(i)  # nothing to draw
-            continue
         near = (np.abs(rows[i + 1 :] - rows[i]) < px).any(axis=0)
-        if near[ok].mean() >= share:
+        if len(np.unique(cols[ok & ~near])) < 2 * MIN_SERIES_PIXELS:
             hidden.add(i)
     return hidden
 
