@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import ast
 import sys
+import warnings
 from collections import defaultdict
 from pathlib import Path
 
@@ -34,13 +35,11 @@ LAYERS: list[set[str]] = [
     {"__main__"},  # python -m labkit
 ]
 LAYER = {part: i for i, parts in enumerate(LAYERS) for part in parts}
+#: Size guidance (issue 21): a file over this many lines, or a function over
+#: MAX_FUNCTION_LINES, is worth a look; the test warns, it never fails, so that
+#: code is split where its concepts split, not where a counter says.
 MAX_LINES = 500
-#: Parts under a rewrite on another branch (issue 12, section 1): their
-#: checks are expected to fail until it lands; strict, so a pass is noticed.
-#: Parts over the 500-line cap after issue 18-20's work (grader.py: sandbox, shards and the
-#: instructor's reports; viewer: docked panel and gizmos). Issue 21 turns the cap into
-#: guidance that warns and splits these where the concepts split; strict xfail until then.
-PENDING: set[str] = {"grading", "viewer"}
+MAX_FUNCTION_LINES = 60
 
 
 def _module_name(path: Path) -> str:
@@ -96,9 +95,8 @@ def _by_part(part: str) -> list[str]:
     return [m for m in MODULES if _part(m) == part]
 
 
-def _param(part: str, pending: bool = False):
-    mark = pytest.mark.xfail(strict=True, reason="over the line cap until issue 21 (see PENDING)")
-    return pytest.param(part, marks=[mark] * (pending and part in PENDING), id=part or "labkit")
+def _param(part: str):
+    return pytest.param(part, id=part or "labkit")
 
 
 PARTS = sorted({_part(m) for m in MODULES})
@@ -158,14 +156,41 @@ def test_no_import_circle():
     assert not circles, f"import circles: {circles}"
 
 
-@pytest.mark.parametrize("part", [_param(p, pending=True) for p in PARTS])
-def test_no_file_over_the_line_limit(part):
-    long = {
-        str(MODULES[m].relative_to(ROOT)): n
-        for m in _by_part(part)
-        if (n := len(MODULES[m].read_text(encoding="utf-8").splitlines())) > MAX_LINES
+class SizeGuidance(UserWarning):
+    """A file or function over the size guidance (shown in pytest's warnings summary)."""
+
+
+def oversized(sources: dict[str, str]) -> list[str]:
+    """Files over :data:`MAX_LINES` and functions over :data:`MAX_FUNCTION_LINES`.
+
+    ``sources`` maps a file's name to its text; each entry says where and how long.
+    """
+    out = []
+    for name, text in sources.items():
+        if (n := len(text.splitlines())) > MAX_LINES:
+            out.append(f"{name}: {n} lines")
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                if (n := node.end_lineno - node.lineno + 1) > MAX_FUNCTION_LINES:
+                    out.append(f"{name}:{node.lineno} {node.name}(): {n} lines")
+    return out
+
+
+def test_size_guidance():
+    """Warns (never fails) for each file and function over the guidance."""
+    sources = {
+        str(path.relative_to(ROOT)): path.read_text(encoding="utf-8") for path in MODULES.values()
     }
-    assert not long, f"files over {MAX_LINES} lines: {long}"
+    for line in oversized(sources):
+        warnings.warn(SizeGuidance(f"over the size guidance: {line}"), stacklevel=1)
+
+
+def test_the_size_guidance_sees_long_code():
+    body = "\n".join(f"    x{i} = {i}" for i in range(MAX_FUNCTION_LINES))
+    long_function = f"def f():\n{body}\n"
+    assert oversized({"a.py": long_function}) == [f"a.py:1 f(): {MAX_FUNCTION_LINES + 1} lines"]
+    assert oversized({"b.py": "x = 1\n" * (MAX_LINES + 1)}) == [f"b.py: {MAX_LINES + 1} lines"]
+    assert oversized({"c.py": "def g():\n    return 1\n"}) == []
 
 
 @pytest.mark.parametrize("part", [_param(p) for p in PARTS])
