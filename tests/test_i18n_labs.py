@@ -20,7 +20,9 @@ import labkit.i18n as i18n
 from labkit import cli, course, labs
 from labkit.errors import LabkitError
 from labkit.i18n import fonts
+from labkit.controllers import DECLARED_PARAMS
 from labkit.labs import registry
+from labkit.params.declared import declarations
 
 matplotlib.use("Agg")
 
@@ -73,7 +75,7 @@ def test_a_lab_opened_in_chinese_shows_chinese_labels_and_keeps_english_keys() -
     assert CJK.search(controls["param:kp:log"].label)
     assert controls["key:space"].label == "暂停 / 继续"
     # Code, plots and the log keep the English names.
-    assert lab.params.names() == ["kp", "zeta", "bias_comp", "amp", "freq"]
+    assert lab.params.names() == ["kp", "damping_ratio", "bias_compensation", "amp", "freq"]
     assert list(lab.plots) == ["joint error [rad]", "torque [N m]"]
     assert lab.plots["joint error [rad]"].handle.title == "关节误差 [rad]"
     lab.session.set_param("kp", 200.0)  # applied between steps of the running session
@@ -111,8 +113,8 @@ def test_without_a_cjk_font_the_lab_stays_english_with_one_hint(
 def test_english_labels_are_unchanged() -> None:
     lab = labs.open("opspace", serve=False)
     p = lab.params.spec("pos_stiffness")
-    assert p.label == "pos_stiffness [N/m]" and p.hint == ""
-    assert lab.params.spec("damping_ratio").hint == "zeta; Kd = zeta 2 sqrt(Kp)"
+    assert p.label == "pos_stiffness [N/m]" and p.hint == "translational task stiffness"
+    assert lab.params.spec("damping_ratio").hint == "K_d = 2 ζ √K_p (critical for unit Λ)"
 
 
 def test_the_notebook_panel_speaks_the_notebooks_language() -> None:
@@ -122,7 +124,7 @@ def test_the_notebook_panel_speaks_the_notebooks_language() -> None:
     panel = lab.widgets()
     assert panel.controls["push_force"].description == "推力 [N]"
     assert panel.controls["push_force"].tooltip == "push_force: “推动”按钮施加的力"
-    assert panel.controls["bias_comp"].description == "偏置力补偿"
+    assert panel.controls["bias_compensation"].description == "偏置力补偿"
 
 
 def test_mpc_sliders_name_their_planners_in_chinese() -> None:
@@ -152,6 +154,9 @@ def test_every_label_the_labs_show_is_in_the_catalogue() -> None:
         for p in spec.session.params:
             missing |= {s for s in (p.name, p.doc) if s and s not in zh}
         missing |= {pl.title for pl in spec.view.plots if pl.title not in zh}
+    for cls in DECLARED_PARAMS:  # every controller parameter, on a slider or not
+        for name, decl in declarations(cls).items():
+            missing |= {s for s in (name, decl.doc) if s and s not in zh}
     for cls in planners.PLANNERS.values():
         for t in cls.tunables:
             missing |= {s for s in (t.name, t.doc) if s not in zh}

@@ -107,7 +107,7 @@ def test_legs_need_a_free_joint():
 # ------------------------------------------------------------------ controller
 
 
-def test_gravity_compensation_carries_the_weight_through_the_feet():
+def test_bias_compensation_carries_the_weight_through_the_feet():
     model = models.load("quadruped_scene")
     legs = Legs(model)
     data = _home(model)
@@ -174,7 +174,7 @@ def test_stands_for_ten_seconds():
 def test_gravity_compensation_removes_the_pd_sag():
     seconds = pick(full=2.0, fast=1.0)
     with_ff = _stand(StanceParams(base_layer=False), seconds)["height"][-1]
-    without = _stand(StanceParams(base_layer=False, gravity_compensation=False), seconds)
+    without = _stand(StanceParams(base_layer=False, bias_compensation=False), seconds)
     # Without the feed-forward the joint springs alone carry ~150 N: the trunk sinks.
     assert without["height"][-1] < with_ff - 0.01
 

@@ -69,7 +69,12 @@ from labkit.controllers.task_space import (
     task_space_inertia,
 )
 
+#: Every controller parameter class declared with :mod:`labkit.params.declared`
+#: (docs/parameters.md is generated from these, and the tests read them).
+DECLARED_PARAMS = (PDParams, ImpedanceParams, DiffIKParams, OSCParams, StanceParams)
+
 __all__ = [
+    "DECLARED_PARAMS",
     "QUADRUPED_FEET",
     "Legs",
     "StanceParams",

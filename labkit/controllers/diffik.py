@@ -44,7 +44,7 @@ go through ``mj_integratePos`` on the full ``qpos`` and ``jnt_qposadr``.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import mujoco
 import numpy as np
@@ -53,6 +53,7 @@ from labkit.checks import finite_array, positive
 from labkit.controllers.joint_space import gains, posture
 from labkit.controllers.task_space import site_jacobian, task_error
 from labkit.errors import InvalidInputError
+from labkit.params.declared import check_declared, declared
 from labkit.robot import Arm, Command
 
 #: mjctrl's nullspace posture gains for the 7-joint Panda (``diffik_nullspace.py``).
@@ -260,56 +261,64 @@ def limit_joint_speed(qdot: np.ndarray, max_joint_speed: float | None) -> tuple[
 class DiffIKParams:
     """Parameters of :func:`diffik` (defaults: mjctrl's ``diffik_nullspace.py``).
 
-    Attributes
-    ----------
-    damping
-        λ², added to ``J J^T`` (mjctrl: ``1e-4``). Must be > 0.
-    integration_dt
-        Seconds the joint velocity is integrated over to get position targets;
-        the twist is ``gain * error / integration_dt`` (mjctrl: 0.1).
-    pos_gain, ori_gain
-        Fraction of the error removed per ``integration_dt`` (mjctrl: 0.95).
-    max_joint_speed
-        Uniform rescale limit in rad/s (mjctrl: 0.785); ``None`` for none.
-    nullspace_gain
-        ``K_n`` of the posture term ``(I - J^+ J) K_n (q_0 - q)``, a scalar or
-        one gain per joint; ``None`` switches the term off.
-    posture
-        ``q_0``; ``None`` uses the model's ``home`` keyframe (else ``qpos0``).
-    damping_max, sigma_threshold
-        Adaptive damping λ² += damping_max (1 - (σ_min/ε)²) for σ_min < ε
-        (off when ``damping_max = 0``).
-    output
-        :attr:`Command.POSITION` (targets for position servos, integrated with
-        ``mj_integratePos``) or :attr:`Command.VELOCITY` (the joint velocity).
+    Each field declares its bounds, slider range, unit, symbol and doc
+    (:func:`labkit.params.declared.declared`; the table is in
+    docs/parameters.md). ``nullspace_gain`` is a scalar or one gain per
+    joint. ``output`` is :attr:`Command.POSITION` (targets for position
+    servos, integrated with ``mj_integratePos``) or :attr:`Command.VELOCITY`.
     """
 
-    damping: float = 1e-4
-    integration_dt: float = 0.1
-    pos_gain: float = 0.95
-    ori_gain: float = 0.95
-    max_joint_speed: float | None = 0.785
-    nullspace_gain: float | Sequence[float] | None = None
-    posture: Sequence[float] | None = field(default=None)
-    damping_max: float = 0.0
-    sigma_threshold: float = 0.05
+    damping: float = declared(
+        1e-4,
+        strict=True,
+        slider=(1e-8, 1.0),
+        log=True,
+        symbol="λ²",
+        doc="λ² of the damped inverse Jᵀ(JJᵀ + λ²I)⁻¹",
+    )
+    integration_dt: float = declared(
+        0.1,
+        strict=True,
+        slider=(0.01, 1.0),
+        log=True,
+        unit="s",
+        symbol="Δt",
+        doc="twist v = K e / Δt; targets q + q̇ Δt",
+    )
+    pos_gain: float = declared(
+        0.95, slider=(0.05, 1.0), symbol="K_pos", doc="fraction of the position error per Δt"
+    )
+    ori_gain: float = declared(
+        0.95, slider=(0.05, 1.0), symbol="K_ori", doc="fraction of the orientation error per Δt"
+    )
+    max_joint_speed: float | None = declared(
+        0.785,
+        strict=True,
+        optional=True,
+        slider=(0.05, 3.0),
+        unit="rad/s",
+        symbol="q̇_max",
+        doc="uniform rescale so no joint is faster",
+    )
+    nullspace_gain: float | Sequence[float] | None = declared(
+        None,
+        optional=True,
+        slider=(0.0, 50.0),
+        unit="1/s",
+        symbol="K_n",
+        doc="posture gain of (I − J⁺J) K_n (q₀ − q); None: off",
+    )
+    posture: Sequence[float] | None = declared(
+        None, None, optional=True, unit="rad", symbol="q₀", doc="posture; None: home keyframe"
+    )
+    damping_max: float = declared(0.0, symbol="λ²_max", doc="adaptive damping at σ_min = 0")
+    sigma_threshold: float = declared(
+        0.05, strict=True, symbol="ε", doc="σ_min below which adaptive damping grows"
+    )
     output: Command | str = Command.POSITION
 
     def __post_init__(self) -> None:
-        positive("damping", self.damping)
-        positive("integration_dt", self.integration_dt)
-        positive("pos_gain", self.pos_gain, allow_zero=True)
-        positive("ori_gain", self.ori_gain, allow_zero=True)
-        if self.max_joint_speed is not None:
-            positive("max_joint_speed", self.max_joint_speed)
-        positive("damping_max", self.damping_max, allow_zero=True)
-        positive("sigma_threshold", self.sigma_threshold)
-        if self.nullspace_gain is not None:
-            g = finite_array("nullspace_gain", self.nullspace_gain)
-            if np.any(g < 0):
-                raise InvalidInputError(f"nullspace_gain must be >= 0, got {g}")
-        if self.posture is not None:
-            finite_array("posture", self.posture)
+        check_declared(self)  # every declared field, against its bounds, once
         out = Command(self.output)
         if out is Command.TORQUE:
             raise InvalidInputError(

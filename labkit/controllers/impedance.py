@@ -29,44 +29,55 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from labkit.checks import finite_array, positive
+from labkit.checks import finite_array
 from labkit.controllers.joint_space import gains, torque_limits
 from labkit.controllers.task_space import site_jacobian, task_error, task_space_inertia
+from labkit.errors import InvalidInputError
+from labkit.params.declared import check_declared, declared
 from labkit.robot import Arm, Command, joint_bias
 
 
 @dataclass(frozen=True)
 class ImpedanceParams:
-    """Parameters of :func:`cartesian_impedance`.
+    """Parameters of :func:`cartesian_impedance`, declared once (docs/parameters.md).
 
-    Attributes
-    ----------
-    pos_stiffness, ori_stiffness
-        N/m and N m/rad (scalar or 3 values), >= 0.
-    pos_damping, ori_damping
-        N s/m and N m s/rad; ``None`` means ``2 ζ sqrt(K_i Λ_ii)``.
-    damping_ratio
-        ζ of the default damping.
-    bias_compensation
-        Add the bias forces ``h`` (gravity + Coriolis, springs).
-    clip
-        Clip to the actuators' torque limits.
+    Stiffness and damping are a scalar or three values (x, y, z).
     """
 
-    pos_stiffness: float | Sequence[float] = 300.0
-    ori_stiffness: float | Sequence[float] = 30.0
-    pos_damping: float | Sequence[float] | None = None
-    ori_damping: float | Sequence[float] | None = None
-    damping_ratio: float = 1.0
-    bias_compensation: bool = True
-    clip: bool = True
+    pos_stiffness: float | Sequence[float] = declared(
+        300.0,
+        slider=(10.0, 3000.0),
+        log=True,
+        unit="N/m",
+        symbol="K_pos",
+        doc="translational stiffness",
+    )
+    ori_stiffness: float | Sequence[float] = declared(
+        30.0,
+        slider=(1.0, 300.0),
+        log=True,
+        unit="N m/rad",
+        symbol="K_ori",
+        doc="rotational stiffness",
+    )
+    pos_damping: float | Sequence[float] | None = declared(
+        None, optional=True, unit="N s/m", symbol="D_pos", doc="None: 2 ζ √(K Λ_ii)"
+    )
+    ori_damping: float | Sequence[float] | None = declared(
+        None, optional=True, unit="N m s/rad", symbol="D_ori", doc="None: 2 ζ √(K Λ_ii)"
+    )
+    damping_ratio: float = declared(
+        1.0, slider=(0.0, 2.0), symbol="ζ", doc="ζ of D = 2 ζ √(K Λ_ii)"
+    )
+    bias_compensation: bool = declared(True, symbol="h", doc="add the bias forces h(q, q̇)")
+    clip: bool = declared(True, doc="clip to the actuators' torque limits")
 
     def __post_init__(self) -> None:
+        check_declared(self)
         for name in ("pos_stiffness", "ori_stiffness", "pos_damping", "ori_damping"):
             value = getattr(self, name)
-            if value is not None:
-                gains(name, value, 3)
-        positive("damping_ratio", self.damping_ratio, allow_zero=True)
+            if isinstance(value, tuple) and len(value) != 3:
+                raise InvalidInputError(f"{name} must be a scalar or 3 values, got {value}")
 
 
 _DEFAULT = ImpedanceParams()  # validated once, not at every step

@@ -32,7 +32,7 @@ forces like gravity), optionally minus the passive damping ``qfrc_damper``.
 mjctrl's: stiffness 100 N/m and 50 N m/rad, damping ``2 ζ sqrt(Kp)`` with
 ζ = 1 (critical for unit task inertia, which Λ makes true), error scaled by ``Kpos = Kori = 0.95``,
 nullspace stiffness ``Kp_null = [75, 75, 50, 50, 40, 25, 25]`` with critical
-damping, gravity compensation on. The controller is pure: it reads ``data``
+damping, bias compensation on. The controller is pure: it reads ``data``
 (after ``mj_forward`` / ``mj_step``) and returns joint torques.
 """
 
@@ -45,7 +45,7 @@ import mujoco
 import numpy as np
 
 from labkit.checks import finite_array, positive
-from labkit.controllers.joint_space import gains, posture, torque_limits
+from labkit.controllers.joint_space import posture, torque_limits
 from labkit.controllers.task_space import (
     TaskInertia,
     dynamic_nullspace,
@@ -56,6 +56,7 @@ from labkit.controllers.task_space import (
     task_space_inertia,
 )
 from labkit.errors import InvalidInputError
+from labkit.params.declared import check_declared, declared
 from labkit.robot import Arm, Command, joint_bias, site_id
 
 __all__ = [
@@ -78,79 +79,77 @@ MJCTRL_KP_NULL = (75.0, 75.0, 50.0, 50.0, 40.0, 25.0, 25.0)
 class OSCParams:
     """Parameters of :func:`opspace` (defaults: mjctrl's ``opspace.py``).
 
-    Attributes
-    ----------
-    pos_stiffness, ori_stiffness
-        Task stiffness, N/m and N m/rad (scalar or 3 values); mjctrl 100, 50.
-    pos_damping, ori_damping
-        Task damping; ``None`` means ``damping_ratio * 2 sqrt(stiffness)``.
-    damping_ratio
-        ζ used for every ``None`` damping (mjctrl: 1, critical).
-    error_gain
-        Scale on the pose error before the stiffness (mjctrl's
-        ``Kpos = Kori = 0.95`` with ``integration_dt = 1``); 1 for the textbook law.
-    null_stiffness
-        Posture stiffness ``Kp_null`` (scalar or one per joint), ``None`` for no
-        posture task. The default is mjctrl's 7-joint vector.
-    null_damping
-        ``None`` means ``damping_ratio * 2 sqrt(null_stiffness)``.
-    posture
-        ``q₀``; ``None`` uses the model's ``home`` keyframe (else ``qpos0``).
-    form
-        ``"bias"`` (mjctrl) or ``"full"`` (adds the task-space bias and J̇q̇);
-        see the module docstring.
-    singular_damping
-        ε of the damped inverse of ``Λ⁻¹`` (>= 0; 0 is the exact inverse).
-    gravity_compensation
-        Add the bias ``h`` (both forms); False drops it.
-    compensate_springs
-        Also cancel joint/tendon spring forces ``qfrc_spring`` (a no-op on
-        models without springs, such as mjctrl's iiwa).
-    compensate_damping
-        Also cancel passive damping ``qfrc_damper`` (off: it only helps, and
-        cancelling it explicitly while the integrator applies it implicitly
-        can destabilise light links: the iiwa14 copy's tendon damping of 20
-        makes its wrist diverge at a 2 ms step when this is on).
-    jdot
-        ``"jacdot"`` (``mj_jacDot``) or ``"fd"`` (central finite difference)
-        for ``J̇ q̇`` in the full form.
-    clip
-        Clip torques to the actuators' force / control ranges.
+    Each field declares its bounds, slider range, unit, symbol and doc
+    (:func:`labkit.params.declared.declared`; the table is in
+    docs/parameters.md). Stiffness and damping are a scalar or three values;
+    the posture gains a scalar or one per joint. ``error_gain`` is mjctrl's
+    ``Kpos = Kori = 0.95`` with ``integration_dt = 1`` (1 is the textbook
+    law). ``compensate_damping`` stays off: cancelling passive damping
+    explicitly while the integrator applies it implicitly can destabilise
+    light links (the iiwa14 copy's tendon damping of 20 makes its wrist
+    diverge at a 2 ms step when it is on).
     """
 
-    pos_stiffness: float | Sequence[float] = 100.0
-    ori_stiffness: float | Sequence[float] = 50.0
-    pos_damping: float | Sequence[float] | None = None
-    ori_damping: float | Sequence[float] | None = None
-    damping_ratio: float = 1.0
-    error_gain: float = 0.95
-    null_stiffness: float | Sequence[float] | None = MJCTRL_KP_NULL
-    null_damping: float | Sequence[float] | None = None
-    posture: Sequence[float] | None = None
-    form: str = "bias"
-    singular_damping: float = 1e-3
-    gravity_compensation: bool = True
-    compensate_springs: bool = True
-    compensate_damping: bool = False
-    jdot: str = "jacdot"
-    clip: bool = True
+    pos_stiffness: float | Sequence[float] = declared(
+        100.0,
+        slider=(5.0, 2000.0),
+        log=True,
+        unit="N/m",
+        symbol="K_p,pos",
+        doc="translational task stiffness",
+    )
+    ori_stiffness: float | Sequence[float] = declared(
+        50.0,
+        slider=(2.0, 1000.0),
+        log=True,
+        unit="N m/rad",
+        symbol="K_p,ori",
+        doc="rotational task stiffness",
+    )
+    pos_damping: float | Sequence[float] | None = declared(
+        None, optional=True, unit="N s/m", symbol="K_d,pos", doc="None: 2 ζ √K_p"
+    )
+    ori_damping: float | Sequence[float] | None = declared(
+        None, optional=True, unit="N m s/rad", symbol="K_d,ori", doc="None: 2 ζ √K_p"
+    )
+    damping_ratio: float = declared(
+        1.0, slider=(0.0, 2.0), symbol="ζ", doc="K_d = 2 ζ √K_p (critical for unit Λ)"
+    )
+    error_gain: float = declared(0.95, symbol="K_e", doc="scale on the pose error e")
+    null_stiffness: float | Sequence[float] | None = declared(
+        MJCTRL_KP_NULL,
+        optional=True,
+        slider=(0.0, 200.0),
+        unit="N m/rad",
+        symbol="K_p,null",
+        doc="posture stiffness of τ₀; None: no posture task",
+    )
+    null_damping: float | Sequence[float] | None = declared(
+        None, optional=True, unit="N m s/rad", symbol="K_d,null", doc="None: 2 ζ √K_p,null"
+    )
+    posture: Sequence[float] | None = declared(
+        None, None, optional=True, unit="rad", symbol="q₀", doc="posture; None: home keyframe"
+    )
+    form: str = declared(
+        "bias", choices=("bias", "full"), doc="full adds μ + p and J̇q̇ (module docstring)"
+    )
+    singular_damping: float = declared(
+        1e-3, symbol="ε", doc="damping of the inverse of Λ⁻¹ near singularities"
+    )
+    bias_compensation: bool = declared(True, symbol="h", doc="add the bias forces h")
+    compensate_springs: bool = declared(True, doc="also cancel qfrc_spring")
+    compensate_damping: bool = declared(False, doc="also cancel qfrc_damper")
+    jdot: str = declared(
+        "jacdot", choices=("jacdot", "fd"), doc="J̇q̇ from mj_jacDot or a central difference"
+    )
+    clip: bool = declared(True, doc="clip to the actuators' torque limits")
 
     def __post_init__(self) -> None:
+        check_declared(self)  # every field, against its declared bounds, once
         for name in ("pos_stiffness", "ori_stiffness", "pos_damping", "ori_damping"):
-            if getattr(self, name) is not None:
-                gains(name, getattr(self, name), 3)  # scalar or 3 values, finite, >= 0
-        for name in ("damping_ratio", "error_gain", "singular_damping"):
-            positive(name, getattr(self, name), allow_zero=True)
-        for name in ("null_stiffness", "null_damping"):
             value = getattr(self, name)
-            if value is not None and np.any(finite_array(name, value) < 0):
-                raise InvalidInputError(f"{name} must be >= 0, got {value}")
-        if self.posture is not None:
-            finite_array("posture", self.posture)
-        if self.form not in ("bias", "full"):
-            raise InvalidInputError(f"form must be 'bias' or 'full', got {self.form!r}")
-        if self.jdot not in ("jacdot", "fd"):
-            raise InvalidInputError(f"jdot must be 'jacdot' or 'fd', got {self.jdot!r}")
+            if isinstance(value, tuple) and len(value) != 3:
+                raise InvalidInputError(f"{name} must be a scalar or 3 values, got {value}")
 
     def task_gains(self, rows: int) -> tuple[np.ndarray, np.ndarray]:
         """Stiffness ``Kp`` and damping ``Kd`` for a 3- or 6-row task.
@@ -312,8 +311,8 @@ def _checked_extras(arm: Arm, rows: int, target_vel, target_acc, null_torque):
 
 
 def _bias(arm: Arm, data: mujoco.MjData, p: OSCParams) -> np.ndarray:
-    """The compensated bias ``h`` (module docstring), zeros without gravity compensation."""
-    if not p.gravity_compensation:
+    """The compensated bias ``h`` (module docstring), zeros without bias compensation."""
+    if not p.bias_compensation:
         return np.zeros(arm.model.nv)
     return joint_bias(arm.model, data, springs=p.compensate_springs, damping=p.compensate_damping)
 

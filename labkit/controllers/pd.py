@@ -25,22 +25,22 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from labkit.checks import finite_array, positive
+from labkit.checks import finite_array
 from labkit.controllers.joint_space import gains, torque_limits
-from labkit.errors import InvalidInputError
+from labkit.params.declared import check_declared, declared
 from labkit.robot import Arm, Command, joint_bias, mass_matrix
 
 
 @dataclass(frozen=True)
 class PDParams:
-    """Parameters of :func:`joint_pd`.
+    """Parameters of :func:`joint_pd`, declared once (docs/parameters.md has the table).
 
     Attributes
     ----------
     kp
-        Stiffness, N m/rad (scalar or one per joint), >= 0.
+        ``K_p``: stiffness, N m/rad (scalar or one per joint), >= 0.
     kd
-        Damping, N m s/rad; ``None`` means ``2 ζ sqrt(kp M_ii)``.
+        ``K_d``: damping, N m s/rad; ``None`` means ``2 ζ sqrt(K_p M_ii)``.
     damping_ratio
         ζ for the default damping.
     bias_compensation
@@ -49,20 +49,22 @@ class PDParams:
         Clip to the actuators' torque limits.
     """
 
-    kp: float | Sequence[float] = 100.0
-    kd: float | Sequence[float] | None = None
-    damping_ratio: float = 1.0
-    bias_compensation: bool = True
-    clip: bool = True
+    kp: float | Sequence[float] = declared(
+        100.0, slider=(1.0, 1000.0), log=True, unit="N m/rad", symbol="K_p", doc="joint stiffness"
+    )
+    kd: float | Sequence[float] | None = declared(
+        None, optional=True, unit="N m s/rad", symbol="K_d", doc="None: 2 ζ √(K_p M_ii)"
+    )
+    damping_ratio: float = declared(
+        1.0, slider=(0.0, 2.0), symbol="ζ", doc="K_d = 2 ζ √(K_p M_ii), critical at 1"
+    )
+    bias_compensation: bool = declared(
+        True, symbol="h", doc="add qfrc_bias (gravity + Coriolis) at the arm's dofs"
+    )
+    clip: bool = declared(True, doc="clip to the actuators' torque limits")
 
     def __post_init__(self) -> None:
-        for name in ("kp", "kd"):
-            value = getattr(self, name)
-            if value is not None:
-                arr = finite_array(name, value)
-                if np.any(arr < 0):
-                    raise InvalidInputError(f"{name} must be >= 0, got {arr}")
-        positive("damping_ratio", self.damping_ratio, allow_zero=True)
+        check_declared(self)
 
 
 _DEFAULT = PDParams()  # validated once, not at every step

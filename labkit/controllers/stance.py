@@ -39,9 +39,10 @@ from functools import cached_property
 import mujoco
 import numpy as np
 
-from labkit.checks import finite_array, positive
+from labkit.checks import finite_array
 from labkit.controllers.pd import PDParams, PDResult, joint_pd
 from labkit.errors import ActuatorError, InvalidInputError
+from labkit.params.declared import check_declared, declared
 from labkit.robot import Arm, Command, body_id, joint_bias
 
 #: The feet of the built-in quadruped.
@@ -135,56 +136,33 @@ class Legs:
 
 @dataclass(frozen=True)
 class StanceParams:
-    """Parameters of :func:`stance_control`.
+    """Parameters of :func:`stance_control`, declared once (docs/parameters.md)."""
 
-    Attributes
-    ----------
-    kp
-        Joint stiffness, N m/rad.
-    damping_ratio
-        ζ of the joint damping ``K_d = 2 ζ sqrt(K_p M_ii)`` (:class:`PDParams`).
-    kd
-        Joint damping, N m s/rad; ``None`` uses ``damping_ratio``.
-    gravity_compensation
-        Add ``h_l - J_l^T f`` (the legs carry the trunk's weight).
-    base_layer
-        Add the trunk height / attitude spring-damper ``w``.
-    height
-        Trunk height the base layer holds, m.
-    height_stiffness, height_damping
-        Vertical spring (N/m) and damper (N s/m) on the trunk.
-    lateral_damping
-        Horizontal damper on the trunk's velocity, N s/m.
-    attitude_stiffness, attitude_damping
-        Roll/pitch spring (N m/rad) and damper (N m s/rad).
-    """
-
-    kp: float = 60.0
-    damping_ratio: float = 1.0
-    kd: float | None = None
-    gravity_compensation: bool = True
-    base_layer: bool = True
-    height: float = 0.28
-    height_stiffness: float = 1000.0
-    height_damping: float = 100.0
-    lateral_damping: float = 50.0
-    attitude_stiffness: float = 300.0
-    attitude_damping: float = 15.0
+    kp: float = declared(
+        60.0, slider=(5.0, 300.0), log=True, unit="N m/rad", symbol="K_p", doc="joint stiffness"
+    )
+    damping_ratio: float = declared(1.0, symbol="ζ", doc="K_d = 2 ζ √(K_p M_ii) (PDParams)")
+    kd: float | None = declared(
+        None,
+        optional=True,
+        slider=(0.0, 10.0),
+        unit="N m s/rad",
+        symbol="K_d",
+        doc="joint damping; None: from ζ",
+    )
+    bias_compensation: bool = declared(
+        True, symbol="h", doc="feed forward h_l − J_lᵀ f (the feet carry the weight)"
+    )
+    base_layer: bool = declared(True, doc="trunk height / roll-pitch spring-damper w")
+    height: float = declared(0.28, strict=True, unit="m", doc="trunk height the base layer holds")
+    height_stiffness: float = declared(1000.0, unit="N/m", doc="vertical spring on the trunk")
+    height_damping: float = declared(100.0, unit="N s/m", doc="vertical damper on the trunk")
+    lateral_damping: float = declared(50.0, unit="N s/m", doc="horizontal damper on the trunk")
+    attitude_stiffness: float = declared(300.0, unit="N m/rad", doc="roll/pitch spring")
+    attitude_damping: float = declared(15.0, unit="N m s/rad", doc="roll/pitch damper")
 
     def __post_init__(self) -> None:
-        for name in (
-            "kp",
-            "damping_ratio",
-            "height_stiffness",
-            "height_damping",
-            "lateral_damping",
-            "attitude_stiffness",
-            "attitude_damping",
-        ):
-            positive(name, getattr(self, name), allow_zero=True)
-        if self.kd is not None:
-            positive("kd", self.kd, allow_zero=True)
-        positive("height", self.height)
+        check_declared(self)
 
     @cached_property
     def pd(self) -> PDParams:
@@ -193,7 +171,7 @@ class StanceParams:
             kp=self.kp,
             kd=self.kd,
             damping_ratio=self.damping_ratio,
-            bias_compensation=self.gravity_compensation,
+            bias_compensation=self.bias_compensation,
         )
 
 
@@ -268,10 +246,10 @@ def stance_control(
     q_des = finite_array("desired joint positions", q_des, legs.arm.n)
     n_feet = len(legs.foot_ids)
     w = base_wrench(legs, data, p) if p.base_layer else np.zeros(6)
-    if p.gravity_compensation or p.base_layer:
+    if p.bias_compensation or p.base_layer:
         jac = legs.foot_jacobian(data)
         b = slice(legs.base_dof, legs.base_dof + 6)
-        h_b = joint_bias(legs.model, data)[b] if p.gravity_compensation else np.zeros(6)
+        h_b = joint_bias(legs.model, data)[b] if p.bias_compensation else np.zeros(6)
         # The smallest foot forces whose generalized force on the base is h_b + w:
         # f = A^T (A A^T)^-1 (h_b + w) with A = J_b^T (6 x 3 n_feet, full row
         # rank for three or more feet not on one line).

@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from dataclasses import replace
 from typing import Any
 
 import mujoco
 import numpy as np
 
 from labkit.labs.spec import PlotSpec
-from labkit.params import ParamSet
+from labkit.params import Param, ParamSet
+from labkit.params.declared import sliders
 from labkit.robot import Arm, orientation_error
 
 TOOL = "attachment_site"
@@ -114,6 +116,28 @@ class FromParams:
             self._stale = False
             self._value = self.make(self.params.as_dict())
         return self._value
+
+
+def law_params(preset: Any, names: Sequence[str], *extra: Param) -> tuple[ParamSet, FromParams]:
+    """A lab's parameters whose law part comes from the law's own declaration.
+
+    ``names`` are fields of the ``*Params`` dataclass ``preset``; their
+    sliders are made from its declaration (:func:`labkit.params.declared.sliders`:
+    same names, ranges and docs, ``preset``'s values as defaults) and their
+    values reach the law unchanged, as ``replace(preset, **values)``. ``extra``
+    are the lab's own parameters (a target wave, the push force), which the
+    law never sees.
+
+    Returns
+    -------
+    params, law
+        The :class:`ParamSet` the session and GUI use, and the law's
+        parameters rebuilt after each change (``law.get()``).
+    """
+    names = tuple(names)
+    params = ParamSet([*sliders(preset, names), *extra])
+    law = FromParams(params, lambda v: replace(preset, **{n: v[n] for n in names}))
+    return params, law
 
 
 class ToolError:

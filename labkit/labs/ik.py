@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import fields, replace
 from typing import Any
 
 import mujoco
@@ -15,6 +14,7 @@ from labkit.labs.common import (
     TOOL,
     FromParams,
     ToolError,
+    law_params,
     mocap_index,
     panda_legend,
     quantity_reader,
@@ -26,38 +26,21 @@ from labkit.params import ParamSet, bool_param, choice_param, float_param
 from labkit.robot import Arm
 from labkit.sim import controller_policy
 
+#: The diffik lab's sliders: :class:`~labkit.controllers.DiffIKParams` fields, by their own names.
+DIFFIK_SLIDERS = ("damping", "integration_dt", "pos_gain", "ori_gain", "max_joint_speed")
+
 
 def _diffik_spec(nullspace: bool) -> LabSpec:
     from labkit.controllers import DiffIKParams, diffik
 
     model = models.load("panda_position_scene")
     arm, target = Arm(model, site=TOOL), mocap_index(model, "target")
-    preset = DiffIKParams.mjctrl_nullspace() if nullspace else DiffIKParams()
-    decls = [
-        float_param("damping", 1e-4, 1e-8, 1.0, log=True, doc="lambda^2 of the damped inverse"),
-        float_param("integration_dt", 0.1, 0.01, 1.0, log=True, unit="s", doc="twist = K e / dt"),
-        float_param("gain", 0.95, 0.05, 1.0, doc="Kpos = Kori"),
-        float_param("max_joint_speed", 0.785, 0.05, 3.0, unit="rad/s", doc="uniform rescale"),
-    ]
-    if nullspace:
-        decls.append(float_param("null_scale", 1.0, 0.0, 5.0, doc="scale on mjctrl's Kn"))
-    params = ParamSet(decls)
-    kn = np.asarray(preset.nullspace_gain) if nullspace else None
-    known = {f.name for f in fields(preset)}
-
-    def make(v: dict[str, Any]) -> Any:
-        kw: dict[str, Any] = dict(
-            damping=v["damping"],
-            integration_dt=v["integration_dt"],
-            pos_gain=v["gain"],
-            ori_gain=v["gain"],
-            max_joint_speed=v["max_joint_speed"],
+    if nullspace:  # one K_n for every joint (mjctrl: 10 on joints 1-4, 5 on the wrist)
+        params, gains = law_params(
+            DiffIKParams(nullspace_gain=10.0), (*DIFFIK_SLIDERS, "nullspace_gain")
         )
-        if nullspace:
-            kw["nullspace_gain"] = tuple(v["null_scale"] * kn)
-        return replace(preset, **{k: x for k, x in kw.items() if k in known})
-
-    gains = FromParams(params, make)
+    else:
+        params, gains = law_params(DiffIKParams(), DIFFIK_SLIDERS)
     policy = controller_policy(
         arm, lambda d: diffik(arm, d, d.mocap_pos[target], d.mocap_quat[target], gains.get())
     )
@@ -95,7 +78,7 @@ def diffik_nullspace_lab() -> LabSpec:
 
 
 class MinkPolicy:
-    """mink's ``solve_ik`` once per control period; its displacement becomes servo targets.
+    """mink's ``solve_ik`` once per control period, through :func:`~labkit.sim.controller_policy`.
 
     ``dt`` is the session's control period (the velocity limits hold over
     it); :func:`mink_ik_lab` sets it once the lab's periods are settled.
@@ -104,12 +87,17 @@ class MinkPolicy:
     def __init__(self, arm: Arm, target: int, solver: FromParams, dt: float) -> None:
         self.arm, self.target, self.solver, self.dt = arm, target, solver, dt
         self.active_rows = 0
+        self._policy = controller_policy(arm, self._solve, on_result=self._record)
+
+    def _solve(self, d: mujoco.MjData) -> Any:
+        t = self.target
+        return self.solver.get().solve(d, d.mocap_pos[t], d.mocap_quat[t], self.dt)
+
+    def _record(self, res: Any) -> None:
+        self.active_rows = len(res.active)
 
     def __call__(self, m: mujoco.MjModel, d: mujoco.MjData) -> np.ndarray:
-        t = self.target
-        res = self.solver.get().solve(d, d.mocap_pos[t], d.mocap_quat[t], self.dt)
-        self.active_rows = len(res.active)
-        return self.arm.ctrl_for(res.command, res.kind, d.ctrl)
+        return self._policy(m, d)
 
 
 @register("mink-ik", "QP IK with mink (joint and velocity limits) on position servos (S2.3, S2.12)")

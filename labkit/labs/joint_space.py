@@ -1,25 +1,27 @@
-"""Joint-space lab: joint PD with bias compensation on the torque Panda (S2.5-S2.6)."""
+"""Joint-space lab: the library's joint PD (``pd.joint_pd``) on the torque Panda (S2.5-S2.6)."""
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import mujoco
 import numpy as np
 
 from labkit import models
-from labkit.labs.common import PANDA_HIDDEN, quantity_reader, side_push
+from labkit.labs.common import PANDA_HIDDEN, law_params, quantity_reader, side_push
 from labkit.labs.registry import register
 from labkit.labs.spec import LabSpec, PlotSpec, SessionSpec, ViewSpec
-from labkit.params import ParamSet, bool_param, float_param
+from labkit.params import ParamSet, float_param
 from labkit.robot import Arm
+from labkit.sim import controller_policy
 
 
-class JointPD:
-    """``tau = Kp (q_d - q) - Kd qdot + h(q, qdot)`` tracking a slow joint-target wave."""
+class JointWave:
+    """The slow layer's joint target (a wave on joints 1 and 4) and what the law did with it."""
 
-    def __init__(self, arm: Arm, home: np.ndarray, params: ParamSet) -> None:
-        self.arm, self.home, self.params = arm, home, params
+    def __init__(self, home: np.ndarray, params: ParamSet) -> None:
+        self.home, self.params = home, params
         self.q_des = home.copy()
         self.values = {"err_j1": 0.0, "err_j4": 0.0, "tau_j1": 0.0, "tau_j4": 0.0, "err_norm": 0.0}
 
@@ -32,15 +34,9 @@ class JointPD:
         q_des[3] += 0.5 * w
         self.q_des = q_des
 
-    def policy(self, m: mujoco.MjModel, d: mujoco.MjData) -> np.ndarray:
-        """The control law, every 2 ms."""
-        arm, p = self.arm, self.params
-        kp = float(p["kp"])
-        kd = float(p["zeta"]) * 2.0 * math.sqrt(kp)
-        e = self.q_des - arm.q(d)
-        tau = kp * e - kd * arm.qdot(d)
-        if p["bias_comp"]:
-            tau = tau + arm.bias(d)
+    def record(self, res: Any) -> None:
+        """Keep the error and torque of the last :func:`~labkit.controllers.joint_pd` step."""
+        e, tau = res.error, res.command
         self.values.update(
             err_j1=float(e[0]),
             err_j4=float(e[3]),
@@ -48,7 +44,6 @@ class JointPD:
             tau_j4=float(tau[3]),
             err_norm=float(np.linalg.norm(e)),
         )
-        return arm.ctrl_for(tau, "torque", d.ctrl)
 
     def quantities(self, m: mujoco.MjModel, d: mujoco.MjData) -> dict[str, float]:
         """What the last control step computed (logged and plotted)."""
@@ -59,29 +54,36 @@ class JointPD:
     "joint-pd", "joint PD with bias compensation, a slow joint-target wave, pushes (S2.5-S2.6)"
 )
 def joint_pd_lab() -> LabSpec:
-    """Joint PD on the torque Panda: ``tau = Kp (q_d - q) - Kd qdot + h(q, qdot)``."""
+    """:func:`labkit.controllers.joint_pd` on the torque Panda, every 2 ms.
+
+    ``tau = K_p (q_d - q) - K_d qdot + h``, ``K_d = 2 ζ sqrt(K_p M_ii)``,
+    clipped to the actuators' limits: the library's law, with its own
+    parameter names (:class:`~labkit.controllers.PDParams`).
+    """
+    from labkit.controllers import PDParams, joint_pd
+
     model = models.load("panda_scene")
     arm = Arm(model, site="attachment_site")
-    params = ParamSet(
-        [
-            float_param("kp", 100.0, 1.0, 1000.0, log=True, unit="N m/rad", doc="joint stiffness"),
-            float_param("zeta", 1.0, 0.0, 2.0, doc="Kd = zeta 2 sqrt(Kp) (I_eff = 1)"),
-            bool_param("bias_comp", True, doc="add qfrc_bias (gravity + Coriolis)"),
-            float_param("amp", 0.3, 0.0, 0.8, unit="rad", doc="target wave on joints 1 and 4"),
-            float_param("freq", 0.2, 0.05, 2.0, unit="Hz", doc="target wave frequency"),
-        ]
+    params, gains = law_params(
+        PDParams(),
+        ("kp", "damping_ratio", "bias_compensation"),
+        float_param("amp", 0.3, 0.0, 0.8, unit="rad", doc="target wave on joints 1 and 4"),
+        float_param("freq", 0.2, 0.05, 2.0, unit="Hz", doc="target wave frequency"),
     )
-    law = JointPD(arm, arm.keyframe_q("home"), params)
+    wave = JointWave(arm.keyframe_q("home"), params)
+    policy = controller_policy(
+        arm, lambda d: joint_pd(arm, d, wave.q_des, gains.get()), on_result=wave.record
+    )
     return LabSpec(
         SessionSpec(
             model,
             "panda_scene",
             params,
-            policy=law.policy,
+            policy=policy,
             control_dt=0.002,
-            slow=law.slow,
+            slow=wave.slow,
             slow_dt=0.01,
-            quantities=law.quantities,
+            quantities=wave.quantities,
             keyframe="home",
         ),
         ViewSpec(

@@ -25,10 +25,10 @@ import numpy as np
 
 from labkit import models
 from labkit.controllers.stance import Legs, StanceParams, stance_control
-from labkit.labs.common import FromParams, quantity_reader
+from labkit.labs.common import law_params, quantity_reader
 from labkit.labs.registry import register
 from labkit.labs.spec import LabSpec, PlotSpec, SessionSpec, ViewSpec
-from labkit.params import ParamSet, bool_param, float_param
+from labkit.params import float_param
 from labkit.sim import controller_policy
 
 MODEL = "quadruped_scene"
@@ -74,25 +74,11 @@ def quadruped_push_lab() -> LabSpec:
     model = models.load(MODEL)
     legs = Legs(model)
     home = model.key("home").qpos[legs.arm.qpos_adr].copy()
-    params = ParamSet(
-        [
-            float_param("kp", 60.0, 5.0, 300.0, log=True, unit="N m/rad", doc="joint stiffness"),
-            float_param("kd", 1.5, 0.0, 10.0, unit="N m s/rad", doc="joint damping"),
-            bool_param("gravity_comp", True, doc="feed forward h_l - J_l^T f (feet carry weight)"),
-            bool_param("base_layer", True, doc="trunk height / roll-pitch spring-damper"),
-            float_param("push_force", PUSH_FORCE, 5.0, 600.0, unit="N", doc="sideways (+y)"),
-            float_param("push_duration", PUSH_DURATION, 0.02, 0.5, unit="s", doc="push length"),
-        ]
-    )
-    gains = FromParams(
-        params,
-        lambda v: StanceParams(
-            kp=v["kp"],
-            kd=v["kd"],
-            gravity_compensation=v["gravity_comp"],
-            base_layer=v["base_layer"],
-            height=STAND_HEIGHT,
-        ),
+    params, gains = law_params(
+        StanceParams(kd=1.5, height=STAND_HEIGHT),
+        ("kp", "kd", "bias_compensation", "base_layer"),
+        float_param("push_force", PUSH_FORCE, 5.0, 600.0, unit="N", doc="sideways (+y)"),
+        float_param("push_duration", PUSH_DURATION, 0.02, 0.5, unit="s", doc="push length"),
     )
     readout = StanceReadout(legs)
     policy = controller_policy(

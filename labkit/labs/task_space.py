@@ -13,8 +13,8 @@ from labkit.labs.common import (
     ERROR_PLOT,
     PANDA_HIDDEN,
     TOOL,
-    FromParams,
     ToolError,
+    law_params,
     mocap_index,
     panda_legend,
     quantity_reader,
@@ -22,7 +22,7 @@ from labkit.labs.common import (
 )
 from labkit.labs.registry import register
 from labkit.labs.spec import LabSpec, PlotSpec, SessionSpec, ViewSpec
-from labkit.params import ParamSet, bool_param, choice_param, float_param
+from labkit.params import float_param
 from labkit.robot import Arm
 from labkit.sim import controller_policy
 
@@ -30,28 +30,14 @@ from labkit.sim import controller_policy
 @register("opspace", "operational-space control of the torque Panda to a draggable target (S2.11)")
 def opspace_lab() -> LabSpec:
     """mjctrl's ``opspace.py`` on the Panda: ``tau = J^T Lambda a + N tau_0 + h``."""
-    from labkit.controllers import MJCTRL_KP_NULL, OSCParams, opspace
+    from labkit.controllers import OSCParams, opspace
 
     model = models.load("panda_scene")
     arm, target = Arm(model, site=TOOL), mocap_index(model, "target")
-    params = ParamSet(
-        [
-            float_param("pos_stiffness", 100.0, 5.0, 2000.0, log=True, unit="N/m"),
-            float_param("ori_stiffness", 50.0, 2.0, 1000.0, log=True, unit="N m/rad"),
-            float_param("damping_ratio", 1.0, 0.0, 2.0, doc="zeta; Kd = zeta 2 sqrt(Kp)"),
-            float_param("null_scale", 1.0, 0.0, 5.0, doc="scale on mjctrl's posture stiffness"),
-            choice_param("form", "bias", ["bias", "full"], doc="full adds mu + p and Jdot qdot"),
-        ]
-    )
-    gains = FromParams(
-        params,
-        lambda v: OSCParams(
-            pos_stiffness=v["pos_stiffness"],
-            ori_stiffness=v["ori_stiffness"],
-            damping_ratio=v["damping_ratio"],
-            null_stiffness=tuple(v["null_scale"] * k for k in MJCTRL_KP_NULL),
-            form=v["form"],
-        ),
+    # One posture stiffness for every joint (mjctrl's vector is 75, 75, 50, 50, 40, 25, 25).
+    params, gains = law_params(
+        OSCParams(null_stiffness=50.0),
+        ("pos_stiffness", "ori_stiffness", "damping_ratio", "null_stiffness", "form"),
     )
     errors = ToolError(arm, target, tau_norm=0.0)
 
@@ -105,23 +91,10 @@ def impedance_push_lab() -> LabSpec:
 
     model = models.load("panda_scene")
     arm, target = Arm(model, site=TOOL), mocap_index(model, "target")
-    params = ParamSet(
-        [
-            float_param("pos_stiffness", 300.0, 10.0, 3000.0, log=True, unit="N/m"),
-            float_param("ori_stiffness", 30.0, 1.0, 300.0, log=True, unit="N m/rad"),
-            float_param("damping_ratio", 1.0, 0.0, 2.0, doc="zeta of D = 2 zeta sqrt(K Lambda)"),
-            bool_param("bias_comp", True, doc="add the bias forces h(q, qdot)"),
-            float_param("push_force", 40.0, 5.0, 200.0, unit="N", doc="force of the Push button"),
-        ]
-    )
-    gains = FromParams(
-        params,
-        lambda v: ImpedanceParams(
-            pos_stiffness=v["pos_stiffness"],
-            ori_stiffness=v["ori_stiffness"],
-            damping_ratio=v["damping_ratio"],
-            bias_compensation=v["bias_comp"],
-        ),
+    params, gains = law_params(
+        ImpedanceParams(),
+        ("pos_stiffness", "ori_stiffness", "damping_ratio", "bias_compensation"),
+        float_param("push_force", 40.0, 5.0, 200.0, unit="N", doc="force of the Push button"),
     )
     errors = ToolError(arm, target, force_N=0.0)
 

@@ -1,12 +1,17 @@
-"""Declarative lab parameters: name, range, scale, unit, doc; validation and observers.
+"""Declarative parameters: name, range, scale, unit, doc; validation and observers.
 
-A lab declares what a student may tune once (:class:`Param`, or the
+A controller declares its parameters once, as fields of its frozen
+``*Params`` dataclass (:mod:`labkit.params.declared`: default, the bounds
+the law accepts, the slider range, scale, unit, symbol, doc); the same
+fields become :class:`Param` objects for a lab. A lab with
+parameters of its own declares them directly (:class:`Param`, or the
 shorthands :func:`float_param`, :func:`int_param`, :func:`bool_param`,
-:func:`choice_param`); a :class:`ParamSet` holds the values, validates
+:func:`choice_param`). A :class:`ParamSet` holds the values, validates
 writes (out of range -> ``InvalidInputError`` naming the range) and tells
 its observers about every change. The same declaration drives the viewer's
 controls (:func:`labkit.viewer.param_controls.bind_viser`), the notebook
-panel (:func:`labkit.viewer.widgets.param_panel`) and the episode log.
+panel (:func:`labkit.viewer.widgets.param_panel`), the episode log and the
+parameter tables of docs/parameters.md.
 """
 
 from __future__ import annotations
@@ -47,6 +52,8 @@ class Param:
         Allowed values of a choice parameter.
     step
         Slider step (default: 1 for ints, range/200 for floats).
+    symbol
+        The chapter's symbol for it (``λ²``, ``K_p``, ``ζ``), for the docs' tables.
     """
 
     name: str
@@ -58,6 +65,7 @@ class Param:
     doc: str = ""
     choices: tuple[Any, ...] | None = None
     step: float | None = None
+    symbol: str = ""
     kind: str = field(init=False)
 
     def __post_init__(self) -> None:
