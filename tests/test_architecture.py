@@ -190,3 +190,134 @@ def test_the_checks_can_fail():
     assert "labkit.models" in targets  # imported inside Session.__init__
     assert _resolve("labkit.sim", "Session") == "labkit.sim.session"
     assert _part("labkit.viewer.app") == "viewer" and LAYER["viewer"] > LAYER["sim"]
+
+
+# ------------------------------------------------------------ laws and parameters (issue 21)
+
+#: What only a control law computes: a lab that holds one of these writes its own law.
+LAW_TOKENS = (
+    "ctrl_for(",  # controller-to-actuator glue: controller_policy's job
+    "qfrc_bias",
+    ".bias(",
+    "mass_matrix",
+    "mj_fullM",
+    "mj_solveM",
+    "mj_jac",
+    "linalg.solve",
+    "linalg.pinv",
+    "linalg.inv",
+    "linalg.svd",
+    "linalg.eig",
+)
+#: A lab's own parameters, which no law reads (the target wave, the Push button).
+LAB_OWN = {"amp", "freq", "push_force", "push_duration"}
+#: Labs whose sliders another declaration drives: the planners' ``tunables`` (mpc) and
+#: the QP-IK settings (mink-ik, whose back end issue 21 item 5 replaces).
+OTHER_DECLARATION = {"mpc", "mink-ik"}
+
+
+def _lab_specs():
+    from labkit.labs import registry
+
+    return {name: registry.entry(name).build() for name in registry.names() if name != "mpc"}
+
+
+def test_no_lab_source_holds_control_arithmetic():
+    bad = [
+        f"{MODULES[m].relative_to(ROOT)}:{i}: {tok}"
+        for m in _by_part("labs")
+        for i, line in enumerate(MODULES[m].read_text(encoding="utf-8").splitlines(), 1)
+        for tok in LAW_TOKENS
+        if tok in line and not line.lstrip().startswith(("#", '"'))
+    ]
+    assert not bad, "labs compute a law themselves; call a labkit controller:\n" + "\n".join(bad)
+
+
+def _controller_of(policy):
+    """The ``control`` a lab's policy runs through ``controller_policy`` (or raise)."""
+    glue = getattr(policy, "controller", None)
+    if glue is not None and hasattr(glue, "controller"):
+        policy = glue  # a policy object that holds its controller_policy (MinkPolicy)
+    assert policy.__qualname__.startswith("controller_policy."), (
+        f"{policy!r} is not labkit.sim.controller_policy(...)"
+    )
+    return policy.controller
+
+
+def test_every_lab_policy_is_a_library_controller_through_controller_policy():
+    import inspect
+
+    for name, spec in _lab_specs().items():
+        control = _controller_of(spec.session.policy)
+        refs = inspect.getclosurevars(control)
+        called = [*refs.nonlocals.values(), *refs.globals.values()]
+        laws = [f for f in called if getattr(f, "__module__", "").startswith("labkit.controllers")]
+        solver = "solve" in control.__code__.co_names  # MinkPolicy: MinkIK's one QP step
+        assert laws or solver, f"lab {name!r}: its controller calls no labkit.controllers law"
+
+
+def test_the_mpc_lab_acts_through_the_agent():
+    from labkit.labs.mpc import MPCControl
+
+    source = MODULES["labkit.labs.mpc"].read_text(encoding="utf-8")
+    assert "policy=mpc" in source and "mpc = MPCControl(" in source
+    assert "agent.action" in ast.get_source_segment(
+        source, next(n for n in ast.walk(TREES["labkit.labs.mpc"]) if _is_class(n, "MPCControl"))
+    )
+    assert callable(MPCControl)
+
+
+def _is_class(node: ast.AST, name: str) -> bool:
+    return isinstance(node, ast.ClassDef) and node.name == name
+
+
+def test_every_slider_comes_from_its_laws_declaration():
+    import dataclasses
+
+    from labkit.controllers import DECLARED_PARAMS
+    from labkit.params.declared import declarations
+
+    classes = {cls.__name__: cls for cls in DECLARED_PARAMS}
+    seen = 0
+    for name, spec in _lab_specs().items():
+        for p in spec.session.params:
+            if not p.origin:
+                assert p.name in LAB_OWN or name in OTHER_DECLARATION, (
+                    f"lab {name!r}: slider {p.name!r} is declared in the lab; declare it on "
+                    f"the law's *Params dataclass (labkit.params.declared) instead"
+                )
+                continue
+            cls_name, field_name = p.origin.split(".")
+            decl = declarations(classes[cls_name])[field_name]
+            assert p.name == field_name, f"{name}: slider {p.name!r} renames {p.origin}"
+            if decl.slider is not None:
+                assert (p.low, p.high) == decl.slider, f"{name}: {p.name} range"
+            assert (p.doc, p.unit, p.log, p.symbol) == (decl.doc, decl.unit, decl.log, decl.symbol)
+            default = next(
+                f.default for f in dataclasses.fields(classes[cls_name]) if f.name == p.name
+            )
+            if default is not None and not isinstance(default, tuple):
+                assert p.default == default, (
+                    f"{name}: {p.name} starts at {p.default}, not {default}"
+                )
+            seen += 1
+    assert seen >= 20  # every arm lab and the quadruped's: the test is not vacuous
+
+
+@pytest.mark.parametrize(
+    ("lab", "name", "value"),
+    [("diffik", "damping", 3e-3), ("opspace", "pos_stiffness", 250.0), ("joint-pd", "kp", 40.0)],
+)
+def test_a_slider_value_reaches_the_law_unchanged(lab, name, value):
+    import inspect
+
+    from labkit.labs import registry
+
+    spec = registry.entry(lab).build()
+    law = inspect.getclosurevars(_controller_of(spec.session.policy)).nonlocals["gains"]
+    before = law.get()
+    spec.session.params.set(name, value)  # what the GUI's callback posts, applied
+    after = law.get()
+    assert getattr(after, name) == value and type(after) is type(before)
+    changed = {f for f in before.__dataclass_fields__ if getattr(before, f) != getattr(after, f)}
+    assert changed == {name}, f"{lab}: the slider {name} changed {changed}"

@@ -87,7 +87,8 @@ class MinkPolicy:
     def __init__(self, arm: Arm, target: int, solver: FromParams, dt: float) -> None:
         self.arm, self.target, self.solver, self.dt = arm, target, solver, dt
         self.active_rows = 0
-        self._policy = controller_policy(arm, self._solve, on_result=self._record)
+        #: The library glue (tests check every lab's policy goes through it).
+        self.controller = controller_policy(arm, self._solve, on_result=self._record)
 
     def _solve(self, d: mujoco.MjData) -> Any:
         t = self.target
@@ -97,7 +98,7 @@ class MinkPolicy:
         self.active_rows = len(res.active)
 
     def __call__(self, m: mujoco.MjModel, d: mujoco.MjData) -> np.ndarray:
-        return self._policy(m, d)
+        return self.controller(m, d)
 
 
 @register("mink-ik", "QP IK with mink (joint and velocity limits) on position servos (S2.3, S2.12)")

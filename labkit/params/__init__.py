@@ -54,6 +54,9 @@ class Param:
         Slider step (default: 1 for ints, range/200 for floats).
     symbol
         The chapter's symbol for it (``λ²``, ``K_p``, ``ζ``), for the docs' tables.
+    origin
+        ``"<Class>.<field>"`` when the declaration is a controller's
+        (:func:`labkit.params.declared.sliders`); empty for a lab's own parameter.
     """
 
     name: str
@@ -66,6 +69,7 @@ class Param:
     choices: tuple[Any, ...] | None = None
     step: float | None = None
     symbol: str = ""
+    origin: str = ""
     kind: str = field(init=False)
 
     def __post_init__(self) -> None:

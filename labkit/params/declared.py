@@ -192,7 +192,7 @@ def sliders(preset: Any, names: Sequence[str]) -> list[Param]:
                 f"{cls}.{name} = {value!r} is not one value; give the preset a single "
                 f"{name} to put it on a slider"
             )
-        common = {"doc": spec.doc, "symbol": spec.symbol}
+        common = {"doc": spec.doc, "symbol": spec.symbol, "origin": f"{cls}.{name}"}
         if spec.kind == "choice":
             out.append(Param(name, value, choices=spec.choices, **common))
         elif spec.kind == "bool":

@@ -47,4 +47,5 @@ def controller_policy(
             on_result(res)
         return arm.ctrl_for(res.command, res.kind, d.ctrl)
 
+    policy.controller = control  # type: ignore[attr-defined]  # what it runs, for tests
     return policy
