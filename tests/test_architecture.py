@@ -321,3 +321,13 @@ def test_a_slider_value_reaches_the_law_unchanged(lab, name, value):
     assert getattr(after, name) == value and type(after) is type(before)
     changed = {f for f in before.__dataclass_fields__ if getattr(before, f) != getattr(after, f)}
     assert changed == {name}, f"{lab}: the slider {name} changed {changed}"
+
+
+def test_the_docs_parameter_tables_are_the_declarations():
+    from labkit.controllers import DECLARED_PARAMS
+    from labkit.params.declared import parameters_page
+
+    page = (ROOT / "docs" / "parameters.md").read_text(encoding="utf-8")
+    assert page == parameters_page(DECLARED_PARAMS), (
+        "docs/parameters.md is out of date; regenerate it with the command at its top"
+    )
