@@ -18,9 +18,9 @@ import pytest
 
 import labkit.i18n as i18n
 from labkit import cli, course, labs
+from labkit.controllers import DECLARED_PARAMS
 from labkit.errors import LabkitError
 from labkit.i18n import fonts
-from labkit.controllers import DECLARED_PARAMS
 from labkit.labs import registry
 from labkit.params.declared import declarations
 
