@@ -27,6 +27,7 @@ one step late and a PD computed on a stale state show at any rate.
 from __future__ import annotations
 
 from functools import lru_cache
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -72,7 +73,7 @@ def reference_run(control_hz: float, kp: float, seconds: float) -> dict:
     not modify the arrays).
     """
     from labkit.controllers import PDParams, joint_pd
-    from labkit.sim import Session
+    from labkit.sim import Session, controller_policy
 
     model, arm = _plant()
     home = arm.keyframe_q("home")
@@ -81,10 +82,11 @@ def reference_run(control_hz: float, kp: float, seconds: float) -> dict:
     def target(t: float) -> np.ndarray:
         return home + AMP * np.sin(2 * np.pi * FREQ * t) * WAVE
 
-    def policy(m: mujoco.MjModel, d: mujoco.MjData) -> np.ndarray:
+    def control(d: mujoco.MjData) -> Any:
         qd_des = 2 * np.pi * FREQ * AMP * np.cos(2 * np.pi * FREQ * d.time) * WAVE
-        res = joint_pd(arm, d, target(d.time), params, qd_des=qd_des)
-        return arm.ctrl_for(res.command, res.kind, d.ctrl)
+        return joint_pd(arm, d, target(d.time), params, qd_des=qd_des)
+
+    policy = controller_policy(arm, control)
 
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, 0)
