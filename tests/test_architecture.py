@@ -324,10 +324,9 @@ def test_a_slider_value_reaches_the_law_unchanged(lab, name, value):
 
 
 def test_the_docs_parameter_tables_are_the_declarations():
-    from labkit.controllers import DECLARED_PARAMS
-    from labkit.params.declared import parameters_page
+    from labkit.labs.parameters import parameters_page
 
     page = (ROOT / "docs" / "parameters.md").read_text(encoding="utf-8")
-    assert page == parameters_page(DECLARED_PARAMS), (
-        "docs/parameters.md is out of date; regenerate it with the command at its top"
+    assert page == parameters_page(), (
+        "docs/parameters.md is out of date: python -m labkit.labs.parameters > docs/parameters.md"
     )

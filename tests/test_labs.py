@@ -518,14 +518,13 @@ def test_a_new_planner_gets_its_sliders_from_its_tunables_without_a_lab_edit(mon
 
     from labkit.mpc import planners
     from labkit.mpc.planners.sampling import PredictiveSampling
-    from labkit.mpc.planners.tunable import Tunable
+    from labkit.mpc.planners.tunable import Setting
 
     class Toy(PredictiveSampling):
         name = "toy"
-        defaults: ClassVar[dict] = {**PredictiveSampling.defaults, "toy_gain": 2.0}
-        tunables: ClassVar[tuple] = (
-            *PredictiveSampling.tunables,
-            Tunable("toy_gain", "a made-up gain", 0.5, 8.0, log=True, resets=("toy_state",)),
+        declared: ClassVar[tuple] = (
+            *PredictiveSampling.declared,
+            Setting("toy_gain", 2.0, "a made-up gain", 0.5, 8.0, log=True, resets=("toy_state",)),
         )
 
     monkeypatch.setitem(planners.PLANNERS, "toy", Toy)

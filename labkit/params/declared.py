@@ -222,26 +222,3 @@ def markdown_table(cls: Any) -> str:
         cells = [f"`{f.name}`", spec.symbol, default, spec.bound_text(), slider, spec.unit]
         rows.append("| " + " | ".join([*cells, spec.doc]) + " |")
     return "\n".join(rows)
-
-
-def parameters_page(classes: Sequence[Any]) -> str:
-    """docs/parameters.md: one :func:`markdown_table` per class (``DECLARED_PARAMS``)."""
-    out = [
-        "# Controller parameters",
-        "",
-        "Generated from the declarations (`labkit.params.declared`):",
-        "",
-        "```bash",
-        'python -c "from labkit.controllers import DECLARED_PARAMS as P; '
-        "from labkit.params.declared import parameters_page; "
-        "print(parameters_page(P), end='')\" > docs/parameters.md",
-        "```",
-        "",
-        "`tests/test_architecture.py` fails when this page and the code disagree. A lab's",
-        "slider has the field's name, the *slider* range and the doc below, and its value",
-        "reaches the law unchanged; *accepted* is what the law takes from code.",
-    ]
-    for cls in classes:
-        first = (cls.__doc__ or "").strip().splitlines()[0]
-        out += ["", f"## `{cls.__module__}.{cls.__name__}`", "", first, "", markdown_table(cls)]
-    return "\n".join(out) + "\n"

@@ -12,7 +12,7 @@ from labkit.checks import finite_array
 from labkit.errors import InvalidInputError, UnknownNameError
 from labkit.mpc.analytic_dynamics import AnalyticSimulator, Dynamics
 from labkit.mpc.dynamics import MujocoSimulator
-from labkit.mpc.planners.tunable import HORIZON, Tunable
+from labkit.mpc.planners.tunable import HORIZON, Setting
 from labkit.mpc.task import CostBreakdown, Task
 from labkit.mpc.trajectory import Policy
 
@@ -125,13 +125,27 @@ class Planner:
     seed
         Seed of the planner's random generator.
     **settings
-        Planner settings (see each class's ``defaults``), plus ``horizon`` (s).
+        Planner settings (each class's ``declared``), plus ``horizon`` (s).
     """
 
     name: ClassVar[str] = "base"
+    #: Every setting, declared once (:class:`Setting`); a subclass lists its own.
+    declared: ClassVar[tuple[Setting, ...]] = (HORIZON,)
+    #: Derived from ``declared``: name -> default (the horizon comes from the task).
     defaults: ClassVar[dict[str, Any]] = {}
-    #: The settings a GUI may put on sliders (see :class:`Tunable`).
-    tunables: ClassVar[tuple[Tunable, ...]] = (HORIZON,)
+    #: Derived from ``declared``: the settings a GUI may put on sliders.
+    tunables: ClassVar[tuple[Setting, ...]] = (HORIZON,)
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        names = [s.name for s in cls.declared]
+        if len(set(names)) != len(names) or names[:1] != ["horizon"]:
+            raise InvalidInputError(
+                f"planner {cls.__name__}: declared settings must start with HORIZON and "
+                f"name each setting once, got {names}"
+            )
+        cls.defaults = {s.name: s.default for s in cls.declared[1:]}
+        cls.tunables = tuple(s for s in cls.declared if s.tunable)
 
     def __init__(
         self,
@@ -162,8 +176,8 @@ class Planner:
     def set(self, **settings: Any) -> None:
         """Change settings between iterations.
 
-        A change of a :class:`Tunable` setting also restarts the planner
-        state it names in ``resets``.
+        Each value is checked against its :class:`Setting`; a change also
+        restarts the planner state the setting names in ``resets``.
 
         Raises
         ------
@@ -178,21 +192,20 @@ class Planner:
                 raise UnknownNameError(
                     f"planner {self.name!r} has no setting {key!r}; its settings are: {valid}"
                 )
-            self.settings[key] = self._validate(key, value)
-            for t in self.tunables:
-                if t.name == key:
-                    for state in t.resets:  # e.g. iLQG's mu restarts at the new mu_init
-                        setattr(self, state, self.settings.get(f"{state}_init"))
+            setting = next(s for s in self.declared if s.name == key)
+            self.settings[key] = self._validate(setting, value)
+            for state in setting.resets:  # e.g. iLQG's mu restarts at the new mu_init
+                setattr(self, state, self.settings.get(f"{state}_init"))
 
-    def _validate(self, key: str, value: Any) -> Any:
-        if key == "horizon":
+    def _validate(self, setting: Setting, value: Any) -> Any:
+        if setting.name == "horizon":  # the one bound that depends on the model
             h = float(finite_array("horizon", value))
             if h < self.sim.dt - 1e-12:
                 raise InvalidInputError(
                     f"horizon must cover at least one time step ({self.sim.dt} s), got {h} s"
                 )
             return h
-        return value
+        return setting.check(value)
 
     @property
     def steps(self) -> int:

@@ -12,16 +12,14 @@ the cost.
 from __future__ import annotations
 
 import time
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import numpy as np
 
-from labkit.checks import finite_array
-from labkit.errors import InvalidInputError
 from labkit.mpc.derivatives import cost_derivatives, uses_sensors
 from labkit.mpc.planners.base import Iteration, Planner, Stats
 from labkit.mpc.planners.sampling import SplinePlanner
-from labkit.mpc.planners.tunable import Tunable
+from labkit.mpc.planners.tunable import Setting
 from labkit.mpc.trajectory import Policy
 
 
@@ -45,30 +43,15 @@ class Gradient(SplinePlanner):
     """
 
     name = "gradient"
-    defaults: ClassVar[dict[str, Any]] = {
-        "spline": "cubic",
-        "knots": 8,
-        "line_search_points": 16,
-        "step_min": 1e-4,
-        "max_step": 1.0,
-    }
-    tunables: ClassVar[tuple[Tunable, ...]] = (
-        *Planner.tunables,
-        *(t for t in SplinePlanner.tunables if t.name in ("knots", "spline")),
+    declared: ClassVar[tuple[Setting, ...]] = (
+        *Planner.declared,
+        *(s for s in SplinePlanner.declared if s.name in ("spline", "knots")),
+        Setting(
+            "line_search_points", 16, "step sizes tried per iteration", integer=True, minimum=1
+        ),
+        Setting("step_min", 1e-4, "smallest step size", open_min=True),
+        Setting("max_step", 1.0, "fraction of the control range moved at step 1", open_min=True),
     )
-
-    def _validate(self, key, value):
-        if key in ("step_min", "max_step"):
-            v = float(finite_array(key, value))
-            if v <= 0:
-                raise InvalidInputError(f"{key} must be > 0, got {v}")
-            return v
-        if key == "line_search_points":
-            v = int(value)
-            if v < 1 or v != value:
-                raise InvalidInputError(f"{key} must be an integer >= 1, got {value!r}")
-            return v
-        return super()._validate(key, value)
 
     def iterate(self, x0: np.ndarray, t0: float | None = None) -> Iteration:
         """One gradient step on the knots from state ``x0``."""

@@ -64,12 +64,10 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from labkit.checks import finite_array
-from labkit.errors import InvalidInputError
 from labkit.mpc.derivatives import cost_derivatives, uses_sensors
 from labkit.mpc.planners.backward_pass import BackwardPassFailure, backward_pass
 from labkit.mpc.planners.base import Evaluated, Iteration, Planner, Stats
-from labkit.mpc.planners.tunable import Tunable
+from labkit.mpc.planners.tunable import Setting
 from labkit.mpc.task import CostBreakdown
 from labkit.mpc.trajectory import Policy
 
@@ -111,75 +109,55 @@ class ILQG(Planner):
     """
 
     name = "ilqg"
-    defaults: ClassVar[dict[str, Any]] = {
-        "mu_init": 1.0,
-        "mu_factor": 2.0,
-        "mu_min": 1e-6,
-        "mu_max": 1e6,
-        "mu_schedule": "mjpc",
-        "line_search": "backtrack",
-        "line_search_points": 10,
-        "step_min": 1e-3,
-        "max_backward_tries": 20,
-        "init_noise": 0.01,
-        "tolerance": 1e-10,
-    }
     LINE_SEARCHES = ("backtrack", "parallel")
     MU_SCHEDULES = ("mjpc", "labkit")
-    tunables: ClassVar[tuple[Tunable, ...]] = (
-        *Planner.tunables,
-        Tunable(
+    declared: ClassVar[tuple[Setting, ...]] = (
+        *Planner.declared,
+        Setting(
             "mu_init",
+            1.0,
             "regularisation Quu + mu I (restarts mu here)",
             1e-6,
             1e3,
             log=True,
             resets=("mu",),
+            open_min=True,
         ),
-        Tunable(
-            "line_search", "backtrack (1 rollout) or parallel (MJPC's batch)", choices=LINE_SEARCHES
+        Setting("mu_factor", 2.0, "mu's growth factor", minimum=1.0, open_min=True),
+        Setting("mu_min", 1e-6, "smallest mu", open_min=True),
+        Setting("mu_max", 1e6, "largest mu", open_min=True),
+        Setting(
+            "mu_schedule",
+            "mjpc",
+            "how mu changes between iterations",
+            choices=MU_SCHEDULES,
+            gui=False,
         ),
+        Setting(
+            "line_search",
+            "backtrack",
+            "backtrack (1 rollout) or parallel (MJPC's batch)",
+            choices=LINE_SEARCHES,
+        ),
+        Setting(
+            "line_search_points", 10, "step sizes tried per iteration", integer=True, minimum=1
+        ),
+        Setting("step_min", 1e-3, "smallest step size", maximum=1.0, open_min=True),
+        Setting(
+            "max_backward_tries",
+            20,
+            "backward-pass restarts with a larger mu",
+            integer=True,
+            minimum=1,
+        ),
+        Setting("init_noise", 0.01, "noise on the very first nominal"),
+        Setting("tolerance", 1e-10, "converged below this predicted relative decrease"),
     )
 
     def __init__(self, task, **kwargs: Any):
         super().__init__(task, **kwargs)
         self.mu = float(self.settings["mu_init"])
         self.mu_rate = 1.0  # MJPC's compounding rate (regularization_rate)
-
-    def _validate(self, key, value):
-        if key == "line_search":
-            if value not in self.LINE_SEARCHES:
-                raise InvalidInputError(
-                    f"line_search must be one of {', '.join(self.LINE_SEARCHES)}, got {value!r}"
-                )
-            return value
-        if key == "mu_schedule":
-            if value not in self.MU_SCHEDULES:
-                raise InvalidInputError(
-                    f"mu_schedule must be one of {', '.join(self.MU_SCHEDULES)}, got {value!r}"
-                )
-            return value
-        if key == "init_noise":
-            v = float(finite_array(key, value))
-            if v < 0:
-                raise InvalidInputError(f"init_noise must be >= 0, got {v}")
-            return v
-        if key == "tolerance":
-            v = float(finite_array(key, value))
-            if v < 0:
-                raise InvalidInputError(f"tolerance must be >= 0, got {v}")
-            return v
-        if key in ("mu_init", "mu_factor", "mu_min", "mu_max", "step_min"):
-            v = float(finite_array(key, value))
-            if v <= 0 or (key == "mu_factor" and v <= 1) or (key == "step_min" and v > 1):
-                raise InvalidInputError(f"{key} out of range: {v}")
-            return v
-        if key in ("line_search_points", "max_backward_tries"):
-            v = int(value)
-            if v < 1 or v != value:
-                raise InvalidInputError(f"{key} must be an integer >= 1, got {value!r}")
-            return v
-        return super()._validate(key, value)
 
     def _uses_sensors(self) -> bool:
         # Sensor Jacobians cost extra; compute them only for tasks whose terms read sensors.
@@ -189,7 +167,7 @@ class ILQG(Planner):
 
     def set(self, **settings: Any) -> None:
         """Change settings; a new ``mu_init`` restarts the schedule there (``mu`` and its rate)."""
-        super().set(**settings)  # restarts mu itself (the mu_init Tunable resets it)
+        super().set(**settings)  # restarts mu itself (the mu_init Setting resets it)
         if "mu_init" in settings:
             self.mu_rate = 1.0
 

@@ -21,61 +21,32 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from labkit.checks import finite_array
-from labkit.errors import InvalidInputError, UnknownNameError
 from labkit.mpc.planners.base import Evaluated, Iteration, Planner, Stats
-from labkit.mpc.planners.tunable import Tunable
+from labkit.mpc.planners.tunable import Setting
 from labkit.mpc.trajectory import SPLINES, Policy, interpolation_matrix, knot_times
 
 
 class SplinePlanner(Planner):
     """Shared machinery of the sampling planners (one batched rollout per iteration)."""
 
-    defaults: ClassVar[dict[str, Any]] = {
-        "n_samples": 10,
-        "exploration": 0.1,
-        "spline": "cubic",
-        "knots": 8,
-    }
-    tunables: ClassVar[tuple[Tunable, ...]] = (
-        *Planner.tunables,
-        Tunable("n_samples", "rollouts per iteration", 4, 1024, integer=True),
-        Tunable(
+    declared: ClassVar[tuple[Setting, ...]] = (
+        *Planner.declared,
+        Setting("n_samples", 10, "rollouts per iteration", 4, 1024, integer=True, minimum=1),
+        Setting(
             "exploration",
+            0.1,
             "sampling noise std, fraction of half the ctrl range",
             0.01,
             1.0,
             log=True,
         ),
-        Tunable("knots", "spline knots over the horizon", 2, 16, integer=True),
-        Tunable("spline", "interpolation between the knots", choices=SPLINES),
+        Setting("knots", 8, "spline knots over the horizon", 2, 16, integer=True, minimum=1),
+        Setting("spline", "cubic", "interpolation between the knots", choices=SPLINES),
     )
 
     def __init__(self, task, **kwargs: Any):
         super().__init__(task, **kwargs)
         self._W: dict[tuple[int, int, str], np.ndarray] = {}
-
-    def _validate(self, key: str, value: Any) -> Any:
-        if key in ("n_samples", "knots"):
-            v = int(value)
-            low = 1 if key == "knots" else 1
-            if v < low or v != value:
-                raise InvalidInputError(f"{key} must be an integer >= {low}, got {value!r}")
-            return v
-        if key == "spline":
-            if value not in SPLINES:
-                raise UnknownNameError(
-                    f"unknown spline {value!r}; valid splines are: {', '.join(SPLINES)}"
-                )
-            return value
-        if key in ("exploration", "temperature", "std_min", "noise_correlation"):
-            v = float(finite_array(key, value))
-            if v < 0:
-                raise InvalidInputError(f"{key} must be >= 0, got {v}")
-            if key == "noise_correlation" and v >= 1:
-                raise InvalidInputError(f"noise_correlation must be in [0, 1), got {v}")
-            return v
-        return super()._validate(key, value)
 
     # ---- spline helpers ------------------------------------------------------------
     def _layout(self, t0: float) -> tuple[np.ndarray, np.ndarray]:
@@ -198,15 +169,22 @@ class MPPI(SplinePlanner):
     """
 
     name = "mppi"
-    defaults: ClassVar[dict[str, Any]] = {
-        **SplinePlanner.defaults,
-        "temperature": 0.1,
-        "noise_correlation": 0.0,
-    }
-    tunables: ClassVar[tuple[Tunable, ...]] = (
-        *SplinePlanner.tunables,
-        Tunable(
-            "temperature", "MPPI's lambda: small = greedy, large = average", 1e-3, 10.0, log=True
+    declared: ClassVar[tuple[Setting, ...]] = (
+        *SplinePlanner.declared,
+        Setting(
+            "temperature",
+            0.1,
+            "MPPI's lambda: small = greedy, large = average",
+            1e-3,
+            10.0,
+            log=True,
+        ),
+        Setting(
+            "noise_correlation",
+            0.0,
+            "AR(1) correlation of the noise between neighbouring knots",
+            maximum=1.0,
+            open_max=True,
         ),
     )
 
@@ -264,34 +242,27 @@ class CrossEntropy(SplinePlanner):
     """
 
     name = "cem"
-    defaults: ClassVar[dict[str, Any]] = {
-        **SplinePlanner.defaults,
-        "exploration": 0.3,
-        "n_elite": None,
-        "std_min": 0.01,
-    }
-    tunables: ClassVar[tuple[Tunable, ...]] = tuple(
-        Tunable(
-            t.name, t.doc + " (restarts the adapted std)", t.low, t.high, t.log, resets=("std",)
-        )
-        if t.name == "exploration"
-        else t
-        for t in SplinePlanner.tunables
+    declared: ClassVar[tuple[Setting, ...]] = (
+        *(
+            s.but(default=0.3, doc=s.doc + " (restarts the adapted std)", resets=("std",))
+            if s.name == "exploration"
+            else s
+            for s in SplinePlanner.declared
+        ),
+        Setting(
+            "n_elite",
+            None,
+            "elite set size (None: max(N // 10, 2))",
+            integer=True,
+            minimum=1,
+            optional=True,
+        ),
+        Setting("std_min", 0.01, "floor of the std, fraction of half the ctrl range"),
     )
 
     def __init__(self, task, **kwargs):
         super().__init__(task, **kwargs)
         self.std: np.ndarray | None = None
-
-    def _validate(self, key, value):
-        if key == "n_elite":
-            if value is None:
-                return None
-            v = int(value)
-            if v < 1 or v != value:
-                raise InvalidInputError(f"n_elite must be an integer >= 1, got {value!r}")
-            return v
-        return super()._validate(key, value)
 
     def reset(self):
         """Forget the plan and the adapted std."""
