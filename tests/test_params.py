@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 import socket
 
 import pytest
@@ -179,3 +180,60 @@ def test_binders_without_a_session_write_directly():
     box = ipywidgets_panel(ps)
     box.controls["zeta"].value = 0.25
     assert ps.zeta == 0.25
+
+
+# ------------------------------------------------------------ declared dataclass fields
+
+
+def _toy():
+    from dataclasses import dataclass
+
+    from labkit.params.declared import check_declared, declared
+
+    @dataclass(frozen=True)
+    class Toy:
+        gain: float = declared(2.0, strict=True, slider=(0.5, 8.0), log=True, unit="1/s", doc="g")
+        per_joint: tuple | None = declared(None, optional=True, slider=(0.0, 5.0), doc="k")
+        on: bool = declared(True, doc="switch")
+        form: str = declared("a", choices=("a", "b"), doc="menu")
+        hidden: float = declared(1.0, doc="no slider")
+
+        def __post_init__(self) -> None:
+            check_declared(self)
+
+    return Toy
+
+
+def test_a_declared_field_is_checked_against_its_bounds_and_coerced():
+    Toy = _toy()
+    assert Toy(gain=3).gain == 3.0 and isinstance(Toy(gain=3).gain, float)
+    assert Toy(per_joint=[1, 2]).per_joint == (1.0, 2.0)  # one per joint, entry by entry
+    assert Toy(gain=100.0).gain == 100.0  # the law accepts more than the slider offers
+    for bad, words in [
+        ({"gain": 0.0}, "(0, inf]"),  # strict: 0 itself is refused
+        ({"gain": float("nan")}, "gain"),
+        ({"per_joint": [1.0, -1.0]}, "per_joint"),
+        ({"on": "yes"}, "True or False"),
+        ({"form": "c"}, "one of 'a', 'b'"),
+        ({"gain": None}, "gain"),
+    ]:
+        with pytest.raises(InvalidInputError, match=re.escape(words)):
+            Toy(**bad)
+
+
+def test_sliders_come_from_the_declaration_with_the_presets_values():
+    from labkit.params.declared import markdown_table, sliders
+
+    Toy = _toy()
+    gain, form, on = sliders(Toy(gain=4.0), ["gain", "form", "on"])
+    assert (gain.name, gain.default, gain.low, gain.high, gain.log) == ("gain", 4.0, 0.5, 8.0, True)
+    assert (gain.unit, gain.doc, gain.origin) == ("1/s", "g", "Toy.gain")
+    assert form.kind == "choice" and form.choices == ("a", "b") and on.kind == "bool"
+    with pytest.raises(InvalidInputError, match="declares no slider"):
+        sliders(Toy(), ["hidden"])
+    with pytest.raises(InvalidInputError, match="not one value"):
+        sliders(Toy(), ["per_joint"])  # None (off) cannot start a slider
+    assert sliders(Toy(per_joint=2.0), ["per_joint"])[0].default == 2.0
+    table = markdown_table(Toy)
+    assert "| `gain` |  | `2.0` | (0, inf] | 0.5 .. 8 log | 1/s | g |" in table
+    assert table.count("\n") == 6  # header, rule, five fields

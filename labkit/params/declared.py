@@ -19,6 +19,7 @@ the chapter's symbol and a one-line doc. Everything else reads it:
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -89,7 +90,9 @@ class Declared:
             if not isinstance(value, bool | int) or value not in (0, 1):
                 raise InvalidInputError(f"{name} must be True or False, got {value!r}")
             return bool(value)
-        seq = isinstance(value, Sequence | tuple) or hasattr(value, "__len__")
+        if getattr(value, "ndim", None) == 0:  # a NumPy scalar or 0-d array is one number
+            value = value.item()
+        seq = isinstance(value, Sequence) or hasattr(value, "__len__")
         try:
             arr = [float(v) for v in value] if seq else [float(value)]
         except (TypeError, ValueError) as exc:
@@ -142,7 +145,15 @@ def declared(
 
 def declarations(cls: Any) -> dict[str, Declared]:
     """The declared fields of a ``*Params`` dataclass (or instance), in field order."""
-    return {f.name: f.metadata[DECLARED] for f in dataclasses.fields(cls) if DECLARED in f.metadata}
+    return dict(_declared_fields(cls if isinstance(cls, type) else type(cls)))
+
+
+@functools.cache
+def _declared_fields(cls: type) -> tuple[tuple[str, Declared], ...]:
+    # Read once per class: a dataclass's fields never change after it is made.
+    return tuple(
+        (f.name, f.metadata[DECLARED]) for f in dataclasses.fields(cls) if DECLARED in f.metadata
+    )
 
 
 def check_declared(obj: Any) -> None:
@@ -153,7 +164,7 @@ def check_declared(obj: Any) -> None:
     InvalidInputError
         Naming the field and the values it accepts.
     """
-    for name, spec in declarations(obj).items():
+    for name, spec in _declared_fields(type(obj)):
         object.__setattr__(obj, name, spec.check(name, getattr(obj, name)))
 
 
