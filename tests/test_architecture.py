@@ -304,6 +304,32 @@ def test_every_slider_comes_from_its_laws_declaration():
     assert seen >= 20  # every arm lab and the quadruped's: the test is not vacuous
 
 
+def test_the_mpc_labs_planner_sliders_come_from_the_planners_settings():
+    from labkit import labs
+    from labkit.mpc import planners
+
+    declared: dict[str, list] = {}
+    for cls in planners.PLANNERS.values():
+        for t in cls.tunables:
+            declared.setdefault(t.name, []).append(t)
+    lab = labs.open("mpc", serve=False, task="particle")
+    try:
+        own = {"planner", "plan", "action"}  # the lab's switches; w_/p_: the task's terms
+        for p in lab.params:
+            if p.name in own or p.name.startswith(("w_", "p_")):
+                continue
+            matches = [t for t in declared.get(p.name, []) if p.doc.startswith(t.doc)]
+            assert matches, f"mpc slider {p.name!r} is no planner's declared Setting"
+            t = matches[0]
+            assert p.log == t.log, p.name
+            if t.choices:
+                assert tuple(p.choices) == t.choices, p.name
+            else:  # widened only to show a task's own value (tunable_sliders)
+                assert p.low <= t.low and p.high >= t.high, p.name
+    finally:
+        lab.stop()
+
+
 @pytest.mark.parametrize(
     ("lab", "name", "value"),
     [("diffik", "damping", 3e-3), ("opspace", "pos_stiffness", 250.0), ("joint-pd", "kp", 40.0)],
