@@ -1,6 +1,18 @@
-"""The fault-injection lab: each fault shows the symptom S2.13 describes; without it, it works."""
+"""The fault lab: every fault shows its symptom on drawn scenarios, and a scripted student
+walking the chain in the notebook's order finds it from the evidence alone.
+
+The scripted student (:func:`walk_the_chain`) reads only what the lab shows a
+student (the log, the trace, the evidence tools, the model's actuators); it
+never reads the fault. The attacker (:func:`test_nothing_on_the_lab_names_its_fault`)
+tries what a student might try instead of diagnosing.
+"""
 
 from __future__ import annotations
+
+import io
+import pickle
+import re
+from contextlib import redirect_stdout
 
 import mujoco
 import numpy as np
@@ -8,136 +20,295 @@ import pytest
 
 from labkit import faults
 from labkit.errors import InvalidInputError, UnknownNameError
+from labkit.robot import actuator_map, orientation_error
+
+SEEDS = (0, 5)  # two drawn scenarios per fault (gains, step, push differ)
+
+
+def walk_the_chain(lab: faults.FaultLab, r: faults.Result) -> str:
+    """The notebook's debugging order, as code: the first stage whose evidence is wrong."""
+    log, tr, sc = r.log, r.trace, lab.scenario
+    # 0. Is the evidence evidence? (chain 4: the trace against FK of the log; the replay)
+    lag = lab.trace_lag(r)
+    if lag is None:
+        return "log_views"
+    if lag > 0:
+        return "stale_state"
+    if not lab.replay_departure(r).exact:
+        return "unlogged_clamp"
+    # 1. What do the actuators do with ctrl? (question 1)  2. How often does ctrl change? (4)
+    if any(a.kind.value != "torque" for a in actuator_map(lab.model)):
+        return "torque_to_position"
+    if lab.control_updates(r) < 0.5 / lab.model.opt.timestep:
+        return "low_rate"
+    # Chain 1 from its input end: target, error, Jacobian, dynamics, integration.
+    rows = lab._control_rows(r)  # the log row of each control step
+    mid = lab.model.body_mocapid[lab.model.body(faults.TARGET).id]
+    if not np.allclose(tr["target_pos"], log.mocap_pos[rows, mid], atol=1e-9):
+        return "wrong_frame"
+    _, quat = lab.tool_poses(log)
+    rot = np.array([orientation_error(q, g) for q, g in zip(quat[rows], log.mocap_quat[rows, mid])])
+    if not np.allclose(tr["error"][:, 3:], rot, atol=1e-9):
+        return "euler_error"
+    if np.median(lab.jacobian_check(r)) > 0.1:
+        return "wrong_site"
+    split = lab.torque_split(r)
+    if not np.allclose(split["feedforward"], split["bias"], rtol=0.05, atol=0.05):
+        return "gravity_twice"
+    c = lab.contact(r)
+    settled = (c["time"] > sc.t_push - 0.3) & (c["time"] < sc.t_push)
+    if c["force"][settled].std() > 3 * abs(c["force"][settled].mean()):
+        return "stiff_contact"
+    # Chain 3: is the disturbance what the log says it was?
+    if lab.push_windows(r)["outside"] > 1.0:
+        return "push_not_cleared"
+    return "none"
 
 
 @pytest.fixture(scope="module")
 def runs():
-    """One episode per fault (and one without), shared by the tests below."""
+    """One episode per fault and seed (and the correct controller on the same scenarios)."""
     out = {}
-    for name in ["none", *faults.names()]:
-        lab = faults.FaultLab(name)
-        out[name] = (lab, lab.run())
+    for seed in SEEDS:
+        for name in ["none", *faults.names()]:
+            lab = faults.FaultLab(name, seed)
+            out[name, seed] = (lab, lab.run())
     return out
 
 
-def test_correct_controller_tracks_and_recovers(runs):
-    lab, r = runs["none"]
-    m = r.metrics
-    assert m["error_before_push"] < 0.01  # the step is reached (it is 0.156 m)
-    assert m["final_error"] < 0.005  # and regained after the push
-    assert m["final_angle_error"] < 0.01
-    assert m["peak_error"] > 0.9 * np.linalg.norm(faults.STEP)  # the step is in the episode
-    assert m["saturation"] < 0.01
-    assert m["force_after_push"] == 0.0
-    # the push happened: the log holds the push force during its window only
+def _quiet(fn, *args):
+    with redirect_stdout(io.StringIO()) as buf:
+        value = fn(*args)
+    return value, buf.getvalue()
+
+
+# --------------------------------------------------------------------------
+# the scenario is drawn
+
+
+def test_scenarios_are_drawn_within_their_ranges():
+    seen = [faults.FaultLab("none", s).scenario for s in range(6)]
+    assert len({sc.kp for sc in seen}) == 6 and len({sc.push for sc in seen}) == 6
+    for sc in seen:
+        lo, hi = faults.RANGES["gain"]
+        assert faults.KP * lo <= sc.kp <= faults.KP * hi
+        assert faults.RANGES["t_push"][0] <= sc.t_push <= faults.RANGES["t_push"][1]
+        lo, hi = faults.RANGES["push"]
+        assert lo <= np.linalg.norm(sc.push) <= hi and sc.push[2] == 0
+        assert faults.RANGES["step_z"][0] <= -sc.step[2] <= faults.RANGES["step_z"][1]
+    # the same seed draws the same scenario; a mystery draws from another stream
+    assert faults.FaultLab("none", 3).scenario == seen[3]
+    assert faults.mystery(3).scenario != seen[3]
+
+
+# --------------------------------------------------------------------------
+# the correct controller
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_correct_controller_tracks_presses_and_recovers(runs, seed):
+    lab, r = runs["none", seed]
+    sc, m = lab.scenario, r.metrics
+    # the stepped target is press below the plate: the fingers rest on it, press short of it
+    assert m["error_before_push"] == pytest.approx(sc.press, abs=0.004)
+    assert m["final_error"] == pytest.approx(sc.press, abs=0.004)  # regained after the push
+    assert m["peak_error"] > 0.9 * np.linalg.norm(sc.step)  # the step is in the episode
+    assert m["final_angle_error"] < 0.01 and m["saturation"] < 0.01
+    c = lab.contact(r)
+    settled = (c["time"] > sc.t_push - 0.3) & (c["time"] < sc.t_push)
+    assert c["contacts"][settled].min() >= 1  # the fingers touch the plate throughout
+    # and press with about K * press (less what friction and posture take)
+    assert c["force"][settled].mean() == pytest.approx(sc.kp * sc.press, rel=0.35)
+    # the push is in the log during its window only
     t, x = r.log.time, r.log.xfrc_applied[:, lab.model.body("hand").id, :3]
-    during = (t >= faults.T_PUSH) & (t < faults.T_PUSH + faults.PUSH_S - 1e-9)
-    assert np.allclose(x[during], faults.PUSH)
-    assert np.all(x[t > faults.T_PUSH + faults.PUSH_S + 1e-9] == 0)
+    during = (t >= sc.t_push - 1e-6) & (t < sc.t_push + faults.PUSH_S - 1e-6)
+    assert np.allclose(x[during], sc.push)
+    assert m["force_after_push"] == 0.0
+    assert lab.replay_departure(r).exact
+    assert lab.trace_lag(r) == 0
+    assert np.median(lab.jacobian_check(r)) < 0.05
+    assert lab.control_updates(r) == pytest.approx(1 / lab.model.opt.timestep, rel=0.05)
 
 
-def test_wrong_frame(runs):
-    """The controller's own error vanishes while the true error stays large."""
-    _, r = runs["wrong_frame"]
+# --------------------------------------------------------------------------
+# each fault's symptom, measured against the correct run on the same scenario
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_symptoms(runs, seed):
+    ref_lab, ref = runs["none", seed]
+    base = ref.metrics
+    sc = ref_lab.scenario
+
+    _, r = runs["wrong_frame", seed]  # calm, far away, the controller content
     assert r.metrics["final_error"] > 0.3
-    assert np.linalg.norm(r.trace["error"][-1][:3]) < 0.02
-    # what the controller used as target is the true one turned 90 degrees about z
-    mid = 0
-    true = r.log.mocap_pos[-1, mid]
+    assert np.linalg.norm(r.trace["error"][-1][:3]) < 0.03
+    true = r.log.mocap_pos[-1, 0]
     assert np.allclose(r.trace["target_pos"][-1], [-true[1], true[0], true[2]])
 
-
-def test_euler_error(runs):
-    _, r = runs["euler_error"]
-    base = runs["none"][1].metrics
+    _, r = runs["euler_error", seed]  # the wrist twists the long way
     assert r.metrics["final_angle_error"] > 0.5
-    assert r.metrics["saturation"] > 10 * max(base["saturation"], 1e-3)
-    # the Euler "error" jumps by about 2 pi somewhere: roll wraps at +-pi
-    rot = np.abs(r.trace["error"][:, 3:])
-    assert rot.max() > 5.0
-
-
-def test_wrong_site(runs):
-    _, r = runs["wrong_site"]
-    assert r.metrics["final_error"] > 0.1
-
-
-def test_torque_to_position(runs):
-    lab, r = runs["torque_to_position"]
-    base = runs["none"][1].metrics
-    assert r.metrics["final_error"] > 10 * base["final_error"]
     assert r.metrics["saturation"] > 0.1
-    # a servo reads N m as rad: its force kp (ctrl - q) sits beyond the force range
+    assert np.abs(r.trace["error"][:, 3:]).max() > 5.0  # a jump of about 2 pi
+
+    lab, r = runs["wrong_site", seed]  # the tool does not converge
+    assert r.metrics["final_error"] > 0.1
+    assert np.median(lab.jacobian_check(r)) > 0.2
+
+    lab, r = runs["gravity_twice", seed]  # the tool floats above the plate
+    assert r.metrics["error_before_push"] > sc.press + 0.03
+    pos, _ = lab.tool_poses(r.log)
+    assert pos[-1, 2] > r.log.mocap_pos[-1, 0, 2] + 0.03  # above the target, not beside it
+    split = lab.torque_split(r)
+    assert np.allclose(split["feedforward"], 2 * split["bias"], rtol=1e-3, atol=1e-3)
+    assert lab.contact(r)["contacts"][r.log.time > sc.t_step + 0.3].max() == 0
+
+    lab, r = runs["torque_to_position", seed]
+    assert r.metrics["saturation"] > 0.1
     m = lab.model
     q = r.log.qpos[:, lab.arm.qpos_adr]
     demand = np.abs(m.actuator_gainprm[:, 0] * (r.log.ctrl - q))
-    assert (demand > m.actuator_forcerange[:, 1]).mean(axis=0).min() > 0.9
-    # and ctrl flips between two extremes from one step to the next
-    flips = (np.diff(np.sign(r.log.ctrl[:, 0])) != 0).mean()
-    assert flips > 0.5
+    assert (demand > m.actuator_forcerange[:, 1]).mean() > 0.5  # servos at their limit
 
+    lab, r = runs["stiff_contact", seed]  # the fingers chatter on the plate
+    c, c0 = lab.contact(r), ref_lab.contact(ref)
+    settled = (c["time"] > sc.t_push - 0.3) & (c["time"] < sc.t_push)
+    assert c["force"][settled].std() > 10 * c0["force"][settled].std()
+    assert lab.model.geom_solref[lab.model.geom(faults.PLATE).id][0] < 0  # a direct stiffness
 
-def test_stale_state(runs):
-    """The controller's tool position is the previous row's true one, not the current."""
-    lab, r = runs["stale_state"]
-    pos, _ = lab.tool_poses(r.log)
-    seen = r.trace["tool_pos"]
-    assert len(seen) == r.log.T
-    assert np.allclose(seen[1:], pos[:-1], atol=1e-12)
-    moving = np.linalg.norm(pos[1:] - pos[:-1], axis=1) > 1e-6
-    assert np.abs(seen[1:][moving] - pos[1:][moving]).max() > 1e-6
-    # the correct controller sees the current row
-    lab0, r0 = runs["none"]
-    assert np.allclose(r0.trace["tool_pos"], lab0.tool_poses(r0.log)[0], atol=1e-12)
-
-
-def test_low_rate(runs):
-    _, r = runs["low_rate"]
-    base = runs["none"][1].metrics
-    assert r.metrics["speed_end"] > 10 * base["speed_end"]  # still oscillating at the end
+    lab, r = runs["stale_state", seed]  # chain 2: the same gains, a stale state: unstable
+    assert r.metrics["speed_end"] > 10 * base["speed_end"]
     assert r.metrics["saturation"] > 0.05
-    steps = np.diff(r.log.ctrl, axis=0).any(axis=1).sum()
-    assert steps <= r.log.time[-1] / faults.LOW_RATE_DT + 2  # ctrl changes at 20 Hz
+    assert lab.trace_lag(r) == faults.STALE_STEPS
+    assert lab.control_updates(r) > 400  # ctrl changes every step (not a rate fault)
+
+    lab, r = runs["low_rate", seed]
+    assert r.metrics["speed_end"] > 10 * base["speed_end"]
+    assert lab.control_updates(r) <= 1 / faults.LOW_RATE_DT + 1
+
+    lab, r = runs["push_not_cleared", seed]
+    f = np.linalg.norm(sc.push)
+    assert r.metrics["force_after_push"] == pytest.approx(f)
+    w = lab.push_windows(r)
+    assert [e[1] for e in w["events"]] == [faults.PUSH_S]  # the log says: a 0.1 s push
+    assert w["outside"] == pytest.approx(f)  # the force says otherwise
+    assert r.metrics["final_error"] > base["final_error"] + 0.5 * f / sc.kp
+
+    lab, r = runs["unlogged_clamp", seed]
+    rp = lab.replay_departure(r)
+    assert not rp.exact and sc.t_step <= rp.first_time < sc.t_push
+    speed = np.abs(r.log.qvel[:, lab.arm.dof_adr]).max(axis=1)
+    assert speed[rp.first_step] == pytest.approx(faults.SPEED_LIMIT)  # where the clamp bit
+    assert abs(r.metrics["final_error"] - base["final_error"]) < 0.005  # nothing else shows
+
+    lab, r = runs["log_views", seed]
+    assert np.ptp(r.trace["tool_pos"], axis=0).max() == 0.0
+    assert np.array_equal(r.log.qpos, ref.log.qpos)  # the control itself is the correct one
 
 
-def test_push_not_cleared(runs):
-    _, r = runs["push_not_cleared"]
-    assert r.metrics["force_after_push"] == pytest.approx(np.linalg.norm(faults.PUSH))
-    # the tool rests displaced by about F / K
-    offset = np.linalg.norm(faults.PUSH) / faults.KP
-    assert r.metrics["final_error"] == pytest.approx(offset, rel=0.2)
+# --------------------------------------------------------------------------
+# diagnosis from evidence
 
 
-def test_log_views(runs):
-    lab, r = runs["log_views"]
-    seen = r.trace["tool_pos"]
-    assert np.ptp(seen, axis=0).max() == 0.0  # every row is the same array's last value
-    pos, _ = lab.tool_poses(r.log)
-    assert np.ptp(pos, axis=0).max() > 0.1  # while the tool moved
-    assert r.metrics["final_error"] < 0.005  # the control itself is fine
+@pytest.mark.parametrize("seed", SEEDS)
+def test_scripted_student_finds_every_fault(runs, seed):
+    found = {name: walk_the_chain(*runs[name, seed]) for name in ["none", *faults.names()]}
+    assert found == {name: name for name in found}
 
 
-def test_no_fault_changes_more_than_its_stage(runs):
-    """Faults that only touch evidence leave the physics as the correct run's."""
-    q0 = runs["none"][1].log.qpos
-    assert np.array_equal(runs["log_views"][1].log.qpos, q0)
+def test_mysteries_are_diagnosed_first_try_and_check_counts():
+    drawn = []
+    for seed in (1, 2, 4):
+        lab = faults.mystery(seed)
+        guess = walk_the_chain(lab, lab.run())
+        right, said = _quiet(lab.check, guess)
+        assert right and lab.attempts == 1 and lab.solved_at == 1
+        assert "attempt 1" in said
+        drawn.append(guess)
+    assert len(set(drawn)) > 2  # different seeds hide different faults
+    # guessing: every wrong name costs an attempt, and the count is reported
+    lab = faults.mystery(1)
+    truth = drawn[0]
+    wrong = next(n for n in faults.names() if n != truth)
+    assert not _quiet(lab.check, wrong)[0]
+    right, said = _quiet(lab.check, truth)
+    assert right and lab.attempts == 2 and lab.solved_at == 2 and "attempt 2" in said
+    with pytest.raises(UnknownNameError):
+        lab.check("gremlins")
+    assert lab.attempts == 2  # a typo is not a guess
 
 
-def test_random_choice_is_seeded_and_check_verifies():
-    a, b = faults.FaultLab(seed=3), faults.FaultLab(seed=3)
-    hits = [n for n in faults.names() if a.check(n)]
-    assert len(hits) == 1 and b.check(hits[0])
-    assert not a.check("none")
-    drawn = {next(n for n in faults.names() if faults.FaultLab(seed=s).check(n)) for s in range(12)}
-    assert len(drawn) > 2  # different seeds draw different faults
-    # the fault's name is not an attribute of the lab
-    lab = faults.FaultLab("wrong_site")
-    assert all("wrong_site" not in repr(v) for v in vars(lab).values())
+def test_nothing_on_the_lab_names_its_fault():
+    """A scripted attacker: repr, vars, __dict__, closures, pickling and the seed."""
+    bad = faults.names()
+
+    def dump(obj, seen, depth=0) -> list[str]:
+        if id(obj) in seen or depth > 3:
+            return []
+        seen.add(id(obj))
+        out = [repr(obj)]
+        if callable(obj) and getattr(obj, "__closure__", None):
+            for cell in obj.__closure__:
+                out += dump(cell.cell_contents, seen, depth + 1)
+        for name in getattr(type(obj), "__slots__", ()):
+            out += [name] + dump(getattr(obj, name, None), seen, depth + 1)
+        d = getattr(obj, "__dict__", None)
+        if isinstance(d, dict):
+            for k, v in d.items():
+                out += [k] + dump(v, seen, depth + 1)
+        if isinstance(obj, dict):
+            for k, v in obj.items():
+                out += [repr(k)] + dump(v, seen, depth + 1)
+        return out
+
+    for seed in range(8):
+        lab = faults.mystery(seed)
+        text = "\n".join(dump(lab, set()) + dump(lab.session.policy, set()))
+        assert not [n for n in bad if re.search(rf"\b{n}\b", text)]
+        assert not any(
+            isinstance(v, bytes | str) and len(v) in (16, 32, 64) for v in vars(lab).values()
+        )  # no salt, no digest
+        for obj in (lab, lab.session.policy):
+            with pytest.raises(TypeError, match="cannot be pickled"):
+                pickle.dumps(obj)
+        # the same seed through the public API draws another scenario: nothing to match
+        assert all(faults.FaultLab(n, seed).scenario != lab.scenario for n in ("none", *bad))
+    lab = faults.mystery(0)
+    r = lab.run()
+    for name in ["none", *bad]:  # so no named lab's metrics match the mystery's row by row
+        other = faults.FaultLab(name, 0).run()
+        assert all(r.metrics[k] != other.metrics[k] for k in r.metrics if r.metrics[k] != 0)
+    # every lab's controller has the same parameters (only their values differ)
+    slots = faults._Controller.__slots__
+    kinds = {
+        name: sorted((k, type(getattr(faults.FaultLab(name).session.policy, k))) for k in slots)
+        for name in ("none", *bad)
+    }
+    assert len({tuple(v) for v in kinds.values()}) == 1
+
+
+def test_watch_draws_tool_and_target_frames(runs):
+    lab, r = runs["none", SEEDS[0]]
+    viewer = lab.watch(r)
+    try:
+        ids = list(viewer.site_frames.ids)
+        assert ids == [lab.model.site(faults.SITE).id, lab.model.site(faults.TARGET).id]
+    finally:
+        viewer.stop()
+        viewer.session.stop()
+
+
+# --------------------------------------------------------------------------
+# bad input and helpers
 
 
 def test_bad_input():
     with pytest.raises(UnknownNameError, match="choose one of"):
         faults.FaultLab("gremlins")
+    with pytest.raises(InvalidInputError, match="mystery"):
+        faults.FaultLab(None)
+    with pytest.raises(InvalidInputError, match="seed"):
+        faults.mystery(-1)
     lab = faults.FaultLab("none")
     with pytest.raises(UnknownNameError):
         lab.check("gremlins")

@@ -240,6 +240,7 @@ def replay_log(
     port: int | None = None,
     allow_mismatch: bool = False,
     block: bool = True,
+    sites: Any = None,
 ) -> Any:
     """Show an episode log in the browser viewer (``labkit replay LOG``).
 
@@ -259,6 +260,9 @@ def replay_log(
         Serve until Ctrl-C and return an exit code (the CLI); ``False``
         returns the running :class:`~labkit.viewer.Viewer` (notebooks; call
         ``viewer.stop()`` and ``viewer.session.stop()`` when done).
+    sites
+        Site names to draw coordinate axes at (a tool and its target frame),
+        as :class:`~labkit.viewer.Viewer`'s ``sites``; ``None``: none.
     """
     from labkit.viewer.app import Viewer
 
@@ -273,7 +277,9 @@ def replay_log(
     name = source.log.meta.get("lab") or source.log.meta.get("model") or "log"
     title = tl("replay · {name}", name=name)  # the viewer's heading, in the label language
     try:
-        viewer = Viewer(source, host=host, port=port, title=title, target=None, start=True)
+        viewer = Viewer(
+            source, host=host, port=port, title=title, target=None, start=True, sites=sites
+        )
     except BaseException:
         source.stop()
         raise
