@@ -610,8 +610,8 @@ class FaultLab:
             pos[i], quat[i] = site_pose(model, d, sid)
         return pos, quat
 
-    def _control_rows(self, result: Result) -> np.ndarray:
-        """The log row of each control step (the trace's rows)."""
+    def control_rows(self, result: Result) -> np.ndarray:
+        """The log row of each control step: ``trace[k]`` belongs to ``log[control_rows()[k]]``."""
         rows = np.searchsorted(result.log.time, result.trace["time"] - 1e-9)
         return np.clip(rows, 0, result.log.T - 1)
 
@@ -623,7 +623,7 @@ class FaultLab:
         of the states at all).
         """
         true, _ = self.tool_poses(result.log)
-        rows = self._control_rows(result)
+        rows = self.control_rows(result)
         seen = result.trace["tool_pos"]
         for lag in range(max_lag + 1):
             ok = rows >= lag
@@ -634,7 +634,7 @@ class FaultLab:
         return None
 
     def jacobian_check(self, result: Result) -> np.ndarray:
-        """Per control step, the relative mismatch of the controller's ``J qdot`` and the tool's motion.
+        """Per control step, how far the controller's ``J qdot`` is from the tool's motion.
 
         The tool's linear velocity comes from a central finite difference of
         the tool positions recomputed from the logged ``qpos``; the
@@ -646,7 +646,7 @@ class FaultLab:
         pos, _ = self.tool_poses(log)
         dt = self.model.opt.timestep
         vel = np.gradient(pos, dt, axis=0)
-        rows = self._control_rows(result)
+        rows = self.control_rows(result)
         inner = (rows > 0) & (rows < log.T - 1)
         rows = rows[inner]
         jac = result.trace["jac"][inner][:, :3]
@@ -669,7 +669,7 @@ class FaultLab:
         """
         log, sc = result.log, self.scenario
         d = mujoco.MjData(self.model)
-        rows = self._control_rows(result)
+        rows = self.control_rows(result)
         tt = result.trace["time"]
         sel = (tt > sc.t_push - window) & (tt < sc.t_push)
         h = []

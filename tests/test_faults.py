@@ -42,12 +42,13 @@ def walk_the_chain(lab: faults.FaultLab, r: faults.Result) -> str:
     if lab.control_updates(r) < 0.5 / lab.model.opt.timestep:
         return "low_rate"
     # Chain 1 from its input end: target, error, Jacobian, dynamics, integration.
-    rows = lab._control_rows(r)  # the log row of each control step
+    rows = lab.control_rows(r)  # the log row of each control step
     mid = lab.model.body_mocapid[lab.model.body(faults.TARGET).id]
     if not np.allclose(tr["target_pos"], log.mocap_pos[rows, mid], atol=1e-9):
         return "wrong_frame"
     _, quat = lab.tool_poses(log)
-    rot = np.array([orientation_error(q, g) for q, g in zip(quat[rows], log.mocap_quat[rows, mid])])
+    goal = log.mocap_quat[rows, mid]
+    rot = np.array([orientation_error(q, g) for q, g in zip(quat[rows], goal, strict=True)])
     if not np.allclose(tr["error"][:, 3:], rot, atol=1e-9):
         return "euler_error"
     if np.median(lab.jacobian_check(r)) > 0.1:
