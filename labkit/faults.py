@@ -911,8 +911,13 @@ def mystery(seed: int) -> FaultLab:
     One name in ``["none", *names()]`` is drawn, each equally likely, so the
     correct controller can be the answer too.
     """
+    sc, fault = _mystery_draw(seed)
+    return FaultLab._with(fault, sc, int(seed))
+
+
+def _mystery_draw(seed: int) -> tuple[Scenario, str]:
+    """The scenario and the fault of ``mystery(seed)`` (the grader's answer key)."""
     rng = _scenario_rng(seed, 1)
     sc = Scenario.draw(rng)
     pool = ["none", *names()]
-    fault = pool[int(rng.integers(len(pool)))]
-    return FaultLab._with(fault, sc, int(seed))
+    return sc, pool[int(rng.integers(len(pool)))]
