@@ -60,7 +60,11 @@ def _shape(nb: nbformat.NotebookNode) -> list[tuple]:
 
 
 def test_every_exercise_and_solution_has_a_chinese_edition() -> None:
-    assert len(ENGLISH) == 13
+    from labkit.grading.registry import exercise_modules
+
+    assert [
+        exercise_id_from_path(p) for p in ENGLISH
+    ] == exercise_modules()  # one per checks module
     names = [p.name for p in ENGLISH]
     assert sorted(p.name for p in (EXERCISES / "zh").glob("*.ipynb")) == names
     assert sorted(p.name for p in (SOLUTIONS / "zh").glob("*.ipynb")) == names

@@ -11,9 +11,9 @@ with a named fault) raise.
 
 | check | points | what |
 |---|---|---|
-| ``ex15.diagnose`` | 4 | ``diagnose`` names the fault of each drawn mystery (a fraction per right name) |
-| ``ex15.first_try`` | 2 | the notebook's own mystery, diagnosed with ``lab.check`` on the first attempt \
-(half on the second) |
+| ``ex15.diagnose`` | 4 | ``diagnose`` names each drawn mystery's fault (a share per name) |
+| ``ex15.first_try`` | 2 | the notebook's own mystery: ``lab.check`` right on attempt 1 \
+(half on attempt 2) |
 
 Written: ``ex15.q1``, the evidence that decided it, stage by stage (marked by hand).
 
@@ -65,7 +65,7 @@ def draw_mysteries(rng: np.random.Generator) -> dict:
     return {"seeds": [int(s) for s in rng.integers(10_000, 2**31 - 1, size=MYSTERIES)]}
 
 
-#: The self-check's mysteries: four kinds of evidence (the replay, the contact, the target, the trace).
+#: The self-check's mysteries: four kinds of evidence (replay, contact, target, trace).
 PUBLIC_SEEDS = {"seeds": [15, 31, 10, 4]}
 
 
