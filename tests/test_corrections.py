@@ -113,10 +113,16 @@ def test_capstone_lambda_depends_on_the_push_axis():
 
 def test_s2_13_push_offset_is_f_over_k():
     """S2.13 states the leftover offset of a never-cleared 40 N push as 67 mm = f / K."""
-    offset_mm = np.linalg.norm(faults.PUSH) / faults.KP * 1e3
+    force = 40.0  # the prose's example, inside the lab's drawn range
+    lo, hi = faults.RANGES["push"]
+    assert lo <= force <= hi
+    offset_mm = force / faults.KP * 1e3
     text = _markdown("S2_13_causal_chains.ipynb")
     assert f"{offset_mm:.0f} mm" in text
-    assert f"{np.linalg.norm(faults.PUSH):.0f} N over {faults.KP:.0f} N/m" in text
+    assert f"{force:.0f} N over {faults.KP:.0f} N/m" in text
+    # the nominal stiffness the prose writes out
+    k = ",".join(f"{v:.0f}" for v in [faults.KP] * 3 + [faults.KR] * 3)
+    assert f"\\operatorname{{diag}}({k})" in text
 
 
 def test_trajectory_cost_is_the_mean_over_h_steps_not_h_plus_1_points():
