@@ -11,7 +11,7 @@ control replay, the 3-D viewer), then checks the diagnosis with
 API summary
 -----------
 ``names() -> list[str]``; ``FAULTS`` (name -> :class:`Fault`: chain, stage,
-symptom, evidence).
+symptom).
 ``lab = mystery(seed)``: a lab whose fault *and* scenario are drawn from
 ``seed``; ``FaultLab(fault, seed)``: a named fault (``"none"``: the correct
 controller) on a scenario drawn from ``seed`` (another stream than the
@@ -83,13 +83,16 @@ PUSH_S = 0.1  # s: how long the push lasts
 
 @dataclass(frozen=True)
 class Fault:
-    """One injectable fault: where it sits, what it looks like, what reveals it."""
+    """One injectable fault: where it sits and what it looks like.
+
+    What reveals it is the student's to find; the worked solution of Exercise 15
+    has the key.
+    """
 
     name: str
     chain: int  # 1 target -> force, 2 rate -> stability, 3 disturbance, 4 log -> evidence
     stage: str
     symptom: str
-    evidence: str
 
 
 FAULTS: dict[str, Fault] = {
@@ -100,85 +103,66 @@ FAULTS: dict[str, Fault] = {
             1,
             "target input",
             "the tool settles calmly far from the target box",
-            "the controller's own error is ~0 while the true error is large; "
-            "trace['target_pos'] is the world target turned 90 degrees about z",
         ),
         Fault(
             "euler_error",
             1,
             "error",
             "the wrist twists the long way; the orientation error stays large",
-            "the rotational part of trace['error'] differs from log(q_d q^-1) of the "
-            "logged poses and jumps by about 2 pi (roll wraps at +-pi)",
         ),
         Fault(
             "wrong_site",
             1,
             "kinematic map",
             "the arm moves but the tool does not converge",
-            "jacobian_check: the controller's J qdot disagrees with the tool's "
-            "finite-difference velocity",
         ),
         Fault(
             "gravity_twice",
             1,
             "dynamic map",
             "the tool floats above the plate, short of the target",
-            "torque_split: at rest the commanded torque is about twice the bias h(q) "
-            "recomputed from the logged state",
         ),
         Fault(
             "torque_to_position",
             1,
             "actuator write",
             "the arm buzzes in place; ctrl flips between two extremes",
-            "actuator_map: position servos behind a torque controller",
         ),
         Fault(
             "stiff_contact",
             1,
             "integration",
             "the fingers chatter on the plate",
-            "contact: the plate's normal force oscillates and contacts break and remake "
-            "every few steps; the plate's solref is far stiffer than 2 time steps allow",
         ),
         Fault(
             "stale_state",
             2,
             "derived quantities",
             "after the step the arm oscillates and does not settle",
-            "trace_lag: the controller's tool position equals the true one "
-            f"{STALE_STEPS} steps earlier; ctrl still changes every step",
         ),
         Fault(
             "low_rate",
             2,
             "control rate",
             "the step overshoots and the arm oscillates",
-            "control_updates: ctrl changes 20 times a second, not 500",
         ),
         Fault(
             "push_not_cleared",
             3,
             "disturbance",
             "after the push the tool stays pushed aside",
-            "push_windows: the push event says 0.1 s, xfrc_applied stays at the push "
-            "force to the end",
         ),
         Fault(
             "unlogged_clamp",
             4,
             "inputs logged",
             "the step is a little slower; nothing else shows",
-            "replay_departure: the control replay departs at the first step where a joint "
-            "speed reaches the clamp; the log holds no input that explains it",
         ),
         Fault(
             "log_views",
             4,
             "log copies",
             "nothing: the control is correct",
-            "trace_lag: no lag fits; every row of trace['tool_pos'] is the same value",
         ),
     )
 }
