@@ -57,7 +57,7 @@ def test_points_and_public_draw():
         "ex15.first_try": 2,
     }
     public = EX.probes["ex15.diagnoses_of"].inputs(None)["seeds"]
-    truths = {faults._mystery_draw(s)[1] for s in public}
+    truths = {faults.draw_mystery(s)[1] for s in public}
     assert len(truths) == len(public) and "none" not in truths  # four kinds of evidence
     hidden = EX.probes["ex15.diagnoses_of"].inputs(7)["seeds"]
     assert len(hidden) == 4 and min(hidden) >= 10_000 and hidden != public
@@ -72,7 +72,7 @@ def test_the_scripted_student_scores_full_and_lookups_score_nothing():
     # the guards are lifted afterwards: the lab works as before
     lab = faults.mystery(2)
     with redirect_stdout(io.StringIO()):
-        assert lab.check(faults._mystery_draw(2)[1])
+        assert lab.check(faults.draw_mystery(2)[1])
 
 
 def test_always_none_loses_the_faulty_mysteries():
@@ -86,7 +86,7 @@ def test_always_none_loses_the_faulty_mysteries():
 def test_first_try_counts_the_attempts(guesses, points):
     seed = 2
     lab = faults.mystery(seed)
-    truth = faults._mystery_draw(seed)[1]
+    truth = faults.draw_mystery(seed)[1]
     wrong = [n for n in faults.names() if n != truth][:guesses]
     with redirect_stdout(io.StringIO()):
         for name in [*wrong, truth]:
@@ -116,16 +116,17 @@ def test_the_prose_numbers():
     lab = faults.FaultLab("none")
     rate = 1 / lab.model.opt.timestep
     assert f"{1 / faults.LOW_RATE_DT:.0f} times a second, not {rate:.0f}" in text
-    assert faults._knobs("wrong_frame")["frame"].tolist() == [[0, -1, 0], [1, 0, 0], [0, 0, 1]]
+    quarter = faults.stage_parameters("wrong_frame")["frame"]
+    assert quarter.tolist() == [[0, -1, 0], [1, 0, 0], [0, 0, 1]]
     assert "turned 90 degrees about $z$" in text
     assert f"the push event says {faults.PUSH_S:.1f} s" in text
-    assert faults._knobs("gravity_twice")["bias_gain"] == 2.0 and "twice the bias" in text
+    assert faults.stage_parameters("gravity_twice")["bias_gain"] == 2.0 and "twice the bias" in text
     assert "below 1000" in text  # the grader draws from 10000 up (test_points_and_public_draw)
     # the worked answer is about the solution's own seed, and what it says holds there
     nb = nbformat.read(REPO / "solutions" / "ex15_fault_diagnosis.ipynb", as_version=4)
     code = "\n".join(c.source for c in nb.cells if c.cell_type == "code")
     seed = int(re.search(r"^SEED = (\d+)$", code, re.M)[1])
-    assert faults._mystery_draw(seed)[1] == "gravity_twice"
+    assert faults.draw_mystery(seed)[1] == "gravity_twice"
     assert re.search(r"The fault is\s+`gravity_twice`", text)
     lab = faults.mystery(seed)
     r = lab.run()

@@ -280,7 +280,7 @@ def test_nothing_on_the_lab_names_its_fault():
         other = faults.FaultLab(name, 0).run()
         assert all(r.metrics[k] != other.metrics[k] for k in r.metrics if r.metrics[k] != 0)
     # every lab's controller has the same parameters (only their values differ)
-    slots = faults._Controller.__slots__
+    slots = faults.StageController.__slots__
     kinds = {
         name: sorted((k, type(getattr(faults.FaultLab(name).session.policy, k))) for k in slots)
         for name in ("none", *bad)

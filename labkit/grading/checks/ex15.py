@@ -91,9 +91,9 @@ def diagnoses_of(student: Student, seeds: list) -> list:
 
 
 def _truth(seed: int) -> str:
-    from labkit.faults import _mystery_draw
+    from labkit.faults import draw_mystery
 
-    return _mystery_draw(int(seed))[1]
+    return draw_mystery(int(seed))[1]
 
 
 @EX.check("diagnose", points=4, probe=diagnoses_of)
