@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from labkit.errors import LabkitError
+from labkit.i18n import t
 
 #: The chapter's three runs.
 RUNS = ("viewer_pd", "impedance_push", "mink_ik")
@@ -501,12 +502,14 @@ def run_suite(pkg: Any) -> dict[str, str | None]:
             results[key] = str(exc)
         except NotImplementedError as exc:  # an exercise's unwritten part
             results[key] = f"not implemented yet ({exc})"
-        mark = "ok  " if results[key] is None else "FAIL"
-        print(
-            f"{mark} {item.number}. {item.title}"
-            + ("" if results[key] is None else f"\n     {results[key]}")
+        line = t(
+            "ok   {number}. {title}" if results[key] is None else "FAIL {number}. {title}",
+            number=item.number,
+            title=t(item.title),
         )
-    print(f"{sum(v is None for v in results.values())} of {len(ITEMS)} acceptance items hold")
+        print(line + ("" if results[key] is None else f"\n     {results[key]}"))
+    held = sum(v is None for v in results.values())
+    print(t("{held} of {total} acceptance items hold", held=held, total=len(ITEMS)))
     return results
 
 

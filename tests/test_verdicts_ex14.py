@@ -243,3 +243,21 @@ def test_the_module_is_a_pytest_suite() -> None:
     (param,) = [m for m in marks if m.name == "parametrize"]
     assert [p.id for p in param.args[1]] == [f"{i.number}-{k}" for k, i in acceptance.ITEMS.items()]
     assert os.path.basename(acceptance.__file__) == "acceptance.py"
+
+
+def test_the_points_in_prose_are_the_registry_s() -> None:
+    """The notebook's "(8 points)", one per check but diagnose's too, and the course maps' rows."""
+    from labkit.grading import get_exercise
+
+    exercise = get_exercise(EX)
+    assert exercise.max_points == 8
+    assert {c.points for c in exercise.checks.values()} == {1}
+    cells = nbformat.read(notebook(EX), as_version=4).cells
+    assert "**Grading** (8 points)" in cells[0].source
+    for index, row in (
+        ("notebooks/00_index.ipynb", "| Ex 14 The interactive-control testbed"),
+        ("notebooks/zh/00_index.ipynb", "| 练习 14 交互式控制实验台"),
+    ):
+        text = "\n".join(c.source for c in nbformat.read(verdicts.REPO / index, as_version=4).cells)
+        line = next(ln for ln in text.splitlines() if ln.startswith(row))
+        assert line.split("|")[3].strip() == "8", line
