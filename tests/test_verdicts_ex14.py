@@ -239,10 +239,12 @@ def test_every_hidden_push_window_differs_from_the_mistaken_default() -> None:
 
 def test_the_module_is_a_pytest_suite() -> None:
     """``test_acceptance`` is parametrized over the seven items (what pytest collects)."""
-    marks = acceptance.test_acceptance.pytestmark
+    from labkit.acceptance import suite
+
+    marks = suite.test_acceptance.pytestmark
     (param,) = [m for m in marks if m.name == "parametrize"]
     assert [p.id for p in param.args[1]] == [f"{i.number}-{k}" for k, i in acceptance.ITEMS.items()]
-    assert os.path.basename(acceptance.__file__) == "acceptance.py"
+    assert os.path.basename(suite.__file__) == "suite.py"
 
 
 def test_the_points_in_prose_are_the_registry_s() -> None:
