@@ -60,7 +60,7 @@ def _shape(nb: nbformat.NotebookNode) -> list[tuple]:
 
 
 def test_every_exercise_and_solution_has_a_chinese_edition() -> None:
-    assert len(ENGLISH) == 13
+    assert len(ENGLISH) == 14
     names = [p.name for p in ENGLISH]
     assert sorted(p.name for p in (EXERCISES / "zh").glob("*.ipynb")) == names
     assert sorted(p.name for p in (SOLUTIONS / "zh").glob("*.ipynb")) == names
