@@ -26,7 +26,7 @@ LAYERS: list[set[str]] = [
     {"log"},  # episode logs, replay, metrics
     {"sim"},  # the session
     {"viewer"},  # viser bridge, overlays, GUI adapters
-    {"labs", "faults", "acceptance"},  # what a student opens: labs, the fault lab, the capstone suite
+    {"labs", "faults", "acceptance"},  # what a student opens: labs, fault lab, capstone suite
     {"grading"},  # exercise checks (their references run labs), the grader
     {"course"},  # the course server: notebooks, JupyterLab
     {"book"},  # the static edition, built from the course's executed notebooks

@@ -165,7 +165,10 @@ VARIANTS = [
     ),
     mistake(
         "push duration ignored",
-        edit("ex14-testbed", ("duration=push_duration)", "duration=0.1)")),
+        edit(
+            "ex14-testbed",
+            ("(0.0, 1.0, 0.0), duration=push_duration", "(0.0, 1.0, 0.0), duration=0.1"),
+        ),
         "ex14.push",
         "acceptance item 5 (push key: a short pulse, its window logged): the pulse lasts",
     ),
