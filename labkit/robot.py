@@ -401,14 +401,6 @@ def site_pose(
     return data.site_xpos[sid].copy(), quat
 
 
-def body_pose(
-    model: mujoco.MjModel, data: mujoco.MjData, body: int | str
-) -> tuple[np.ndarray, np.ndarray]:
-    """Return a body's world position (3,) and quaternion (4, w x y z), as copies."""
-    bid = body_id(model, body) if isinstance(body, str) else body
-    return data.xpos[bid].copy(), data.xquat[bid].copy()
-
-
 def orientation_error(quat, target_quat) -> np.ndarray:
     """Rotation vector (world frame) that turns ``quat`` into ``target_quat``.
 

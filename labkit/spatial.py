@@ -84,15 +84,6 @@ def se3_left_jacobian_inverse(xi: np.ndarray) -> np.ndarray:
     return out
 
 
-def se3_jlog(quat: np.ndarray, pos: np.ndarray) -> np.ndarray:
-    """``jlog(T) = J_r⁻¹(log T) = J_l⁻¹(-log T)``, the derivative of ``log`` (6 x 6).
-
-    As ``log(T⁻¹) = -log(T)``, ``jlog(T⁻¹) = J_l⁻¹(log T)``: a caller that
-    has ``log T`` already can use :func:`se3_left_jacobian_inverse` directly.
-    """
-    return se3_left_jacobian_inverse(-se3_log(quat, pos))
-
-
 def relative_pose(
     quat_a: np.ndarray, pos_a: np.ndarray, quat_b: np.ndarray, pos_b: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:

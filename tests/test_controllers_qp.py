@@ -542,7 +542,7 @@ def test_mink_collision_rows_for_a_visual_obstacle_that_moves():
     mocap poses.
     """
     from labkit.controllers import CollisionPair, MinkIK
-    from labkit.robot import body_pose, mocap_id
+    from labkit.robot import mocap_id
 
     model = models.load("panda_position_scene")
     data = mujoco.MjData(model)
@@ -553,7 +553,7 @@ def test_mink_collision_rows_for_a_visual_obstacle_that_moves():
     pair = CollisionPair("hand_body", "obstacle", d_min=0.02, detection_distance=0.3)
     ik = MinkIK(model, collision_pairs=[pair])
     assert (model.geom_contype[obstacle], model.geom_conaffinity[obstacle]) == bits == (0, 0)
-    hand, _ = body_pose(model, data, model.geom_bodyid[model.geom("hand_body").id])
+    hand = data.xpos[model.geom_bodyid[model.geom("hand_body").id]].copy()
     target = hand + np.array([0.0, 0.0, -0.2])  # straight down from the hand
     far = ik.solve(data, target, dt=0.01)
     assert pair.name not in far.active

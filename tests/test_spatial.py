@@ -60,7 +60,9 @@ def test_jlog_is_the_derivative_of_log(angle):
             r = Rotation.from_matrix(moved[:3, :3]).as_quat()
             cols.append(spatial.se3_log(np.array([r[3], *r[:3]]), moved[:3, 3]))
         jac[:, k] = (cols[0] - cols[1]) / (2 * h)
-    np.testing.assert_allclose(spatial.se3_jlog(quat, pos), jac, atol=1e-7)
+    np.testing.assert_allclose(
+        spatial.se3_left_jacobian_inverse(-spatial.se3_log(quat, pos)), jac, atol=1e-7
+    )
 
 
 @pytest.mark.parametrize("angle", ANGLES)
@@ -70,7 +72,9 @@ def test_log_jlog_and_relative_pose_match_mink(angle):
     qb, pb = _pose(rng, 1.3)
     ta, tb = mink.SE3(np.concatenate([qa, pa])), mink.SE3(np.concatenate([qb, pb]))
     np.testing.assert_allclose(spatial.se3_log(qa, pa), ta.log(), atol=1e-13)
-    np.testing.assert_allclose(spatial.se3_jlog(qa, pa), ta.jlog(), atol=1e-12)
+    np.testing.assert_allclose(
+        spatial.se3_left_jacobian_inverse(-spatial.se3_log(qa, pa)), ta.jlog(), atol=1e-12
+    )
     quat, pos = spatial.relative_pose(qa, pa, qb, pb)
     ref = (ta.inverse() @ tb).wxyz_xyz
     np.testing.assert_allclose(np.concatenate([quat, pos]), ref, atol=1e-13)

@@ -221,7 +221,7 @@ def test_contacts_overlay_shows_points_and_forces():
     session.stop()
 
 
-def test_widgets_and_html_export(tmp_path):
+def test_widgets_and_html_recording():
     lab = labs.open("joint-pd")
     try:
         panel = lab.widgets()
@@ -238,8 +238,9 @@ def test_widgets_and_html_export(tmp_path):
             time.sleep(0.02)
         assert again.controls["kp"].value == 120.0
         assert panel.controls["kp"].value == 150.0
-        page = lab.export_html(tmp_path / "lab.html", seconds=0.3)
-        assert "__VISER_EMBED_DATA__" in page.read_text()
+        lab.viewer.start_recording()  # the static edition's recording of a live lab
+        time.sleep(0.3)
+        assert "__VISER_EMBED_DATA__" in lab.viewer.stop_recording()
     finally:
         lab.stop()
 

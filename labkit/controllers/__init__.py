@@ -35,9 +35,6 @@ from labkit.controllers.iterative_ik import (
     IKHistory,
     IKParams,
     IKResult,
-    ik_gauss_newton,
-    ik_gradient,
-    ik_levenberg_marquardt,
     solve_ik,
 )
 from labkit.controllers.mink_ik import MinkIK, mink_ik
@@ -93,9 +90,6 @@ __all__ = [
     "PDParams",
     "PDResult",
     "cartesian_impedance",
-    "ik_gauss_newton",
-    "ik_gradient",
-    "ik_levenberg_marquardt",
     "joint_pd",
     "solve_ik",
     "MJCTRL_KN",

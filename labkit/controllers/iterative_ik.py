@@ -347,22 +347,3 @@ def solve_ik(
         evaluations=prob.evaluations,
         max_joint_velocity=hist.largest_accepted_step() / p.dt,
     )
-
-
-def ik_gradient(arm: Arm, data, target_pos, target_quat=None, params=None, *, q0=None) -> IKResult:
-    """:func:`solve_ik` with ``method="gradient"``."""
-    return solve_ik(arm, data, target_pos, target_quat, "gradient", params, q0=q0)
-
-
-def ik_gauss_newton(
-    arm: Arm, data, target_pos, target_quat=None, params=None, *, q0=None
-) -> IKResult:
-    """:func:`solve_ik` with ``method="gauss_newton"``."""
-    return solve_ik(arm, data, target_pos, target_quat, "gauss_newton", params, q0=q0)
-
-
-def ik_levenberg_marquardt(
-    arm: Arm, data, target_pos, target_quat=None, params=None, *, q0=None
-) -> IKResult:
-    """:func:`solve_ik` with ``method="lm"``."""
-    return solve_ik(arm, data, target_pos, target_quat, "lm", params, q0=q0)

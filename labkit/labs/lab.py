@@ -218,21 +218,6 @@ class Lab:
             with contextlib.suppress(Exception):
                 panel.unbind()
 
-    def export_html(self, path: Any, seconds: float = 5.0) -> Any:
-        """Record ``seconds`` of the running lab (blocks) into a standalone HTML page.
-
-        The page replays what the browser saw (viser's scene serializer) and
-        needs no server: for sharing, documentation, or a hosted notebook
-        that cannot reach the kernel's ports.
-        """
-        from pathlib import Path
-
-        self.serve()
-        page = self.viewer.record(seconds)
-        out = Path(path)
-        out.write_text(page, encoding="utf-8")
-        return out
-
     def stop(self) -> None:
         """Stop the simulation, the viewer and its server (safe to call twice)."""
         if self._stopped:

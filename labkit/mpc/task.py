@@ -114,30 +114,6 @@ class ResidualTerm:
         return self.weight * norms.get(self.norm).value(r, self.p)
 
 
-def data_residual(model: mujoco.MjModel, fn: Callable, dim: int = 1) -> ResidualFn:
-    """Wrap a per-step ``fn(model, data, params) -> (dim,)`` as a vectorised residual.
-
-    Handy for teaching and for quantities that need MuJoCo's kinematics; it
-    loops over steps in Python with ``mj_forward``, so prefer a vectorised
-    residual (or a sensor) where speed matters.
-    """
-    scratch = mujoco.MjData(model)
-
-    def vectorised(s: States, params: Mapping[str, np.ndarray]) -> np.ndarray:
-        batch = s.qpos.shape[:-1]
-        q = s.qpos.reshape(-1, model.nq)
-        v = s.qvel.reshape(-1, model.nv)
-        u = s.ctrl.reshape(-1, model.nu)
-        out = np.empty((q.shape[0], dim))
-        for i in range(q.shape[0]):
-            scratch.qpos[:], scratch.qvel[:], scratch.ctrl[:] = q[i], v[i], u[i]
-            mujoco.mj_forward(model, scratch)
-            out[i] = fn(model, scratch, params)
-        return out.reshape(batch + (dim,))
-
-    return vectorised
-
-
 @dataclass
 class CostBreakdown:
     """The cost of a batch of trajectories, total and per term.

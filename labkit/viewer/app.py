@@ -479,12 +479,6 @@ class Viewer:
         rec.insert_sleep(max(0.0, time.perf_counter() - self._rec_last))
         return rec.as_html()
 
-    def record(self, seconds: float) -> str:
-        """Record ``seconds`` of wall time (blocks that long) and return the HTML page."""
-        self.start_recording()
-        time.sleep(max(0.0, float(seconds)))
-        return self.stop_recording()
-
     def show(self, height: int = 520, mode: str | None = None) -> Any:
         """A notebook display object for this viewer (returned; never blocks).
 

@@ -115,14 +115,6 @@ def browser_url(host: str, port: int) -> str:
     return f"http://{host}:{port}/"
 
 
-def notebook_url(host: str, port: int, mode: str | None = None) -> str:
-    """The iframe ``src`` of a live viewer for the current notebook."""
-    mode = mode or embed_mode()
-    if mode == "proxy":
-        return f"{proxy_prefix() or '/'}proxy/{port}/"
-    return browser_url(host, port)
-
-
 def controls_note() -> str:
     """The line under every live frame: where the controls are.
 

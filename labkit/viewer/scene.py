@@ -317,10 +317,6 @@ class SceneBridge:
             self.server.flush()
         return sent
 
-    def update_from_data(self, data: mujoco.MjData) -> int:
-        """Update from an ``MjData`` the caller owns (copies are taken)."""
-        return self.update(data.xpos.copy(), data.xquat.copy())
-
     def _send(self, handle: viser.BatchedGlbHandle, pos: np.ndarray, quat: np.ndarray) -> None:
         if self.fast_path and viser_fastpath.send_poses(handle, pos, quat):
             return

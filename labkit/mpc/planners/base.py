@@ -181,8 +181,8 @@ class Planner:
             self.settings[key] = self._validate(key, value)
             for t in self.tunables:
                 if t.name == key:
-                    for state in t.resets:  # e.g. iLQG's mu restarts at the new mu_init
-                        setattr(self, state, self.settings.get(f"{state}_init"))
+                    for state in t.resets:  # e.g. CEM's adapted std, rebuilt next iteration
+                        setattr(self, state, None)
 
     def _validate(self, key: str, value: Any) -> Any:
         if key == "horizon":

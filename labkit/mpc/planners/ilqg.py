@@ -134,7 +134,6 @@ class ILQG(Planner):
             1e-6,
             1e3,
             log=True,
-            resets=("mu",),
         ),
         Tunable(
             "line_search", "backtrack (1 rollout) or parallel (MJPC's batch)", choices=LINE_SEARCHES
@@ -189,8 +188,9 @@ class ILQG(Planner):
 
     def set(self, **settings: Any) -> None:
         """Change settings; a new ``mu_init`` restarts the schedule there (``mu`` and its rate)."""
-        super().set(**settings)  # restarts mu itself (the mu_init Tunable resets it)
+        super().set(**settings)
         if "mu_init" in settings:
+            self.mu = float(self.settings["mu_init"])
             self.mu_rate = 1.0
 
     def reset(self):

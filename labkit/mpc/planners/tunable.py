@@ -31,10 +31,10 @@ class Tunable:
     unit
         Unit shown next to the value.
     resets
-        Planner state a change restarts: each named attribute starts again
-        from the setting ``<name>_init`` when the planner has one, else from
-        ``None`` (recomputed at the next iteration). iLQG's ``mu_init``
-        restarts ``mu``; CEM's ``exploration`` restarts its adapted ``std``.
+        Planner state a change restarts: each named attribute is set to
+        ``None`` and recomputed at the next iteration (CEM's ``exploration``
+        restarts its adapted ``std``). A restart to a value is the planner's
+        own ``set`` (iLQG's ``mu_init`` restarts ``mu`` there).
     """
 
     name: str
