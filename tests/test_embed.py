@@ -33,8 +33,6 @@ def test_default_mode_lets_the_page_choose(plain_env):
     assert "<script>" in html and '"port": 8123' in html and "proxy/" in html
     # The frame waits for the script; the link shows the fallback until then.
     assert 'iframe src=""' in html and 'href="http://127.0.0.1:8123/"' in html
-    # The same frame through the path app.py passes today.
-    assert embed.iframe("http://127.0.0.1:8123/").port == 8123
 
 
 def test_forced_local_is_the_direct_address_only(plain_env):
@@ -48,9 +46,7 @@ def test_forced_local_is_the_direct_address_only(plain_env):
 def test_jupyterhub_prefix_gives_the_proxy_path(plain_env):
     plain_env.setenv("JUPYTERHUB_SERVICE_PREFIX", "/user/ada")
     assert embed.embed_mode() == "proxy"
-    frame = embed.iframe("/user/ada/proxy/8123/")
-    assert frame.port == 8123 and frame.src == "/user/ada/proxy/8123/"
-    html = frame._repr_html_()
+    html = embed.live_frame("127.0.0.1", 8123)._repr_html_()
     assert "<script>" not in html and 'href="/user/ada/proxy/8123/"' in html
     # Forced proxy without a prefix: the page computes its base URL.
     plain_env.delenv("JUPYTERHUB_SERVICE_PREFIX")

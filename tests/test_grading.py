@@ -24,7 +24,6 @@ from labkit.grading import (
     GradingError,
     Judge,
     SelfCheckFailed,
-    checks_for,
     exercise_id_from_path,
     get_check,
     get_exercise,
@@ -98,7 +97,9 @@ def _grade_in_process(ns: dict, seed: int | None) -> dict[str, float]:
 
 def test_registry_holds_the_points_and_the_probes() -> None:
     ex = get_exercise("ex05")
-    assert ex.max_points == EX05_POINTS == sum(c.points for c in checks_for("ex05"))
+    assert (
+        ex.max_points == EX05_POINTS == sum(c.points for c in get_exercise("ex05").checks.values())
+    )
     assert get_check("ex05.gains").points == 2
     assert [p.name for p in probes_of(ex)] == [
         "ex05.linearize_at",

@@ -130,17 +130,3 @@ def test_bad_inputs():
         agent.plan(other.model, other.make_data())
     with pytest.raises(InvalidInputError):
         agent.set(iterations=0)
-
-
-def test_trace_of_any_site_matches_trace_sensor():
-    agent = Agent("cartpole-swingup", "sampling", nthread=1, n_samples=5, horizon=0.3)
-    model, data = agent.model, agent.task.make_data()
-    agent.plan(model, data)
-    tip = agent.trace_of("tip")
-    assert tip.shape == (5, 31, 3)
-    # The sensor trace (state t) and the kinematics trace agree on shared states.
-    np.testing.assert_allclose(tip[:, :30], agent.traces, atol=1e-12)
-    cart = agent.trace_of("cart", kind="body")
-    np.testing.assert_allclose(cart[..., 2], 1.0)
-    with pytest.raises(UnknownNameError):
-        agent.trace_of("nose")

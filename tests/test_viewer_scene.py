@@ -14,6 +14,16 @@ viser = pytest.importorskip("viser")
 from labkit.viewer.geometry import geom_rgba, moving_bodies  # noqa: E402
 from labkit.viewer.scene import SceneBridge  # noqa: E402
 
+
+def sent_poses(bridge: SceneBridge) -> tuple[np.ndarray, np.ndarray]:
+    """The last poses the bridge sent to viser, per instance, in the order of ``body_ids``."""
+    pos = [np.asarray(s.handle.batched_positions) for s in bridge.shapes]
+    quat = [np.asarray(s.handle.batched_wxyzs) for s in bridge.shapes]
+    if not pos:
+        return np.zeros((0, 3)), np.zeros((0, 4))
+    return np.concatenate(pos), np.concatenate(quat)
+
+
 ALL_GEOMS = """
 <mujoco>
   <asset>
@@ -98,7 +108,7 @@ def test_poses_equal_data_after_update(model, server):
         mujoco.mj_kinematics(model, data)
         sent = bridge.update(data.xpos.copy(), data.xquat.copy())
         assert sent == len(bridge.shapes)
-        pos, quat = bridge.instance_poses()
+        pos, quat = sent_poses(bridge)
         ids = bridge.body_ids
         np.testing.assert_allclose(pos, data.xpos[ids], atol=1e-6)
         np.testing.assert_allclose(quat, data.xquat[ids], atol=1e-6)
@@ -129,7 +139,7 @@ def test_both_send_paths_deliver_the_poses(model, server, monkeypatch, fast):
     mujoco.mj_kinematics(model, data)
     assert bridge.update(data.xpos.copy(), data.xquat.copy()) == len(bridge.shapes)
     assert bridge.fast_path is fast  # the fast path did not silently fall back
-    pos, quat = bridge.instance_poses()
+    pos, quat = sent_poses(bridge)
     np.testing.assert_allclose(pos, data.xpos[bridge.body_ids], atol=1e-6)
     np.testing.assert_allclose(quat, data.xquat[bridge.body_ids], atol=1e-6)
     # One message per handle on the fast path (mjviser and the setters send two).
@@ -146,7 +156,7 @@ def test_mocap_override_and_static_pose(model, server):
     mujoco.mj_kinematics(model, data)
     mocap = np.array([[0.1, 0.2, 0.3], [0.4, 0.5, 0.6]])
     bridge.update(data.xpos.copy(), data.xquat.copy(), mocap_pos=mocap)
-    pos, _ = bridge.instance_poses()
+    pos, _ = sent_poses(bridge)
     row = list(bridge.body_ids).index(model.body("target").id)
     np.testing.assert_allclose(pos[row], mocap[0], atol=1e-6)
     assert moving_bodies(model)[model.body("target").id]
@@ -206,6 +216,6 @@ def test_menagerie_panda_meshes(server):
     mujoco.mj_resetDataKeyframe(m, d, 0)
     mujoco.mj_kinematics(m, d)
     bridge.update(d.xpos, d.xquat)
-    pos, quat = bridge.instance_poses()
+    pos, quat = sent_poses(bridge)
     np.testing.assert_allclose(pos, d.xpos[bridge.body_ids], atol=1e-6)
     np.testing.assert_allclose(quat, d.xquat[bridge.body_ids], atol=1e-6)

@@ -46,7 +46,7 @@ from labkit.controllers.opspace import (
     repulsion_torque,
 )
 from labkit.controllers.pd import PDParams, PDResult, joint_pd
-from labkit.controllers.qp_ik import QPIK, qp_ik
+from labkit.controllers.qp_ik import QPIK
 from labkit.controllers.qp_limits import CollisionPair
 from labkit.controllers.qp_settings import QPIKResult
 from labkit.controllers.qp_solver import installed_solvers
@@ -81,7 +81,6 @@ __all__ = [
     "QPIKResult",
     "installed_solvers",
     "mink_ik",
-    "qp_ik",
     "IKHistory",
     "IKParams",
     "IKResult",

@@ -54,7 +54,6 @@ __all__ = [
     "PostureTask",
     "QPIK",
     "installed_solvers",
-    "qp_ik",
 ]
 
 
@@ -177,19 +176,3 @@ class QPIK(QPIKSettings):
         else:
             why = "check that the joint ranges and velocity limits leave room to move"
         raise InfeasibleError(f"QP IK is infeasible ({self.solver} found no solution): {why}.")
-
-
-def qp_ik(
-    model: mujoco.MjModel,
-    data: mujoco.MjData,
-    target_pos,
-    target_quat=None,
-    dt: float = 0.002,
-    **settings,
-) -> QPIKResult:
-    """One-shot QP IK step; ``settings`` are :class:`QPIK`'s keyword arguments.
-
-    Builds a :class:`QPIK` every call; in a control loop build one and call
-    :meth:`QPIK.solve`.
-    """
-    return QPIK(model, **settings).solve(data, target_pos, target_quat, dt)

@@ -308,11 +308,6 @@ def exercises() -> list[str]:
     return [e for e in exercise_modules() if get_exercise(e).checks]
 
 
-def checks_for(exercise: str) -> list[Check]:
-    """The checks of one exercise, in registration order."""
-    return list(get_exercise(exercise).checks.values())
-
-
 def get_check(name: str) -> Check:
     """The check ``exNN.what``.
 

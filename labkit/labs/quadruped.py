@@ -11,8 +11,8 @@ Per-step quantities (viewer plots and the log's ``q_<name>`` keys):
 ``height`` (m), ``tilt_deg``, ``roll_deg``, ``body_contact`` (1 while a robot
 geom other than a foot touches the ground), ``feet_contact`` (feet on the
 ground) and ``tau_max`` (largest joint torque, N m).
-:func:`labkit.log.quadruped_metrics.log_push_recovery` judges each push of
-such a log.
+:func:`labkit.log.quadruped_metrics.push_recovery` judges a push from
+these series.
 """
 
 from __future__ import annotations

@@ -26,7 +26,7 @@ from labkit.log.metrics import (
     rms_error,
     saturation_rate,
 )
-from labkit.log.quadruped_metrics import PushRecovery, log_push_recovery, push_recovery
+from labkit.log.quadruped_metrics import PushRecovery, push_recovery
 from labkit.log.replay import ReplayResult, StateReplay, control_replay, model_for_log
 from labkit.log.report import compare, metrics_table, plot_compare, plot_episode
 
@@ -44,7 +44,6 @@ __all__ = [
     "get_state",
     "hf_energy",
     "load_log",
-    "log_push_recovery",
     "metrics_table",
     "model_for_log",
     "model_hash",

@@ -250,39 +250,3 @@ def push_recovery(
         peak_height_drop=float(pre_push_baseline(t, h, push_time) - h[window].min()),
         roll_overshoot=ov,
     )
-
-
-def log_push_recovery(log: Any, *, base_qpos: int = 0, **bounds: Any) -> list[PushRecovery]:
-    """:func:`push_recovery` for every push of an :class:`~labkit.log.EpisodeLog`.
-
-    Height, tilt and roll come from the logged ``qpos`` (the free joint at
-    ``qpos[base_qpos:base_qpos + 7]``); body and foot contact from the
-    per-step quantities ``q_body_contact`` and ``q_feet_contact`` when the
-    log has them (the ``quadruped-push`` lab logs both). ``bounds`` are
-    passed on (``min_height``, ``max_tilt``, ``min_feet``, ``height_tol``,
-    ``tilt_tol``).
-    """
-    t = log.clock
-    pos, quat = base_pose(log.qpos, base_qpos)
-    a = tilt(quat)
-    roll = roll_pitch(quat)[:, 0]
-    q = log.quantities()
-    times = [log.event_clock(ev) for ev in log.events_of("push")]
-    times = [pt for pt in times if t.size and pt <= t[-1]]
-    out = []
-    for k, pt in enumerate(times):
-        nxt = times[k + 1] if k + 1 < len(times) else None
-        out.append(
-            push_recovery(
-                t,
-                pos[:, 2],
-                a,
-                pt,
-                body_contact=q.get("body_contact"),
-                feet_contact=q.get("feet_contact"),
-                roll=roll,
-                until=nxt,
-                **bounds,
-            )
-        )
-    return out

@@ -45,8 +45,7 @@ Agent (:mod:`labkit.mpc.agent`)
   ``agent.settings``, ``agent.planner_name``, ``agent.reset()``, ``agent.close()``.
 * ``agent.stats``, ``agent.history`` (deque of ``Stats``), ``agent.traces``
   ``(B, H, 3)`` candidate trace points, ``agent.best_trace`` ``(H, 3)``,
-  ``agent.policy``, ``agent.model``, ``agent.task``,
-  ``agent.trace_of(name, kind="site"|"body")`` ``(B, H+1, 3)`` for any point.
+  ``agent.policy``, ``agent.model``, ``agent.task``.
 * ``simulate(agent, duration) -> ClosedLoop`` (headless closed loop with
   ``time, qpos, qvel, ctrl, cost, plan_stats, realtime_factor``).
 

@@ -29,7 +29,7 @@ import mujoco
 import numpy as np
 
 from labkit.checks import finite_array, positive
-from labkit.errors import InvalidInputError, UnknownNameError
+from labkit.errors import InvalidInputError
 from labkit.mpc import planners as _planners
 from labkit.mpc import tasks as _tasks
 from labkit.mpc.planners.base import Iteration, Planner, Stats
@@ -95,7 +95,6 @@ class Agent:
         self.last: Iteration | None = None
         self._lock = threading.RLock()
         self._last_plan_time: float | None = None
-        self._kin: mujoco.MjData | None = None
 
     def _with_task_defaults(self, planner: str, settings: dict[str, Any]) -> dict[str, Any]:
         """The task's recommended settings for this planner, overridden by ``settings``."""
@@ -142,39 +141,6 @@ class Agent:
     def best_trace(self) -> np.ndarray | None:
         """``(H, 3)`` trace points along the chosen plan."""
         return None if self.last is None else self.last.best_trace
-
-    def trace_of(self, name: str, kind: str = "site") -> np.ndarray | None:
-        """Positions ``(B, H + 1, 3)`` of any site or body along the last candidates.
-
-        Computed on demand with ``mj_kinematics`` on the agent's own scratch
-        data (about a microsecond per state); ``traces`` is cheaper for the
-        task's own trace point, which rides along in the rollout's sensors.
-
-        Raises
-        ------
-        UnknownNameError
-            If the model has no such site or body.
-        """
-        objtype = {"site": mujoco.mjtObj.mjOBJ_SITE, "body": mujoco.mjtObj.mjOBJ_BODY}.get(kind)
-        if objtype is None:
-            raise InvalidInputError(f"kind must be 'site' or 'body', got {kind!r}")
-        oid = mujoco.mj_name2id(self.model, objtype, name)
-        if oid < 0:
-            raise UnknownNameError(f"the model has no {kind} named {name!r}")
-        if self.last is None or self.last.rollouts is None:
-            return None
-        X = self.last.rollouts
-        if self._kin is None:
-            self._kin = mujoco.MjData(self.model)
-        d = self._kin
-        out = np.empty(X.shape[:2] + (3,))
-        full = mujoco.mjtState.mjSTATE_FULLPHYSICS
-        for b in range(X.shape[0]):
-            for t in range(X.shape[1]):
-                mujoco.mj_setState(self.model, d, X[b, t], full)
-                mujoco.mj_kinematics(self.model, d)
-                out[b, t] = d.site_xpos[oid] if kind == "site" else d.xpos[oid]
-        return out
 
     # ---- settings ----------------------------------------------------------------
     def set(self, **settings: Any) -> None:

@@ -39,10 +39,8 @@ import importlib.util
 import io
 import json
 import os
-import re
 import secrets
 from collections.abc import Iterator
-from urllib.parse import urlsplit
 
 from labkit.errors import InvalidInputError
 from labkit.i18n import t
@@ -234,27 +232,6 @@ def live_frame(host: str, port: int, mode: str | None = None, height: int = 520)
     """
     mode = mode or embed_mode()
     return LiveFrame(port, browser_url(host, port), mode, height)
-
-
-def iframe(src: str, height: int = 520):
-    """The notebook display of the live viewer at ``src`` (returned; never blocks).
-
-    A viewer's direct address (``http://HOST:PORT/``) or proxy path
-    (``.../proxy/PORT/``) gets a :class:`LiveFrame` in :func:`embed_mode`'s
-    mode; any other ``src`` is shown as is.
-    """
-    parts = urlsplit(src)
-    mode = embed_mode()
-    proxied = re.search(r"proxy/(\d+)/?$", parts.path)
-    port = parts.port if parts.scheme in ("http", "https") else None
-    if proxied and not parts.scheme:
-        port = int(proxied.group(1))
-    if port is None or mode == "static":
-        from IPython.display import IFrame
-
-        return IFrame(src=src, width="100%", height=height)
-    direct = src if parts.scheme else browser_url(default_host(), port)
-    return LiveFrame(port, direct, mode, height)
 
 
 @contextlib.contextmanager

@@ -343,14 +343,6 @@ class SceneBridge:
                     h.visible = bool(visible)
                     h.last_pos = None  # resend the current pose on the next frame
 
-    def instance_poses(self) -> tuple[np.ndarray, np.ndarray]:
-        """Return the last poses sent, per instance, in the order of ``body_ids``."""
-        pos = [np.asarray(s.handle.batched_positions) for s in self.shapes]
-        quat = [np.asarray(s.handle.batched_wxyzs) for s in self.shapes]
-        if not pos:
-            return np.zeros((0, 3)), np.zeros((0, 4))
-        return np.concatenate(pos), np.concatenate(quat)
-
     @property
     def body_ids(self) -> np.ndarray:
         """Body id of every moving instance, in update order."""

@@ -84,7 +84,7 @@ class Iteration:
         ``(H, 3)`` the same along the chosen plan, or ``None``.
     rollouts
         ``(B, H + 1, nstate)`` states of every candidate rollout (for traces
-        of any other site or body, see :meth:`labkit.mpc.Agent.trace_of`).
+        of any other site or body: ``mj_setState`` + ``mj_kinematics`` per state).
     best
         Index of the chosen candidate in ``rollouts`` (``None``: the nominal
         was kept and is not among them).
