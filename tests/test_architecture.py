@@ -190,3 +190,133 @@ def test_the_checks_can_fail():
     assert "labkit.models" in targets  # imported inside Session.__init__
     assert _resolve("labkit.sim", "Session") == "labkit.sim.session"
     assert _part("labkit.viewer.app") == "viewer" and LAYER["viewer"] > LAYER["sim"]
+
+
+# ---------------------------------------------------------------- dead code, type hints
+
+#: Where a public function may have its users (tests are not users).
+USERS = ("labkit", "notebooks", "exercises", "solutions")
+#: Public functions nothing in USERS calls by name, and why they stay.
+CALLED_FROM_OUTSIDE = {
+    # Collected by pytest by their names (the grader's and the static edition's plugins).
+    "labkit/grading/pytest_plugin.py:collect": "pytest's Collector protocol",
+    "labkit/grading/pytest_plugin.py:runtest": "pytest's Item protocol",
+    "labkit/grading/pytest_plugin.py:reportinfo": "pytest's Item protocol",
+    # Called by the hidden-test cell text that labkit.grading.nbgrader writes into notebooks.
+    "labkit/grading/nbgrader.py:hidden_check": "code generated into nbgrader notebooks",
+    # Public API documented in docs/ (architecture.md's session commands, decisions.md's preset).
+    "labkit/sim/session.py:push_joint": "docs/architecture.md, session commands",
+    "labkit/controllers/diffik.py:mjctrl_diffik": "docs/decisions.md, mjctrl's plain diffik.py",
+}
+
+
+def _public_functions(tree: ast.Module):
+    """Module-level public functions and the public methods of public classes."""
+    for node in tree.body:
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+            if not node.name.startswith("_"):
+                yield node, False
+        elif isinstance(node, ast.ClassDef) and not node.name.startswith("_"):
+            for sub in node.body:
+                if isinstance(sub, ast.FunctionDef | ast.AsyncFunctionDef) and (
+                    not sub.name.startswith("_") or sub.name in ("__init__", "__call__")
+                ):
+                    yield sub, True
+
+
+def _code_of(path: Path) -> list[str]:
+    if path.suffix == ".py":
+        return [path.read_text(encoding="utf-8")]
+    import json
+
+    cells = json.loads(path.read_text(encoding="utf-8"))["cells"]
+    return [
+        "\n".join(
+            line
+            for line in "".join(c["source"]).splitlines()
+            if not line.lstrip().startswith(("%", "!"))  # IPython magics and shell lines
+        )
+        for c in cells
+        if c["cell_type"] == "code"
+    ]
+
+
+def _names_used(trees: list[ast.AST]) -> set[str]:
+    """Every name read or attribute accessed (imports and ``__all__`` strings are not uses)."""
+    used = set()
+    for tree in trees:
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Name):
+                used.add(node.id)
+            elif isinstance(node, ast.Attribute):
+                used.add(node.attr)
+            elif isinstance(node, ast.alias) and node.asname:  # used under another name
+                used.add(node.name)
+    return used
+
+
+def _dead(defining: dict[str, ast.Module], users: list[ast.AST]) -> list[str]:
+    used = _names_used(users)
+    dead = []
+    for path, tree in defining.items():
+        for fn, _ in _public_functions(tree):
+            decorators = [ast.unparse(d) for d in fn.decorator_list]
+            registered = any(isinstance(d, ast.Call) for d in fn.decorator_list)  # @register(...)
+            attribute = any(d.endswith(("property", ".setter")) for d in decorators)
+            key = f"{path}:{fn.name}"
+            skip = fn.name.startswith(("pytest_", "__")) or registered or attribute
+            if skip or key in CALLED_FROM_OUTSIDE:
+                continue
+            if fn.name not in used:
+                dead.append(f"{key} (line {fn.lineno})")
+    return dead
+
+
+def test_no_dead_public_function():
+    users = []
+    for top in USERS:
+        for path in sorted((ROOT / top).rglob("*.py" if top == "labkit" else "*.ipynb")):
+            users += [ast.parse(code) for code in _code_of(path)]
+    defining = {str(MODULES[m].relative_to(ROOT)): TREES[m] for m in MODULES}
+    dead = _dead(defining, users)
+    assert not dead, (
+        "public functions no notebook, exercise, solution or labkit module calls "
+        "(delete them with their tests, give them a caller, or make them private):\n"
+        + "\n".join(dead)
+    )
+    stale = [k for k in CALLED_FROM_OUTSIDE if k.split(":")[0] not in defining]
+    assert not stale, f"CALLED_FROM_OUTSIDE names files that are gone: {stale}"
+
+
+def _unannotated(tree: ast.Module, path: str) -> list[str]:
+    missing = []
+    for fn, method in _public_functions(tree):
+        a = fn.args
+        params = [*a.posonlyargs, *a.args, *a.kwonlyargs, *filter(None, (a.vararg, a.kwarg))]
+        static = any(isinstance(d, ast.Name) and d.id == "staticmethod" for d in fn.decorator_list)
+        if method and not static and params and params[0].arg in ("self", "cls"):
+            params = params[1:]
+        missing += [
+            f"{path}:{fn.lineno} {fn.name}({p.arg})" for p in params if p.annotation is None
+        ]
+    return missing
+
+
+def test_every_public_parameter_has_a_type_hint():
+    missing = []
+    for m, tree in TREES.items():
+        missing += _unannotated(tree, str(MODULES[m].relative_to(ROOT)))
+    assert not missing, "public parameters without a type hint:\n" + "\n".join(missing)
+
+
+def test_the_dead_code_and_hint_scans_can_fail():
+    lib = ast.parse(
+        "def used(x: int) -> int: ...\n"
+        "def unused(x: int) -> int: ...\n"
+        "def _private(x): ...\n"
+        "class Arm:\n"
+        "    def step(self, dq, *, dt: float = 0.0): ...\n"
+    )
+    user = ast.parse("from lib import used\nprint(used(1), Arm().step(0))")
+    assert _dead({"lib.py": lib}, [user]) == ["lib.py:unused (line 2)"]
+    assert _unannotated(lib, "lib.py") == ["lib.py:5 step(dq)"]

@@ -28,7 +28,6 @@ from labkit.errors import ActuatorError, InvalidInputError
 from labkit.fast import pick
 from labkit.log import EpisodeLog, control_replay, load_log
 from labkit.log.quadruped_metrics import (
-    base_pose,
     fallen,
     overshoot,
     push_recovery,
@@ -36,6 +35,16 @@ from labkit.log.quadruped_metrics import (
     tilt,
 )
 from labkit.robot import ActuatorKind, actuator_map
+
+
+def base_pose(qpos: np.ndarray, base_qpos: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """The free joint's position (T, 3) and quaternion (T, 4) from logged ``qpos`` (T, nq)."""
+    q = np.asarray(qpos, dtype=float)
+    if q.ndim != 2 or q.shape[1] < base_qpos + 7:
+        raise InvalidInputError(
+            f"qpos of shape {q.shape} holds no free joint at qpos[{base_qpos}:{base_qpos + 7}]"
+        )
+    return q[:, base_qpos : base_qpos + 3], q[:, base_qpos + 3 : base_qpos + 7]
 
 
 def log_push_recovery(log, *, base_qpos: int = 0, **bounds: float):

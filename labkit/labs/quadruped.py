@@ -28,6 +28,7 @@ from labkit.controllers.stance import Legs, StanceParams, stance_control
 from labkit.labs.common import FromParams, quantity_reader
 from labkit.labs.registry import register
 from labkit.labs.spec import LabSpec, PlotSpec, SessionSpec, ViewSpec
+from labkit.log.quadruped_metrics import roll_pitch, tilt
 from labkit.params import ParamSet, bool_param, float_param
 from labkit.sim import controller_policy
 
@@ -52,12 +53,12 @@ class StanceReadout:
         self.tau_max = float(np.max(np.abs(res.command)))
 
     def __call__(self, m: mujoco.MjModel, d: mujoco.MjData) -> dict[str, float]:
-        u = self.legs.up_in_trunk(d)  # world up in trunk axes: (-sin p, sin r cos p, cos r cos p)
+        quat = d.xquat[self.legs.trunk_id][None]  # the metrics the log is judged with
         feet, body = self.legs.ground_contacts(d)
         return {
             "height": self.legs.height(d),
-            "tilt_deg": math.degrees(math.acos(max(-1.0, min(1.0, float(u[2]))))),
-            "roll_deg": math.degrees(math.atan2(float(u[1]), float(u[2]))),
+            "tilt_deg": math.degrees(float(tilt(quat)[0])),
+            "roll_deg": math.degrees(float(roll_pitch(quat)[0, 0])),
             "body_contact": float(body),
             "feet_contact": float(feet),
             "tau_max": self.tau_max,

@@ -54,16 +54,6 @@ def _quat(quat: Any) -> np.ndarray:
     return q / np.linalg.norm(q, axis=1, keepdims=True)
 
 
-def base_pose(qpos: Any, base_qpos: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """The free joint's position (T, 3) and quaternion (T, 4) from logged ``qpos`` (T, nq)."""
-    q = np.asarray(qpos, dtype=float)
-    if q.ndim != 2 or q.shape[1] < base_qpos + 7:
-        raise InvalidInputError(
-            f"qpos of shape {q.shape} holds no free joint at qpos[{base_qpos}:{base_qpos + 7}]"
-        )
-    return q[:, base_qpos : base_qpos + 3], q[:, base_qpos + 3 : base_qpos + 7]
-
-
 def tilt(quat: Any) -> np.ndarray:
     """Angle (rad) between the body's z axis and the world's up, per row of (T, 4) quaternions.
 
