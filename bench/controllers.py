@@ -7,8 +7,8 @@ for the IK family) it times, on the same states and targets:
 * joint PD (``joint_pd``), Cartesian impedance (``cartesian_impedance``),
 * operational-space control (``opspace``, bias and full form),
 * differential IK (``diffik``, mjctrl's nullspace preset),
-* QP IK: labkit's own (``QPIK.solve``) and through mink (``MinkIK.solve``),
-  frame + posture task, joint and velocity limits.
+* QP IK: labkit's own (``QPIK.solve``) and mink's ``solve_ik`` as the
+  chapter calls it, frame + posture task, joint and velocity limits.
 
 A controller step is judged against a budget, not against another library's
 micro-benchmark (docs/architecture.md, section 6): the table gives each step's median
@@ -36,7 +36,6 @@ from labkit.controllers import (
     QPIK,
     DiffIKParams,
     FrameTask,
-    MinkIK,
     OSCParams,
     PostureTask,
     cartesian_impedance,
@@ -83,7 +82,7 @@ def controllers() -> dict[str, tuple[list, Callable]]:
         posture=PostureTask(cost=1e-2),
         velocity_limits=2.0,
     )
-    own, theirs = QPIK(servo, **qp), MinkIK(servo, **qp)
+    own, theirs = QPIK(servo, **qp), mink_step(servo)
     full = OSCParams(form="full")
     nullspace = DiffIKParams.mjctrl_nullspace()
     return {
@@ -93,8 +92,27 @@ def controllers() -> dict[str, tuple[list, Callable]]:
         "opspace (full form)": (tstates, lambda d, p, q, qd: opspace(tarm, d, p, q, full)),
         "diffik (nullspace)": (sstates, lambda d, p, q, qd: diffik(sarm, d, p, q, nullspace)),
         "qp_ik (QPIK.solve)": (sstates, lambda d, p, q, qd: own.solve(d, p, q, DT)),
-        "mink_ik (MinkIK.solve)": (sstates, lambda d, p, q, qd: theirs.solve(d, p, q, DT)),
+        "mink (solve_ik)": (sstates, lambda d, p, q, qd: theirs(d, p, q)),
     }
+
+
+def mink_step(model: mujoco.MjModel):
+    """mink's loop body as the chapter writes it: update, set the target, ``solve_ik``."""
+    import mink
+
+    cfg = mink.Configuration(model)
+    frame = mink.FrameTask(SITE, "site", position_cost=1.0, orientation_cost=1.0)
+    posture = mink.PostureTask(model, cost=1e-2)
+    posture.set_target(model.key("home").qpos)
+    speeds = {model.joint(j).name: 2.0 for j in range(model.njnt)}  # every Panda joint is arm
+    limits = [mink.ConfigurationLimit(model), mink.VelocityLimit(model, speeds)]
+
+    def step(d: mujoco.MjData, pos: np.ndarray, quat: np.ndarray) -> np.ndarray:
+        cfg.update(d.qpos)
+        frame.set_target(mink.SE3(np.concatenate([quat, pos])))
+        return mink.solve_ik(cfg, [frame, posture], DT, "daqp", limits=limits)
+
+    return step
 
 
 def measure(reps: int) -> tuple[dict[str, list[float]], dict[str, list[float]]]:

@@ -1,4 +1,4 @@
-"""QP IK (labkit's own QP and the mink back end) against independent references.
+"""labkit's QP IK against independent references, mink's own ``solve_ik`` first.
 
 References: mink's ``solve_ik`` built directly in the test; a damped
 least-squares closed form whose task error is an SE(3) logarithm from SciPy
@@ -9,23 +9,23 @@ joint positions integrated with ``mj_integratePos``; ``mj_geomDistance``.
 
 from __future__ import annotations
 
+import copy
+
 import mink
 import mujoco
 import numpy as np
 import pytest
 import scipy.linalg
-from conftest import needs_menagerie_panda
+from conftest import needs_menagerie_iiwa, needs_menagerie_panda
 from scipy.spatial.transform import Rotation
 
 from labkit import models
-from labkit.controllers.mink_ik import MinkIK
 from labkit.controllers.qp_ik import (
     QPIK,
     CollisionPair,
     FrameTask,
     PostureTask,
     installed_solvers,
-    qp_ik,
 )
 from labkit.errors import InfeasibleError, InvalidInputError, UnknownNameError
 from labkit.robot import Command
@@ -36,11 +36,12 @@ SITE = "attachment_site"
 MODELS = [
     "panda_position",
     pytest.param("menagerie:franka_emika_panda", marks=needs_menagerie_panda),
+    pytest.param("menagerie:kuka_iiwa_14", marks=needs_menagerie_iiwa),  # joint1..7 too
 ]
 
 
 @pytest.fixture(scope="module", params=MODELS)
-def panda(request):
+def arm_model(request):
     return models.load(request.param)
 
 
@@ -65,12 +66,70 @@ def _arm_dofs(model):
     return np.array([model.jnt_dofadr[model.joint(j).id] for j in ARM])
 
 
+def _mink_velocity(ik, data, pos, quat, dt, *, solver="daqp", ranges=None):
+    """The same step through mink itself, built from ``ik``'s settings as the chapter builds it.
+
+    mink's variable spans every dof: the dofs outside the arm are held by a
+    ``DofFreezingTask`` (an equality constraint, and a unit-cost task that keeps
+    mink's Hessian regular there). Ranges come from the model, as mink reads
+    them (``ranges``: the model holding ``ik``'s overrides). Returns mink's
+    full ``(nv,)`` velocity.
+    """
+    model, f = ik.model, ik.frame
+    cfg = mink.Configuration(model)
+    cfg.update(data.qpos)
+    cost = f.cost(orientation=quat is not None)
+    frame = mink.FrameTask(
+        f.site,
+        "site",
+        position_cost=cost[:3],
+        orientation_cost=cost[3:],
+        gain=f.gain,
+        lm_damping=f.lm_damping,
+    )
+    if quat is None:  # position-only: the current orientation, weight 0
+        quat = cfg.get_transform_frame_to_world(f.site, "site").wxyz_xyz[:4]
+    frame.set_target(mink.SE3(np.concatenate([quat, pos])))
+    tasks, constraints = [frame], []
+    if ik.posture is not None:
+        cost = np.zeros(model.nv)
+        cost[ik.arm.dof_adr] = ik.posture.cost
+        posture = mink.PostureTask(model, cost=cost, gain=ik.posture.gain)
+        target = data.qpos.copy()
+        target[ik.arm.qpos_adr] = ik.posture_target
+        posture.set_target(target)
+        tasks.append(posture)
+    others = np.setdiff1d(np.arange(model.nv), ik.arm.dof_adr)
+    if others.size:
+        freeze = mink.DofFreezingTask(model, dof_indices=others.tolist())
+        tasks.append(freeze)
+        constraints.append(freeze)
+    ranged = model if ranges is None else ranges
+    limits = [mink.ConfigurationLimit(ranged, gain=ik.limit_gain)] if ik.joint_limits else []
+    speeds = {
+        j: v for j, v in zip(ik.joint_names, ik.velocity_limits, strict=True) if np.isfinite(v)
+    }
+    if speeds:
+        limits.append(mink.VelocityLimit(model, speeds))
+    return mink.solve_ik(
+        cfg, tasks, dt, solver, damping=ik.damping, limits=limits, constraints=constraints
+    )
+
+
+def _tightened(model, ranges):
+    """A copy of ``model`` holding the given joint ranges, the model mink reads them from."""
+    out = copy.copy(model)  # MjModel's copy is a deep copy
+    for name, rng in ranges.items():
+        out.jnt_range[out.joint(name).id] = rng
+    return out
+
+
 # ----------------------------------------------------------------------------- vs mink
 
 
 @pytest.mark.parametrize("limits", ["none", "joints", "joints+velocity"])
-def test_own_qp_equals_mink_solve_ik(panda, limits):
-    model = panda
+def test_own_qp_equals_mink_solve_ik(arm_model, limits):
+    model = arm_model
     data = mujoco.MjData(model)
     rng = np.random.default_rng(7)
     dt = 0.01
@@ -110,34 +169,34 @@ def test_own_qp_equals_mink_solve_ik(panda, limits):
         assert n_active == 0
 
 
-def test_mink_backend_equals_own_qp_with_tightened_limits(panda):
-    model = panda
+def test_own_qp_with_tightened_limits_equals_mink_on_the_tightened_model(arm_model):
+    """``joint_ranges`` overrides inside QPIK give mink's answer on a model holding those ranges."""
+    model = arm_model
     data = mujoco.MjData(model)
     rng = np.random.default_rng(3)
-    settings = dict(
+    tight = {"joint5": (-1.0, 1.0)}
+    ours = QPIK(
+        model,
         joints=ARM,
         frame=FrameTask(SITE, position_cost=1.0, orientation_cost=1.0),
         posture=PostureTask(cost=1e-2),
-        joint_ranges={"joint5": (-1.0, 1.0)},
+        joint_ranges=tight,
         velocity_limits={"joint1": 1.0, "joint2": 0.5},
     )
-    ours, theirs = QPIK(model, **settings), MinkIK(model, **settings)
+    ranged = _tightened(model, tight)
     seen = set()
     for _ in range(10):
         _random_state(model, data, rng)
         data.qpos[model.jnt_qposadr[model.joint("joint5").id]] = rng.uniform(-0.95, 0.95)
-        if model.nq > 7:  # a finger (outside the arm) resting just outside its range
-            data.qpos[model.jnt_qposadr[model.joint("finger_joint1").id]] = -1e-3
         mujoco.mj_forward(model, data)
         pos, quat = _random_target(data, ours.arm.site_id, rng, scale=0.3)
-        for q_target in (quat, None):  # None: position-only on both back ends
+        for q_target in (quat, None):  # None: position-only
             a = ours.solve(data, pos, q_target, 0.02)
-            b = theirs.solve(data, pos, q_target, 0.02)
-            np.testing.assert_allclose(a.velocity, b.velocity, rtol=0, atol=1e-6)
-            np.testing.assert_allclose(a.command, b.command, rtol=0, atol=1e-8)
-            assert sorted(a.active) == sorted(b.active)
+            v = _mink_velocity(ours, data, pos, q_target, 0.02, ranges=ranged)
+            np.testing.assert_allclose(a.velocity, v[ours.arm.dof_adr], rtol=0, atol=1e-6)
             seen.update(a.active)
     assert any(name.startswith(("joint1:velocity", "joint2:velocity")) for name in seen)
+    assert any(name.startswith("joint5:") for name in seen)
 
 
 # ----------------------------------------------------------------- vs closed-form DLS
@@ -179,8 +238,8 @@ def _fd_error_jacobian(model, data, sid, dofs, target_pos, target_quat, h=1e-5):
     return jac
 
 
-def test_no_active_constraint_equals_damped_least_squares(panda):
-    model = panda
+def test_no_active_constraint_equals_damped_least_squares(arm_model):
+    model = arm_model
     data = mujoco.MjData(model)
     rng = np.random.default_rng(11)
     damping, pc, gain = 1e-3, 0.1, 0.8
@@ -197,7 +256,7 @@ def test_no_active_constraint_equals_damped_least_squares(panda):
             damping=damping,
             velocity_limits=10.0,
         )
-        ours, theirs = QPIK(model, **settings), MinkIK(model, **settings)
+        ours = QPIK(model, **settings)
         pos, quat = _random_target(data, ours.arm.site_id, rng, scale=0.02)
         # A small rotation away from the current orientation.
         cur = np.empty(4)
@@ -206,8 +265,7 @@ def test_no_active_constraint_equals_damped_least_squares(panda):
         quat /= np.linalg.norm(quat)
         dt = 0.05
         a = ours.solve(data, pos, quat, dt)
-        b = theirs.solve(data, pos, quat, dt)
-        assert a.active == () and b.active == ()
+        assert a.active == ()
         # Closed form: minimise |W^1/2 (J dq + gain e)|^2 + pc^2 |dq + (q - q_posture)|^2
         # + damping |dq|^2, i.e. dq = -(J^T W J + (pc^2 + damping) I)^-1 (...).
         e = _se3_error(model, data, ours.arm.site_id, pos, quat)
@@ -218,7 +276,8 @@ def test_no_active_constraint_equals_damped_least_squares(panda):
         dq = -np.linalg.solve(H, gain * (J.T @ W @ e) + pc**2 * q_err)  # posture gain 1
         np.testing.assert_allclose(a.task_error, e, atol=1e-9)
         np.testing.assert_allclose(a.dq, dq, atol=1e-6)
-        np.testing.assert_allclose(b.dq, dq, atol=1e-6)
+        v = _mink_velocity(ours, data, pos, quat, dt)  # and mink agrees
+        np.testing.assert_allclose(v[dofs] * dt, dq, atol=1e-6)
 
 
 # ----------------------------------------------------------------------- joint limits
@@ -339,20 +398,22 @@ def test_infeasible_problem_raises_infeasible_error():
     target = data.site_xpos[QPIK(model).arm.site_id].copy()
     with pytest.raises(InfeasibleError, match="joint4"):
         QPIK(model, **settings).solve(data, target, None, 0.01)
-    with pytest.raises(InfeasibleError):
-        MinkIK(model, **settings).solve(data, target, None, 0.01)
+    with pytest.raises(mink.NoSolutionFound):  # mink on a model holding that range agrees
+        ik = QPIK(model, **settings)
+        _mink_velocity(
+            ik, data, target, None, 0.01, ranges=_tightened(model, settings["joint_ranges"])
+        )
     # With a velocity limit that can bring it back in one step, it is feasible.
-    res = qp_ik(model, data, target, None, 2.0, **settings)
+    res = QPIK(model, **settings).solve(data, target, None, 2.0)
     assert res.dq[3] >= 0.95 * (-1.0 - data.qpos[3]) - 1e-9
 
 
-@pytest.mark.parametrize("backend", [QPIK, MinkIK])
-def test_nan_target_raises_and_leaves_data_unchanged(backend):
+def test_nan_target_raises_and_leaves_data_unchanged():
     model = models.load("panda_position")
     data = mujoco.MjData(model)
     data.qpos[:] = model.key_qpos[0]
     mujoco.mj_forward(model, data)
-    ik = backend(model, joints=ARM, posture=PostureTask(1e-2), velocity_limits=1.0)
+    ik = QPIK(model, joints=ARM, posture=PostureTask(1e-2), velocity_limits=1.0)
     before = _snapshot(data)
     good = data.site_xpos[ik.arm.site_id] + 0.05
     for pos, quat, dt in [
@@ -369,28 +430,25 @@ def test_nan_target_raises_and_leaves_data_unchanged(backend):
         np.testing.assert_array_equal(getattr(data, k), v, err_msg=k)
 
 
-def test_solver_by_name():
+def test_daqp_step_equals_mink_through_every_installed_solver():
+    """QPIK calls DAQP directly; mink through qpsolvers with any solver gives the same step."""
     model = models.load("panda_position")
     data = mujoco.MjData(model)
     data.qpos[:] = model.key_qpos[0]
     mujoco.mj_forward(model, data)
-    with pytest.raises(UnknownNameError, match="daqp"):
-        QPIK(model, solver="no_such_solver")
-    settings = dict(joints=ARM, posture=PostureTask(1e-2), velocity_limits=0.5)
-    target = data.site_xpos[QPIK(model).arm.site_id] + np.array([0.2, 0.1, -0.1])
-    ref = QPIK(model, **settings).solve(data, target, None, 0.01)
-    assert ref.solver == "daqp" and ref.n_variables == 7 and ref.n_inequalities == 28
+    ik = QPIK(model, joints=ARM, posture=PostureTask(1e-2), velocity_limits=0.5)
+    target = data.site_xpos[ik.arm.site_id] + np.array([0.2, 0.1, -0.1])
+    ref = ik.solve(data, target, None, 0.01)
+    assert ref.n_variables == 7 and ref.n_inequalities == 28 and ref.active
     solvers = set(installed_solvers())
-    if "quadprog" in solvers:  # an exact active-set method: same solution, same active set
-        res = QPIK(model, solver="quadprog", **settings).solve(data, target, None, 0.01)
-        assert res.solver == "quadprog"
-        np.testing.assert_allclose(res.dq, ref.dq, atol=1e-9)
-        assert sorted(res.active) == sorted(ref.active)
-    # Iterative solvers agree to their own tolerances (OSQP's default is loose).
-    for name, tol in {"proxqp": 1e-5, "clarabel": 1e-5, "osqp": 2e-3}.items():
-        if name in solvers:
-            res = QPIK(model, solver=name, **settings).solve(data, target, None, 0.01)
-            np.testing.assert_allclose(res.dq, ref.dq, atol=tol, err_msg=name)
+    assert "daqp" in solvers
+    # Exact active-set methods agree to rounding; iterative ones to their own
+    # tolerances on mink's stacked rows (steps here are 5e-3 rad; Clarabel's
+    # interior point stops about 1e-4 short on parallel rows, OSQP's default is loose).
+    tols = {"daqp": 1e-9, "quadprog": 1e-9, "proxqp": 1e-5, "clarabel": 3e-4, "osqp": 2e-3}
+    for name in sorted(solvers & tols.keys()):
+        v = _mink_velocity(ik, data, target, None, 0.01, solver=name)
+        np.testing.assert_allclose(v[ik.arm.dof_adr] * 0.01, ref.dq, atol=tols[name], err_msg=name)
 
 
 # -------------------------------------------------------------------------- collisions
@@ -459,8 +517,8 @@ def test_collision_rows_keep_geoms_apart():
     assert np.linalg.norm(kept_path[-1] - path[0]) > 0.3
 
 
-def test_both_backends_reject_bad_settings_with_labkit_errors():
-    """One validation for both: mink's own exceptions never reach the user."""
+def test_bad_settings_raise_labkit_errors():
+    """Each bad setting is refused when the solver is built, naming what was wrong."""
     model = models.load("panda_position")
     bad = [
         (InvalidInputError, dict(frame=FrameTask(SITE, gain=1.5))),
@@ -475,14 +533,13 @@ def test_both_backends_reject_bad_settings_with_labkit_errors():
         (UnknownNameError, dict(collision_pairs=[("no_geom", "floor")])),
         (InvalidInputError, dict(damping=-1.0)),
     ]
-    for backend in (QPIK, MinkIK):
-        for err, kw in bad:
-            with pytest.raises(err):
-                backend(model, joints=ARM, **kw)
+    for err, kw in bad:
+        with pytest.raises(err):
+            QPIK(model, joints=ARM, **kw)
 
 
-def test_range_override_on_an_unlimited_joint_binds_on_both_backends():
-    """mink reads limits from the model: an override on an unlimited joint must still count."""
+def test_range_override_on_an_unlimited_joint_binds():
+    """An override on a joint the model leaves unlimited adds its limit rows."""
     model = mujoco.MjModel.from_xml_string(
         SCENE.replace('name="j2" axis="0 0 1" range="-3 3"', 'name="j2" axis="0 0 1"')
     )
@@ -496,17 +553,13 @@ def test_range_override_on_an_unlimited_joint_binds_on_both_backends():
         joint_ranges={"j2": (0.2, 0.35)},
         damping=1e-6,
     )
-    ours, theirs = QPIK(model, **settings), MinkIK(model, **settings)
     target = [0.2, 0.9, 0.0]  # folding j2 well past 0.35 gets there fastest
-    a = ours.solve(data, target, None, 0.01)
-    b = theirs.solve(data, target, None, 0.01)
+    a = QPIK(model, **settings).solve(data, target, None, 0.01)
     assert "j2:upper" in a.active
     assert a.dq[1] == pytest.approx(0.95 * (0.35 - 0.3), abs=1e-9)
-    np.testing.assert_allclose(b.dq, a.dq, atol=1e-6)
-    assert sorted(b.active) == sorted(a.active)
 
 
-def test_backends_agree_with_a_free_body_in_the_model():
+def test_a_free_body_in_the_model_is_no_variable_and_mink_agrees():
     """nq != nv: a free box beside the arm shifts nothing and is not a decision variable."""
     spec = models.spec("panda_position")
     box = spec.worldbody.add_body(name="box", pos=[1.0, 1.0, 0.5])
@@ -522,26 +575,24 @@ def test_backends_agree_with_a_free_body_in_the_model():
     before = _snapshot(data)
     settings = dict(joints=ARM, posture=PostureTask(1e-2), velocity_limits=1.0)
     pos = data.site_xpos[model.site(SITE).id] + 0.05
-    a = QPIK(model, **settings).solve(data, pos, [0.0, 1.0, 0.0, 0.0], 0.01)
-    b = MinkIK(model, **settings).solve(data, pos, [0.0, 1.0, 0.0, 0.0], 0.01)
+    ik = QPIK(model, **settings)
+    a = ik.solve(data, pos, [0.0, 1.0, 0.0, 0.0], 0.01)
+    v = _mink_velocity(ik, data, pos, [0.0, 1.0, 0.0, 0.0], 0.01)
     assert a.velocity.shape == (7,) and a.active
-    np.testing.assert_allclose(a.velocity, b.velocity, atol=1e-6)
-    assert sorted(a.active) == sorted(b.active)
+    np.testing.assert_allclose(a.velocity, v[ik.arm.dof_adr], atol=1e-6)
     np.testing.assert_allclose(a.command, data.qpos[:7] + a.dq)
     for k, v in before.items():
         np.testing.assert_array_equal(getattr(data, k), v, err_msg=k)
 
 
-def test_mink_collision_rows_for_a_visual_obstacle_that_moves():
-    """A named pair counts whatever its contact bits, and mink sees mocap moves.
+def test_collision_rows_for_a_visual_obstacle_that_moves():
+    """A named pair counts whatever its contact bits, and the step follows mocap moves.
 
     The scene's obstacle is visual only (contype = conaffinity = 0), which
-    mink's own pair filter would drop without a word; MinkIK keeps it and
-    leaves the caller's model unchanged. Moving the (mocap) obstacle next to
-    the hand must change the step, so mink's private data follows the caller's
-    mocap poses.
+    mink's own pair filter would drop without a word (S2.12, pitfall 3);
+    QPIK keeps it and leaves the model unchanged. Moving the (mocap) obstacle
+    next to the hand must change the step.
     """
-    from labkit.controllers import CollisionPair, MinkIK
     from labkit.robot import mocap_id
 
     model = models.load("panda_position_scene")
@@ -551,7 +602,7 @@ def test_mink_collision_rows_for_a_visual_obstacle_that_moves():
     obstacle = model.geom("obstacle").id
     bits = (model.geom_contype[obstacle], model.geom_conaffinity[obstacle])
     pair = CollisionPair("hand_body", "obstacle", d_min=0.02, detection_distance=0.3)
-    ik = MinkIK(model, collision_pairs=[pair])
+    ik = QPIK(model, collision_pairs=[pair])
     assert (model.geom_contype[obstacle], model.geom_conaffinity[obstacle]) == bits == (0, 0)
     hand = data.xpos[model.geom_bodyid[model.geom("hand_body").id]].copy()
     target = hand + np.array([0.0, 0.0, -0.2])  # straight down from the hand
@@ -585,10 +636,10 @@ def _arm_on_a_moving_mount(joint):
 
 
 @pytest.mark.parametrize("joint", ["free", "ball"])
-def test_backends_freeze_every_dof_outside_the_arm(joint):
-    """A free or ball joint outside the arm is no decision variable on either back end.
+def test_every_dof_outside_the_arm_is_frozen(joint):
+    """A free or ball joint outside the arm is no decision variable; mink, frozen there, agrees.
 
-    The mount's dofs move the hand, so a back end that let them move would
+    The mount's dofs move the hand, so a solver that let them move would
     reach the target with the base instead of the arm (mink would, left alone:
     its posture task gives a free joint no cost at all).
     """
@@ -601,17 +652,12 @@ def test_backends_freeze_every_dof_outside_the_arm(joint):
     mujoco.mj_forward(model, data)
     settings = dict(joints=ARM, posture=PostureTask(1e-2), velocity_limits=1.0)
     pos = data.site_xpos[model.site(SITE).id] + np.array([0.1, 0.05, -0.05])
-    ours, theirs = QPIK(model, **settings), MinkIK(model, **settings)
+    ours = QPIK(model, **settings)
     a = ours.solve(data, pos, [0.0, 1.0, 0.0, 0.0], 0.01)
-    b = theirs.solve(data, pos, [0.0, 1.0, 0.0, 0.0], 0.01)
+    v = _mink_velocity(ours, data, pos, [0.0, 1.0, 0.0, 0.0], 0.01)
     assert a.active  # the velocity limits bind: the arm alone has to work for it
-    np.testing.assert_allclose(a.velocity, b.velocity, atol=1e-6)
-    assert sorted(a.active) == sorted(b.active)
+    np.testing.assert_allclose(a.velocity, v[ours.arm.dof_adr], atol=1e-6)
     # mink's full velocity is exactly zero at every dof outside the arm.
-    cfg = theirs.configuration
-    v = mink.solve_ik(
-        cfg, theirs.tasks, 0.01, "daqp", limits=theirs.limits, constraints=theirs.constraints
-    )
     outside = np.setdiff1d(np.arange(model.nv), ours.arm.dof_adr)
     np.testing.assert_allclose(v[outside], 0.0, atol=1e-12)
 

@@ -10,8 +10,8 @@ The shared pieces have their own public modules: :mod:`~labkit.controllers.task_
 (task error, site Jacobian, task-space inertia Λ, dynamically consistent
 nullspace, J̇q̇), :mod:`~labkit.controllers.joint_space` (gain vectors, torque
 limits, posture target), and for QP IK :mod:`~labkit.controllers.qp_tasks`,
-:mod:`~labkit.controllers.qp_limits`, :mod:`~labkit.controllers.qp_solver` and
-:mod:`~labkit.controllers.qp_settings` (what :class:`QPIK` and :class:`MinkIK` share).
+:mod:`~labkit.controllers.qp_limits` and :mod:`~labkit.controllers.qp_solver`
+(:class:`QPIK` strings them together; where mink is taught, notebooks call mink itself).
 SE(3)/SO(3) maths is in :mod:`labkit.spatial`. Standing control of a floating
 base (the quadruped) is in :mod:`~labkit.controllers.stance`.
 """
@@ -37,7 +37,6 @@ from labkit.controllers.iterative_ik import (
     IKResult,
     solve_ik,
 )
-from labkit.controllers.mink_ik import MinkIK, mink_ik
 from labkit.controllers.opspace import (
     MJCTRL_KP_NULL,
     OSCParams,
@@ -46,9 +45,8 @@ from labkit.controllers.opspace import (
     repulsion_torque,
 )
 from labkit.controllers.pd import PDParams, PDResult, joint_pd
-from labkit.controllers.qp_ik import QPIK
+from labkit.controllers.qp_ik import QPIK, QPIKResult
 from labkit.controllers.qp_limits import CollisionPair
-from labkit.controllers.qp_settings import QPIKResult
 from labkit.controllers.qp_solver import installed_solvers
 from labkit.controllers.qp_tasks import FrameTask, PostureTask
 from labkit.controllers.stance import (
@@ -76,11 +74,9 @@ __all__ = [
     "QPIK",
     "CollisionPair",
     "FrameTask",
-    "MinkIK",
     "PostureTask",
     "QPIKResult",
     "installed_solvers",
-    "mink_ik",
     "IKHistory",
     "IKParams",
     "IKResult",

@@ -1,13 +1,14 @@
-"""The QP layer of QP IK: assemble ``(H, c)`` from task rows, solve with DAQP or qpsolvers.
+"""The QP layer of QP IK: assemble ``(H, c)`` from task rows, solve with DAQP.
 
 .. math::
 
     \\min_{dq} \\tfrac12 dq^T H dq + c^T dq \\quad \\text{s.t.} \\quad G\\, dq \\le h,
     \\qquad H = \\sum_i A_i^T A_i + \\mu I, \\quad c = -\\sum_i A_i^T b_i
 
-``"daqp"`` is called directly (the ``daqp`` package, no qpsolvers layer in
-between); any other name goes through ``qpsolvers.solve_qp``, the path mink
-takes for every solver.
+DAQP (the ``daqp`` package) is called directly, with no qpsolvers layer in
+between; mink reaches DAQP and every other solver through ``qpsolvers``.
+:func:`installed_solvers` lists the solvers qpsolvers finds, for the labs
+and notebooks that call mink with a solver of the student's choice.
 """
 
 from __future__ import annotations
@@ -18,7 +19,6 @@ import daqp
 import numpy as np
 
 from labkit.controllers.qp_tasks import Residual
-from labkit.errors import UnknownNameError
 
 #: Relative slack below which a row counts as active.
 ACTIVE_TOL = 1e-7
@@ -31,17 +31,6 @@ def installed_solvers() -> list[str]:
     return sorted(qpsolvers.available_solvers)
 
 
-def check_solver(name: str) -> str:
-    """``name`` if it is an installed QP solver, else :class:`UnknownNameError`."""
-    solvers = installed_solvers()
-    if name not in solvers:
-        raise UnknownNameError(
-            f"QP solver {name!r} is not installed; installed solvers: {', '.join(solvers)} "
-            f"(install more with `pip install labkit[solvers]`)"
-        )
-    return name
-
-
 def objective(residuals: Sequence[Residual], n: int, damping: float) -> tuple:
     """``H = Σ AᵢᵀAᵢ + (damping + Σ μᵢ) I`` and ``c = -Σ Aᵢᵀ bᵢ`` (mink's assembly)."""
     A = np.vstack([r.A for r in residuals])
@@ -51,33 +40,12 @@ def objective(residuals: Sequence[Residual], n: int, damping: float) -> tuple:
     return H, -(b @ A)
 
 
-def solve_qp(H, c, G, h, solver: str) -> np.ndarray | None:
-    """The minimiser ``dq``, or ``None`` when the solver finds no solution.
-
-    DAQP gets the rows as they are. For qpsolvers back ends the one-variable
-    rows become the box ``lb <= dq <= ub`` that those solvers handle natively
-    (interior-point methods converge more tightly on a box than on parallel
-    rows); the feasible set is the same.
-    """
-    if solver == "daqp":
-        lower = np.full(len(h), -1e30)  # DAQP reads |bound| >= 1e30 as "none"
-        sense = np.zeros(len(h), dtype=np.intc)
-        x, _, flag, _ = daqp.solve(H, c, G, np.ascontiguousarray(h), lower, sense)
-        return np.asarray(x, dtype=float) if flag > 0 else None
-    import qpsolvers
-
-    lb, ub, general = bounds_from_rows(G, h)
-    rows = bool(general.any())
-    x = qpsolvers.solve_qp(
-        H,
-        c,
-        G[general] if rows else None,
-        h[general] if rows else None,
-        lb=lb,
-        ub=ub,
-        solver=solver,
-    )
-    return None if x is None else np.asarray(x, dtype=float)
+def solve_qp(H: np.ndarray, c: np.ndarray, G: np.ndarray, h: np.ndarray) -> np.ndarray | None:
+    """DAQP's minimiser ``dq``, or ``None`` when it finds no solution."""
+    lower = np.full(len(h), -1e30)  # DAQP reads |bound| >= 1e30 as "none"
+    sense = np.zeros(len(h), dtype=np.intc)
+    x, _, flag, _ = daqp.solve(H, c, G, np.ascontiguousarray(h), lower, sense)
+    return np.asarray(x, dtype=float) if flag > 0 else None
 
 
 def bounds_from_rows(G: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

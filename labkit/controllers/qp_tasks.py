@@ -10,7 +10,7 @@ the solver layer sums ``H = Σ A_iᵀ A_i + (Σ μ_i + damping) I`` and
 class with a ``residual(step, target)`` method.
 
 The settings dataclasses are checked by :meth:`check` when a solver is built
-(:class:`labkit.controllers.qp_settings.QPIKSettings`), not when written, so a
+(:class:`labkit.controllers.QPIK`), not when written, so a
 list of settings can be assembled before any model exists.
 """
 

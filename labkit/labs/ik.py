@@ -9,6 +9,8 @@ import mujoco
 import numpy as np
 
 from labkit import models
+from labkit.controllers.qp_solver import active_rows
+from labkit.errors import InfeasibleError
 from labkit.labs.common import (
     ERROR_PLOT,
     PANDA_HIDDEN,
@@ -23,7 +25,7 @@ from labkit.labs.common import (
 from labkit.labs.registry import register
 from labkit.labs.spec import LabSpec, PlotSpec, SessionSpec, ViewSpec
 from labkit.params import ParamSet, bool_param, choice_param, float_param
-from labkit.robot import Arm
+from labkit.robot import Arm, Command
 from labkit.sim import controller_policy
 
 
@@ -95,27 +97,60 @@ def diffik_nullspace_lab() -> LabSpec:
 
 
 class MinkPolicy:
-    """mink's ``solve_ik`` once per control period; its displacement becomes servo targets.
+    """``mink.solve_ik`` once per control period; its displacement becomes servo targets.
 
-    ``dt`` is the session's control period (the velocity limits hold over
-    it); :func:`mink_ik_lab` sets it once the lab's periods are settled.
+    The mink objects (``Configuration``, tasks, limits, solver name) come from
+    the lab's sliders through ``problem``; this policy only copies the state
+    and the target in, as the chapter's loop does. ``dt`` is the session's
+    control period (the velocity limits hold over it); :func:`mink_ik_lab`
+    sets it once the lab's periods are settled.
     """
 
-    def __init__(self, arm: Arm, target: int, solver: FromParams, dt: float) -> None:
-        self.arm, self.target, self.solver, self.dt = arm, target, solver, dt
+    def __init__(self, arm: Arm, target: int, problem: FromParams, dt: float) -> None:
+        self.arm, self.target, self.problem, self.dt = arm, target, problem, dt
         self.active_rows = 0
 
     def __call__(self, m: mujoco.MjModel, d: mujoco.MjData) -> np.ndarray:
+        import mink
+
+        cfg, tasks, limits, solver = self.problem.get()
+        cfg.update(d.qpos)
         t = self.target
-        res = self.solver.get().solve(d, d.mocap_pos[t], d.mocap_quat[t], self.dt)
-        self.active_rows = len(res.active)
-        return self.arm.ctrl_for(res.command, res.kind, d.ctrl)
+        tasks[0].set_target(mink.SE3(np.concatenate([d.mocap_quat[t], d.mocap_pos[t]])))
+        try:
+            v = mink.solve_ik(cfg, tasks, self.dt, solver, limits=limits)
+        except mink.NoSolutionFound as exc:
+            raise InfeasibleError(
+                f"mink found no QP IK solution ({exc}): raise the velocity limit"
+            ) from exc
+        dq = v * self.dt
+        self.active_rows = sum(
+            len(active_rows(con.G, con.h, dq))
+            for con in (lim.compute_qp_inequalities(cfg, self.dt) for lim in limits)
+            if not con.inactive
+        )
+        q = d.qpos[self.arm.qpos_adr] + dq[self.arm.dof_adr]
+        return self.arm.ctrl_for(q, Command.POSITION, d.ctrl)
+
+
+def _mink_problem(model: mujoco.MjModel, arm: Arm, v: dict[str, Any]) -> tuple:
+    """The chapter's mink set-up from the sliders: tool frame, posture, limits, solver."""
+    import mink
+
+    frame = mink.FrameTask(TOOL, "site", position_cost=1.0, orientation_cost=1.0, gain=v["gain"])
+    posture = mink.PostureTask(model, cost=v["posture_cost"])
+    posture.set_target(model.key("home").qpos)
+    speeds = {name: v["velocity_limit"] for name in arm.joint_names}
+    limits = [mink.VelocityLimit(model, speeds)]
+    if v["joint_limits"]:
+        limits.insert(0, mink.ConfigurationLimit(model))
+    return mink.Configuration(model), [frame, posture], limits, v["solver"]
 
 
 @register("mink-ik", "QP IK with mink (joint and velocity limits) on position servos (S2.3, S2.12)")
 def mink_ik_lab() -> LabSpec:
     """mink's ``solve_ik`` every 10 ms; its displacement becomes servo targets."""
-    from labkit.controllers import FrameTask, MinkIK, PostureTask, installed_solvers
+    from labkit.controllers import installed_solvers
 
     model = models.load("panda_position_scene")
     arm, target = Arm(model, site=TOOL), mocap_index(model, "target")
@@ -129,18 +164,8 @@ def mink_ik_lab() -> LabSpec:
             choice_param("solver", solvers[0] if solvers else "daqp", solvers or ["daqp"]),
         ]
     )
-    solver = FromParams(
-        params,
-        lambda v: MinkIK(
-            model,
-            frame=FrameTask(site=TOOL, gain=v["gain"]),
-            posture=PostureTask(cost=v["posture_cost"]),
-            joint_limits=v["joint_limits"],
-            velocity_limits=v["velocity_limit"],
-            solver=v["solver"],
-        ),
-    )
-    policy = MinkPolicy(arm, target, solver, dt=0.01)
+    problem = FromParams(params, lambda v: _mink_problem(model, arm, v))
+    policy = MinkPolicy(arm, target, problem, dt=0.01)
     errors = ToolError(arm, target, active=0.0)
 
     def quantities(m: mujoco.MjModel, d: mujoco.MjData) -> dict[str, float]:
