@@ -5,11 +5,14 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from labkit.errors import InvalidInputError
 
 
-def finite_array(name: str, value, shape: Sequence[int] | int | None = None) -> np.ndarray:
+def finite_array(
+    name: str, value: ArrayLike, shape: Sequence[int] | int | None = None
+) -> np.ndarray:
     """Return ``value`` as a float array after checking its shape and finiteness.
 
     Raises

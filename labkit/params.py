@@ -229,22 +229,26 @@ def shown_unit(unit: str) -> str:
     return tl(unit) if unit else ""
 
 
-def float_param(name: str, default: float, low=None, high=None, **kw) -> Param:
+def float_param(
+    name: str, default: float, low: float | None = None, high: float | None = None, **kw: Any
+) -> Param:
     """A float parameter (``kw``: log, unit, doc, step)."""
     return Param(name, float(default), low, high, **kw)
 
 
-def int_param(name: str, default: int, low=None, high=None, **kw) -> Param:
+def int_param(
+    name: str, default: int, low: float | None = None, high: float | None = None, **kw: Any
+) -> Param:
     """An integer parameter (``kw``: unit, doc, step)."""
     return Param(name, int(default), low, high, **kw)
 
 
-def bool_param(name: str, default: bool, **kw) -> Param:
+def bool_param(name: str, default: bool, **kw: Any) -> Param:
     """A boolean parameter (``kw``: doc)."""
     return Param(name, bool(default), **kw)
 
 
-def choice_param(name: str, default: Any, choices: Sequence[Any], **kw) -> Param:
+def choice_param(name: str, default: Any, choices: Sequence[Any], **kw: Any) -> Param:
     """A parameter that takes one of ``choices`` (``kw``: doc)."""
     return Param(name, default, choices=tuple(choices), **kw)
 

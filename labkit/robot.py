@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+from numpy.typing import ArrayLike
 
 from labkit.checks import finite_array
 from labkit.errors import ActuatorError, InvalidInputError, UnknownNameError
@@ -328,7 +329,7 @@ class Arm:
         """The arm's block of the joint-space inertia matrix (after ``mj_forward``)."""
         return mass_matrix(self.model, data)[np.ix_(self.dof_adr, self.dof_adr)]
 
-    def ctrl_for(self, command, kind: Command | str, ctrl: np.ndarray) -> np.ndarray:
+    def ctrl_for(self, command: ArrayLike, kind: Command | str, ctrl: np.ndarray) -> np.ndarray:
         """Return a new ``ctrl`` vector with the arm's actuators set from ``command``.
 
         Parameters
@@ -370,11 +371,11 @@ class Arm:
         out[self.actuator_ids] = np.minimum(np.maximum(u, self._ctrl_lo), self._ctrl_hi)
         return out
 
-    def apply(self, data: mujoco.MjData, command, kind: Command | str) -> None:
+    def apply(self, data: mujoco.MjData, command: ArrayLike, kind: Command | str) -> None:
         """Write ``command`` into ``data.ctrl`` (the session's thread calls this)."""
         data.ctrl[:] = self.ctrl_for(command, kind, data.ctrl)
 
-    def integrate(self, data: mujoco.MjData, qdot, dt: float) -> None:
+    def integrate(self, data: mujoco.MjData, qdot: ArrayLike, dt: float) -> None:
         """Move ``data`` to ``q ⊕ qdot·dt`` on the arm joints, then ``mj_forward`` (in place).
 
         mink's ``Configuration.integrate_inplace`` for an arm: ``qdot`` (the
@@ -401,7 +402,7 @@ def site_pose(
     return data.site_xpos[sid].copy(), quat
 
 
-def orientation_error(quat, target_quat) -> np.ndarray:
+def orientation_error(quat: ArrayLike, target_quat: ArrayLike) -> np.ndarray:
     """Rotation vector (world frame) that turns ``quat`` into ``target_quat``.
 
     It is ``quat2vel(target * conj(quat))``, the world-frame angular error, so
@@ -420,7 +421,9 @@ def orientation_error(quat, target_quat) -> np.ndarray:
     return err
 
 
-def pose_error(pos, quat, target_pos, target_quat) -> np.ndarray:
+def pose_error(
+    pos: ArrayLike, quat: ArrayLike, target_pos: ArrayLike, target_quat: ArrayLike
+) -> np.ndarray:
     """6-D pose error [target_pos - pos, orientation_error(quat, target_quat)].
 
     Raises

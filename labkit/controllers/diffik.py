@@ -45,9 +45,11 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import mujoco
 import numpy as np
+from numpy.typing import ArrayLike
 
 from labkit.checks import finite_array, positive
 from labkit.controllers.joint_space import gains, posture
@@ -69,7 +71,7 @@ def _check_jac(jac) -> np.ndarray:
     return j
 
 
-def damped_pinv_right(jac, damping: float) -> np.ndarray:
+def damped_pinv_right(jac: np.ndarray, damping: float) -> np.ndarray:
     """Damped right inverse ``J^T (J J^T + damping I)^-1`` (factors an m x m matrix).
 
     ``damping`` is :math:`\\lambda^2`. With ``damping = 0`` this is the
@@ -82,7 +84,7 @@ def damped_pinv_right(jac, damping: float) -> np.ndarray:
     return np.linalg.solve(a, j).T
 
 
-def damped_pinv_left(jac, damping: float) -> np.ndarray:
+def damped_pinv_left(jac: np.ndarray, damping: float) -> np.ndarray:
     """Damped left inverse ``(J^T J + damping I)^-1 J^T`` (factors an n x n matrix).
 
     ``damping`` is :math:`\\lambda^2`. Equal to :func:`damped_pinv_right` for
@@ -94,7 +96,7 @@ def damped_pinv_left(jac, damping: float) -> np.ndarray:
     return np.linalg.solve(a, j.T)
 
 
-def damped_pinv(jac, damping: float) -> np.ndarray:
+def damped_pinv(jac: np.ndarray, damping: float) -> np.ndarray:
     """Damped least-squares inverse of ``J`` (m x n), by the cheaper of the two forms.
 
     For a 6 x 7 arm Jacobian this factors the 6 x 6 ``J J^T + λ² I`` (what
@@ -108,7 +110,7 @@ def damped_pinv(jac, damping: float) -> np.ndarray:
     return damped_pinv_right(j, damping) if m <= n else damped_pinv_left(j, damping)
 
 
-def nullspace_projector(jac, rcond: float = 1e-10) -> np.ndarray:
+def nullspace_projector(jac: np.ndarray, rcond: float = 1e-10) -> np.ndarray:
     """Kinematic nullspace projector ``I - J^+ J`` with the exact pseudoinverse.
 
     The exact (undamped) pseudoinverse makes ``J (I - J^+ J) = 0`` hold to
@@ -168,14 +170,14 @@ class DLSInfo:
 
 
 def dls_velocity(
-    jac,
-    twist,
+    jac: np.ndarray,
+    twist: ArrayLike,
     *,
     damping: float = 1e-4,
     damping_max: float = 0.0,
     sigma_threshold: float = 0.05,
     max_joint_speed: float | None = None,
-    nullspace_velocity=None,
+    nullspace_velocity: ArrayLike | None = None,
 ) -> tuple[np.ndarray, DLSInfo]:
     """Joint velocity for a task twist by damped least squares (the core of :func:`diffik`).
 
@@ -319,13 +321,13 @@ class DiffIKParams:
         object.__setattr__(self, "output", out)
 
     @classmethod
-    def mjctrl_diffik(cls, **overrides) -> DiffIKParams:
+    def mjctrl_diffik(cls, **overrides: Any) -> DiffIKParams:
         """mjctrl's plain ``diffik.py``: ``integration_dt = 1``, unit gains, no limit."""
         base = cls(integration_dt=1.0, pos_gain=1.0, ori_gain=1.0, max_joint_speed=None)
         return replace(base, **overrides)
 
     @classmethod
-    def mjctrl_nullspace(cls, **overrides) -> DiffIKParams:
+    def mjctrl_nullspace(cls, **overrides: Any) -> DiffIKParams:
         """mjctrl's ``diffik_nullspace.py``: the defaults plus ``Kn = [10]*4 + [5]*3``."""
         return replace(cls(nullspace_gain=MJCTRL_KN), **overrides)
 
@@ -380,7 +382,7 @@ class DiffIKResult:
 
 
 def velocity_to_position_targets(
-    arm: Arm, data: mujoco.MjData, qdot, dt: float, *, clip: bool = True
+    arm: Arm, data: mujoco.MjData, qdot: ArrayLike, dt: float, *, clip: bool = True
 ) -> np.ndarray:
     """Position-servo targets ``q ⊕ qdot·dt`` for the arm joints.
 
@@ -404,8 +406,8 @@ def velocity_to_position_targets(
 def diffik(
     arm: Arm,
     data: mujoco.MjData,
-    target_pos,
-    target_quat=None,
+    target_pos: ArrayLike,
+    target_quat: ArrayLike | None = None,
     params: DiffIKParams | None = None,
 ) -> DiffIKResult:
     """One differential-IK step towards a target pose (pure; never writes ``data``).

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+from numpy.typing import ArrayLike
 
 from labkit.checks import finite_array, positive
 from labkit.controllers.joint_space import gains, torque_limits
@@ -103,11 +104,11 @@ class ImpedanceResult:
 def cartesian_impedance(
     arm: Arm,
     data: mujoco.MjData,
-    target_pos,
-    target_quat=None,
+    target_pos: ArrayLike,
+    target_quat: ArrayLike | None = None,
     params: ImpedanceParams | None = None,
     *,
-    target_vel=None,
+    target_vel: ArrayLike | None = None,
 ) -> ImpedanceResult:
     """Cartesian impedance torque (pure; never writes ``data``).
 

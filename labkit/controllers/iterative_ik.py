@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
+from numpy.typing import ArrayLike
 
 from labkit.checks import finite_array, positive
 from labkit.controllers.task_space import site_jacobian, task_error
@@ -299,12 +300,12 @@ def iterate(method: str, prob: _Problem, q: np.ndarray, err: np.ndarray, p: IKPa
 def solve_ik(
     arm: Arm,
     data: mujoco.MjData,
-    target_pos,
-    target_quat=None,
+    target_pos: ArrayLike,
+    target_quat: ArrayLike | None = None,
     method: str = "lm",
     params: IKParams | None = None,
     *,
-    q0=None,
+    q0: ArrayLike | None = None,
 ) -> IKResult:
     """Solve for arm joint positions that put the site at a target pose.
 

@@ -6,13 +6,14 @@ import weakref
 
 import mujoco
 import numpy as np
+from numpy.typing import ArrayLike
 
 from labkit.checks import finite_array
 from labkit.errors import InvalidInputError
 from labkit.robot import ActuatorKind, Arm
 
 
-def gains(name: str, value, n: int, *, allow_zero: bool = True) -> np.ndarray:
+def gains(name: str, value: ArrayLike, n: int, *, allow_zero: bool = True) -> np.ndarray:
     """Return a gain (scalar or length-``n`` vector) as a finite ``(n,)`` array.
 
     Raises
@@ -82,7 +83,7 @@ def home_posture(arm: Arm) -> np.ndarray:
     return arm.q_home.copy()
 
 
-def posture(arm: Arm, value) -> np.ndarray:
+def posture(arm: Arm, value: ArrayLike) -> np.ndarray:
     """A nullspace posture target: ``None`` means :func:`home_posture`, else ``value`` checked."""
     if value is not None:
         return finite_array("posture", value, arm.n)

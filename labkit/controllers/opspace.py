@@ -43,6 +43,7 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+from numpy.typing import ArrayLike
 
 from labkit.checks import finite_array, positive
 from labkit.controllers.joint_space import gains, posture, torque_limits
@@ -242,13 +243,13 @@ class OSCResult:
 def opspace(
     arm: Arm,
     data: mujoco.MjData,
-    target_pos,
-    target_quat=None,
+    target_pos: ArrayLike,
+    target_quat: ArrayLike | None = None,
     params: OSCParams | None = None,
     *,
-    target_vel=None,
-    target_acc=None,
-    null_torque=None,
+    target_vel: ArrayLike | None = None,
+    target_acc: ArrayLike | None = None,
+    null_torque: ArrayLike | None = None,
 ) -> OSCResult:
     """Operational-space control torque for a target pose (pure; never writes ``data``).
 
@@ -337,7 +338,7 @@ def repulsion_torque(
     arm: Arm,
     data: mujoco.MjData,
     site: str,
-    obstacle_pos,
+    obstacle_pos: ArrayLike,
     *,
     influence: float = 0.3,
     gain: float = 10.0,

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+from numpy.typing import ArrayLike
 
 from labkit.checks import finite_array, positive
 from labkit.controllers.joint_space import gains, torque_limits
@@ -101,11 +102,11 @@ class PDResult:
 def joint_pd(
     arm: Arm,
     data: mujoco.MjData,
-    q_des,
+    q_des: ArrayLike,
     params: PDParams | None = None,
     *,
-    qd_des=None,
-    tau_ff=None,
+    qd_des: ArrayLike | None = None,
+    tau_ff: ArrayLike | None = None,
 ) -> PDResult:
     """Joint PD torque towards ``q_des`` (pure; never writes ``data``).
 

@@ -25,6 +25,7 @@ from typing import NamedTuple
 
 import mujoco
 import numpy as np
+from numpy.typing import ArrayLike
 
 from labkit.checks import finite_array
 from labkit.controllers.qp_tasks import IKStep, unit_gain
@@ -63,7 +64,9 @@ class ConfigurationLimit:
         The limited joints, the constant rows ``[E; -E]``, their names, their number.
     """
 
-    def __init__(self, joint_names, lower, upper, gain: float = 0.95) -> None:
+    def __init__(
+        self, joint_names: Sequence[str], lower: ArrayLike, upper: ArrayLike, gain: float = 0.95
+    ) -> None:
         self.joint_names = tuple(joint_names)
         self.lower, self.upper, self.gain = np.asarray(lower), np.asarray(upper), gain
         self.index = np.flatnonzero(np.isfinite(self.lower) & np.isfinite(self.upper))
@@ -96,7 +99,7 @@ class VelocityLimit:
         The limited joints, the constant rows ``[E; -E]``, their names, their number.
     """
 
-    def __init__(self, joint_names, vmax) -> None:
+    def __init__(self, joint_names: Sequence[str], vmax: ArrayLike) -> None:
         self.joint_names = tuple(joint_names)
         self.vmax = np.asarray(vmax)
         self.index = np.flatnonzero(np.isfinite(self.vmax))

@@ -22,6 +22,7 @@ from typing import NamedTuple
 
 import mujoco
 import numpy as np
+from numpy.typing import ArrayLike
 
 from labkit.checks import finite_array, positive
 from labkit.errors import InvalidInputError
@@ -59,7 +60,7 @@ class Residual(NamedTuple):
     error: np.ndarray
 
 
-def weights(name: str, value, n: int) -> np.ndarray:
+def weights(name: str, value: ArrayLike, n: int) -> np.ndarray:
     """A cost (scalar or ``n`` values) as a non-negative ``(n,)`` vector."""
     arr = np.atleast_1d(finite_array(name, value))
     if arr.shape == (1,):

@@ -38,6 +38,7 @@ from functools import cached_property
 
 import mujoco
 import numpy as np
+from numpy.typing import ArrayLike
 
 from labkit.checks import finite_array, positive
 from labkit.controllers.pd import PDParams, PDResult, joint_pd
@@ -243,7 +244,7 @@ def base_wrench(legs: Legs, data: mujoco.MjData, p: StanceParams) -> np.ndarray:
 
 
 def stance_control(
-    legs: Legs, data: mujoco.MjData, q_des, params: StanceParams | None = None
+    legs: Legs, data: mujoco.MjData, q_des: ArrayLike, params: StanceParams | None = None
 ) -> StanceResult:
     """Standing torques towards the leg posture ``q_des`` (pure; never writes ``data``).
 

@@ -28,13 +28,16 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+from numpy.typing import ArrayLike
 
 from labkit.checks import finite_array, positive
 from labkit.errors import InvalidInputError
 from labkit.robot import Arm, pose_error
 
 
-def task_error(arm: Arm, data: mujoco.MjData, target_pos, target_quat) -> np.ndarray:
+def task_error(
+    arm: Arm, data: mujoco.MjData, target_pos: ArrayLike, target_quat: ArrayLike
+) -> np.ndarray:
     """Task error of the arm's site: 3-D position error, or 6-D pose error.
 
     ``target_quat=None`` makes the task position-only (3 rows); otherwise the
@@ -107,7 +110,7 @@ class TaskInertia:
 
 
 def task_space_inertia(
-    model: mujoco.MjModel, data: mujoco.MjData, jac, singular_damping: float = 0.0
+    model: mujoco.MjModel, data: mujoco.MjData, jac: np.ndarray, singular_damping: float = 0.0
 ) -> TaskInertia:
     """``Λ = (J M⁻¹ Jᵀ)⁻¹`` for a task Jacobian over all ``nv`` dofs (rows x nv).
 
@@ -133,7 +136,7 @@ def task_space_inertia(
     return TaskInertia((V * filt) @ V.T, lam_inv, minv_jt, float(mu[0]), damped)
 
 
-def dynamic_nullspace(jac, minv_jt, inertia) -> np.ndarray:
+def dynamic_nullspace(jac: np.ndarray, minv_jt: np.ndarray, inertia: np.ndarray) -> np.ndarray:
     """Dynamically consistent nullspace projector ``N = I - Jᵀ J̄ᵀ``, ``J̄ = M⁻¹ Jᵀ Λ``.
 
     Torques ``N τ₀`` produce no task acceleration: ``J M⁻¹ N = 0`` (with the

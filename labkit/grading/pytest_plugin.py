@@ -61,7 +61,9 @@ def pytest_addoption(parser: pytest.Parser) -> None:
 
 
 @pytest.hookimpl(tryfirst=True)
-def pytest_load_initial_conftests(early_config: pytest.Config, parser, args: list[str]) -> None:
+def pytest_load_initial_conftests(
+    early_config: pytest.Config, parser: pytest.Parser, args: list[str]
+) -> None:
     """Grading never imports a ``conftest.py`` from (or above) the submissions."""
     if "--labkit-grade" in args:
         early_config.known_args_namespace.noconftest = True
@@ -228,7 +230,9 @@ class CheckItem(pytest.Item):
                 why = f"{g.status}: {why}"
             raise CheckFailure(f"{r.points:g}/{r.max_points:g} points: {why}")
 
-    def repr_failure(self, excinfo, style=None) -> str:
+    def repr_failure(
+        self, excinfo: pytest.ExceptionInfo[BaseException], style: str | None = None
+    ) -> str:
         if isinstance(excinfo.value, CheckFailure):
             return str(excinfo.value)
         return super().repr_failure(excinfo, style)
@@ -283,7 +287,9 @@ def pytest_sessionfinish(session: pytest.Session) -> None:
     config._labkit_gradebook = csv_path  # for the summary line
 
 
-def pytest_terminal_summary(terminalreporter, exitstatus, config: pytest.Config) -> None:
+def pytest_terminal_summary(
+    terminalreporter: pytest.TerminalReporter, exitstatus: int, config: pytest.Config
+) -> None:
     path = getattr(config, "_labkit_gradebook", None)
     if path is not None:
         terminalreporter.write_line(f"labkit: gradebook {path}, feedback pages beside it")

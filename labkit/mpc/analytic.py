@@ -10,6 +10,7 @@ solver can be checked against it.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from labkit.mpc.task import ResidualTerm, Task
 
@@ -31,7 +32,16 @@ class CartPoleAnalytic:
     nu = 1
     nq = 2
 
-    def __init__(self, mc=1.0, mp=0.3, l=0.5, g=9.81, dt=0.02, ctrl_range=None, eps=1e-5):
+    def __init__(
+        self,
+        mc: float = 1.0,
+        mp: float = 0.3,
+        l: float = 0.5,
+        g: float = 9.81,
+        dt: float = 0.02,
+        ctrl_range: ArrayLike | None = None,
+        eps: float = 1e-5,
+    ):
         self.mc, self.mp, self.l, self.g, self.dt = mc, mp, l, g, dt
         self.ctrl_range = None if ctrl_range is None else np.asarray(ctrl_range, float)
         self.eps = eps
@@ -64,7 +74,12 @@ class CartPoleAnalytic:
         return A, B
 
 
-def cartpole_task(Q=(1.0, 10.0, 0.1, 0.1), R=0.01, Qf_scale=10.0, horizon=2.0) -> Task:
+def cartpole_task(
+    Q: ArrayLike = (1.0, 10.0, 0.1, 0.1),
+    R: float = 0.01,
+    Qf_scale: float = 10.0,
+    horizon: float = 2.0,
+) -> Task:
     """Exercise 5's quadratic cost as a labkit task (goal: theta = pi, the rest 0).
 
     ``0.5 (x - x*)^T Q (x - x*) + 0.5 R u^2`` per step and ``0.5 (x - x*)^T Qf (x - x*)``

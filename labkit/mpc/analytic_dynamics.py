@@ -11,7 +11,9 @@ from __future__ import annotations
 
 from typing import Protocol, runtime_checkable
 
+import mujoco
 import numpy as np
+from numpy.typing import ArrayLike
 
 from labkit.errors import InvalidInputError
 from labkit.mpc.task import States
@@ -151,10 +153,12 @@ class AnalyticSimulator:
         """Positions are Euclidean."""
         return qpos + dq
 
-    def state_of(self, model, data):  # pragma: no cover - analytic has no MjData
+    def state_of(
+        self, model: mujoco.MjModel, data: mujoco.MjData
+    ):  # pragma: no cover - analytic has no MjData
         raise InvalidInputError("analytic dynamics have no MjData; pass the state vector")
 
-    def set_mocap(self, pos, quat) -> None:
+    def set_mocap(self, pos: ArrayLike, quat: ArrayLike) -> None:
         """Analytic dynamics have no mocap bodies."""
 
     def close(self) -> None:

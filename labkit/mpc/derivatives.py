@@ -11,12 +11,18 @@ Jacobians ``C = ds/dx``, ``D = ds/du`` that ``mjd_transitionFD`` returns.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from labkit.mpc import norms
 from labkit.mpc.task import ResidualTerm, States, Task
+
+if TYPE_CHECKING:
+    from labkit.mpc.analytic_dynamics import AnalyticSimulator
+    from labkit.mpc.dynamics import MujocoSimulator
 
 
 @dataclass
@@ -36,7 +42,7 @@ class CostDerivatives:
     fxx: np.ndarray
 
 
-def uses_sensors(task: Task, sim) -> bool:
+def uses_sensors(task: Task, sim: MujocoSimulator | AnalyticSimulator) -> bool:
     """Whether any term reads sensor values (probe: NaN sensors give a NaN residual)."""
     if sim.ns == 0 or not task.terms:
         return False
@@ -67,7 +73,12 @@ def _sizes(sim, s: States) -> dict[str, int]:
     }
 
 
-def dependencies(term: ResidualTerm, sim, s: States, params) -> tuple[bool, ...]:
+def dependencies(
+    term: ResidualTerm,
+    sim: MujocoSimulator | AnalyticSimulator,
+    s: States,
+    params: Mapping[str, np.ndarray],
+) -> tuple[bool, ...]:
     """Which input groups (:data:`GROUPS`) a term's residual reads.
 
     Probed at up to three states of ``s`` (a 1-D batch): a group counts as
@@ -167,7 +178,7 @@ def _split(J, sizes, used, ndx, nu, N, dim):
 
 def cost_derivatives(
     task: Task,
-    sim,
+    sim: MujocoSimulator | AnalyticSimulator,
     X: np.ndarray,
     U: np.ndarray,
     S: np.ndarray,

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
+from numpy.typing import ArrayLike
 
 from labkit.checks import finite_array
 from labkit.errors import InvalidInputError, UnknownNameError
@@ -226,7 +227,7 @@ class Task:
         self._check_param(name)
         return self.parameters[name].copy()
 
-    def set_parameter(self, name: str, value) -> None:
+    def set_parameter(self, name: str, value: ArrayLike) -> None:
         """Set a task parameter (same shape as before, finite).
 
         Raises

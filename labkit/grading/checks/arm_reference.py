@@ -8,12 +8,16 @@ internals enter a reference.
 from __future__ import annotations
 
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
 
 import labkit.models
 from labkit.robot import Arm, pose_error, site_pose
+
+if TYPE_CHECKING:
+    from labkit.grading.judge import Judge
 
 
 @lru_cache(maxsize=4)
@@ -145,7 +149,7 @@ def clipped_dls_trajectory(
     return np.array(qs)
 
 
-def trajectories(j, what: str):
+def trajectories(j: Judge, what: str):
     """``(k, case, qs)`` for each case of a trajectory probe, checked for shape and start.
 
     ``j`` is the check's :class:`~labkit.grading.judge.Judge`; its inputs hold

@@ -29,6 +29,7 @@ from functools import lru_cache
 
 import mujoco
 import numpy as np
+from numpy.typing import ArrayLike
 
 from labkit.grading.judge import Judge
 from labkit.grading.probe import Student
@@ -60,7 +61,7 @@ def reference_step(J: np.ndarray, e: np.ndarray, lam: float) -> np.ndarray:
     return lm_step(J, e, lam, FLOOR)
 
 
-def reference_sweep(q0, target_pos, target_quat) -> list[dict]:
+def reference_sweep(q0: ArrayLike, target_pos: ArrayLike, target_quat: ArrayLike) -> list[dict]:
     """labkit's fixed-damping LM for every damping: iterations (or None), error, max speed."""
     from labkit.controllers import IKParams, solve_ik
 

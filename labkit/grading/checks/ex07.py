@@ -33,6 +33,7 @@ from functools import lru_cache
 
 import mujoco
 import numpy as np
+from numpy.typing import ArrayLike
 
 from labkit.controllers import OSCParams, opspace
 from labkit.grading.checks.arm_reference import panda
@@ -93,7 +94,9 @@ def projector(J: np.ndarray, M: np.ndarray) -> np.ndarray:
     return np.eye(M.shape[0]) - J.T @ (Minv_Jt @ Lam).T
 
 
-def null_torque(J, M, J_elbow, elbow_pos, obstacle_pos) -> np.ndarray:
+def null_torque(
+    J: np.ndarray, M: np.ndarray, J_elbow: np.ndarray, elbow_pos: ArrayLike, obstacle_pos: ArrayLike
+) -> np.ndarray:
     """The grader's projected repulsion ``N J_elbow^T f``."""
     J, M, J_elbow = (np.asarray(a, float) for a in (J, M, J_elbow))
     return projector(J, M) @ J_elbow.T @ repulsion(elbow_pos, obstacle_pos)

@@ -34,7 +34,9 @@ EX = Exercise("ex09", "Pacing a loop: sim time vs wall time")
 TIMESTEP = 0.002
 
 
-def reference_sleep(sim, sim_anchor, wall, wall_anchor, speed) -> float:
+def reference_sleep(
+    sim: float, sim_anchor: float, wall: float, wall_anchor: float, speed: float
+) -> float:
     """Sleep until wall time has caught up with sim time (from the anchors, at ``speed``)."""
     return max(0.0, (sim - sim_anchor) / speed - (wall - wall_anchor))
 

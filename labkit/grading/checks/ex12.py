@@ -18,7 +18,9 @@ views of ``MjData`` fails on every draw, and the message says which.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from functools import lru_cache
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -79,7 +81,7 @@ def record_drag(moves: int, amp_y: float, amp_z: float, dq: tuple = (), dqd: tup
         lab.stop()
 
 
-def log_fields(log) -> dict:
+def log_fields(log: Mapping[str, Any]) -> dict:
     """What the student's replays get: the log's fields (JSON round-trips floats exactly)."""
     return {
         "initial_state": log["initial_state"],

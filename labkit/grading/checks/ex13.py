@@ -34,6 +34,7 @@ from collections.abc import Iterator
 from functools import lru_cache
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from labkit.grading.judge import Judge
 from labkit.grading.probe import Student
@@ -97,14 +98,21 @@ def reference(lg: dict):
     )
 
 
-def reference_fallen(height, tilt, body_contact) -> np.ndarray:
+def reference_fallen(height: ArrayLike, tilt: ArrayLike, body_contact: ArrayLike) -> np.ndarray:
     """labkit's ``fallen`` with the exercise's signature."""
     from labkit.log.quadruped_metrics import fallen
 
     return fallen(np.asarray(height), np.asarray(tilt), np.asarray(body_contact))
 
 
-def reference_success(time, height, tilt, body_contact, feet_contact, push_time) -> bool:
+def reference_success(
+    time: ArrayLike,
+    height: ArrayLike,
+    tilt: ArrayLike,
+    body_contact: ArrayLike,
+    feet_contact: ArrayLike,
+    push_time: float,
+) -> bool:
     """labkit's verdict with the exercise's signature."""
     lg = dict(time=time, height=height, tilt=tilt, body_contact=body_contact)
     return reference({**lg, "feet_contact": feet_contact, "push_time": push_time}).success

@@ -18,6 +18,7 @@ from labkit.mpc.planners.base import Iteration, Planner, Stats
 from labkit.mpc.planners.gradient import Gradient
 from labkit.mpc.planners.ilqg import ILQG
 from labkit.mpc.planners.sampling import MPPI, CrossEntropy, PredictiveSampling, SplinePlanner
+from labkit.mpc.task import Task
 
 PLANNERS: dict[str, type[Planner]] = {
     "sampling": PredictiveSampling,
@@ -33,7 +34,7 @@ def names() -> list[str]:
     return sorted(PLANNERS)
 
 
-def make(name: str, task, **settings: Any) -> Planner:
+def make(name: str, task: Task, **settings: Any) -> Planner:
     """Create a planner by name for a task.
 
     Parameters

@@ -10,6 +10,9 @@ iteration and raises ``mu`` when it fails.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
+
+from labkit.mpc.derivatives import CostDerivatives
 
 try:  # one LAPACK call that both tests positive definiteness and solves (2 us)
     from scipy.linalg.lapack import dposv as _dposv
@@ -35,7 +38,14 @@ def _solve_pd(Q: np.ndarray, rhs: np.ndarray, t: int) -> np.ndarray:
     return np.linalg.solve(Q, rhs)
 
 
-def backward_pass(A, B, d, mu, U, ctrl_range):
+def backward_pass(
+    A: np.ndarray,
+    B: np.ndarray,
+    d: CostDerivatives,
+    mu: float,
+    U: np.ndarray,
+    ctrl_range: ArrayLike,
+):
     """Riccati recursion for the feedforward ``k (H, nu)`` and feedback ``K (H, nu, ndx)``.
 
     The recursion runs on the augmented vector ``z = [dx; 1; du]`` so that one

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from labkit.checks import finite_array
 from labkit.errors import InvalidInputError, UnknownNameError
@@ -228,7 +229,7 @@ class Planner:
         return self.clamp(self.policy.controls_at(times))
 
     # ---- scoring ------------------------------------------------------------------------
-    def check_state(self, x0) -> np.ndarray:
+    def check_state(self, x0: ArrayLike) -> np.ndarray:
         """Validate the start state: finite, right size."""
         return finite_array("planner start state", x0, (self.sim.nstate,))
 

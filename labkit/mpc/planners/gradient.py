@@ -18,14 +18,14 @@ import numpy as np
 
 from labkit.checks import finite_array
 from labkit.errors import InvalidInputError
-from labkit.mpc.derivatives import cost_derivatives, uses_sensors
+from labkit.mpc.derivatives import CostDerivatives, cost_derivatives, uses_sensors
 from labkit.mpc.planners.base import Iteration, Planner, Stats
 from labkit.mpc.planners.sampling import SplinePlanner
 from labkit.mpc.planners.tunable import Tunable
 from labkit.mpc.trajectory import Policy
 
 
-def adjoint_gradient(A: np.ndarray, B: np.ndarray, d) -> np.ndarray:
+def adjoint_gradient(A: np.ndarray, B: np.ndarray, d: CostDerivatives) -> np.ndarray:
     """``dJ/du_t (H, nu)`` of the summed cost by the adjoint recursion."""
     H = B.shape[0]
     lam = d.fx.copy()

@@ -70,7 +70,7 @@ from labkit.mpc.derivatives import cost_derivatives, uses_sensors
 from labkit.mpc.planners.backward_pass import BackwardPassFailure, backward_pass
 from labkit.mpc.planners.base import Evaluated, Iteration, Planner, Stats
 from labkit.mpc.planners.tunable import Tunable
-from labkit.mpc.task import CostBreakdown
+from labkit.mpc.task import CostBreakdown, Task
 from labkit.mpc.trajectory import Policy
 
 
@@ -140,7 +140,7 @@ class ILQG(Planner):
         ),
     )
 
-    def __init__(self, task, **kwargs: Any):
+    def __init__(self, task: Task, **kwargs: Any):
         super().__init__(task, **kwargs)
         self.mu = float(self.settings["mu_init"])
         self.mu_rate = 1.0  # MJPC's compounding rate (regularization_rate)

@@ -20,11 +20,13 @@ import time
 from typing import Any, ClassVar
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from labkit.checks import finite_array
 from labkit.errors import InvalidInputError, UnknownNameError
 from labkit.mpc.planners.base import Evaluated, Iteration, Planner, Stats
 from labkit.mpc.planners.tunable import Tunable
+from labkit.mpc.task import Task
 from labkit.mpc.trajectory import SPLINES, Policy, interpolation_matrix, knot_times
 
 
@@ -51,7 +53,7 @@ class SplinePlanner(Planner):
         Tunable("spline", "interpolation between the knots", choices=SPLINES),
     )
 
-    def __init__(self, task, **kwargs: Any):
+    def __init__(self, task: Task, **kwargs: Any):
         super().__init__(task, **kwargs)
         self._W: dict[tuple[int, int, str], np.ndarray] = {}
 
@@ -183,7 +185,7 @@ class PredictiveSampling(SplinePlanner):
 
     name = "sampling"
 
-    def select(self, K, ev):
+    def select(self, K: np.ndarray, ev: Evaluated):
         """Greedy: the lowest cost wins; ties keep the nominal (index 0)."""
         best = int(np.argmin(ev.cost.total))
         return K[best].copy(), best, {}
@@ -210,7 +212,7 @@ class MPPI(SplinePlanner):
         ),
     )
 
-    def sample_noise(self, n, shape):
+    def sample_noise(self, n: int, shape: tuple[int, ...]):
         """White noise, or AR(1) noise along the knots when ``noise_correlation`` > 0."""
         eps = self.rng.standard_normal((n,) + shape)
         beta = self.settings["noise_correlation"]
@@ -236,7 +238,7 @@ class MPPI(SplinePlanner):
         w[finite] = np.exp(z)
         return w / w.sum()
 
-    def select(self, K, ev):
+    def select(self, K: np.ndarray, ev: Evaluated):
         """Exponentially weighted mean of the candidates."""
         w = self.weights(ev.cost.total)
         knots = self.clamp(np.einsum("b,bnu->nu", w, K))
@@ -279,7 +281,7 @@ class CrossEntropy(SplinePlanner):
         for t in SplinePlanner.tunables
     )
 
-    def __init__(self, task, **kwargs):
+    def __init__(self, task: Task, **kwargs: Any):
         super().__init__(task, **kwargs)
         self.std: np.ndarray | None = None
 
@@ -304,13 +306,13 @@ class CrossEntropy(SplinePlanner):
         n = self.settings["n_elite"]
         return min(N, max(N // 10, 2) if n is None else n)
 
-    def current_std(self, mean):
+    def current_std(self, mean: ArrayLike):
         """The adapted std (reset to ``exploration`` on a new layout)."""
         if self.std is None or self.std.shape != mean.shape:
             self.std = np.broadcast_to(self.noise_scale(), mean.shape).copy()
         return self.std
 
-    def select(self, K, ev):
+    def select(self, K: np.ndarray, ev: Evaluated):
         """Mean of the elite; std = elite std, floored."""
         costs = ev.cost.total
         order = np.argsort(costs, kind="stable")
