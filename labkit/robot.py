@@ -309,10 +309,26 @@ class Arm:
             raise UnknownNameError(f"no keyframe named {key!r}; the model has: {', '.join(names)}")
         return self.model.key_qpos[k][self.qpos_adr].copy()
 
-    def jacobian(self, data: mujoco.MjData, site: str | None = None) -> np.ndarray:
-        """World-aligned 6 x n site Jacobian (linear rows first) over the arm's dofs."""
+    def jacobian(
+        self, data: mujoco.MjData, site: str | None = None, *, rows: int = 6, full: bool = False
+    ) -> np.ndarray:
+        """World-aligned Jacobian of ``site`` (default: the tool), linear rows first.
+
+        ``rows`` 3 (position) or 6; ``full=False`` gives ``rows x n`` over the
+        arm's dofs, ``full=True`` ``rows x nv`` with the columns outside the
+        arm zeroed (only the arm is commanded; other dofs enter through ``M⁻¹``).
+        Needs kinematics (``mj_forward``, or ``mj_kinematics`` + ``mj_comPos``).
+        """
+        if rows not in (3, 6):
+            raise InvalidInputError(f"a site Jacobian has 3 or 6 rows, got rows={rows}")
         sid = self.site_id if site is None else site_id(self.model, site)
-        return site_jacobian(self.model, data, sid)[:, self.dof_adr]
+        jac = np.zeros((6, self.model.nv))
+        mujoco.mj_jacSite(self.model, data, jac[:3], jac[3:], sid)
+        if not full:
+            return jac[:rows, self.dof_adr]
+        out = np.zeros((rows, self.model.nv))
+        out[:, self.dof_adr] = jac[:rows, self.dof_adr]
+        return out
 
     def bias(self, data: mujoco.MjData, *, springs: bool = True) -> np.ndarray:
         """Bias forces the arm's actuators must supply to hold still, at the arm dofs.
@@ -439,14 +455,6 @@ def pose_error(
     err[:3] = tp - np.asarray(pos, dtype=float)
     err[3:] = orientation_error(quat, tq)
     return err
-
-
-def site_jacobian(model: mujoco.MjModel, data: mujoco.MjData, site: int | str) -> np.ndarray:
-    """World-aligned 6 x nv Jacobian of a site: linear rows, then angular rows."""
-    sid = site_id(model, site) if isinstance(site, str) else site
-    jac = np.zeros((6, model.nv))
-    mujoco.mj_jacSite(model, data, jac[:3], jac[3:], sid)
-    return jac
 
 
 def mass_matrix(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:

@@ -439,9 +439,14 @@ def test_pose_error_linearisation_matches_site_jacobian(panda: mujoco.MjModel) -
         tquat = _quat_mul(_axis_angle_quat(rng.normal(size=3), 0.01), quat)
         e0 = robot.pose_error(pos, quat, tpos, tquat)
         jac = arm.jacobian(data)
-        np.testing.assert_allclose(
-            jac, robot.site_jacobian(panda, data, "attachment_site")[:, arm.dof_adr]
-        )
+        ref = np.zeros((6, panda.nv))  # MuJoCo's own, for the rows and full options
+        mujoco.mj_jacSite(panda, data, ref[:3], ref[3:], panda.site("attachment_site").id)
+        np.testing.assert_allclose(jac, ref[:, arm.dof_adr])
+        np.testing.assert_allclose(arm.jacobian(data, rows=3), ref[:3, arm.dof_adr])
+        full = arm.jacobian(data, full=True)
+        assert full.shape == (6, panda.nv)
+        np.testing.assert_allclose(full[:, arm.dof_adr], ref[:, arm.dof_adr])
+        np.testing.assert_array_equal(np.delete(full, arm.dof_adr, axis=1), 0.0)
         dq = rng.normal(size=arm.n) * 1e-5
         data.qpos[arm.qpos_adr] += dq
         mujoco.mj_kinematics(panda, data)

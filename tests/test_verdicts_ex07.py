@@ -76,7 +76,7 @@ VARIANTS = [
             (
                 "J, M, J_elbow, elbow = arm_terms(data)",
                 "J, M = arm.jacobian(data), arm.mass_matrix(data)\n"
-                "            J_elbow = site_jacobian(model, data, 'elbow_site')[:3, arm.dof_adr]\n"
+                "            J_elbow = arm.jacobian(data, 'elbow_site', rows=3)\n"
                 "            elbow = data.site('elbow_site').xpos",
             ),
         ),

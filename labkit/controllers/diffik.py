@@ -53,7 +53,7 @@ from numpy.typing import ArrayLike
 
 from labkit.checks import finite_array, positive
 from labkit.controllers.joint_space import gains, posture
-from labkit.controllers.task_space import site_jacobian, task_error
+from labkit.controllers.task_space import task_error
 from labkit.errors import InvalidInputError
 from labkit.robot import Arm, Command
 
@@ -441,7 +441,7 @@ def diffik(
     rows = len(e)
     K = np.array([p.pos_gain] * 3 + [p.ori_gain] * 3)[:rows]
     twist = K * e / p.integration_dt  # v = K e / integration_dt
-    J = site_jacobian(arm, data, rows)
+    J = arm.jacobian(data, rows=rows)
     null = None
     if p.nullspace_gain is not None:  # K_n (q₀ - q), projected by dls_velocity
         Kn = gains("nullspace_gain", p.nullspace_gain, arm.n)

@@ -32,7 +32,7 @@ from numpy.typing import ArrayLike
 
 from labkit.checks import finite_array, positive
 from labkit.controllers.joint_space import gains, torque_limits
-from labkit.controllers.task_space import site_jacobian, task_error, task_space_inertia
+from labkit.controllers.task_space import task_error, task_space_inertia
 from labkit.robot import Arm, Command, joint_bias
 
 
@@ -137,7 +137,7 @@ def cartesian_impedance(
     xd_d = (
         np.zeros(rows) if target_vel is None else finite_array("target velocity", target_vel, rows)
     )
-    J = site_jacobian(arm, data, rows)
+    J = arm.jacobian(data, rows=rows)
     K, D = impedance_gains(arm, data, p, rows)
     F = K * e + D * (xd_d - J @ arm.qdot(data))
     # Map through the arm's own dofs. The chapter's example takes
@@ -172,7 +172,7 @@ def impedance_gains(
     K = np.concatenate([gains(f"{name}_stiffness", k, 3) for name, k, _ in blocks])
     D = np.empty(rows)
     if any(d is None for _, _, d in blocks):
-        jac = site_jacobian(arm, data, rows, full=True)
+        jac = arm.jacobian(data, rows=rows, full=True)
         lam = task_space_inertia(arm.model, data, jac, 1e-3).inertia
         D[:] = p.damping_ratio * 2.0 * np.sqrt(K * np.maximum(np.diag(lam), 0.0))
     for k, (name, _, d) in enumerate(blocks):

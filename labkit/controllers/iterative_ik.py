@@ -32,7 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from labkit.checks import finite_array, positive
-from labkit.controllers.task_space import site_jacobian, task_error
+from labkit.controllers.task_space import task_error
 from labkit.errors import InvalidInputError
 from labkit.robot import Arm, Command
 
@@ -215,7 +215,7 @@ class _Problem:
         return task_error(self.arm, self.scratch, self.target_pos, self.target_quat)
 
     def jacobian(self, rows: int) -> np.ndarray:
-        return site_jacobian(self.arm, self.scratch, rows)
+        return self.arm.jacobian(self.scratch, rows=rows)
 
     def step(self, q: np.ndarray, dq: np.ndarray, clip: bool) -> np.ndarray:
         # Integrate on the full qpos so the update is right for any joint type.

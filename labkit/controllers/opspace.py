@@ -48,11 +48,8 @@ from numpy.typing import ArrayLike
 from labkit.checks import finite_array, positive
 from labkit.controllers.joint_space import gains, posture, torque_limits
 from labkit.controllers.task_space import (
-    TaskInertia,
-    dynamic_nullspace,
     jac_dot_qdot,
     project_nullspace,
-    site_jacobian,
     task_error,
     task_space_inertia,
 )
@@ -63,12 +60,8 @@ __all__ = [
     "MJCTRL_KP_NULL",
     "OSCParams",
     "OSCResult",
-    "TaskInertia",
-    "dynamic_nullspace",
-    "jac_dot_qdot",
     "opspace",
     "repulsion_torque",
-    "task_space_inertia",
 ]
 
 #: mjctrl's nullspace stiffness for the 7-joint iiwa14 (``opspace.py``).
@@ -267,7 +260,7 @@ def opspace(
     e = task_error(arm, data, target_pos, target_quat)
     rows = len(e)
     xd_d, xdd_d, tau_extra = _checked_extras(arm, rows, target_vel, target_acc, null_torque)
-    J = site_jacobian(arm, data, rows, full=True)  # rows x nv, zero outside the arm
+    J = arm.jacobian(data, rows=rows, full=True)  # rows x nv, zero outside the arm
     Kp, Kd = p.task_gains(rows)
     a = Kp * (p.error_gain * e) + Kd * (xd_d - J @ data.qvel) + xdd_d
     ti = task_space_inertia(arm.model, data, J, p.singular_damping)

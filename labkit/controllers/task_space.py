@@ -1,7 +1,7 @@
 """Task-space quantities the controllers share (chapter S2.6, S2.11).
 
-* the task error of the tool site (:func:`task_error`) and its Jacobian
-  (:func:`site_jacobian`);
+* the task error of the tool site (:func:`task_error`; its Jacobian is
+  :meth:`labkit.robot.Arm.jacobian`);
 * the task-space inertia ``Λ = (J M⁻¹ Jᵀ)⁻¹`` (:func:`task_space_inertia`),
   damped near singularities;
 * the dynamically consistent nullspace ``N = I - Jᵀ J̄ᵀ`` with
@@ -53,23 +53,6 @@ def task_error(
     quat = np.empty(4)
     mujoco.mju_mat2Quat(quat, data.site_xmat[arm.site_id])
     return pose_error(pos, quat, target_pos, target_quat)
-
-
-def site_jacobian(arm: Arm, data: mujoco.MjData, rows: int = 6, full: bool = False) -> np.ndarray:
-    """World-aligned site Jacobian, 3 (position) or 6 rows.
-
-    ``full=False``: over the arm's dofs (rows x n). ``full=True``: over all
-    ``nv`` dofs with the columns outside the arm zeroed (rows x nv): only the
-    arm's joints are commanded, so the task is driven through them alone,
-    while the other dofs still enter through the full ``M⁻¹``.
-    """
-    jac = np.zeros((6, arm.model.nv))
-    mujoco.mj_jacSite(arm.model, data, jac[:3], jac[3:], arm.site_id)
-    if not full:
-        return jac[:rows, arm.dof_adr]
-    out = np.zeros((rows, arm.model.nv))
-    out[:, arm.dof_adr] = jac[:rows, arm.dof_adr]
-    return out
 
 
 def solve_m(model: mujoco.MjModel, data: mujoco.MjData, rhs: np.ndarray) -> np.ndarray:
@@ -183,5 +166,5 @@ def jac_dot_qdot(
         mujoco.mj_integratePos(m, scratch.qpos, qvel, sign * h)
         mujoco.mj_kinematics(m, scratch)
         mujoco.mj_comPos(m, scratch)
-        jacs.append(site_jacobian(arm, scratch, rows, full=True))
+        jacs.append(arm.jacobian(scratch, rows=rows, full=True))
     return ((jacs[0] - jacs[1]) / (2 * h)) @ qvel

@@ -73,11 +73,6 @@ def tip_push(
     }
 
 
-def mocap_index(model: mujoco.MjModel, body: str) -> int:
-    """The mocap index of ``body`` (``data.mocap_pos[i]``)."""
-    return int(model.body_mocapid[model.body(body).id])
-
-
 def quantity_reader(*names: str) -> Callable[[Any], list[float] | None]:
     """Read ``names`` from a snapshot's quantities (``None`` until they exist)."""
 

@@ -17,7 +17,6 @@ from labkit.labs.common import (
     TOOL,
     FromParams,
     ToolError,
-    mocap_index,
     panda_legend,
     quantity_reader,
     side_push,
@@ -25,7 +24,7 @@ from labkit.labs.common import (
 from labkit.labs.registry import register
 from labkit.labs.spec import LabSpec, PlotSpec, SessionSpec, ViewSpec
 from labkit.params import ParamSet, bool_param, choice_param, float_param
-from labkit.robot import Arm, Command
+from labkit.robot import Arm, Command, mocap_id
 from labkit.sim import controller_policy
 
 
@@ -33,7 +32,7 @@ def _diffik_spec(nullspace: bool) -> LabSpec:
     from labkit.controllers import DiffIKParams, diffik
 
     model = models.load("panda_position_scene")
-    arm, target = Arm(model, site=TOOL), mocap_index(model, "target")
+    arm, target = Arm(model, site=TOOL), mocap_id(model, "target")
     preset = DiffIKParams.mjctrl_nullspace() if nullspace else DiffIKParams()
     decls = [
         float_param("damping", 1e-4, 1e-8, 1.0, log=True, doc="lambda^2 of the damped inverse"),
@@ -153,7 +152,7 @@ def mink_ik_lab() -> LabSpec:
     from labkit.controllers import installed_solvers
 
     model = models.load("panda_position_scene")
-    arm, target = Arm(model, site=TOOL), mocap_index(model, "target")
+    arm, target = Arm(model, site=TOOL), mocap_id(model, "target")
     solvers = [s for s in installed_solvers() if s in ("daqp", "osqp", "quadprog", "proxqp")]
     params = ParamSet(
         [

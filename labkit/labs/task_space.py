@@ -15,7 +15,6 @@ from labkit.labs.common import (
     TOOL,
     FromParams,
     ToolError,
-    mocap_index,
     panda_legend,
     quantity_reader,
     side_push,
@@ -23,7 +22,7 @@ from labkit.labs.common import (
 from labkit.labs.registry import register
 from labkit.labs.spec import LabSpec, PlotSpec, SessionSpec, ViewSpec
 from labkit.params import ParamSet, bool_param, choice_param, float_param
-from labkit.robot import Arm
+from labkit.robot import Arm, mocap_id
 from labkit.sim import controller_policy
 
 
@@ -33,7 +32,7 @@ def opspace_lab() -> LabSpec:
     from labkit.controllers import MJCTRL_KP_NULL, OSCParams, opspace
 
     model = models.load("panda_scene")
-    arm, target = Arm(model, site=TOOL), mocap_index(model, "target")
+    arm, target = Arm(model, site=TOOL), mocap_id(model, "target")
     params = ParamSet(
         [
             float_param("pos_stiffness", 100.0, 5.0, 2000.0, log=True, unit="N/m"),
@@ -104,7 +103,7 @@ def impedance_push_lab() -> LabSpec:
     from labkit.controllers import ImpedanceParams, cartesian_impedance
 
     model = models.load("panda_scene")
-    arm, target = Arm(model, site=TOOL), mocap_index(model, "target")
+    arm, target = Arm(model, site=TOOL), mocap_id(model, "target")
     params = ParamSet(
         [
             float_param("pos_stiffness", 300.0, 10.0, 3000.0, log=True, unit="N/m"),

@@ -40,7 +40,7 @@ from labkit.grading.checks.arm_reference import panda
 from labkit.grading.judge import Judge
 from labkit.grading.probe import Student
 from labkit.grading.registry import Exercise
-from labkit.robot import site_jacobian, site_pose
+from labkit.robot import site_pose
 
 EX = Exercise("ex07", "OSC nullspace: push the elbow away while the hand draws a circle")
 
@@ -65,7 +65,7 @@ def _terms(data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.
     """J (6, 7), M (7, 7), J_elbow (3, 7) and the elbow position of ``data`` (forward done)."""
     model, arm = panda(MODEL)
     J = arm.jacobian(data)
-    J_elbow = site_jacobian(model, data, "elbow_site")[:3, arm.dof_adr]
+    J_elbow = arm.jacobian(data, "elbow_site", rows=3)
     return J, arm.mass_matrix(data), J_elbow, data.site("elbow_site").xpos.copy()
 
 
