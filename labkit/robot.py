@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike
 
-from labkit.checks import finite_array
+from labkit.checks import finite_array, positive
 from labkit.errors import ActuatorError, InvalidInputError, UnknownNameError
 
 
@@ -391,20 +391,24 @@ class Arm:
         """Write ``command`` into ``data.ctrl`` (the session's thread calls this)."""
         data.ctrl[:] = self.ctrl_for(command, kind, data.ctrl)
 
-    def integrate(self, data: mujoco.MjData, qdot: ArrayLike, dt: float) -> None:
-        """Move ``data`` to ``q ⊕ qdot·dt`` on the arm joints, then ``mj_forward`` (in place).
+    def integrated(
+        self, qpos: ArrayLike, qdot: ArrayLike, dt: float, *, clip: bool = False
+    ) -> np.ndarray:
+        """Arm joint positions ``q ⊕ qdot·dt`` (``clip``: to the ranges); ``qpos`` is not modified.
 
-        mink's ``Configuration.integrate_inplace`` for an arm: ``qdot`` (the
-        arm's joint velocities) is placed at the arm's dofs with zeros
-        elsewhere and integrated with ``mj_integratePos`` on the full
-        ``qpos``, so it is right when free or ball joints sit elsewhere in
-        the model. For an IK loop on a scratch ``MjData``, not a live session.
+        ``mj_integratePos`` on a copy of the full ``qpos``, ``qdot`` at the arm's
+        dofs and zeros elsewhere: right when free or ball joints sit elsewhere.
         """
-        v = finite_array("joint velocity", qdot, self.n)
-        step = float(finite_array("dt", dt))
         qvel = np.zeros(self.model.nv)
-        qvel[self.dof_adr] = v
-        mujoco.mj_integratePos(self.model, data.qpos, qvel, step)
+        qvel[self.dof_adr] = finite_array("joint velocity", qdot, self.n)
+        out = np.array(qpos, dtype=float)
+        mujoco.mj_integratePos(self.model, out, qvel, positive("dt", dt))
+        q = out[self.qpos_adr]
+        return np.clip(q, self.joint_range[:, 0], self.joint_range[:, 1]) if clip else q
+
+    def integrate(self, data: mujoco.MjData, qdot: ArrayLike, dt: float) -> None:
+        """:meth:`integrated` into ``data``, then ``mj_forward`` (mink's ``integrate_inplace``)."""
+        data.qpos[self.qpos_adr] = self.integrated(data.qpos, qdot, dt)
         mujoco.mj_forward(self.model, data)
 
 

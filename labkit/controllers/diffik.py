@@ -384,23 +384,12 @@ class DiffIKResult:
 def velocity_to_position_targets(
     arm: Arm, data: mujoco.MjData, qdot: ArrayLike, dt: float, *, clip: bool = True
 ) -> np.ndarray:
-    """Position-servo targets ``q ⊕ qdot·dt`` for the arm joints.
+    """Position-servo targets ``q ⊕ qdot·dt`` for the arm joints, clipped to the ranges.
 
-    Integrates with ``mujoco.mj_integratePos`` on a copy of the *full*
-    ``qpos`` (with ``qdot`` placed at the arm's dofs, zeros elsewhere), so it
-    is correct when ``nq != nv`` (free or ball joints elsewhere in the model),
-    then reads the arm joints back through ``jnt_qposadr`` and clips them to
-    the joint ranges. ``data`` is not modified.
+    :meth:`labkit.robot.Arm.integrated` on ``data.qpos`` (not modified): right
+    when ``nq != nv`` (free or ball joints elsewhere in the model).
     """
-    v = finite_array("joint velocity", qdot, arm.n)
-    qpos = data.qpos.copy()
-    qvel = np.zeros(arm.model.nv)
-    qvel[arm.dof_adr] = v
-    mujoco.mj_integratePos(arm.model, qpos, qvel, positive("dt", dt))
-    q = qpos[arm.qpos_adr]
-    if clip:
-        q = np.clip(q, arm.joint_range[:, 0], arm.joint_range[:, 1])
-    return q
+    return arm.integrated(data.qpos, qdot, dt, clip=clip)
 
 
 def diffik(

@@ -218,16 +218,9 @@ class _Problem:
         return self.arm.jacobian(self.scratch, rows=rows)
 
     def step(self, q: np.ndarray, dq: np.ndarray, clip: bool) -> np.ndarray:
-        # Integrate on the full qpos so the update is right for any joint type.
-        qpos = self.scratch.qpos.copy()
+        qpos = self.scratch.qpos.copy()  # the rest of the state, with the arm at q
         qpos[self.arm.qpos_adr] = q
-        qvel = np.zeros(self.arm.model.nv)
-        qvel[self.arm.dof_adr] = dq
-        mujoco.mj_integratePos(self.arm.model, qpos, qvel, 1.0)
-        out = qpos[self.arm.qpos_adr]
-        if clip:
-            out = np.clip(out, self.arm.joint_range[:, 0], self.arm.joint_range[:, 1])
-        return out
+        return self.arm.integrated(qpos, dq, 1.0, clip=clip)
 
 
 def gauss_newton_step(jac: np.ndarray, err: np.ndarray, mu: float) -> np.ndarray:
