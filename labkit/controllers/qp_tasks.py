@@ -22,9 +22,9 @@ from typing import NamedTuple
 
 import mujoco
 import numpy as np
-from numpy.typing import ArrayLike
 
 from labkit.checks import finite_array, positive
+from labkit.controllers.joint_space import gains
 from labkit.errors import InvalidInputError
 from labkit.robot import Arm
 from labkit.spatial import relative_pose, se3_left_jacobian_inverse, se3_log
@@ -58,18 +58,6 @@ class Residual(NamedTuple):
     b: np.ndarray
     damping: float
     error: np.ndarray
-
-
-def weights(name: str, value: ArrayLike, n: int) -> np.ndarray:
-    """A cost (scalar or ``n`` values) as a non-negative ``(n,)`` vector."""
-    arr = np.atleast_1d(finite_array(name, value))
-    if arr.shape == (1,):
-        arr = np.full(n, float(arr[0]))
-    if arr.shape != (n,):
-        raise InvalidInputError(f"{name} must be a scalar or have {n} values, got {arr.shape}")
-    if np.any(arr < 0):
-        raise InvalidInputError(f"{name} must be >= 0, got {arr}")
-    return arr
 
 
 def unit_gain(name: str, value: float, *, allow_zero: bool = True) -> float:
@@ -110,8 +98,8 @@ class FrameTask:
 
     def check(self) -> None:
         """Raise :class:`InvalidInputError` for a negative cost or a gain outside [0, 1]."""
-        weights("position_cost", self.position_cost, 3)
-        weights("orientation_cost", self.orientation_cost, 3)
+        gains("position_cost", self.position_cost, 3)
+        gains("orientation_cost", self.orientation_cost, 3)
         unit_gain("frame task gain", self.gain)
         positive("lm_damping", self.lm_damping, allow_zero=True)
 
@@ -179,7 +167,7 @@ class PostureTask:
 
     def check(self, n: int) -> None:
         """Raise :class:`InvalidInputError` for bad costs, gain or target length."""
-        weights("posture cost", self.cost, n)
+        gains("posture cost", self.cost, n)
         unit_gain("posture gain", self.gain)
         if self.target is not None:
             finite_array("posture target", self.target, n)
