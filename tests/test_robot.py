@@ -425,7 +425,7 @@ def test_orientation_error_takes_the_short_way() -> None:
     )
 
 
-def test_pose_error_linearisation_matches_site_jacobian(panda: mujoco.MjModel) -> None:
+def test_pose_error_linearisation_matches_the_arm_jacobian(panda: mujoco.MjModel) -> None:
     arm = Arm(panda)
     data = mujoco.MjData(panda)
     rng = np.random.default_rng(11)

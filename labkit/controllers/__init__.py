@@ -7,12 +7,14 @@ result dataclass whose ``command`` (one value per arm joint) and ``kind``
 ``arm.apply(data, res.command, res.kind)`` on the simulation thread.
 
 The shared pieces have their own public modules: :mod:`~labkit.controllers.task_space`
-(task error, site Jacobian, task-space inertia Λ, dynamically consistent
-nullspace, J̇q̇), :mod:`~labkit.controllers.joint_space` (gain vectors, torque
-limits, posture target), and for QP IK :mod:`~labkit.controllers.qp_tasks`,
+(task error, task-space inertia Λ, dynamically consistent nullspace, J̇q̇),
+:mod:`~labkit.controllers.joint_space` (the gain check, torque limits, posture
+target), and for QP IK :mod:`~labkit.controllers.qp_tasks`,
 :mod:`~labkit.controllers.qp_limits` and :mod:`~labkit.controllers.qp_solver`
 (:class:`QPIK` strings them together; where mink is taught, notebooks call mink itself).
-SE(3)/SO(3) maths is in :mod:`labkit.spatial`. Standing control of a floating
+The site Jacobian (``rows``, ``full``) and the joint-velocity integrator are
+:meth:`labkit.robot.Arm.jacobian` and :meth:`labkit.robot.Arm.integrated`, the
+mocap lookup :func:`labkit.robot.mocap_id`. SE(3)/SO(3) maths is in :mod:`labkit.spatial`. Standing control of a floating
 base (the quadruped) is in :mod:`~labkit.controllers.stance`.
 """
 
