@@ -14,8 +14,9 @@ target), and for QP IK :mod:`~labkit.controllers.qp_tasks`,
 (:class:`QPIK` strings them together; where mink is taught, notebooks call mink itself).
 The site Jacobian (``rows``, ``full``) and the joint-velocity integrator are
 :meth:`labkit.robot.Arm.jacobian` and :meth:`labkit.robot.Arm.integrated`, the
-mocap lookup :func:`labkit.robot.mocap_id`. SE(3)/SO(3) maths is in :mod:`labkit.spatial`. Standing control of a floating
-base (the quadruped) is in :mod:`~labkit.controllers.stance`.
+mocap lookup :func:`labkit.robot.mocap_id`. SE(3)/SO(3) maths is in
+:mod:`labkit.spatial`. Standing control of a floating base (the quadruped) is in
+:mod:`~labkit.controllers.stance`.
 """
 
 from labkit.controllers.diffik import (
