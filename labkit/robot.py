@@ -14,8 +14,9 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+from numpy.typing import ArrayLike
 
-from labkit.checks import finite_array
+from labkit.checks import finite_array, positive
 from labkit.errors import ActuatorError, InvalidInputError, UnknownNameError
 
 
@@ -308,10 +309,26 @@ class Arm:
             raise UnknownNameError(f"no keyframe named {key!r}; the model has: {', '.join(names)}")
         return self.model.key_qpos[k][self.qpos_adr].copy()
 
-    def jacobian(self, data: mujoco.MjData, site: str | None = None) -> np.ndarray:
-        """World-aligned 6 x n site Jacobian (linear rows first) over the arm's dofs."""
+    def jacobian(
+        self, data: mujoco.MjData, site: str | None = None, *, rows: int = 6, full: bool = False
+    ) -> np.ndarray:
+        """World-aligned Jacobian of ``site`` (default: the tool), linear rows first.
+
+        ``rows`` 3 (position) or 6; ``full=False`` gives ``rows x n`` over the
+        arm's dofs, ``full=True`` ``rows x nv`` with the columns outside the
+        arm zeroed (only the arm is commanded; other dofs enter through ``M⁻¹``).
+        Needs kinematics (``mj_forward``, or ``mj_kinematics`` + ``mj_comPos``).
+        """
+        if rows not in (3, 6):
+            raise InvalidInputError(f"a site Jacobian has 3 or 6 rows, got rows={rows}")
         sid = self.site_id if site is None else site_id(self.model, site)
-        return site_jacobian(self.model, data, sid)[:, self.dof_adr]
+        jac = np.zeros((6, self.model.nv))
+        mujoco.mj_jacSite(self.model, data, jac[:3], jac[3:], sid)
+        if not full:
+            return jac[:rows, self.dof_adr]
+        out = np.zeros((rows, self.model.nv))
+        out[:, self.dof_adr] = jac[:rows, self.dof_adr]
+        return out
 
     def bias(self, data: mujoco.MjData, *, springs: bool = True) -> np.ndarray:
         """Bias forces the arm's actuators must supply to hold still, at the arm dofs.
@@ -328,7 +345,7 @@ class Arm:
         """The arm's block of the joint-space inertia matrix (after ``mj_forward``)."""
         return mass_matrix(self.model, data)[np.ix_(self.dof_adr, self.dof_adr)]
 
-    def ctrl_for(self, command, kind: Command | str, ctrl: np.ndarray) -> np.ndarray:
+    def ctrl_for(self, command: ArrayLike, kind: Command | str, ctrl: np.ndarray) -> np.ndarray:
         """Return a new ``ctrl`` vector with the arm's actuators set from ``command``.
 
         Parameters
@@ -370,24 +387,28 @@ class Arm:
         out[self.actuator_ids] = np.minimum(np.maximum(u, self._ctrl_lo), self._ctrl_hi)
         return out
 
-    def apply(self, data: mujoco.MjData, command, kind: Command | str) -> None:
+    def apply(self, data: mujoco.MjData, command: ArrayLike, kind: Command | str) -> None:
         """Write ``command`` into ``data.ctrl`` (the session's thread calls this)."""
         data.ctrl[:] = self.ctrl_for(command, kind, data.ctrl)
 
-    def integrate(self, data: mujoco.MjData, qdot, dt: float) -> None:
-        """Move ``data`` to ``q ⊕ qdot·dt`` on the arm joints, then ``mj_forward`` (in place).
+    def integrated(
+        self, qpos: ArrayLike, qdot: ArrayLike, dt: float, *, clip: bool = False
+    ) -> np.ndarray:
+        """Arm joint positions ``q ⊕ qdot·dt`` (``clip``: to the ranges); ``qpos`` is not modified.
 
-        mink's ``Configuration.integrate_inplace`` for an arm: ``qdot`` (the
-        arm's joint velocities) is placed at the arm's dofs with zeros
-        elsewhere and integrated with ``mj_integratePos`` on the full
-        ``qpos``, so it is right when free or ball joints sit elsewhere in
-        the model. For an IK loop on a scratch ``MjData``, not a live session.
+        ``mj_integratePos`` on a copy of the full ``qpos``, ``qdot`` at the arm's
+        dofs and zeros elsewhere: right when free or ball joints sit elsewhere.
         """
-        v = finite_array("joint velocity", qdot, self.n)
-        step = float(finite_array("dt", dt))
         qvel = np.zeros(self.model.nv)
-        qvel[self.dof_adr] = v
-        mujoco.mj_integratePos(self.model, data.qpos, qvel, step)
+        qvel[self.dof_adr] = finite_array("joint velocity", qdot, self.n)
+        out = np.array(qpos, dtype=float)
+        mujoco.mj_integratePos(self.model, out, qvel, positive("dt", dt))
+        q = out[self.qpos_adr]
+        return np.clip(q, self.joint_range[:, 0], self.joint_range[:, 1]) if clip else q
+
+    def integrate(self, data: mujoco.MjData, qdot: ArrayLike, dt: float) -> None:
+        """:meth:`integrated` into ``data``, then ``mj_forward`` (mink's ``integrate_inplace``)."""
+        data.qpos[self.qpos_adr] = self.integrated(data.qpos, qdot, dt)
         mujoco.mj_forward(self.model, data)
 
 
@@ -401,15 +422,7 @@ def site_pose(
     return data.site_xpos[sid].copy(), quat
 
 
-def body_pose(
-    model: mujoco.MjModel, data: mujoco.MjData, body: int | str
-) -> tuple[np.ndarray, np.ndarray]:
-    """Return a body's world position (3,) and quaternion (4, w x y z), as copies."""
-    bid = body_id(model, body) if isinstance(body, str) else body
-    return data.xpos[bid].copy(), data.xquat[bid].copy()
-
-
-def orientation_error(quat, target_quat) -> np.ndarray:
+def orientation_error(quat: ArrayLike, target_quat: ArrayLike) -> np.ndarray:
     """Rotation vector (world frame) that turns ``quat`` into ``target_quat``.
 
     It is ``quat2vel(target * conj(quat))``, the world-frame angular error, so
@@ -428,7 +441,9 @@ def orientation_error(quat, target_quat) -> np.ndarray:
     return err
 
 
-def pose_error(pos, quat, target_pos, target_quat) -> np.ndarray:
+def pose_error(
+    pos: ArrayLike, quat: ArrayLike, target_pos: ArrayLike, target_quat: ArrayLike
+) -> np.ndarray:
     """6-D pose error [target_pos - pos, orientation_error(quat, target_quat)].
 
     Raises
@@ -444,14 +459,6 @@ def pose_error(pos, quat, target_pos, target_quat) -> np.ndarray:
     err[:3] = tp - np.asarray(pos, dtype=float)
     err[3:] = orientation_error(quat, tq)
     return err
-
-
-def site_jacobian(model: mujoco.MjModel, data: mujoco.MjData, site: int | str) -> np.ndarray:
-    """World-aligned 6 x nv Jacobian of a site: linear rows, then angular rows."""
-    sid = site_id(model, site) if isinstance(site, str) else site
-    jac = np.zeros((6, model.nv))
-    mujoco.mj_jacSite(model, data, jac[:3], jac[3:], sid)
-    return jac
 
 
 def mass_matrix(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:

@@ -131,6 +131,17 @@ def test_correct_controller_tracks_presses_and_recovers(runs, seed):
     assert lab.control_updates(r) == pytest.approx(1 / lab.model.opt.timestep, rel=0.05)
 
 
+def test_reference_is_the_correct_controller_on_the_same_scenario():
+    """``lab.reference()``: what working looks like on the mystery's own drawn scenario."""
+    lab = faults.mystery(7)
+    r = lab.reference()
+    assert isinstance(r, faults.Result)
+    m, sc = r.metrics, lab.scenario
+    assert m["final_error"] == pytest.approx(sc.press, abs=0.004)
+    assert m["force_after_push"] == 0.0 and lab.replay_departure(r).exact
+    assert lab.trace_lag(r) == 0
+
+
 # --------------------------------------------------------------------------
 # each fault's symptom, measured against the correct run on the same scenario
 

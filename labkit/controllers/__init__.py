@@ -7,13 +7,16 @@ result dataclass whose ``command`` (one value per arm joint) and ``kind``
 ``arm.apply(data, res.command, res.kind)`` on the simulation thread.
 
 The shared pieces have their own public modules: :mod:`~labkit.controllers.task_space`
-(task error, site Jacobian, task-space inertia Λ, dynamically consistent
-nullspace, J̇q̇), :mod:`~labkit.controllers.joint_space` (gain vectors, torque
-limits, posture target), and for QP IK :mod:`~labkit.controllers.qp_tasks`,
-:mod:`~labkit.controllers.qp_limits`, :mod:`~labkit.controllers.qp_solver` and
-:mod:`~labkit.controllers.qp_settings` (what :class:`QPIK` and :class:`MinkIK` share).
-SE(3)/SO(3) maths is in :mod:`labkit.spatial`. Standing control of a floating
-base (the quadruped) is in :mod:`~labkit.controllers.stance`.
+(task error, task-space inertia Λ, dynamically consistent nullspace, J̇q̇),
+:mod:`~labkit.controllers.joint_space` (the gain check, torque limits, posture
+target), and for QP IK :mod:`~labkit.controllers.qp_tasks`,
+:mod:`~labkit.controllers.qp_limits` and :mod:`~labkit.controllers.qp_solver`
+(:class:`QPIK` strings them together; where mink is taught, notebooks call mink itself).
+The site Jacobian (``rows``, ``full``) and the joint-velocity integrator are
+:meth:`labkit.robot.Arm.jacobian` and :meth:`labkit.robot.Arm.integrated`, the
+mocap lookup :func:`labkit.robot.mocap_id`. SE(3)/SO(3) maths is in
+:mod:`labkit.spatial`. Standing control of a floating base (the quadruped) is in
+:mod:`~labkit.controllers.stance`.
 """
 
 from labkit.controllers.diffik import (
@@ -35,12 +38,8 @@ from labkit.controllers.iterative_ik import (
     IKHistory,
     IKParams,
     IKResult,
-    ik_gauss_newton,
-    ik_gradient,
-    ik_levenberg_marquardt,
     solve_ik,
 )
-from labkit.controllers.mink_ik import MinkIK, mink_ik
 from labkit.controllers.opspace import (
     MJCTRL_KP_NULL,
     OSCParams,
@@ -49,9 +48,8 @@ from labkit.controllers.opspace import (
     repulsion_torque,
 )
 from labkit.controllers.pd import PDParams, PDResult, joint_pd
-from labkit.controllers.qp_ik import QPIK, qp_ik
+from labkit.controllers.qp_ik import QPIK, QPIKResult
 from labkit.controllers.qp_limits import CollisionPair
-from labkit.controllers.qp_settings import QPIKResult
 from labkit.controllers.qp_solver import installed_solvers
 from labkit.controllers.qp_tasks import FrameTask, PostureTask
 from labkit.controllers.stance import (
@@ -84,12 +82,9 @@ __all__ = [
     "QPIK",
     "CollisionPair",
     "FrameTask",
-    "MinkIK",
     "PostureTask",
     "QPIKResult",
     "installed_solvers",
-    "mink_ik",
-    "qp_ik",
     "IKHistory",
     "IKParams",
     "IKResult",
@@ -98,9 +93,6 @@ __all__ = [
     "PDParams",
     "PDResult",
     "cartesian_impedance",
-    "ik_gauss_newton",
-    "ik_gradient",
-    "ik_levenberg_marquardt",
     "joint_pd",
     "solve_ik",
     "MJCTRL_KN",

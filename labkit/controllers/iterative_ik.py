@@ -29,9 +29,10 @@ from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
+from numpy.typing import ArrayLike
 
 from labkit.checks import finite_array, positive
-from labkit.controllers.task_space import site_jacobian, task_error
+from labkit.controllers.task_space import task_error
 from labkit.errors import InvalidInputError
 from labkit.robot import Arm, Command
 
@@ -214,19 +215,12 @@ class _Problem:
         return task_error(self.arm, self.scratch, self.target_pos, self.target_quat)
 
     def jacobian(self, rows: int) -> np.ndarray:
-        return site_jacobian(self.arm, self.scratch, rows)
+        return self.arm.jacobian(self.scratch, rows=rows)
 
     def step(self, q: np.ndarray, dq: np.ndarray, clip: bool) -> np.ndarray:
-        # Integrate on the full qpos so the update is right for any joint type.
-        qpos = self.scratch.qpos.copy()
+        qpos = self.scratch.qpos.copy()  # the rest of the state, with the arm at q
         qpos[self.arm.qpos_adr] = q
-        qvel = np.zeros(self.arm.model.nv)
-        qvel[self.arm.dof_adr] = dq
-        mujoco.mj_integratePos(self.arm.model, qpos, qvel, 1.0)
-        out = qpos[self.arm.qpos_adr]
-        if clip:
-            out = np.clip(out, self.arm.joint_range[:, 0], self.arm.joint_range[:, 1])
-        return out
+        return self.arm.integrated(qpos, dq, 1.0, clip=clip)
 
 
 def gauss_newton_step(jac: np.ndarray, err: np.ndarray, mu: float) -> np.ndarray:
@@ -299,12 +293,12 @@ def iterate(method: str, prob: _Problem, q: np.ndarray, err: np.ndarray, p: IKPa
 def solve_ik(
     arm: Arm,
     data: mujoco.MjData,
-    target_pos,
-    target_quat=None,
+    target_pos: ArrayLike,
+    target_quat: ArrayLike | None = None,
     method: str = "lm",
     params: IKParams | None = None,
     *,
-    q0=None,
+    q0: ArrayLike | None = None,
 ) -> IKResult:
     """Solve for arm joint positions that put the site at a target pose.
 
@@ -347,22 +341,3 @@ def solve_ik(
         evaluations=prob.evaluations,
         max_joint_velocity=hist.largest_accepted_step() / p.dt,
     )
-
-
-def ik_gradient(arm: Arm, data, target_pos, target_quat=None, params=None, *, q0=None) -> IKResult:
-    """:func:`solve_ik` with ``method="gradient"``."""
-    return solve_ik(arm, data, target_pos, target_quat, "gradient", params, q0=q0)
-
-
-def ik_gauss_newton(
-    arm: Arm, data, target_pos, target_quat=None, params=None, *, q0=None
-) -> IKResult:
-    """:func:`solve_ik` with ``method="gauss_newton"``."""
-    return solve_ik(arm, data, target_pos, target_quat, "gauss_newton", params, q0=q0)
-
-
-def ik_levenberg_marquardt(
-    arm: Arm, data, target_pos, target_quat=None, params=None, *, q0=None
-) -> IKResult:
-    """:func:`solve_ik` with ``method="lm"``."""
-    return solve_ik(arm, data, target_pos, target_quat, "lm", params, q0=q0)

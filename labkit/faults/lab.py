@@ -167,6 +167,7 @@ class FaultLab(Evidence):
 
     def reference(self, duration: float | None = None) -> Result:
         """The correct controller on this lab's scenario: what "working" looks like here."""
+        return FaultLab._with("none", self.scenario, self.seed).run(duration)
 
     @staticmethod
     def _same(a: Result, b: Result) -> bool:

@@ -11,8 +11,8 @@ Per-step quantities (viewer plots and the log's ``q_<name>`` keys):
 ``height`` (m), ``tilt_deg``, ``roll_deg``, ``body_contact`` (1 while a robot
 geom other than a foot touches the ground), ``feet_contact`` (feet on the
 ground) and ``tau_max`` (largest joint torque, N m).
-:func:`labkit.log.quadruped_metrics.log_push_recovery` judges each push of
-such a log.
+:func:`labkit.log.quadruped_metrics.push_recovery` judges a push from
+these series.
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ from labkit.controllers.stance import Legs, StanceParams, stance_control
 from labkit.labs.common import law_params, quantity_reader
 from labkit.labs.registry import register
 from labkit.labs.spec import LabSpec, PlotSpec, SessionSpec, ViewSpec
+from labkit.log.quadruped_metrics import roll_pitch, tilt
 from labkit.params import float_param
 from labkit.sim import controller_policy
 
@@ -52,12 +53,12 @@ class StanceReadout:
         self.tau_max = float(np.max(np.abs(res.command)))
 
     def __call__(self, m: mujoco.MjModel, d: mujoco.MjData) -> dict[str, float]:
-        u = self.legs.up_in_trunk(d)  # world up in trunk axes: (-sin p, sin r cos p, cos r cos p)
+        quat = d.xquat[self.legs.trunk_id][None]  # the metrics the log is judged with
         feet, body = self.legs.ground_contacts(d)
         return {
             "height": self.legs.height(d),
-            "tilt_deg": math.degrees(math.acos(max(-1.0, min(1.0, float(u[2]))))),
-            "roll_deg": math.degrees(math.atan2(float(u[1]), float(u[2]))),
+            "tilt_deg": math.degrees(float(tilt(quat)[0])),
+            "roll_deg": math.degrees(float(roll_pitch(quat)[0, 0])),
             "body_contact": float(body),
             "feet_contact": float(feet),
             "tau_max": self.tau_max,

@@ -15,7 +15,6 @@ from labkit.labs.common import (
     TOOL,
     ToolError,
     law_params,
-    mocap_index,
     panda_legend,
     quantity_reader,
     side_push,
@@ -23,7 +22,7 @@ from labkit.labs.common import (
 from labkit.labs.registry import register
 from labkit.labs.spec import LabSpec, PlotSpec, SessionSpec, ViewSpec
 from labkit.params import float_param
-from labkit.robot import Arm
+from labkit.robot import Arm, mocap_id
 from labkit.sim import controller_policy
 
 
@@ -33,7 +32,7 @@ def opspace_lab() -> LabSpec:
     from labkit.controllers import OSCParams, opspace
 
     model = models.load("panda_scene")
-    arm, target = Arm(model, site=TOOL), mocap_index(model, "target")
+    arm, target = Arm(model, site=TOOL), mocap_id(model, "target")
     # One posture stiffness for every joint (mjctrl's vector is 75, 75, 50, 50, 40, 25, 25).
     params, gains = law_params(
         OSCParams(null_stiffness=50.0),
@@ -90,7 +89,7 @@ def impedance_push_lab() -> LabSpec:
     from labkit.controllers import ImpedanceParams, cartesian_impedance
 
     model = models.load("panda_scene")
-    arm, target = Arm(model, site=TOOL), mocap_index(model, "target")
+    arm, target = Arm(model, site=TOOL), mocap_id(model, "target")
     params, gains = law_params(
         ImpedanceParams(),
         ("pos_stiffness", "ori_stiffness", "damping_ratio", "bias_compensation"),

@@ -54,16 +54,6 @@ def _quat(quat: Any) -> np.ndarray:
     return q / np.linalg.norm(q, axis=1, keepdims=True)
 
 
-def base_pose(qpos: Any, base_qpos: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """The free joint's position (T, 3) and quaternion (T, 4) from logged ``qpos`` (T, nq)."""
-    q = np.asarray(qpos, dtype=float)
-    if q.ndim != 2 or q.shape[1] < base_qpos + 7:
-        raise InvalidInputError(
-            f"qpos of shape {q.shape} holds no free joint at qpos[{base_qpos}:{base_qpos + 7}]"
-        )
-    return q[:, base_qpos : base_qpos + 3], q[:, base_qpos + 3 : base_qpos + 7]
-
-
 def tilt(quat: Any) -> np.ndarray:
     """Angle (rad) between the body's z axis and the world's up, per row of (T, 4) quaternions.
 
@@ -250,39 +240,3 @@ def push_recovery(
         peak_height_drop=float(pre_push_baseline(t, h, push_time) - h[window].min()),
         roll_overshoot=ov,
     )
-
-
-def log_push_recovery(log: Any, *, base_qpos: int = 0, **bounds: Any) -> list[PushRecovery]:
-    """:func:`push_recovery` for every push of an :class:`~labkit.log.EpisodeLog`.
-
-    Height, tilt and roll come from the logged ``qpos`` (the free joint at
-    ``qpos[base_qpos:base_qpos + 7]``); body and foot contact from the
-    per-step quantities ``q_body_contact`` and ``q_feet_contact`` when the
-    log has them (the ``quadruped-push`` lab logs both). ``bounds`` are
-    passed on (``min_height``, ``max_tilt``, ``min_feet``, ``height_tol``,
-    ``tilt_tol``).
-    """
-    t = log.clock
-    pos, quat = base_pose(log.qpos, base_qpos)
-    a = tilt(quat)
-    roll = roll_pitch(quat)[:, 0]
-    q = log.quantities()
-    times = [log.event_clock(ev) for ev in log.events_of("push")]
-    times = [pt for pt in times if t.size and pt <= t[-1]]
-    out = []
-    for k, pt in enumerate(times):
-        nxt = times[k + 1] if k + 1 < len(times) else None
-        out.append(
-            push_recovery(
-                t,
-                pos[:, 2],
-                a,
-                pt,
-                body_contact=q.get("body_contact"),
-                feet_contact=q.get("feet_contact"),
-                roll=roll,
-                until=nxt,
-                **bounds,
-            )
-        )
-    return out

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
+from numpy.typing import ArrayLike
 
 from labkit.checks import finite_array
 from labkit.errors import InvalidInputError, UnknownNameError
@@ -112,30 +113,6 @@ class ResidualTerm:
     def cost(self, r: np.ndarray) -> np.ndarray:
         """``weight * norm(r)`` of a residual ``(..., dim)``."""
         return self.weight * norms.get(self.norm).value(r, self.p)
-
-
-def data_residual(model: mujoco.MjModel, fn: Callable, dim: int = 1) -> ResidualFn:
-    """Wrap a per-step ``fn(model, data, params) -> (dim,)`` as a vectorised residual.
-
-    Handy for teaching and for quantities that need MuJoCo's kinematics; it
-    loops over steps in Python with ``mj_forward``, so prefer a vectorised
-    residual (or a sensor) where speed matters.
-    """
-    scratch = mujoco.MjData(model)
-
-    def vectorised(s: States, params: Mapping[str, np.ndarray]) -> np.ndarray:
-        batch = s.qpos.shape[:-1]
-        q = s.qpos.reshape(-1, model.nq)
-        v = s.qvel.reshape(-1, model.nv)
-        u = s.ctrl.reshape(-1, model.nu)
-        out = np.empty((q.shape[0], dim))
-        for i in range(q.shape[0]):
-            scratch.qpos[:], scratch.qvel[:], scratch.ctrl[:] = q[i], v[i], u[i]
-            mujoco.mj_forward(model, scratch)
-            out[i] = fn(model, scratch, params)
-        return out.reshape(batch + (dim,))
-
-    return vectorised
 
 
 @dataclass
@@ -250,7 +227,7 @@ class Task:
         self._check_param(name)
         return self.parameters[name].copy()
 
-    def set_parameter(self, name: str, value) -> None:
+    def set_parameter(self, name: str, value: ArrayLike) -> None:
         """Set a task parameter (same shape as before, finite).
 
         Raises

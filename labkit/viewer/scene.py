@@ -317,10 +317,6 @@ class SceneBridge:
             self.server.flush()
         return sent
 
-    def update_from_data(self, data: mujoco.MjData) -> int:
-        """Update from an ``MjData`` the caller owns (copies are taken)."""
-        return self.update(data.xpos.copy(), data.xquat.copy())
-
     def _send(self, handle: viser.BatchedGlbHandle, pos: np.ndarray, quat: np.ndarray) -> None:
         if self.fast_path and viser_fastpath.send_poses(handle, pos, quat):
             return
@@ -346,14 +342,6 @@ class SceneBridge:
                 if isinstance(h, ShapeHandle):
                     h.visible = bool(visible)
                     h.last_pos = None  # resend the current pose on the next frame
-
-    def instance_poses(self) -> tuple[np.ndarray, np.ndarray]:
-        """Return the last poses sent, per instance, in the order of ``body_ids``."""
-        pos = [np.asarray(s.handle.batched_positions) for s in self.shapes]
-        quat = [np.asarray(s.handle.batched_wxyzs) for s in self.shapes]
-        if not pos:
-            return np.zeros((0, 3)), np.zeros((0, 4))
-        return np.concatenate(pos), np.concatenate(quat)
 
     @property
     def body_ids(self) -> np.ndarray:

@@ -33,13 +33,14 @@ from functools import lru_cache
 
 import mujoco
 import numpy as np
+from numpy.typing import ArrayLike
 
 from labkit.controllers import OSCParams, opspace
 from labkit.grading.checks.arm_reference import panda
 from labkit.grading.judge import Judge
 from labkit.grading.probe import Student
 from labkit.grading.registry import Exercise
-from labkit.robot import site_jacobian, site_pose
+from labkit.robot import site_pose
 
 EX = Exercise("ex07", "OSC nullspace: push the elbow away while the hand draws a circle")
 
@@ -64,7 +65,7 @@ def _terms(data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.
     """J (6, 7), M (7, 7), J_elbow (3, 7) and the elbow position of ``data`` (forward done)."""
     model, arm = panda(MODEL)
     J = arm.jacobian(data)
-    J_elbow = site_jacobian(model, data, "elbow_site")[:3, arm.dof_adr]
+    J_elbow = arm.jacobian(data, "elbow_site", rows=3)
     return J, arm.mass_matrix(data), J_elbow, data.site("elbow_site").xpos.copy()
 
 
@@ -93,7 +94,9 @@ def projector(J: np.ndarray, M: np.ndarray) -> np.ndarray:
     return np.eye(M.shape[0]) - J.T @ (Minv_Jt @ Lam).T
 
 
-def null_torque(J, M, J_elbow, elbow_pos, obstacle_pos) -> np.ndarray:
+def null_torque(
+    J: np.ndarray, M: np.ndarray, J_elbow: np.ndarray, elbow_pos: ArrayLike, obstacle_pos: ArrayLike
+) -> np.ndarray:
     """The grader's projected repulsion ``N J_elbow^T f``."""
     J, M, J_elbow = (np.asarray(a, float) for a in (J, M, J_elbow))
     return projector(J, M) @ J_elbow.T @ repulsion(elbow_pos, obstacle_pos)

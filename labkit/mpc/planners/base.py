@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from labkit.checks import finite_array
 from labkit.errors import InvalidInputError, UnknownNameError
@@ -84,7 +85,7 @@ class Iteration:
         ``(H, 3)`` the same along the chosen plan, or ``None``.
     rollouts
         ``(B, H + 1, nstate)`` states of every candidate rollout (for traces
-        of any other site or body, see :meth:`labkit.mpc.Agent.trace_of`).
+        of any other site or body: ``mj_setState`` + ``mj_kinematics`` per state).
     best
         Index of the chosen candidate in ``rollouts`` (``None``: the nominal
         was kept and is not among them).
@@ -194,8 +195,8 @@ class Planner:
                 )
             setting = next(s for s in self.declared if s.name == key)
             self.settings[key] = self._validate(setting, value)
-            for state in setting.resets:  # e.g. iLQG's mu restarts at the new mu_init
-                setattr(self, state, self.settings.get(f"{state}_init"))
+            for state in setting.resets:  # e.g. CEM's adapted std, rebuilt next iteration
+                setattr(self, state, None)
 
     def _validate(self, setting: Setting, value: Any) -> Any:
         if setting.name == "horizon":  # the one bound that depends on the model
@@ -241,7 +242,7 @@ class Planner:
         return self.clamp(self.policy.controls_at(times))
 
     # ---- scoring ------------------------------------------------------------------------
-    def check_state(self, x0) -> np.ndarray:
+    def check_state(self, x0: ArrayLike) -> np.ndarray:
         """Validate the start state: finite, right size."""
         return finite_array("planner start state", x0, (self.sim.nstate,))
 

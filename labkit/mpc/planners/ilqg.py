@@ -68,7 +68,7 @@ from labkit.mpc.derivatives import cost_derivatives, uses_sensors
 from labkit.mpc.planners.backward_pass import BackwardPassFailure, backward_pass
 from labkit.mpc.planners.base import Evaluated, Iteration, Planner, Stats
 from labkit.mpc.planners.tunable import Setting
-from labkit.mpc.task import CostBreakdown
+from labkit.mpc.task import CostBreakdown, Task
 from labkit.mpc.trajectory import Policy
 
 
@@ -120,7 +120,6 @@ class ILQG(Planner):
             1e-6,
             1e3,
             log=True,
-            resets=("mu",),
             open_min=True,
         ),
         Setting("mu_factor", 2.0, "mu's growth factor", minimum=1.0, open_min=True),
@@ -154,7 +153,7 @@ class ILQG(Planner):
         Setting("tolerance", 1e-10, "converged below this predicted relative decrease"),
     )
 
-    def __init__(self, task, **kwargs: Any):
+    def __init__(self, task: Task, **kwargs: Any):
         super().__init__(task, **kwargs)
         self.mu = float(self.settings["mu_init"])
         self.mu_rate = 1.0  # MJPC's compounding rate (regularization_rate)
@@ -167,8 +166,9 @@ class ILQG(Planner):
 
     def set(self, **settings: Any) -> None:
         """Change settings; a new ``mu_init`` restarts the schedule there (``mu`` and its rate)."""
-        super().set(**settings)  # restarts mu itself (the mu_init Setting resets it)
+        super().set(**settings)
         if "mu_init" in settings:
+            self.mu = float(self.settings["mu_init"])
             self.mu_rate = 1.0
 
     def reset(self):

@@ -20,9 +20,11 @@ import time
 from typing import Any, ClassVar
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from labkit.mpc.planners.base import Evaluated, Iteration, Planner, Stats
 from labkit.mpc.planners.tunable import Setting
+from labkit.mpc.task import Task
 from labkit.mpc.trajectory import SPLINES, Policy, interpolation_matrix, knot_times
 
 
@@ -44,7 +46,7 @@ class SplinePlanner(Planner):
         Setting("spline", "cubic", "interpolation between the knots", choices=SPLINES),
     )
 
-    def __init__(self, task, **kwargs: Any):
+    def __init__(self, task: Task, **kwargs: Any):
         super().__init__(task, **kwargs)
         self._W: dict[tuple[int, int, str], np.ndarray] = {}
 
@@ -154,7 +156,7 @@ class PredictiveSampling(SplinePlanner):
 
     name = "sampling"
 
-    def select(self, K, ev):
+    def select(self, K: np.ndarray, ev: Evaluated):
         """Greedy: the lowest cost wins; ties keep the nominal (index 0)."""
         best = int(np.argmin(ev.cost.total))
         return K[best].copy(), best, {}
@@ -188,7 +190,7 @@ class MPPI(SplinePlanner):
         ),
     )
 
-    def sample_noise(self, n, shape):
+    def sample_noise(self, n: int, shape: tuple[int, ...]):
         """White noise, or AR(1) noise along the knots when ``noise_correlation`` > 0."""
         eps = self.rng.standard_normal((n,) + shape)
         beta = self.settings["noise_correlation"]
@@ -214,7 +216,7 @@ class MPPI(SplinePlanner):
         w[finite] = np.exp(z)
         return w / w.sum()
 
-    def select(self, K, ev):
+    def select(self, K: np.ndarray, ev: Evaluated):
         """Exponentially weighted mean of the candidates."""
         w = self.weights(ev.cost.total)
         knots = self.clamp(np.einsum("b,bnu->nu", w, K))
@@ -260,7 +262,7 @@ class CrossEntropy(SplinePlanner):
         Setting("std_min", 0.01, "floor of the std, fraction of half the ctrl range"),
     )
 
-    def __init__(self, task, **kwargs):
+    def __init__(self, task: Task, **kwargs: Any):
         super().__init__(task, **kwargs)
         self.std: np.ndarray | None = None
 
@@ -275,13 +277,13 @@ class CrossEntropy(SplinePlanner):
         n = self.settings["n_elite"]
         return min(N, max(N // 10, 2) if n is None else n)
 
-    def current_std(self, mean):
+    def current_std(self, mean: ArrayLike):
         """The adapted std (reset to ``exploration`` on a new layout)."""
         if self.std is None or self.std.shape != mean.shape:
             self.std = np.broadcast_to(self.noise_scale(), mean.shape).copy()
         return self.std
 
-    def select(self, K, ev):
+    def select(self, K: np.ndarray, ev: Evaluated):
         """Mean of the elite; std = elite std, floored."""
         costs = ev.cost.total
         order = np.argsort(costs, kind="stable")
