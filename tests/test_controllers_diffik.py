@@ -344,3 +344,84 @@ def test_undamped_step_at_an_exact_singularity_is_the_pseudoinverse():
     vn = RNG.normal(size=7)
     dqn, _ = dls_velocity(j, twist, damping=0.0, nullspace_velocity=vn)
     np.testing.assert_allclose(j @ dqn, j @ dq, atol=1e-12)
+
+
+# ---------------------------------------------------------------- mjctrl's two lines
+
+
+def _mjctrl_nullspace_step(model, data, arm, target_pos, target_quat, q0):
+    """mjctrl's ``diffik_nullspace.py`` control step, written inline as it writes it.
+
+    Independent of labkit's law: plain MuJoCo and NumPy, the script's
+    constants (Kpos = Kori = 0.95, integration_dt = 0.1, λ² = 1e-4,
+    Kn = [10]*4 + [5]*3, max_angvel = 0.785). The only change: the Jacobian's
+    columns and qpos are indexed through the arm's dofs (the script assumes
+    nq == nv == 7; the Menagerie Panda has two finger joints more).
+    """
+    dof_ids = arm.dof_adr
+    integration_dt, damping, max_angvel = 0.1, 1e-4, 0.785
+    Kpos, Kori = 0.95, 0.95
+    Kn = np.asarray([10.0, 10.0, 10.0, 10.0, 5.0, 5.0, 5.0])
+    diag = damping * np.eye(6)
+    eye = np.eye(len(dof_ids))
+    twist = np.zeros(6)
+    site_quat, site_quat_conj, error_quat = np.zeros(4), np.zeros(4), np.zeros(4)
+    jac = np.zeros((6, model.nv))
+
+    dx = target_pos - data.site_xpos[arm.site_id]
+    twist[:3] = Kpos * dx / integration_dt
+    mujoco.mju_mat2Quat(site_quat, data.site_xmat[arm.site_id])
+    mujoco.mju_negQuat(site_quat_conj, site_quat)
+    mujoco.mju_mulQuat(error_quat, target_quat, site_quat_conj)
+    mujoco.mju_quat2Vel(twist[3:], error_quat, 1.0)
+    twist[3:] *= Kori / integration_dt
+    mujoco.mj_jacSite(model, data, jac[:3], jac[3:], arm.site_id)
+    jac = jac[:, dof_ids]
+    # The two lines: damped least squares, then the nullspace posture term.
+    dq = jac.T @ np.linalg.solve(jac @ jac.T + diag, twist)
+    dq += (eye - np.linalg.pinv(jac) @ jac) @ (Kn * (q0 - data.qpos[arm.qpos_adr]))
+    dq_abs_max = np.abs(dq).max()
+    if dq_abs_max > max_angvel:
+        dq *= max_angvel / dq_abs_max
+    return dq
+
+
+@needs_menagerie_panda
+def test_diffik_equals_mjctrl_inline_law_on_menagerie_panda():
+    """The library's law and mjctrl's two lines agree to 1e-12 on random Panda states."""
+    m, d, arm = _setup("menagerie:franka_emika_panda")
+    rng = np.random.default_rng(3)
+    home = d.qpos.copy()
+    q0 = arm.q(d)
+    params = DiffIKParams.mjctrl_nullspace(posture=q0, output="velocity")
+    for _ in range(20):
+        d.qpos[:] = home
+        d.qpos[arm.qpos_adr] += rng.normal(0.0, 0.3, arm.n)
+        mujoco.mj_forward(m, d)
+        pos, quat = site_pose(m, d, arm.site_id)
+        target = pos + rng.normal(0.0, 0.1, 3)
+        tq = quat + rng.normal(0.0, 0.1, 4)
+        tq /= np.linalg.norm(tq)
+        want = _mjctrl_nullspace_step(m, d, arm, target, tq, q0)
+        got = diffik(arm, d, target, tq, params)
+        np.testing.assert_allclose(got.qdot, want, rtol=0, atol=1e-12)
+        # Plain diffik (no nullspace term, no speed limit): mjctrl's one line.
+        plain = diffik(arm, d, target, tq, DiffIKParams(max_joint_speed=None))
+        J = np.zeros((6, m.nv))
+        mujoco.mj_jacSite(m, d, J[:3], J[3:], arm.site_id)
+        J = J[:, arm.dof_adr]
+        ref = J.T @ np.linalg.solve(J @ J.T + 1e-4 * np.eye(6), plain.twist)
+        np.testing.assert_allclose(plain.qdot, ref, rtol=0, atol=1e-12)
+
+
+def test_diagnostics_are_computed_only_when_read():
+    """The law runs no SVD; σ_min and the condition number come from the stored J on demand."""
+    sig = np.array([1.5, 1.2, 1.0, 0.8, 0.5, 0.01])
+    j, u, _ = _jac_with_singular_values(sig)
+    _, info = dls_velocity(j, u[:, 0], damping=1e-4)
+    assert "singular_values" not in info.__dict__  # nothing computed yet
+    assert info.sigma_min == pytest.approx(0.01) and info.condition == pytest.approx(150.0)
+    assert "singular_values" in info.__dict__  # computed once, then kept
+    _, late = dls_velocity(j, u[:, 0], damping=1e-4)
+    j[:] = 0.0  # the caller reusing its array does not change the diagnostics
+    assert late.sigma_max == pytest.approx(1.5) and late.sigma_min == pytest.approx(0.01)

@@ -10,12 +10,15 @@ The velocity-level IK of the chapter's S2.2 / S2.10 and of mjctrl's
     \\dot q = J^T (J J^T + \\lambda^2 I)^{-1} v = (J^T J + \\lambda^2 I)^{-1} J^T v
 
 (the two forms are equal by the push-through identity; :func:`damped_pinv`
-factors the smaller matrix, the controller uses the equal SVD form
-``V diag(σ/(σ² + λ²)) Uᵀ`` from the SVD it needs for its diagnostics),
-where ``v`` is the commanded task twist ``K e / integration_dt``. Optionally
-it adds a posture term projected into the Jacobian's nullspace,
-``(I - J^+ J) K_n (q_0 - q)``, and rescales the whole joint velocity
-uniformly so no joint exceeds a speed limit (as mjctrl does).
+factors the smaller matrix), where ``v`` is the commanded task twist
+``K e / integration_dt``. Optionally it adds a posture term projected into
+the Jacobian's nullspace, ``(I - J^+ J) K_n (q_0 - q)``
+(:func:`nullspace_projector`), and rescales the whole joint velocity
+uniformly so no joint exceeds a speed limit (as mjctrl does). The controller
+runs exactly these two lines (:func:`dls_velocity`); it equals mjctrl's
+``diffik_nullspace.py`` to rounding. The diagnostics (σ_min, condition
+number) are computed beside the law, from the same ``J``, only when read
+(:class:`DLSInfo`).
 
 Defaults follow mjctrl's ``diffik_nullspace.py`` (Panda, position servos):
 
@@ -45,6 +48,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import mujoco
 import numpy as np
@@ -101,9 +105,13 @@ def damped_pinv(jac, damping: float) -> np.ndarray:
     mjctrl does); for a tall Jacobian (n < m) it factors ``J^T J + λ² I``.
     Its SVD form is ``V diag(σ_i / (σ_i² + λ²)) U^T``: directions with
     ``σ_i >> λ`` are inverted (``1/σ_i``), directions with ``σ_i << λ`` are
-    suppressed (``σ_i/λ² -> 0``) instead of blowing up.
+    suppressed (``σ_i/λ² -> 0``) instead of blowing up. ``damping = 0`` is the
+    limit ``λ -> 0``, the Moore-Penrose ``J^+`` (``np.linalg.pinv``), which
+    exists at a singularity too, where ``J J^T`` cannot be inverted.
     """
     j = _check_jac(jac)
+    if positive("damping", damping, allow_zero=True) == 0:
+        return np.linalg.pinv(j)
     m, n = j.shape
     return damped_pinv_right(j, damping) if m <= n else damped_pinv_left(j, damping)
 
@@ -134,17 +142,25 @@ def adaptive_damping(
     return float(damping + damping_max * (1.0 - (sigma_min / sigma_threshold) ** 2))
 
 
-@dataclass(frozen=True)
+def singular_values(jac) -> np.ndarray:
+    """Singular values of ``J``, largest first (``min(m, n)`` of them; the last is σ_min)."""
+    return np.linalg.svd(_check_jac(jac), compute_uv=False)
+
+
+@dataclass(frozen=True, eq=False)
 class DLSInfo:
-    """Diagnostics of one damped-least-squares solve.
+    """Diagnostics of one damped-least-squares solve, computed beside the law.
+
+    The law itself needs no SVD. The conditioning (``sigma_min``,
+    ``sigma_max``, ``condition``, ``near_singular``) is computed from the
+    stored Jacobian the first time one of them is read, and then kept: a
+    loop that never looks at them never pays for the SVD, a plot that
+    reads them every tenth step pays a tenth.
 
     Attributes
     ----------
-    sigma_min, sigma_max
-        Smallest and largest singular value of ``J`` (the smallest of the
-        ``min(m, n)`` values, so it is 0 at a singularity).
-    condition
-        ``sigma_max / sigma_min`` (``inf`` at an exact singularity).
+    jacobian
+        The ``J`` of the solve (a copy).
     damping
         The λ² actually used (adaptive damping included).
     max_joint_speed
@@ -153,18 +169,42 @@ class DLSInfo:
         The same before the speed limit.
     scaled
         True when the speed limit rescaled the velocity.
-    near_singular
-        True when ``sigma_min`` is below the adaptive-damping threshold.
+    sigma_threshold
+        ε of the adaptive damping; ``near_singular`` compares σ_min with it.
     """
 
-    sigma_min: float
-    sigma_max: float
-    condition: float
+    jacobian: np.ndarray = field(repr=False)
     damping: float
     max_joint_speed: float
     max_joint_speed_raw: float
     scaled: bool
-    near_singular: bool
+    sigma_threshold: float = 0.05
+
+    @cached_property
+    def singular_values(self) -> np.ndarray:
+        """σ of ``J``, largest first (see :func:`singular_values`)."""
+        return np.linalg.svd(self.jacobian, compute_uv=False)
+
+    @property
+    def sigma_min(self) -> float:
+        """Smallest singular value of ``J`` (0 at a singularity)."""
+        return float(self.singular_values[-1])
+
+    @property
+    def sigma_max(self) -> float:
+        """Largest singular value of ``J``."""
+        return float(self.singular_values[0])
+
+    @property
+    def condition(self) -> float:
+        """``sigma_max / sigma_min`` (``inf`` at an exact singularity)."""
+        s_min = self.sigma_min
+        return self.sigma_max / s_min if s_min > 0 else float("inf")
+
+    @property
+    def near_singular(self) -> bool:
+        """True when ``sigma_min`` is below the adaptive-damping threshold."""
+        return self.sigma_min < self.sigma_threshold
 
 
 def dls_velocity(
@@ -179,6 +219,15 @@ def dls_velocity(
 ) -> tuple[np.ndarray, DLSInfo]:
     """Joint velocity for a task twist by damped least squares (the core of :func:`diffik`).
 
+    The chapter's law, term by term::
+
+        dq = Jᵀ (J Jᵀ + λ² I)⁻¹ v  +  (I - J⁺ J) v_n
+
+    with :func:`damped_pinv` and :func:`nullspace_projector`, then the
+    uniform speed limit. The diagnostics in :class:`DLSInfo` are computed
+    only when read (no SVD in the law), except that adaptive damping
+    (``damping_max > 0``) needs σ_min before the solve.
+
     Parameters
     ----------
     jac, twist
@@ -191,52 +240,27 @@ def dls_velocity(
         Uniformly rescale the result so that ``max |q̇_i| <= max_joint_speed``
         (direction kept, as mjctrl); ``None`` for no limit.
     nullspace_velocity
-        Joint velocity (n,) projected with :func:`nullspace_projector` and added.
+        Joint velocity ``v_n`` (n,), e.g. ``K_n (q₀ - q)``, projected with
+        :func:`nullspace_projector` and added.
 
     Returns
     -------
     qdot, info
         The joint velocity and its :class:`DLSInfo`.
     """
-    J = _check_jac(jac)
+    J = _check_jac(jac).copy()  # kept in the info; the caller may reuse its array
     v = finite_array("task twist", twist, J.shape[0])
     lam2 = positive("damping", damping, allow_zero=True)
-    # One thin SVD J = U diag(σ) Vᵀ serves everything: the diagnostics, the
-    # damped inverse V diag(σ/(σ² + λ²)) Uᵀ (equal to the normal-equation
-    # forms, better conditioned) and the exact nullspace projector I - V_r V_rᵀ.
-    U, sigma, Vt = np.linalg.svd(J, full_matrices=False)
-    s_min, s_max = float(sigma[-1]), float(sigma[0])  # σ_min is 0 at a singularity
-    lam2 = adaptive_damping(s_min, lam2, damping_max, sigma_threshold)
-    rank = sigma > max(J.shape) * np.finfo(float).eps * s_max  # numerically nonzero σ
-    qdot = Vt.T @ (dls_filter(sigma, lam2, rank) * (U.T @ v))
+    if damping_max > 0:  # adaptive damping reads σ_min before the solve
+        lam2 = adaptive_damping(float(singular_values(J)[-1]), lam2, damping_max, sigma_threshold)
+    qdot = damped_pinv(J, lam2) @ v  # Jᵀ (J Jᵀ + λ² I)⁻¹ v
     if nullspace_velocity is not None:
         vn = finite_array("nullspace velocity", nullspace_velocity, J.shape[1])
-        Vr = Vt[rank]
-        qdot = qdot + (vn - Vr.T @ (Vr @ vn))  # (I - J⁺J) vn with J⁺J = V_r V_rᵀ
+        qdot = qdot + nullspace_projector(J) @ vn  # (I - J⁺ J) v_n
     raw = float(np.abs(qdot).max()) if qdot.size else 0.0
     qdot, scaled = limit_joint_speed(qdot, max_joint_speed)
-    info = DLSInfo(
-        sigma_min=s_min,
-        sigma_max=s_max,
-        condition=s_max / s_min if s_min > 0 else float("inf"),
-        damping=lam2,
-        max_joint_speed=float(max_joint_speed) if scaled else raw,
-        max_joint_speed_raw=raw,
-        scaled=scaled,
-        near_singular=s_min < sigma_threshold,
-    )
-    return qdot, info
-
-
-def dls_filter(sigma: np.ndarray, damping: float, rank: np.ndarray) -> np.ndarray:
-    """The damped inverse's singular values ``σ / (σ² + λ²)``.
-
-    With ``damping = 0`` this is the Moore-Penrose ``1/σ`` on the numerical
-    range (``rank`` marks the nonzero σ) and 0 elsewhere.
-    """
-    if damping > 0:
-        return sigma / (sigma * sigma + damping)
-    return np.divide(1.0, sigma, out=np.zeros_like(sigma), where=rank)
+    speed = float(max_joint_speed) if scaled else raw
+    return qdot, DLSInfo(J, lam2, speed, raw, scaled, sigma_threshold)
 
 
 def limit_joint_speed(qdot: np.ndarray, max_joint_speed: float | None) -> tuple[np.ndarray, bool]:
@@ -436,14 +460,12 @@ def diffik(
     """
     p = params or _DEFAULT
     e = task_error(arm, data, target_pos, target_quat)
-    rows = len(e)
-    K = np.array([p.pos_gain] * 3 + [p.ori_gain] * 3)[:rows]
-    twist = K * e / p.integration_dt  # v = K e / integration_dt
-    J = site_jacobian(arm, data, rows)
+    twist = _twist_gain(p)[: len(e)] * e / p.integration_dt  # v = K e / integration_dt
+    J = site_jacobian(arm, data, len(e))
     null = None
     if p.nullspace_gain is not None:  # K_n (q₀ - q), projected by dls_velocity
-        Kn = gains("nullspace_gain", p.nullspace_gain, arm.n)
-        null = Kn * (posture(arm, p.posture) - arm.q(data))
+        Kn, q0 = _posture_terms(p, arm)
+        null = Kn * (q0 - arm.q(data))
     qdot, info = dls_velocity(
         J,
         twist,
@@ -456,3 +478,41 @@ def diffik(
     q_target = velocity_to_position_targets(arm, data, qdot, p.integration_dt)
     command = q_target if p.output is Command.POSITION else qdot
     return DiffIKResult(command.copy(), p.output, qdot, q_target, e, twist, info)
+
+
+# Arrays derived from a parameter set, built on its first use and kept (the
+# parameters are frozen, so they cannot go stale): a control loop calls diffik
+# with the same parameters every step, and rebuilding K and K_n each time
+# cost more than the law. Keyed by the objects' identities; the entry holds
+# the objects, so an id cannot be reused while its entry lives. Bounded.
+_DERIVED: dict[tuple[int, ...], tuple[tuple, object]] = {}
+
+
+def _cached(owners: tuple, build):
+    """``build()`` once per ``owners`` (compared by identity); arrays come back read-only."""
+    slot = tuple(map(id, owners))
+    hit = _DERIVED.get(slot)
+    if hit is not None and all(a is b for a, b in zip(hit[0], owners, strict=True)):
+        return hit[1]
+    if len(_DERIVED) > 256:
+        _DERIVED.clear()
+    value = build()
+    for arr in value if isinstance(value, tuple) else (value,):
+        arr.setflags(write=False)
+    _DERIVED[slot] = (owners, value)
+    return value
+
+
+def _twist_gain(p: DiffIKParams) -> np.ndarray:
+    """``K = [pos_gain]*3 + [ori_gain]*3`` of the twist ``v = K e / integration_dt``."""
+    return _cached((p,), lambda: np.array([p.pos_gain] * 3 + [p.ori_gain] * 3))
+
+
+def _posture_terms(p: DiffIKParams, arm: Arm) -> tuple[np.ndarray, np.ndarray]:
+    """``K_n`` (one gain per joint) and ``q₀`` for this arm, checked once per (params, arm)."""
+
+    def build() -> tuple[np.ndarray, np.ndarray]:
+        kn = gains("nullspace_gain", p.nullspace_gain, arm.n)
+        return np.array(kn), np.array(posture(arm, p.posture))  # copies: made read-only
+
+    return _cached((p, arm), build)

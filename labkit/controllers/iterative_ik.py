@@ -31,6 +31,7 @@ import mujoco
 import numpy as np
 
 from labkit.checks import finite_array, positive
+from labkit.controllers.diffik import damped_pinv
 from labkit.controllers.task_space import site_jacobian, task_error
 from labkit.errors import InvalidInputError
 from labkit.robot import Arm, Command
@@ -230,13 +231,11 @@ class _Problem:
 
 
 def gauss_newton_step(jac: np.ndarray, err: np.ndarray, mu: float) -> np.ndarray:
-    """``Δq = (Jᵀ J + μ I)⁻¹ Jᵀ e``; μ = 0 is the minimum-norm least-squares step ``J⁺ e``."""
-    if mu == 0:
-        return np.linalg.lstsq(jac, err, rcond=None)[0]
-    m, n = jac.shape
-    if m <= n:  # J^T (J J^T + μ I)^-1 e: factor the smaller matrix
-        return jac.T @ np.linalg.solve(jac @ jac.T + mu * np.eye(m), err)
-    return np.linalg.solve(jac.T @ jac + mu * np.eye(n), jac.T @ err)
+    """``Δq = Jᵀ (J Jᵀ + μ I)⁻¹ e``, diffik's damped least squares (:func:`damped_pinv`).
+
+    μ = 0 is the minimum-norm least-squares step ``J⁺ e``.
+    """
+    return damped_pinv(jac, mu) @ err
 
 
 def lm_step(jac: np.ndarray, err: np.ndarray, lam: float, floor: float) -> np.ndarray:
