@@ -54,7 +54,7 @@ import mujoco
 import numpy as np
 
 from labkit.checks import finite_array, positive
-from labkit.controllers.joint_space import gains, posture
+from labkit.controllers.joint_space import derived, gains, posture
 from labkit.controllers.task_space import site_jacobian, task_error
 from labkit.errors import InvalidInputError
 from labkit.robot import Arm, Command
@@ -64,6 +64,10 @@ MJCTRL_KN = (10.0, 10.0, 10.0, 10.0, 5.0, 5.0, 5.0)
 
 
 # ---------------------------------------------------------------- linear algebra
+#
+# Each public function checks its input, then runs the law in the private
+# function of the same name; diffik, whose inputs are checked once (the target
+# in task_error, the parameters when they are built), calls the private ones.
 
 
 def _check_jac(jac) -> np.ndarray:
@@ -79,11 +83,13 @@ def damped_pinv_right(jac, damping: float) -> np.ndarray:
     ``damping`` is :math:`\\lambda^2`. With ``damping = 0`` this is the
     Moore-Penrose right inverse, which needs ``J`` to have full row rank.
     """
-    j = _check_jac(jac)
-    lam2 = positive("damping", damping, allow_zero=True)
-    a = j @ j.T + lam2 * np.eye(j.shape[0])
+    return _damped_pinv_right(_check_jac(jac), positive("damping", damping, allow_zero=True))
+
+
+def _damped_pinv_right(J: np.ndarray, lam2: float) -> np.ndarray:
+    A = J @ J.T + lam2 * np.eye(J.shape[0])
     # Solve instead of inverting: A is symmetric, so (J^T A^-1) = (A^-1 J)^T.
-    return np.linalg.solve(a, j).T
+    return np.linalg.solve(A, J).T
 
 
 def damped_pinv_left(jac, damping: float) -> np.ndarray:
@@ -92,10 +98,11 @@ def damped_pinv_left(jac, damping: float) -> np.ndarray:
     ``damping`` is :math:`\\lambda^2`. Equal to :func:`damped_pinv_right` for
     ``damping > 0`` (push-through identity).
     """
-    j = _check_jac(jac)
-    lam2 = positive("damping", damping, allow_zero=True)
-    a = j.T @ j + lam2 * np.eye(j.shape[1])
-    return np.linalg.solve(a, j.T)
+    return _damped_pinv_left(_check_jac(jac), positive("damping", damping, allow_zero=True))
+
+
+def _damped_pinv_left(J: np.ndarray, lam2: float) -> np.ndarray:
+    return np.linalg.solve(J.T @ J + lam2 * np.eye(J.shape[1]), J.T)
 
 
 def damped_pinv(jac, damping: float) -> np.ndarray:
@@ -109,11 +116,14 @@ def damped_pinv(jac, damping: float) -> np.ndarray:
     limit ``λ -> 0``, the Moore-Penrose ``J^+`` (``np.linalg.pinv``), which
     exists at a singularity too, where ``J J^T`` cannot be inverted.
     """
-    j = _check_jac(jac)
-    if positive("damping", damping, allow_zero=True) == 0:
-        return np.linalg.pinv(j)
-    m, n = j.shape
-    return damped_pinv_right(j, damping) if m <= n else damped_pinv_left(j, damping)
+    return _damped_pinv(_check_jac(jac), positive("damping", damping, allow_zero=True))
+
+
+def _damped_pinv(J: np.ndarray, lam2: float) -> np.ndarray:
+    if lam2 == 0:
+        return np.linalg.pinv(J)
+    m, n = J.shape
+    return _damped_pinv_right(J, lam2) if m <= n else _damped_pinv_left(J, lam2)
 
 
 def nullspace_projector(jac, rcond: float = 1e-10) -> np.ndarray:
@@ -124,8 +134,11 @@ def nullspace_projector(jac, rcond: float = 1e-10) -> np.ndarray:
     a damped inverse here would leak a little into the task. mjctrl uses
     ``np.linalg.pinv`` for the same reason.
     """
-    j = _check_jac(jac)
-    return np.eye(j.shape[1]) - np.linalg.pinv(j, rcond=rcond) @ j
+    return _nullspace_projector(_check_jac(jac), rcond)
+
+
+def _nullspace_projector(J: np.ndarray, rcond: float = 1e-10) -> np.ndarray:
+    return np.eye(J.shape[1]) - np.linalg.pinv(J, rcond=rcond) @ J
 
 
 def adaptive_damping(
@@ -251,14 +264,32 @@ def dls_velocity(
     J = _check_jac(jac).copy()  # kept in the info; the caller may reuse its array
     v = finite_array("task twist", twist, J.shape[0])
     lam2 = positive("damping", damping, allow_zero=True)
-    if damping_max > 0:  # adaptive damping reads σ_min before the solve
-        lam2 = adaptive_damping(float(singular_values(J)[-1]), lam2, damping_max, sigma_threshold)
-    qdot = damped_pinv(J, lam2) @ v  # Jᵀ (J Jᵀ + λ² I)⁻¹ v
+    vn = None
     if nullspace_velocity is not None:
         vn = finite_array("nullspace velocity", nullspace_velocity, J.shape[1])
-        qdot = qdot + nullspace_projector(J) @ vn  # (I - J⁺ J) v_n
+    if max_joint_speed is not None:
+        positive("max_joint_speed", max_joint_speed)
+    return _dls_velocity(J, v, lam2, damping_max, sigma_threshold, max_joint_speed, vn)
+
+
+def _dls_velocity(
+    J: np.ndarray,
+    v: np.ndarray,
+    lam2: float,
+    damping_max: float,
+    sigma_threshold: float,
+    max_joint_speed: float | None,
+    vn: np.ndarray | None,
+) -> tuple[np.ndarray, DLSInfo]:
+    """:func:`dls_velocity` on checked input (``J`` owned by the caller's result)."""
+    if damping_max > 0:  # adaptive damping reads σ_min before the solve
+        s_min = float(np.linalg.svd(J, compute_uv=False)[-1])
+        lam2 = adaptive_damping(s_min, lam2, damping_max, sigma_threshold)
+    qdot = _damped_pinv(J, lam2) @ v  # Jᵀ (J Jᵀ + λ² I)⁻¹ v
+    if vn is not None:
+        qdot = qdot + _nullspace_projector(J) @ vn  # (I - J⁺ J) v_n
     raw = float(np.abs(qdot).max()) if qdot.size else 0.0
-    qdot, scaled = limit_joint_speed(qdot, max_joint_speed)
+    qdot, scaled = _limit_joint_speed(qdot, max_joint_speed)
     speed = float(max_joint_speed) if scaled else raw
     return qdot, DLSInfo(J, lam2, speed, raw, scaled, sigma_threshold)
 
@@ -268,11 +299,14 @@ def limit_joint_speed(qdot: np.ndarray, max_joint_speed: float | None) -> tuple[
 
     Returns the velocity and whether it was scaled; ``None`` means no limit.
     """
-    if max_joint_speed is None:
-        return qdot, False
-    limit = positive("max_joint_speed", max_joint_speed)
+    if max_joint_speed is not None:
+        positive("max_joint_speed", max_joint_speed)
+    return _limit_joint_speed(finite_array("joint velocity", qdot), max_joint_speed)
+
+
+def _limit_joint_speed(qdot: np.ndarray, limit: float | None) -> tuple[np.ndarray, bool]:
     fastest = float(np.abs(qdot).max()) if qdot.size else 0.0
-    if fastest <= limit:
+    if limit is None or fastest <= limit:
         return qdot, False
     return qdot * (limit / fastest), True
 
@@ -415,14 +449,18 @@ def velocity_to_position_targets(
     the joint ranges. ``data`` is not modified.
     """
     v = finite_array("joint velocity", qdot, arm.n)
+    return _position_targets(arm, data, v, positive("dt", dt), clip)
+
+
+def _position_targets(
+    arm: Arm, data: mujoco.MjData, qdot: np.ndarray, dt: float, clip: bool = True
+) -> np.ndarray:
     qpos = data.qpos.copy()
     qvel = np.zeros(arm.model.nv)
-    qvel[arm.dof_adr] = v
-    mujoco.mj_integratePos(arm.model, qpos, qvel, positive("dt", dt))
+    qvel[arm.dof_adr] = qdot
+    mujoco.mj_integratePos(arm.model, qpos, qvel, dt)
     q = qpos[arm.qpos_adr]
-    if clip:
-        q = np.clip(q, arm.joint_range[:, 0], arm.joint_range[:, 1])
-    return q
+    return np.clip(q, *_joint_bounds(arm)) if clip else q
 
 
 def diffik(
@@ -466,46 +504,24 @@ def diffik(
     if p.nullspace_gain is not None:  # K_n (q₀ - q), projected by dls_velocity
         Kn, q0 = _posture_terms(p, arm)
         null = Kn * (q0 - arm.q(data))
-    qdot, info = dls_velocity(
-        J,
-        twist,
-        damping=p.damping,
-        damping_max=p.damping_max,
-        sigma_threshold=p.sigma_threshold,
-        max_joint_speed=p.max_joint_speed,
-        nullspace_velocity=null,
+    # The parameters were checked when they were built, J and v are finite
+    # whenever the state and the target are: run the law without re-checking.
+    qdot, info = _dls_velocity(
+        J, twist, p.damping, p.damping_max, p.sigma_threshold, p.max_joint_speed, null
     )
-    q_target = velocity_to_position_targets(arm, data, qdot, p.integration_dt)
+    q_target = _position_targets(arm, data, qdot, p.integration_dt)
     command = q_target if p.output is Command.POSITION else qdot
     return DiffIKResult(command.copy(), p.output, qdot, q_target, e, twist, info)
 
 
-# Arrays derived from a parameter set, built on its first use and kept (the
-# parameters are frozen, so they cannot go stale): a control loop calls diffik
-# with the same parameters every step, and rebuilding K and K_n each time
-# cost more than the law. Keyed by the objects' identities; the entry holds
-# the objects, so an id cannot be reused while its entry lives. Bounded.
-_DERIVED: dict[tuple[int, ...], tuple[tuple, object]] = {}
-
-
-def _cached(owners: tuple, build):
-    """``build()`` once per ``owners`` (compared by identity); arrays come back read-only."""
-    slot = tuple(map(id, owners))
-    hit = _DERIVED.get(slot)
-    if hit is not None and all(a is b for a, b in zip(hit[0], owners, strict=True)):
-        return hit[1]
-    if len(_DERIVED) > 256:
-        _DERIVED.clear()
-    value = build()
-    for arr in value if isinstance(value, tuple) else (value,):
-        arr.setflags(write=False)
-    _DERIVED[slot] = (owners, value)
-    return value
+def _joint_bounds(arm: Arm) -> tuple[np.ndarray, np.ndarray]:
+    """The arm's joint ranges as ``(lo, hi)`` arrays."""
+    return derived((arm,), lambda: (arm.joint_range[:, 0].copy(), arm.joint_range[:, 1].copy()))
 
 
 def _twist_gain(p: DiffIKParams) -> np.ndarray:
     """``K = [pos_gain]*3 + [ori_gain]*3`` of the twist ``v = K e / integration_dt``."""
-    return _cached((p,), lambda: np.array([p.pos_gain] * 3 + [p.ori_gain] * 3))
+    return derived((p,), lambda: np.array([p.pos_gain] * 3 + [p.ori_gain] * 3))
 
 
 def _posture_terms(p: DiffIKParams, arm: Arm) -> tuple[np.ndarray, np.ndarray]:
@@ -515,4 +531,4 @@ def _posture_terms(p: DiffIKParams, arm: Arm) -> tuple[np.ndarray, np.ndarray]:
         kn = gains("nullspace_gain", p.nullspace_gain, arm.n)
         return np.array(kn), np.array(posture(arm, p.posture))  # copies: made read-only
 
-    return _cached((p, arm), build)
+    return derived((p, arm), build)

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import weakref
+from collections.abc import Callable
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -33,6 +35,35 @@ def gains(name: str, value, n: int, *, allow_zero: bool = True) -> np.ndarray:
         bound = ">= 0" if allow_zero else "> 0"
         raise InvalidInputError(f"{name} must be {bound}, got {arr}")
     return arr
+
+
+# Arrays derived from a parameter set (gain vectors, the posture target), built
+# on their first use and kept: the parameter objects are frozen, so the arrays
+# cannot go stale, and a control loop calls its controller with the same
+# parameters every step (rebuilding them each time cost more than the law).
+# Keyed by the owners' identities; an entry holds its owners, so their ids
+# cannot be reused while it lives. Bounded.
+_DERIVED: dict[tuple[int, ...], tuple[tuple, object]] = {}
+
+
+def derived(owners: tuple, build: Callable[[], Any]) -> Any:
+    """``build()`` once per ``owners`` (compared by identity); its arrays are made read-only.
+
+    ``owners`` are the immutable objects the value is computed from (a frozen
+    parameter set, an :class:`~labkit.robot.Arm`); ``build`` returns an array
+    or a tuple of arrays.
+    """
+    slot = tuple(map(id, owners))
+    hit = _DERIVED.get(slot)
+    if hit is not None:  # the entry keeps its owners alive, so these ids are theirs
+        return hit[1]
+    if len(_DERIVED) > 256:
+        _DERIVED.clear()
+    value = build()
+    for arr in value if isinstance(value, tuple) else (value,):
+        arr.setflags(write=False)
+    _DERIVED[slot] = (owners, value)
+    return value
 
 
 _LIMITS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()

@@ -39,15 +39,16 @@ damping, gravity compensation on. The controller is pure: it reads ``data``
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 
 from labkit.checks import finite_array, positive
-from labkit.controllers.joint_space import gains, posture, torque_limits
+from labkit.controllers.joint_space import derived, gains, posture, torque_limits
 from labkit.controllers.task_space import (
     TaskInertia,
+    _task_space_inertia,
     dynamic_nullspace,
     jac_dot_qdot,
     project_nullspace,
@@ -213,10 +214,11 @@ class OSCResult:
         ``N τ₀`` at the arm joints.
     inertia
         Λ.
-    eig_min
-        Smallest eigenvalue of ``Λ⁻¹`` (0 at a singularity).
-    near_singular
-        True when the singularity damping of Λ was active.
+    task_inertia
+        The :class:`TaskInertia` Λ came from; its diagnostics ``eig_min``
+        (smallest eigenvalue of ``Λ⁻¹``, 0 at a singularity) and
+        ``near_singular`` (the singularity damping of Λ was active) are
+        computed only when read (an eigen-decomposition the law does not need).
     unclipped
         The torque before clipping; ``clipped`` says whether clipping acted.
     form
@@ -232,11 +234,20 @@ class OSCResult:
     jdot_qdot: np.ndarray
     nullspace_torque: np.ndarray
     inertia: np.ndarray
-    eig_min: float
-    near_singular: bool
+    task_inertia: TaskInertia = field(repr=False)
     unclipped: np.ndarray
     clipped: bool
     form: str
+
+    @property
+    def eig_min(self) -> float:
+        """Smallest eigenvalue of ``Λ⁻¹`` (0 at a singularity); computed when read."""
+        return self.task_inertia.eig_min
+
+    @property
+    def near_singular(self) -> bool:
+        """True when the singularity damping of Λ was active; computed when read."""
+        return self.task_inertia.damped
 
 
 def opspace(
@@ -267,9 +278,9 @@ def opspace(
     rows = len(e)
     xd_d, xdd_d, tau_extra = _checked_extras(arm, rows, target_vel, target_acc, null_torque)
     J = site_jacobian(arm, data, rows, full=True)  # rows x nv, zero outside the arm
-    Kp, Kd = p.task_gains(rows)
+    Kp, Kd = derived((p, rows), lambda: p.task_gains(rows))
     a = Kp * (p.error_gain * e) + Kd * (xd_d - J @ data.qvel) + xdd_d
-    ti = task_space_inertia(arm.model, data, J, p.singular_damping)
+    ti = _task_space_inertia(arm.model, data, J, p.singular_damping)
     Lam = ti.inertia  # Λ = (J M⁻¹ Jᵀ)⁻¹
     N_tau0 = project_nullspace(J, ti, _posture_torque(arm, data, p, tau_extra))  # N τ₀
     h = _bias(arm, data, p)  # h: gravity, Coriolis/centrifugal (and springs) to cancel
@@ -292,8 +303,7 @@ def opspace(
         jdot_qdot=jdq,
         nullspace_torque=N_tau0[arm.dof_adr],
         inertia=Lam,
-        eig_min=ti.eig_min,
-        near_singular=ti.damped,
+        task_inertia=ti,
         unclipped=tau,
         clipped=bool(np.any(command != tau)),
         form=p.form,
@@ -326,10 +336,11 @@ def _posture_torque(arm: Arm, data: mujoco.MjData, p: OSCParams, extra: np.ndarr
     """
     tau0 = np.zeros(arm.model.nv)
     tau0[arm.dof_adr] = extra
-    null = p.null_gains(arm.n)
-    if null is not None:
-        knp, knd = null
-        tau0[arm.dof_adr] += knp * (posture(arm, p.posture) - arm.q(data)) - knd * arm.qdot(data)
+    if p.null_stiffness is not None:
+        knp, knd, q0 = derived(
+            (p, arm), lambda: (*p.null_gains(arm.n), np.array(posture(arm, p.posture)))
+        )
+        tau0[arm.dof_adr] += knp * (q0 - arm.q(data)) - knd * arm.qdot(data)
     return tau0
 
 

@@ -12,10 +12,11 @@
 ``M⁻¹ Jᵀ`` comes from ``mj_solveM`` (the sparse factor MuJoCo already has),
 never from an explicit inverse.
 
-Near a singularity ``Λ⁻¹`` loses rank and ``Λ`` blows up. Λ is computed from
-the eigen-decomposition ``Λ⁻¹ = V diag(μ_i) Vᵀ`` as
-``V diag(μ_i / (μ_i² + ε²)) Vᵀ``: the damped-least-squares filter of the
-diffik module applied to ``Λ⁻¹``. For ``μ_i >> ε`` this is the exact inverse
+Near a singularity ``Λ⁻¹`` loses rank and ``Λ`` blows up. With
+``Λ⁻¹ = V diag(μ_i) Vᵀ``, Λ is ``V diag(μ_i / (μ_i² + ε²)) Vᵀ``: the
+damped-least-squares filter of the diffik module applied to ``Λ⁻¹``,
+computed without the eigen-decomposition as ``(Λ⁻² + ε² I)⁻¹ Λ⁻¹`` (the
+same matrix function of the symmetric ``Λ⁻¹``). For ``μ_i >> ε`` this is the exact inverse
 (relative error ``(ε/μ_i)²``); in a singular direction (``μ_i -> 0``) the
 task force goes to zero instead of infinity, and it is never larger than
 ``1 / (2ε)``. ``ε = 0`` gives the exact inverse. mjctrl instead switches to
@@ -25,6 +26,7 @@ task force goes to zero instead of infinity, and it is never larger than
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import mujoco
 import numpy as np
@@ -81,9 +83,14 @@ def solve_m(model: mujoco.MjModel, data: mujoco.MjData, rhs: np.ndarray) -> np.n
     return x.T
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class TaskInertia:
     """``Λ`` and what it took to compute it.
+
+    The diagnostics (``eig_min``, ``damped``) need an eigen-decomposition
+    the law does not: they are computed from ``inverse`` the first time one
+    of them is read, then kept, so a control loop that never reads them
+    never pays for them.
 
     Attributes
     ----------
@@ -93,17 +100,25 @@ class TaskInertia:
         ``Λ⁻¹ = J M⁻¹ Jᵀ``.
     minv_jt
         ``M⁻¹ Jᵀ`` (nv x rows), from ``mj_solveM``.
-    eig_min
-        Smallest eigenvalue of ``Λ⁻¹`` (0 at a singularity).
-    damped
-        True when ε changed some direction by more than 1 %.
+    singular_damping
+        The ε Λ was damped with.
     """
 
     inertia: np.ndarray
     inverse: np.ndarray
     minv_jt: np.ndarray
-    eig_min: float
-    damped: bool
+    singular_damping: float = 0.0
+
+    @cached_property
+    def eig_min(self) -> float:
+        """Smallest eigenvalue of ``Λ⁻¹`` (0 at a singularity)."""
+        return max(float(np.linalg.eigvalsh(self.inverse)[0]), 0.0)
+
+    @property
+    def damped(self) -> bool:
+        """True when ε changed some direction by more than 1 % (``μ_min < 10 ε``)."""
+        eps = self.singular_damping
+        return bool(eps > 0 and self.eig_min < 10.0 * eps)
 
 
 def task_space_inertia(
@@ -118,19 +133,29 @@ def task_space_inertia(
     if J.ndim != 2 or J.shape[1] != model.nv:
         raise InvalidInputError(f"Jacobian must have shape (m, nv={model.nv}), got {J.shape}")
     eps = positive("singular_damping", singular_damping, allow_zero=True)
+    return _task_space_inertia(model, data, J, eps)
+
+
+def _task_space_inertia(
+    model: mujoco.MjModel, data: mujoco.MjData, J: np.ndarray, eps: float
+) -> TaskInertia:
+    """:func:`task_space_inertia` on a checked Jacobian."""
     minv_jt = solve_m(model, data, J.T)
-    lam_inv = J @ minv_jt
-    lam_inv = 0.5 * (lam_inv + lam_inv.T)  # symmetric up to rounding; make eigh see it exactly
-    mu, V = np.linalg.eigh(lam_inv)
-    mu = np.maximum(mu, 0.0)  # PSD in exact arithmetic; eigh sorts ascending
-    if eps == 0 and mu[0] <= 1e-12 * max(mu[-1], 1e-300):
+    A = J @ minv_jt  # Λ⁻¹ = J M⁻¹ Jᵀ
+    A = 0.5 * (A + A.T)  # symmetric up to rounding; make it exactly so
+    if eps > 0:
+        # V diag(μ/(μ² + ε²)) Vᵀ is the matrix function (A² + ε² I)⁻¹ A of the
+        # symmetric A: one solve, no eigen-decomposition.
+        lam = np.linalg.solve(A @ A + (eps * eps) * np.eye(len(A)), A)
+        return TaskInertia(0.5 * (lam + lam.T), A, minv_jt, eps)
+    ti = TaskInertia(np.empty_like(A), A, minv_jt, 0.0)
+    if ti.eig_min <= 1e-12 * max(float(np.abs(A).max()), 1e-300):
         raise InvalidInputError(
             "the task Jacobian is singular here, so Λ = (J M⁻¹ Jᵀ)⁻¹ does not exist; "
             "use singular_damping > 0"
         )
-    filt = mu / (mu * mu + eps * eps) if eps > 0 else 1.0 / mu
-    damped = bool(eps > 0 and mu[0] < 10.0 * eps)  # (ε/μ)² > 1 %
-    return TaskInertia((V * filt) @ V.T, lam_inv, minv_jt, float(mu[0]), damped)
+    ti.inertia[:] = np.linalg.inv(A)
+    return ti
 
 
 def dynamic_nullspace(jac, minv_jt, inertia) -> np.ndarray:
