@@ -438,7 +438,7 @@ def pose_error(pos, quat, target_pos, target_quat) -> np.ndarray:
     """
     tp = finite_array("target position", target_pos, 3)
     tq = finite_array("target quaternion", target_quat, 4)
-    if np.linalg.norm(tq) < 1e-9:
+    if tq @ tq < 1e-18:  # |q| < 1e-9
         raise InvalidInputError("target quaternion has zero norm; pass a unit quaternion")
     err = np.empty(6)
     err[:3] = tp - np.asarray(pos, dtype=float)

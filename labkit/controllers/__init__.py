@@ -9,7 +9,8 @@ result dataclass whose ``command`` (one value per arm joint) and ``kind``
 The shared pieces have their own public modules: :mod:`~labkit.controllers.task_space`
 (task error, site Jacobian, task-space inertia Λ, dynamically consistent
 nullspace, J̇q̇), :mod:`~labkit.controllers.joint_space` (gain vectors, torque
-limits, posture target), and for QP IK :mod:`~labkit.controllers.qp_tasks`,
+limits, posture target), :mod:`~labkit.controllers.dls` (damped least squares),
+and for QP IK :mod:`~labkit.controllers.qp_tasks`,
 :mod:`~labkit.controllers.qp_limits`, :mod:`~labkit.controllers.qp_solver` and
 :mod:`~labkit.controllers.qp_settings` (what :class:`QPIK` and :class:`MinkIK` share).
 SE(3)/SO(3) maths is in :mod:`labkit.spatial`. Standing control of a floating
@@ -20,15 +21,17 @@ from labkit.controllers.diffik import (
     MJCTRL_KN,
     DiffIKParams,
     DiffIKResult,
+    diffik,
+    velocity_to_position_targets,
+)
+from labkit.controllers.dls import (
     DLSInfo,
     adaptive_damping,
     damped_pinv,
     damped_pinv_left,
     damped_pinv_right,
-    diffik,
     dls_velocity,
     nullspace_projector,
-    velocity_to_position_targets,
 )
 from labkit.controllers.impedance import ImpedanceParams, ImpedanceResult, cartesian_impedance
 from labkit.controllers.iterative_ik import (

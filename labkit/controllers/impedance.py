@@ -30,8 +30,8 @@ import mujoco
 import numpy as np
 
 from labkit.checks import finite_array, positive
-from labkit.controllers.joint_space import gains, torque_limits
-from labkit.controllers.task_space import site_jacobian, task_error, task_space_inertia
+from labkit.controllers.joint_space import derived, gains, torque_limits
+from labkit.controllers.task_space import damped_task_inertia, site_jacobian, task_error
 from labkit.robot import Arm, Command, joint_bias
 
 
@@ -168,13 +168,21 @@ def impedance_gains(
     """
     blocks = [("pos", p.pos_stiffness, p.pos_damping), ("ori", p.ori_stiffness, p.ori_damping)]
     blocks = blocks[: rows // 3]
+    # K and the given dampings depend on the frozen parameters only: built once.
+    K, given = derived((p, rows), lambda: _fixed_gains(blocks))
+    if not any(d is None for _, _, d in blocks):
+        return K, given
+    jac = site_jacobian(arm, data, rows, full=True)
+    lam = damped_task_inertia(arm.model, data, jac, 1e-3).inertia
+    D = p.damping_ratio * 2.0 * np.sqrt(K * np.maximum(np.diag(lam), 0.0))
+    return K, np.where(np.isnan(given), D, given)  # given damping overrides block by block
+
+
+def _fixed_gains(blocks: list) -> tuple[np.ndarray, np.ndarray]:
+    """``K`` and the given damping of each block (NaN where it defaults to critical)."""
     K = np.concatenate([gains(f"{name}_stiffness", k, 3) for name, k, _ in blocks])
-    D = np.empty(rows)
-    if any(d is None for _, _, d in blocks):
-        jac = site_jacobian(arm, data, rows, full=True)
-        lam = task_space_inertia(arm.model, data, jac, 1e-3).inertia
-        D[:] = p.damping_ratio * 2.0 * np.sqrt(K * np.maximum(np.diag(lam), 0.0))
+    given = np.full(len(K), np.nan)
     for k, (name, _, d) in enumerate(blocks):
-        if d is not None:  # given damping overrides the default block by block
-            D[3 * k : 3 * k + 3] = gains(f"{name}_damping", d, 3)
-    return K, D
+        if d is not None:
+            given[3 * k : 3 * k + 3] = gains(f"{name}_damping", d, 3)
+    return K, given

@@ -31,7 +31,7 @@ import mujoco
 import numpy as np
 
 from labkit.checks import finite_array, positive
-from labkit.controllers.diffik import damped_pinv
+from labkit.controllers.dls import damped_pinv
 from labkit.controllers.task_space import site_jacobian, task_error
 from labkit.errors import InvalidInputError
 from labkit.robot import Arm, Command

@@ -48,7 +48,7 @@ from labkit.checks import finite_array, positive
 from labkit.controllers.joint_space import derived, gains, posture, torque_limits
 from labkit.controllers.task_space import (
     TaskInertia,
-    _task_space_inertia,
+    damped_task_inertia,
     dynamic_nullspace,
     jac_dot_qdot,
     project_nullspace,
@@ -280,17 +280,18 @@ def opspace(
     J = site_jacobian(arm, data, rows, full=True)  # rows x nv, zero outside the arm
     Kp, Kd = derived((p, rows), lambda: p.task_gains(rows))
     a = Kp * (p.error_gain * e) + Kd * (xd_d - J @ data.qvel) + xdd_d
-    ti = _task_space_inertia(arm.model, data, J, p.singular_damping)
+    ti = damped_task_inertia(arm.model, data, J, p.singular_damping)
     Lam = ti.inertia  # Λ = (J M⁻¹ Jᵀ)⁻¹
     N_tau0 = project_nullspace(J, ti, _posture_torque(arm, data, p, tau_extra))  # N τ₀
     h = _bias(arm, data, p)  # h: gravity, Coriolis/centrifugal (and springs) to cancel
     if p.form == "bias":  # mjctrl: τ = Jᵀ Λ a + N τ₀ + h
-        jdq = mu_p = np.zeros(rows)
-        tau = J.T @ (Lam @ a) + N_tau0 + h
+        jdq, mu_p, F = np.zeros(rows), np.zeros(rows), Lam @ a
+        tau = J.T @ F + N_tau0 + h
     else:  # τ = Jᵀ (Λ a + μ + p) + N τ₀ + N h, with μ + p = Λ J M⁻¹ h - Λ J̇ q̇
         jdq = jac_dot_qdot(arm, data, rows, p.jdot)
         mu_p = Lam @ (ti.minv_jt.T @ h) - Lam @ jdq
-        tau = J.T @ (Lam @ a + mu_p) + (N_tau0 + project_nullspace(J, ti, h))
+        F = Lam @ a + mu_p
+        tau = J.T @ F + (N_tau0 + project_nullspace(J, ti, h))
     tau = tau[arm.dof_adr]
     command = np.clip(tau, *torque_limits(arm)) if p.clip else tau.copy()
     return OSCResult(
@@ -298,7 +299,7 @@ def opspace(
         kind=Command.TORQUE,
         error=e,
         task_accel=a,
-        task_force=Lam @ a + mu_p,
+        task_force=F,
         task_bias=mu_p,
         jdot_qdot=jdq,
         nullspace_torque=N_tau0[arm.dof_adr],

@@ -26,7 +26,7 @@ import mujoco
 import numpy as np
 
 from labkit.checks import finite_array, positive
-from labkit.controllers.joint_space import gains, torque_limits
+from labkit.controllers.joint_space import derived, gains, torque_limits
 from labkit.errors import InvalidInputError
 from labkit.robot import Arm, Command, joint_bias, mass_matrix
 
@@ -133,12 +133,12 @@ def joint_pd(
     qd = finite_array("desired joint positions", q_des, arm.n)
     vd = np.zeros(arm.n) if qd_des is None else finite_array("desired velocities", qd_des, arm.n)
     ff = np.zeros(arm.n) if tau_ff is None else finite_array("feed-forward torque", tau_ff, arm.n)
-    kp = gains("kp", p.kp, arm.n)
+    kp = derived((p, arm), lambda: gains("kp", p.kp, arm.n).copy())  # built once
     if p.kd is None:
         m_ii = np.diag(mass_matrix(arm.model, data))[arm.dof_adr]
         kd = p.damping_ratio * 2.0 * np.sqrt(kp * m_ii)
     else:
-        kd = gains("kd", p.kd, arm.n)
+        kd = derived((p, arm, "kd"), lambda: gains("kd", p.kd, arm.n).copy())
     err = qd - arm.q(data)
     fb = kp * err + kd * (vd - arm.qdot(data))
     bias = joint_bias(arm.model, data)[arm.dof_adr] if p.bias_compensation else np.zeros(arm.n)

@@ -133,13 +133,17 @@ def task_space_inertia(
     if J.ndim != 2 or J.shape[1] != model.nv:
         raise InvalidInputError(f"Jacobian must have shape (m, nv={model.nv}), got {J.shape}")
     eps = positive("singular_damping", singular_damping, allow_zero=True)
-    return _task_space_inertia(model, data, J, eps)
+    return damped_task_inertia(model, data, J, eps)
 
 
-def _task_space_inertia(
+def damped_task_inertia(
     model: mujoco.MjModel, data: mujoco.MjData, J: np.ndarray, eps: float
 ) -> TaskInertia:
-    """:func:`task_space_inertia` on a checked Jacobian."""
+    """:func:`task_space_inertia` on a checked Jacobian (rows x nv) and ε >= 0.
+
+    What the controllers call: their Jacobian comes from ``mj_jacSite`` and
+    their ε was checked when their parameters were built.
+    """
     minv_jt = solve_m(model, data, J.T)
     A = J @ minv_jt  # Λ⁻¹ = J M⁻¹ Jᵀ
     A = 0.5 * (A + A.T)  # symmetric up to rounding; make it exactly so
