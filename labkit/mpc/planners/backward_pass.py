@@ -1,13 +1,40 @@
 """iLQG's backward pass: the Riccati recursion with ``Quu + mu I`` and box-clamped controls.
 
-This is the part of S2.8 a student reads beside the chapter's equations
-(``Qxx, Qux, Quu, k, K, Vx, Vxx``); MJPC's counterpart is
-``iLQGBackwardPass::RiccatiStep`` in ``mjpc/planners/ilqg/backward_pass.cc``.
-:class:`labkit.mpc.planners.ilqg.ILQG` calls :func:`backward_pass` once per
+This is the part of S2.8 a student reads beside the chapter's equations. It
+comes in two forms that compute the same numbers (a test holds them equal):
+
+:func:`riccati` with :func:`riccati_step` (the reference)
+    One function per time step in the chapter's variables ``Qx, Qu, Qxx,
+    Qux, Quu, k, K, Vx, Vxx``, laid out as MJPC's
+    ``iLQGBackwardPass::RiccatiStep`` (``mjpc/planners/ilqg/backward_pass.cc``;
+    ``iLQGBackwardPass::Riccati`` is its loop): the quadratic model ``Q``,
+    regularise, solve for the gains, update the cost-to-go.
+:func:`backward_pass` (the augmented form)
+    The same recursion on the augmented vector ``z = [dx; 1; du]``: one
+    matrix ``Q_t`` holds every coefficient of the model and one product
+    ``M_t = S^T Q_t S`` is the value update (exercise 4 reads it). Fewer,
+    larger matrix products, so fewer NumPy calls per step.
+
+:data:`FORMS` names both; ``ILQG.backward_form`` is the one switch between them.
+
+**Which Q_uu goes where.** The gains use the regularised ``Quu + mu I``
+(that is the point of ``mu``: a positive definite model, a shorter step).
+The cost-to-go ``Vx, Vxx`` and the expected decrease ``dV`` use the
+*unregularised* ``Quu``, as MJPC's ``RiccatiStep`` does (Tassa, Erez and
+Todorov 2012, eq. 11): ``V`` is then the value of the true quadratic model
+under the regularised policy, and ``dV`` predicts the true model's decrease,
+which is what the line search's ratio ``z = actual / expected`` compares
+with. (Putting ``Quu + mu I`` there instead collapses the update to the
+Schur complement ``Vx = Qx + K^T Qu``, ``Vxx = Qxx + K^T Qux``; exercise 5
+accepts both, they agree as ``mu -> 0``.)
+
+:class:`labkit.mpc.planners.ilqg.ILQG` calls the backward pass once per
 iteration and raises ``mu`` when it fails.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 
@@ -33,6 +60,132 @@ def _solve_pd(Q: np.ndarray, rhs: np.ndarray, t: int) -> np.ndarray:
     except np.linalg.LinAlgError:
         raise BackwardPassFailure(t) from None
     return np.linalg.solve(Q, rhs)
+
+
+def gains(
+    Quu_reg: np.ndarray,
+    Qu: np.ndarray,
+    Qux: np.ndarray,
+    u: np.ndarray,
+    bounds: tuple[np.ndarray, np.ndarray] | None,
+    t: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Feedforward ``k`` and feedback ``K`` from the regularised model, controls kept in the box.
+
+    Unconstrained: ``k = -Quu_reg⁻¹ Qu``, ``K = -Quu_reg⁻¹ Qux``. With bounds
+    ``(lo, hi)`` on ``u + k`` this is one active-set pass of the box QP MJPC
+    solves (``mju_boxQP``): controls that ``k`` would push onto or past a bound
+    are fixed there and get no feedback, and the free ones are re-solved with
+    the clamped ones' contribution moved to the right-hand side.
+
+    Raises
+    ------
+    BackwardPassFailure
+        When ``Quu_reg`` (or its free block) is not positive definite.
+    """
+    G = -_solve_pd(Quu_reg, np.column_stack([Qux, Qu]), t)  # [K k]
+    K, k = G[:, :-1], G[:, -1]
+    if bounds is None:
+        return k, K
+    lo, hi = bounds
+    u_new = u + k
+    clamped = (u_new <= lo) | (u_new >= hi)
+    if not clamped.any():
+        return k, K
+    k = np.clip(u_new, lo, hi) - u
+    K = np.zeros_like(K)
+    free = ~clamped
+    if free.any():
+        rhs = np.column_stack([Qux[free], Qu[free] + Quu_reg[np.ix_(free, clamped)] @ k[clamped]])
+        Gf = -_solve_pd(Quu_reg[np.ix_(free, free)], rhs, t)
+        K[free], k[free] = Gf[:, :-1], Gf[:, -1]
+    return k, K
+
+
+class RiccatiStep(NamedTuple):
+    """One step of :func:`riccati_step`: the model ``Q``, the gains, the new cost-to-go."""
+
+    Qx: np.ndarray
+    Qu: np.ndarray
+    Qxx: np.ndarray
+    Qux: np.ndarray
+    Quu: np.ndarray
+    k: np.ndarray
+    K: np.ndarray
+    Vx: np.ndarray
+    Vxx: np.ndarray
+    dV: tuple[float, float]
+
+
+def riccati_step(
+    Vx: np.ndarray,
+    Vxx: np.ndarray,
+    A: np.ndarray,
+    B: np.ndarray,
+    lx: np.ndarray,
+    lu: np.ndarray,
+    lxx: np.ndarray,
+    lux: np.ndarray,
+    luu: np.ndarray,
+    mu: float,
+    u: np.ndarray,
+    bounds: tuple[np.ndarray, np.ndarray] | None = None,
+    t: int = 0,
+) -> RiccatiStep:
+    """One step of the Riccati recursion, in the order of MJPC's ``RiccatiStep``.
+
+    Parameters
+    ----------
+    Vx, Vxx
+        The next step's cost-to-go ``V'_x``, ``V'_xx``.
+    A, B
+        This step's dynamics Jacobians.
+    lx, lu, lxx, lux, luu
+        This step's cost derivatives (``lux`` is ``nu x ndx``).
+    mu
+        Control regularisation: the gains use ``Quu + mu I``.
+    u, bounds
+        The nominal control and ``(lo, hi)`` bounds, or ``None``; see :func:`gains`.
+    t
+        The step's index (reported by :class:`BackwardPassFailure`).
+    """
+    # ----- the quadratic model Q of this step (Gauss-Newton: no f_xx terms) ----- #
+    Qx = lx + A.T @ Vx
+    Qu = lu + B.T @ Vx
+    Qxx = lxx + A.T @ Vxx @ A
+    Qux = lux + B.T @ Vxx @ A
+    Quu = luu + B.T @ Vxx @ B
+    # ----- regularise the matrix the gains invert ----- #
+    Quu_reg = Quu + mu * np.eye(len(Quu))
+    # ----- gains: k = -Quu_reg⁻¹ Qu, K = -Quu_reg⁻¹ Qux (box-clamped) ----- #
+    k, K = gains(Quu_reg, Qu, Qux, u, bounds, t)
+    # ----- cost-to-go, with the unregularised Quu (module docstring) ----- #
+    dV = (float(k @ Qu), 0.5 * float(k @ Quu @ k))
+    Vx = Qx + K.T @ (Quu @ k + Qu) + Qux.T @ k
+    Vxx = Qxx + K.T @ Quu @ K + K.T @ Qux + Qux.T @ K
+    Vxx = 0.5 * (Vxx + Vxx.T)  # symmetrise, as MJPC does
+    return RiccatiStep(Qx, Qu, Qxx, Qux, Quu, k, K, Vx, Vxx, dV)
+
+
+def riccati(A, B, d, mu, U, ctrl_range):
+    """The backward pass by :func:`riccati_step`, from the final cost backwards (the reference).
+
+    Same parameters, returns and failure as :func:`backward_pass`; MJPC's
+    ``iLQGBackwardPass::Riccati`` is this loop. ``V`` starts at the final
+    point's cost, ``Vx = fx``, ``Vxx = fxx``.
+    """
+    H, ndx, nu = B.shape
+    bounds = None if ctrl_range is None else (ctrl_range[:, 0], ctrl_range[:, 1])
+    k, K = np.empty((H, nu)), np.empty((H, nu, ndx))
+    Vx, Vxx = d.fx, d.fxx
+    dV1 = dV2 = 0.0
+    for t in range(H - 1, -1, -1):
+        step = riccati_step(
+            Vx, Vxx, A[t], B[t], d.lx[t], d.lu[t], d.lxx[t], d.lux[t], d.luu[t], mu, U[t], bounds, t
+        )
+        k[t], K[t], Vx, Vxx = step.k, step.K, step.Vx, step.Vxx
+        dV1, dV2 = dV1 + step.dV[0], dV2 + step.dV[1]
+    return k, K, dV1, dV2
 
 
 def backward_pass(A, B, d, mu, U, ctrl_range):
@@ -97,46 +250,15 @@ def backward_pass(A, B, d, mu, U, ctrl_range):
     S = np.zeros((n, m))
     S[:m, :m] = np.eye(m)
     Su = S[m:]  # the gain rows of S, a view
-    lo = hi = None
-    if ctrl_range is not None:
-        lo, hi = ctrl_range[:, 0], ctrl_range[:, 1]
+    bounds = None if ctrl_range is None else (ctrl_range[:, 0], ctrl_range[:, 1])
     eye_mu = mu * np.eye(nu)
-    scalar = nu == 1
-    u0 = U[:, 0].tolist() if scalar else None
-    lo0, hi0 = (float(lo[0]), float(hi[0])) if scalar and lo is not None else (None, None)
     rows = zip(range(H - 1, -1, -1), Qs[::-1], F[::-1], FT[::-1], L[::-1], G[::-1], strict=True)
     for t, Q, Ft, FTt, Lt, Gt in rows:
         np.matmul(FTt, M @ Ft, out=Q)
         Q += Lt
-        if scalar:  # one control: plain division, no factorisation
-            q = float(Q[m, m]) + mu
-            if not q > 0:
-                raise BackwardPassFailure(t)
-            np.multiply(Q[m:, :m], -1.0 / q, out=Su)
-            if lo0 is not None:
-                u_new = u0[t] + float(Su[0, ndx])
-                if u_new <= lo0 or u_new >= hi0:
-                    Su[0, :ndx] = 0.0
-                    Su[0, ndx] = min(max(u_new, lo0), hi0) - u0[t]
-        else:
-            Quu_reg = Q[m:, m:] + eye_mu
-            np.negative(_solve_pd(Quu_reg, Q[m:, :m], t), out=Su)
-            if lo is not None:
-                u_new = U[t] + Su[:, ndx]
-                clamped = (u_new <= lo) | (u_new >= hi)
-                if clamped.any():
-                    # One active-set pass of a box QP: fix the clamped controls at their
-                    # bounds, re-solve for the free ones; clamped rows get no feedback.
-                    kt = np.clip(u_new, lo, hi) - U[t]
-                    free = ~clamped
-                    Gc = np.zeros((nu, m))
-                    Gc[:, ndx] = kt
-                    if free.any():
-                        Qff = Quu_reg[np.ix_(free, free)]
-                        rhs = Q[m:, :m][free].copy()
-                        rhs[:, ndx] += Quu_reg[np.ix_(free, clamped)] @ kt[clamped]
-                        Gc[free] = -_solve_pd(Qff, rhs, t)
-                    Su[:] = Gc
+        # The gain rows [K k] of S, box-clamped (the same rule as riccati_step).
+        k_t, K_t = gains(Q[m:, m:] + eye_mu, Q[m:, ndx], Q[m:, :ndx], U[t], bounds, t)
+        Su[:, :ndx], Su[:, ndx] = K_t, k_t
         Gt[:] = Su
         # S^T Q S is symmetric up to rounding, which does not accumulate: no re-symmetrising.
         M = S.T @ (Q @ S)
@@ -147,3 +269,7 @@ def backward_pass(A, B, d, mu, U, ctrl_range):
     dV1 = float(np.einsum("tu,tu->", k, Qu))
     dV2 = 0.5 * float(np.einsum("tu,tuv,tv->", k, Quu, k))
     return k, K, dV1, dV2
+
+
+#: The two forms of the backward pass (module docstring); ``ILQG.backward_form`` picks one.
+FORMS = {"riccati": riccati, "augmented": backward_pass}

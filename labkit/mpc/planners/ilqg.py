@@ -67,8 +67,13 @@ import numpy as np
 from labkit.checks import finite_array
 from labkit.errors import InvalidInputError
 from labkit.mpc.derivatives import cost_derivatives, uses_sensors
-from labkit.mpc.planners.backward_pass import BackwardPassFailure, backward_pass
+from labkit.mpc.planners.backward_pass import (  # backward_pass: the notebooks import it here
+    FORMS,
+    BackwardPassFailure,
+    backward_pass,  # noqa: F401
+)
 from labkit.mpc.planners.base import Evaluated, Iteration, Planner, Stats
+from labkit.mpc.planners.stopwatch import Stopwatch
 from labkit.mpc.planners.tunable import Tunable
 from labkit.mpc.task import CostBreakdown
 from labkit.mpc.trajectory import Policy
@@ -126,6 +131,12 @@ class ILQG(Planner):
     }
     LINE_SEARCHES = ("backtrack", "parallel")
     MU_SCHEDULES = ("mjpc", "labkit")
+    #: Which form of the backward pass runs (:data:`~labkit.mpc.planners.backward_pass.FORMS`):
+    #: ``"augmented"`` (default, fewer NumPy calls per step) or ``"riccati"``, the
+    #: reference in the chapter's variables. Both give the same gains (a test holds them
+    #: equal); set it on an instance (``planner.backward_form = "riccati"``) to step
+    #: through the reference.
+    backward_form: str = "augmented"
     tunables: ClassVar[tuple[Tunable, ...]] = (
         *Planner.tunables,
         Tunable(
@@ -293,17 +304,28 @@ class ILQG(Planner):
         )
         return ev, len(evs) - 1, float(a), len(evs)
 
-    def iterate(self, x0: np.ndarray, t0: float | None = None) -> Iteration:
-        """One iLQG iteration from state ``x0``."""
-        t_start = time.perf_counter()
-        x0 = self.check_state(x0)
-        t0 = self.start_time(x0, t0)
-        if hasattr(self.sim, "t0"):
-            self.sim.t0 = t0
-        H, dt = self.steps, self.sim.dt
-        cold = self.policy is None
+    def _backward(self, A, B, d, U):
+        """The backward pass, restarted with a larger ``mu`` while it fails.
+
+        Returns ``(k, K, dV1, dV2, failures)``; ``k`` and ``K`` are ``None``
+        when it gave up (``mu_max`` or ``max_backward_tries`` reached).
+        """
+        backward = FORMS[self.backward_form]
+        failures = 0
+        while True:
+            try:
+                return (*backward(A, B, d, self.mu, U, self.ctrl_range), failures)
+            except BackwardPassFailure:
+                failures += 1
+                s = self.settings
+                if self.mu >= s["mu_max"] or failures >= s["max_backward_tries"]:
+                    return None, None, 0.0, 0.0, failures
+                self._increase()
+
+    def _first_nominal(self, t0: float) -> np.ndarray:
+        """The nominal controls, with seeded noise on the very first one (``init_noise``)."""
         U = self.nominal(t0)
-        if cold and self.settings["init_noise"] > 0:
+        if self.policy is None and self.settings["init_noise"] > 0:
             r = self.ctrl_range
             half = (
                 np.ones(self.sim.nu)
@@ -312,71 +334,57 @@ class ILQG(Planner):
             )
             noise = self.rng.standard_normal(U.shape) * self.settings["init_noise"] * half
             U = self.clamp(U + noise)
+        return U
+
+    def iterate(self, x0: np.ndarray, t0: float | None = None) -> Iteration:
+        """One iLQG iteration from state ``x0``: derivatives, backward pass, line search, mu."""
+        clock = Stopwatch("rollout", "derivatives", "backward", "cost", "update")
+        x0 = self.check_state(x0)
+        t0 = self.start_time(x0, t0)
+        if hasattr(self.sim, "t0"):
+            self.sim.t0 = t0
+        H = self.steps
+        U = self._first_nominal(t0)
         nom = self.evaluate(x0, U[None])
-        J0 = float(nom.cost.total[0])
-        X, S = nom.X[0], nom.S[0]
-        t_roll = nom.t_rollout
-        t_cost = nom.t_cost
+        clock.add("rollout", nom.t_rollout)
+        clock.add("cost", nom.t_cost)
+        J0, X, S = float(nom.cost.total[0]), nom.X[0], nom.S[0]
 
-        t = time.perf_counter()
-        use_sensors = self._uses_sensors()
-        A, B, C, D = self.sim.derivatives(X, U, sensors=use_sensors)
-        t_deriv = time.perf_counter() - t
-        t = time.perf_counter()
-        d = cost_derivatives(self.task, self.sim, X, U, S, C, D)
-        t_cost += time.perf_counter() - t
-
-        t = time.perf_counter()
-        failures = 0
-        while True:
-            try:
-                k, K, dV1, dV2 = backward_pass(A, B, d, self.mu, U, self.ctrl_range)
-                break
-            except BackwardPassFailure:
-                failures += 1
-                if (
-                    self.mu >= self.settings["mu_max"]
-                    or failures >= self.settings["max_backward_tries"]
-                ):
-                    k = K = None
-                    break
-                self._increase()
-        t_back = time.perf_counter() - t
+        with clock("derivatives"):
+            A, B, C, D = self.sim.derivatives(X, U, sensors=self._uses_sensors())
+        with clock("cost"):
+            d = cost_derivatives(self.task, self.sim, X, U, S, C, D)
+        with clock("backward"):
+            k, K, dV1, dV2, failures = self._backward(A, B, d, U)
 
         accepted, step, expected, ratio, tried = False, 0.0, 0.0, float("nan"), 0
         new_U, new_X, J1, terms = U, X, J0, self.terms(nom, 0)
         ev_best = traces = ev = None
-        t_update = 0.0
         converged = k is not None and -(dV1 + dV2) / H <= self.settings["tolerance"] * abs(J0)
         if converged:  # nothing was tried, nothing failed: mu stays
             expected = -(dV1 + dV2) / H
         elif k is not None:
             ev, best, a, tried = self._line_search(x0, U, X, k, K, J0)
-            t_roll += ev.t_rollout
-            t_cost += ev.t_cost
-            t = time.perf_counter()
-            costs = ev.cost.total
-            traces = self.traces(ev)
-            if costs[best] < J0:  # never accept a step that does not lower the cost
-                accepted = True
-                step = a
-                new_U, new_X, J1 = ev.U[best].copy(), ev.X[best].copy(), float(costs[best])
-                terms = self.terms(ev, best)
-                ev_best = best
-            # Expected decrease of the summed cost, in the reported (mean) units.
-            expected = -(a * dV1 + a * a * dV2) / H
-            ratio = (J0 - float(costs[best])) / expected if expected > 0 else float("nan")
-            self.update_mu(ratio, step, accepted)
-            t_update = time.perf_counter() - t
-        t = time.perf_counter()
-        # Feedback about the new nominal (zero when the backward pass failed).
-        gains = K if K is not None else np.zeros((H, self.sim.nu, self.sim.ndx))
-        self.policy = Policy(
-            t0=t0, dt=dt, ctrl=new_U, states=new_X, K=gains, ctrl_range=self.ctrl_range
-        )
-        self.iteration += 1
-        t_update += time.perf_counter() - t
-        t_end = time.perf_counter()
+            clock.add("rollout", ev.t_rollout)
+            clock.add("cost", ev.t_cost)
+            with clock("update"):
+                costs = ev.cost.total
+                traces = self.traces(ev)
+                if costs[best] < J0:  # never accept a step that does not lower the cost
+                    accepted, step, ev_best = True, a, best
+                    new_U, new_X, J1 = ev.U[best].copy(), ev.X[best].copy(), float(costs[best])
+                    terms = self.terms(ev, best)
+                # Expected decrease of the summed cost, in the reported (mean) units.
+                expected = -(a * dV1 + a * a * dV2) / H
+                ratio = (J0 - float(costs[best])) / expected if expected > 0 else float("nan")
+                self.update_mu(ratio, step, accepted)
+        with clock("update"):
+            # Feedback about the new nominal (zero when the backward pass failed).
+            gains = K if K is not None else np.zeros((H, self.sim.nu, self.sim.ndx))
+            self.policy = Policy(
+                t0=t0, dt=self.sim.dt, ctrl=new_U, states=new_X, K=gains, ctrl_range=self.ctrl_range
+            )
+            self.iteration += 1
         stats = Stats(
             planner=self.name,
             iteration=self.iteration,
@@ -384,14 +392,7 @@ class ILQG(Planner):
             nominal_cost=J0,
             improvement=J0 - J1,
             terms=terms,
-            times={
-                "rollout": t_roll,
-                "derivatives": t_deriv,
-                "backward": t_back,
-                "cost": t_cost,
-                "update": t_update,
-                "total": t_end - t_start,
-            },
+            times=clock.times(),
             extra={
                 "mu": self.mu,
                 "step": step,
