@@ -425,3 +425,24 @@ def test_diagnostics_are_computed_only_when_read():
     _, late = dls_velocity(j, u[:, 0], damping=1e-4)
     j[:] = 0.0  # the caller reusing its array does not change the diagnostics
     assert late.sigma_max == pytest.approx(1.5) and late.sigma_min == pytest.approx(0.01)
+
+
+def test_gains_built_once_per_parameter_set_never_go_stale():
+    """The cached K_n and q₀ belong to one (params, arm) pair; the caller's arrays stay theirs."""
+    m, d, arm = _setup("panda_position")
+    q0 = arm.q(d).copy()
+    params = DiffIKParams.mjctrl_nullspace(posture=q0, output="velocity", max_joint_speed=None)
+    pos, quat = site_pose(m, d, arm.site_id)
+    first = diffik(arm, d, pos + 0.05, quat, params)
+    again = diffik(arm, d, pos + 0.05, quat, params)
+    np.testing.assert_array_equal(first.qdot, again.qdot)
+    assert q0.flags.writeable  # the cache copies what it keeps read-only
+    # A new parameter set with another posture is a new entry, not the old arrays.
+    moved = DiffIKParams.mjctrl_nullspace(posture=q0 + 0.3, output="velocity", max_joint_speed=None)
+    other = diffik(arm, d, pos + 0.05, quat, moved)
+    J = np.zeros((6, m.nv))
+    mujoco.mj_jacSite(m, d, J[:3], J[3:], arm.site_id)
+    J = J[:, arm.dof_adr]
+    P = np.eye(arm.n) - np.linalg.pinv(J) @ J
+    Kn = np.asarray([10.0] * 4 + [5.0] * 3)
+    np.testing.assert_allclose(other.qdot - first.qdot, P @ (Kn * 0.3), atol=1e-9)

@@ -64,42 +64,53 @@ def _solve_pd(Q: np.ndarray, rhs: np.ndarray, t: int) -> np.ndarray:
 
 def gains(
     Quu_reg: np.ndarray,
-    Qu: np.ndarray,
-    Qux: np.ndarray,
+    Qux_Qu: np.ndarray,
     u: np.ndarray,
     bounds: tuple[np.ndarray, np.ndarray] | None,
     t: int,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Feedforward ``k`` and feedback ``K`` from the regularised model, controls kept in the box.
+) -> np.ndarray:
+    """The gains ``G = [K k]`` from the regularised model, controls kept in the box.
 
-    Unconstrained: ``k = -Quu_reg⁻¹ Qu``, ``K = -Quu_reg⁻¹ Qux``. With bounds
-    ``(lo, hi)`` on ``u + k`` this is one active-set pass of the box QP MJPC
-    solves (``mju_boxQP``): controls that ``k`` would push onto or past a bound
-    are fixed there and get no feedback, and the free ones are re-solved with
-    the clamped ones' contribution moved to the right-hand side.
+    Unconstrained, ``[K k] = -Quu_reg⁻¹ [Qux Qu]`` (one factorisation for
+    both, as MJPC's ``RiccatiStep``). With bounds ``(lo, hi)`` on ``u + k``
+    this is one active-set pass of the box QP MJPC solves (``mju_boxQP``):
+    controls that ``k`` would push onto or past a bound are fixed there and
+    get no feedback, and the free ones are re-solved with the clamped ones'
+    contribution moved to the right-hand side.
+
+    Parameters
+    ----------
+    Quu_reg
+        ``Quu + mu I`` (nu, nu).
+    Qux_Qu
+        ``[Qux Qu]`` (nu, ndx + 1): the feedback and feedforward right-hand sides.
+    u, bounds
+        The nominal control and ``(lo, hi)``, or ``None`` for no bounds.
+    t
+        The step's index (reported by :class:`BackwardPassFailure`).
 
     Raises
     ------
     BackwardPassFailure
         When ``Quu_reg`` (or its free block) is not positive definite.
     """
-    G = -_solve_pd(Quu_reg, np.column_stack([Qux, Qu]), t)  # [K k]
-    K, k = G[:, :-1], G[:, -1]
+    G = -_solve_pd(Quu_reg, Qux_Qu, t)
     if bounds is None:
-        return k, K
+        return G
     lo, hi = bounds
-    u_new = u + k
+    u_new = u + G[:, -1]
     clamped = (u_new <= lo) | (u_new >= hi)
     if not clamped.any():
-        return k, K
-    k = np.clip(u_new, lo, hi) - u
-    K = np.zeros_like(K)
+        return G
+    k = np.minimum(np.maximum(u_new, lo), hi) - u
+    G = np.zeros_like(G)
+    G[:, -1] = k
     free = ~clamped
     if free.any():
-        rhs = np.column_stack([Qux[free], Qu[free] + Quu_reg[np.ix_(free, clamped)] @ k[clamped]])
-        Gf = -_solve_pd(Quu_reg[np.ix_(free, free)], rhs, t)
-        K[free], k[free] = Gf[:, :-1], Gf[:, -1]
-    return k, K
+        rhs = Qux_Qu[free]
+        rhs[:, -1] += Quu_reg[np.ix_(free, clamped)] @ k[clamped]
+        G[free] = -_solve_pd(Quu_reg[np.ix_(free, free)], rhs, t)
+    return G
 
 
 class RiccatiStep(NamedTuple):
@@ -157,8 +168,9 @@ def riccati_step(
     Quu = luu + B.T @ Vxx @ B
     # ----- regularise the matrix the gains invert ----- #
     Quu_reg = Quu + mu * np.eye(len(Quu))
-    # ----- gains: k = -Quu_reg⁻¹ Qu, K = -Quu_reg⁻¹ Qux (box-clamped) ----- #
-    k, K = gains(Quu_reg, Qu, Qux, u, bounds, t)
+    # ----- gains: [K k] = -Quu_reg⁻¹ [Qux Qu] (box-clamped) ----- #
+    G = gains(Quu_reg, np.column_stack([Qux, Qu]), u, bounds, t)
+    K, k = G[:, :-1], G[:, -1]
     # ----- cost-to-go, with the unregularised Quu (module docstring) ----- #
     dV = (float(k @ Qu), 0.5 * float(k @ Quu @ k))
     Vx = Qx + K.T @ (Quu @ k + Qu) + Qux.T @ k
@@ -257,8 +269,7 @@ def backward_pass(A, B, d, mu, U, ctrl_range):
         np.matmul(FTt, M @ Ft, out=Q)
         Q += Lt
         # The gain rows [K k] of S, box-clamped (the same rule as riccati_step).
-        k_t, K_t = gains(Q[m:, m:] + eye_mu, Q[m:, ndx], Q[m:, :ndx], U[t], bounds, t)
-        Su[:, :ndx], Su[:, ndx] = K_t, k_t
+        Su[:] = gains(Q[m:, m:] + eye_mu, Q[m:, :m], U[t], bounds, t)  # Q[m:, :m] = [Qux Qu]
         Gt[:] = Su
         # S^T Q S is symmetric up to rounding, which does not accumulate: no re-symmetrising.
         M = S.T @ (Q @ S)
