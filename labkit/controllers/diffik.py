@@ -161,8 +161,9 @@ class DiffIKResult:
     twist
         The commanded task velocity.
     info
-        :class:`DLSInfo`: smallest singular value, condition number, damping
-        used, largest joint speed, whether it was rescaled.
+        :class:`~labkit.controllers.dls.DLSInfo`: damping used, largest joint
+        speed, whether it was rescaled; the smallest singular value and the
+        condition number are computed from the step's ``J`` when first read.
     """
 
     command: np.ndarray
