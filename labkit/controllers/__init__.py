@@ -9,7 +9,8 @@ result dataclass whose ``command`` (one value per arm joint) and ``kind``
 The shared pieces have their own public modules: :mod:`~labkit.controllers.task_space`
 (task error, task-space inertia Λ, dynamically consistent nullspace, J̇q̇),
 :mod:`~labkit.controllers.joint_space` (the gain check, torque limits, posture
-target), and for QP IK :mod:`~labkit.controllers.qp_tasks`,
+target), :mod:`~labkit.controllers.dls` (damped least squares), and for QP IK
+:mod:`~labkit.controllers.qp_tasks`,
 :mod:`~labkit.controllers.qp_limits` and :mod:`~labkit.controllers.qp_solver`
 (:class:`QPIK` strings them together; where mink is taught, notebooks call mink itself).
 The site Jacobian (``rows``, ``full``) and the joint-velocity integrator are
@@ -23,15 +24,17 @@ from labkit.controllers.diffik import (
     MJCTRL_KN,
     DiffIKParams,
     DiffIKResult,
+    diffik,
+    velocity_to_position_targets,
+)
+from labkit.controllers.dls import (
     DLSInfo,
     adaptive_damping,
     damped_pinv,
     damped_pinv_left,
     damped_pinv_right,
-    diffik,
     dls_velocity,
     nullspace_projector,
-    velocity_to_position_targets,
 )
 from labkit.controllers.impedance import ImpedanceParams, ImpedanceResult, cartesian_impedance
 from labkit.controllers.iterative_ik import (

@@ -9,13 +9,16 @@ The velocity-level IK of the chapter's S2.2 / S2.10 and of mjctrl's
     \\quad\\Rightarrow\\quad
     \\dot q = J^T (J J^T + \\lambda^2 I)^{-1} v = (J^T J + \\lambda^2 I)^{-1} J^T v
 
-(the two forms are equal by the push-through identity; :func:`damped_pinv`
-factors the smaller matrix, the controller uses the equal SVD form
-``V diag(σ/(σ² + λ²)) Uᵀ`` from the SVD it needs for its diagnostics),
-where ``v`` is the commanded task twist ``K e / integration_dt``. Optionally
-it adds a posture term projected into the Jacobian's nullspace,
-``(I - J^+ J) K_n (q_0 - q)``, and rescales the whole joint velocity
-uniformly so no joint exceeds a speed limit (as mjctrl does).
+(:mod:`labkit.controllers.dls`: :func:`~labkit.controllers.dls.damped_pinv`
+factors the smaller of the two equal matrices), where ``v`` is the commanded task twist
+``K e / integration_dt``. Optionally it adds a posture term projected into
+the Jacobian's nullspace, ``(I - J^+ J) K_n (q_0 - q)``
+(:func:`~labkit.controllers.dls.nullspace_projector`), and rescales the whole joint velocity
+uniformly so no joint exceeds a speed limit (as mjctrl does). The controller
+runs exactly these two lines (:func:`~labkit.controllers.dls.dls_velocity`); it equals mjctrl's
+``diffik_nullspace.py`` to rounding. The diagnostics (σ_min, condition
+number) are computed beside the law, from the same ``J``, only when read
+(:class:`~labkit.controllers.dls.DLSInfo`).
 
 Defaults follow mjctrl's ``diffik_nullspace.py`` (Panda, position servos):
 
@@ -51,8 +54,8 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike
 
-from labkit.checks import finite_array, positive
-from labkit.controllers.joint_space import gains, posture
+from labkit.controllers.dls import DLSInfo, damped_least_squares
+from labkit.controllers.joint_space import derived, gains, posture
 from labkit.controllers.task_space import task_error
 from labkit.errors import InvalidInputError
 from labkit.params.declared import check_declared, declared
@@ -60,200 +63,6 @@ from labkit.robot import Arm, Command
 
 #: mjctrl's nullspace posture gains for the 7-joint Panda (``diffik_nullspace.py``).
 MJCTRL_KN = (10.0, 10.0, 10.0, 10.0, 5.0, 5.0, 5.0)
-
-
-# ---------------------------------------------------------------- linear algebra
-
-
-def _check_jac(jac) -> np.ndarray:
-    j = finite_array("Jacobian", jac)
-    if j.ndim != 2:
-        raise InvalidInputError(f"Jacobian must be a 2-D (m, n) array, got shape {j.shape}")
-    return j
-
-
-def damped_pinv_right(jac: np.ndarray, damping: float) -> np.ndarray:
-    """Damped right inverse ``J^T (J J^T + damping I)^-1`` (factors an m x m matrix).
-
-    ``damping`` is :math:`\\lambda^2`. With ``damping = 0`` this is the
-    Moore-Penrose right inverse, which needs ``J`` to have full row rank.
-    """
-    j = _check_jac(jac)
-    lam2 = positive("damping", damping, allow_zero=True)
-    a = j @ j.T + lam2 * np.eye(j.shape[0])
-    # Solve instead of inverting: A is symmetric, so (J^T A^-1) = (A^-1 J)^T.
-    return np.linalg.solve(a, j).T
-
-
-def damped_pinv_left(jac: np.ndarray, damping: float) -> np.ndarray:
-    """Damped left inverse ``(J^T J + damping I)^-1 J^T`` (factors an n x n matrix).
-
-    ``damping`` is :math:`\\lambda^2`. Equal to :func:`damped_pinv_right` for
-    ``damping > 0`` (push-through identity).
-    """
-    j = _check_jac(jac)
-    lam2 = positive("damping", damping, allow_zero=True)
-    a = j.T @ j + lam2 * np.eye(j.shape[1])
-    return np.linalg.solve(a, j.T)
-
-
-def damped_pinv(jac: np.ndarray, damping: float) -> np.ndarray:
-    """Damped least-squares inverse of ``J`` (m x n), by the cheaper of the two forms.
-
-    For a 6 x 7 arm Jacobian this factors the 6 x 6 ``J J^T + λ² I`` (what
-    mjctrl does); for a tall Jacobian (n < m) it factors ``J^T J + λ² I``.
-    Its SVD form is ``V diag(σ_i / (σ_i² + λ²)) U^T``: directions with
-    ``σ_i >> λ`` are inverted (``1/σ_i``), directions with ``σ_i << λ`` are
-    suppressed (``σ_i/λ² -> 0``) instead of blowing up.
-    """
-    j = _check_jac(jac)
-    m, n = j.shape
-    return damped_pinv_right(j, damping) if m <= n else damped_pinv_left(j, damping)
-
-
-def nullspace_projector(jac: np.ndarray, rcond: float = 1e-10) -> np.ndarray:
-    """Kinematic nullspace projector ``I - J^+ J`` with the exact pseudoinverse.
-
-    The exact (undamped) pseudoinverse makes ``J (I - J^+ J) = 0`` hold to
-    rounding, so a posture velocity projected with it never disturbs the task;
-    a damped inverse here would leak a little into the task. mjctrl uses
-    ``np.linalg.pinv`` for the same reason.
-    """
-    j = _check_jac(jac)
-    return np.eye(j.shape[1]) - np.linalg.pinv(j, rcond=rcond) @ j
-
-
-def adaptive_damping(
-    sigma_min: float, damping: float, damping_max: float, sigma_threshold: float
-) -> float:
-    """Damping (λ²) that grows as the smallest singular value falls below a threshold.
-
-    ``λ² = damping + damping_max * (1 - (σ/ε)²)`` for ``σ < ε`` and
-    ``damping`` otherwise: far from singularities the solution stays accurate,
-    and at ``σ = 0`` the damping reaches ``damping + damping_max``.
-    """
-    if damping_max <= 0 or sigma_min >= sigma_threshold:
-        return float(damping)
-    return float(damping + damping_max * (1.0 - (sigma_min / sigma_threshold) ** 2))
-
-
-@dataclass(frozen=True)
-class DLSInfo:
-    """Diagnostics of one damped-least-squares solve.
-
-    Attributes
-    ----------
-    sigma_min, sigma_max
-        Smallest and largest singular value of ``J`` (the smallest of the
-        ``min(m, n)`` values, so it is 0 at a singularity).
-    condition
-        ``sigma_max / sigma_min`` (``inf`` at an exact singularity).
-    damping
-        The λ² actually used (adaptive damping included).
-    max_joint_speed
-        ``max |q̇_i|`` of the returned velocity (after the speed limit).
-    max_joint_speed_raw
-        The same before the speed limit.
-    scaled
-        True when the speed limit rescaled the velocity.
-    near_singular
-        True when ``sigma_min`` is below the adaptive-damping threshold.
-    """
-
-    sigma_min: float
-    sigma_max: float
-    condition: float
-    damping: float
-    max_joint_speed: float
-    max_joint_speed_raw: float
-    scaled: bool
-    near_singular: bool
-
-
-def dls_velocity(
-    jac: np.ndarray,
-    twist: ArrayLike,
-    *,
-    damping: float = 1e-4,
-    damping_max: float = 0.0,
-    sigma_threshold: float = 0.05,
-    max_joint_speed: float | None = None,
-    nullspace_velocity: ArrayLike | None = None,
-) -> tuple[np.ndarray, DLSInfo]:
-    """Joint velocity for a task twist by damped least squares (the core of :func:`diffik`).
-
-    Parameters
-    ----------
-    jac, twist
-        Task Jacobian ``J`` (m x n) and commanded task velocity ``v`` (m,).
-    damping
-        λ² (>= 0 here, so the undamped case can be studied; :class:`DiffIKParams` needs > 0).
-    damping_max, sigma_threshold
-        Adaptive damping, see :func:`adaptive_damping` (off when ``damping_max = 0``).
-    max_joint_speed
-        Uniformly rescale the result so that ``max |q̇_i| <= max_joint_speed``
-        (direction kept, as mjctrl); ``None`` for no limit.
-    nullspace_velocity
-        Joint velocity (n,) projected with :func:`nullspace_projector` and added.
-
-    Returns
-    -------
-    qdot, info
-        The joint velocity and its :class:`DLSInfo`.
-    """
-    J = _check_jac(jac)
-    v = finite_array("task twist", twist, J.shape[0])
-    lam2 = positive("damping", damping, allow_zero=True)
-    # One thin SVD J = U diag(σ) Vᵀ serves everything: the diagnostics, the
-    # damped inverse V diag(σ/(σ² + λ²)) Uᵀ (equal to the normal-equation
-    # forms, better conditioned) and the exact nullspace projector I - V_r V_rᵀ.
-    U, sigma, Vt = np.linalg.svd(J, full_matrices=False)
-    s_min, s_max = float(sigma[-1]), float(sigma[0])  # σ_min is 0 at a singularity
-    lam2 = adaptive_damping(s_min, lam2, damping_max, sigma_threshold)
-    rank = sigma > max(J.shape) * np.finfo(float).eps * s_max  # numerically nonzero σ
-    qdot = Vt.T @ (dls_filter(sigma, lam2, rank) * (U.T @ v))
-    if nullspace_velocity is not None:
-        vn = finite_array("nullspace velocity", nullspace_velocity, J.shape[1])
-        Vr = Vt[rank]
-        qdot = qdot + (vn - Vr.T @ (Vr @ vn))  # (I - J⁺J) vn with J⁺J = V_r V_rᵀ
-    raw = float(np.abs(qdot).max()) if qdot.size else 0.0
-    qdot, scaled = limit_joint_speed(qdot, max_joint_speed)
-    info = DLSInfo(
-        sigma_min=s_min,
-        sigma_max=s_max,
-        condition=s_max / s_min if s_min > 0 else float("inf"),
-        damping=lam2,
-        max_joint_speed=float(max_joint_speed) if scaled else raw,
-        max_joint_speed_raw=raw,
-        scaled=scaled,
-        near_singular=s_min < sigma_threshold,
-    )
-    return qdot, info
-
-
-def dls_filter(sigma: np.ndarray, damping: float, rank: np.ndarray) -> np.ndarray:
-    """The damped inverse's singular values ``σ / (σ² + λ²)``.
-
-    With ``damping = 0`` this is the Moore-Penrose ``1/σ`` on the numerical
-    range (``rank`` marks the nonzero σ) and 0 elsewhere.
-    """
-    if damping > 0:
-        return sigma / (sigma * sigma + damping)
-    return np.divide(1.0, sigma, out=np.zeros_like(sigma), where=rank)
-
-
-def limit_joint_speed(qdot: np.ndarray, max_joint_speed: float | None) -> tuple[np.ndarray, bool]:
-    """Rescale ``qdot`` uniformly so no joint exceeds ``max_joint_speed`` (as mjctrl).
-
-    Returns the velocity and whether it was scaled; ``None`` means no limit.
-    """
-    if max_joint_speed is None:
-        return qdot, False
-    limit = positive("max_joint_speed", max_joint_speed)
-    fastest = float(np.abs(qdot).max()) if qdot.size else 0.0
-    if fastest <= limit:
-        return qdot, False
-    return qdot * (limit / fastest), True
 
 
 # ---------------------------------------------------------------- the controller
@@ -362,8 +171,9 @@ class DiffIKResult:
     twist
         The commanded task velocity.
     info
-        :class:`DLSInfo`: smallest singular value, condition number, damping
-        used, largest joint speed, whether it was rescaled.
+        :class:`~labkit.controllers.dls.DLSInfo`: damping used, largest joint
+        speed, whether it was rescaled; the smallest singular value and the
+        condition number are computed from the step's ``J`` when first read.
     """
 
     command: np.ndarray
@@ -436,23 +246,32 @@ def diffik(
     """
     p = params or _DEFAULT
     e = task_error(arm, data, target_pos, target_quat)
-    rows = len(e)
-    K = np.array([p.pos_gain] * 3 + [p.ori_gain] * 3)[:rows]
-    twist = K * e / p.integration_dt  # v = K e / integration_dt
-    J = arm.jacobian(data, rows=rows)
+    twist = _twist_gain(p)[: len(e)] * e / p.integration_dt  # v = K e / integration_dt
+    J = arm.jacobian(data, rows=len(e))
     null = None
     if p.nullspace_gain is not None:  # K_n (q₀ - q), projected by dls_velocity
-        Kn = gains("nullspace_gain", p.nullspace_gain, arm.n)
-        null = Kn * (posture(arm, p.posture) - arm.q(data))
-    qdot, info = dls_velocity(
-        J,
-        twist,
-        damping=p.damping,
-        damping_max=p.damping_max,
-        sigma_threshold=p.sigma_threshold,
-        max_joint_speed=p.max_joint_speed,
-        nullspace_velocity=null,
+        Kn, q0 = _posture_terms(p, arm)
+        null = Kn * (q0 - arm.q(data))
+    # The parameters were checked when they were built, J and v are finite
+    # whenever the state and the target are: run the law without re-checking.
+    qdot, info = damped_least_squares(
+        J, twist, p.damping, p.damping_max, p.sigma_threshold, p.max_joint_speed, null
     )
-    q_target = velocity_to_position_targets(arm, data, qdot, p.integration_dt)
+    q_target = arm.integrated(data.qpos, qdot, p.integration_dt, clip=True)
     command = q_target if p.output is Command.POSITION else qdot
     return DiffIKResult(command.copy(), p.output, qdot, q_target, e, twist, info)
+
+
+def _twist_gain(p: DiffIKParams) -> np.ndarray:
+    """``K = [pos_gain]*3 + [ori_gain]*3`` of the twist ``v = K e / integration_dt``."""
+    return derived((p,), lambda: np.array([p.pos_gain] * 3 + [p.ori_gain] * 3))
+
+
+def _posture_terms(p: DiffIKParams, arm: Arm) -> tuple[np.ndarray, np.ndarray]:
+    """``K_n`` (one gain per joint) and ``q₀`` for this arm, checked once per (params, arm)."""
+
+    def build() -> tuple[np.ndarray, np.ndarray]:
+        kn = gains("nullspace_gain", p.nullspace_gain, arm.n)
+        return np.array(kn), np.array(posture(arm, p.posture))  # copies: made read-only
+
+    return derived((p, arm), build)

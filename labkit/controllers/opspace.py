@@ -39,19 +39,20 @@ damping, bias compensation on. The controller is pure: it reads ``data``
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 from numpy.typing import ArrayLike
 
 from labkit.checks import finite_array, positive
-from labkit.controllers.joint_space import posture, torque_limits
+from labkit.controllers.joint_space import derived, posture, torque_limits
 from labkit.controllers.task_space import (
+    TaskInertia,
+    damped_task_inertia,
     jac_dot_qdot,
     project_nullspace,
     task_error,
-    task_space_inertia,
 )
 from labkit.errors import InvalidInputError
 from labkit.params.declared import check_declared, declared
@@ -206,10 +207,11 @@ class OSCResult:
         ``N τ₀`` at the arm joints.
     inertia
         Λ.
-    eig_min
-        Smallest eigenvalue of ``Λ⁻¹`` (0 at a singularity).
-    near_singular
-        True when the singularity damping of Λ was active.
+    task_inertia
+        The :class:`TaskInertia` Λ came from; its diagnostics ``eig_min``
+        (smallest eigenvalue of ``Λ⁻¹``, 0 at a singularity) and
+        ``near_singular`` (the singularity damping of Λ was active) are
+        computed only when read (an eigen-decomposition the law does not need).
     unclipped
         The torque before clipping; ``clipped`` says whether clipping acted.
     form
@@ -225,11 +227,20 @@ class OSCResult:
     jdot_qdot: np.ndarray
     nullspace_torque: np.ndarray
     inertia: np.ndarray
-    eig_min: float
-    near_singular: bool
+    task_inertia: TaskInertia = field(repr=False)
     unclipped: np.ndarray
     clipped: bool
     form: str
+
+    @property
+    def eig_min(self) -> float:
+        """Smallest eigenvalue of ``Λ⁻¹`` (0 at a singularity); computed when read."""
+        return self.task_inertia.eig_min
+
+    @property
+    def near_singular(self) -> bool:
+        """True when the singularity damping of Λ was active; computed when read."""
+        return self.task_inertia.damped
 
 
 def opspace(
@@ -260,19 +271,20 @@ def opspace(
     rows = len(e)
     xd_d, xdd_d, tau_extra = _checked_extras(arm, rows, target_vel, target_acc, null_torque)
     J = arm.jacobian(data, rows=rows, full=True)  # rows x nv, zero outside the arm
-    Kp, Kd = p.task_gains(rows)
+    Kp, Kd = derived((p, rows), lambda: p.task_gains(rows))
     a = Kp * (p.error_gain * e) + Kd * (xd_d - J @ data.qvel) + xdd_d
-    ti = task_space_inertia(arm.model, data, J, p.singular_damping)
+    ti = damped_task_inertia(arm.model, data, J, p.singular_damping)
     Lam = ti.inertia  # Λ = (J M⁻¹ Jᵀ)⁻¹
     N_tau0 = project_nullspace(J, ti, _posture_torque(arm, data, p, tau_extra))  # N τ₀
     h = _bias(arm, data, p)  # h: gravity, Coriolis/centrifugal (and springs) to cancel
     if p.form == "bias":  # mjctrl: τ = Jᵀ Λ a + N τ₀ + h
-        jdq = mu_p = np.zeros(rows)
-        tau = J.T @ (Lam @ a) + N_tau0 + h
+        jdq, mu_p, F = np.zeros(rows), np.zeros(rows), Lam @ a
+        tau = J.T @ F + N_tau0 + h
     else:  # τ = Jᵀ (Λ a + μ + p) + N τ₀ + N h, with μ + p = Λ J M⁻¹ h - Λ J̇ q̇
         jdq = jac_dot_qdot(arm, data, rows, p.jdot)
         mu_p = Lam @ (ti.minv_jt.T @ h) - Lam @ jdq
-        tau = J.T @ (Lam @ a + mu_p) + (N_tau0 + project_nullspace(J, ti, h))
+        F = Lam @ a + mu_p
+        tau = J.T @ F + (N_tau0 + project_nullspace(J, ti, h))
     tau = tau[arm.dof_adr]
     command = np.clip(tau, *torque_limits(arm)) if p.clip else tau.copy()
     return OSCResult(
@@ -280,13 +292,12 @@ def opspace(
         kind=Command.TORQUE,
         error=e,
         task_accel=a,
-        task_force=Lam @ a + mu_p,
+        task_force=F,
         task_bias=mu_p,
         jdot_qdot=jdq,
         nullspace_torque=N_tau0[arm.dof_adr],
         inertia=Lam,
-        eig_min=ti.eig_min,
-        near_singular=ti.damped,
+        task_inertia=ti,
         unclipped=tau,
         clipped=bool(np.any(command != tau)),
         form=p.form,
@@ -319,10 +330,11 @@ def _posture_torque(arm: Arm, data: mujoco.MjData, p: OSCParams, extra: np.ndarr
     """
     tau0 = np.zeros(arm.model.nv)
     tau0[arm.dof_adr] = extra
-    null = p.null_gains(arm.n)
-    if null is not None:
-        knp, knd = null
-        tau0[arm.dof_adr] += knp * (posture(arm, p.posture) - arm.q(data)) - knd * arm.qdot(data)
+    if p.null_stiffness is not None:
+        knp, knd, q0 = derived(
+            (p, arm), lambda: (*p.null_gains(arm.n), np.array(posture(arm, p.posture)))
+        )
+        tau0[arm.dof_adr] += knp * (q0 - arm.q(data)) - knd * arm.qdot(data)
     return tau0
 
 
