@@ -386,7 +386,8 @@ def test_the_docs_parameter_tables_are_the_declarations():
 # ---------------------------------------------------------------- dead code, type hints
 
 #: Where a public function may have its users (tests are not users).
-USERS = ("labkit", "notebooks", "exercises", "solutions")
+USERS = ("labkit", "notebooks", "exercises", "solutions", "bench")  # bench/: real callers too
+NOTEBOOK_USERS = {"notebooks", "exercises", "solutions"}
 #: Public functions nothing in USERS calls by name, and why they stay.
 CALLED_FROM_OUTSIDE = {
     # Collected by pytest by their names (the grader's and the static edition's plugins).
@@ -398,6 +399,8 @@ CALLED_FROM_OUTSIDE = {
     # Public API documented in docs/ (architecture.md's session commands, decisions.md's preset).
     "labkit/sim/session.py:push_joint": "docs/architecture.md, session commands",
     "labkit/controllers/diffik.py:mjctrl_diffik": "docs/decisions.md, mjctrl's plain diffik.py",
+    # The checked, public form of the law diffik runs unchecked (labkit.controllers.dls's doc).
+    "labkit/controllers/dls.py:dls_velocity": "the chapter's DLS law with its input checks",
 }
 
 
@@ -466,7 +469,7 @@ def _dead(defining: dict[str, ast.Module], users: list[ast.AST]) -> list[str]:
 def test_no_dead_public_function():
     users = []
     for top in USERS:
-        for path in sorted((ROOT / top).rglob("*.py" if top == "labkit" else "*.ipynb")):
+        for path in sorted((ROOT / top).rglob("*.ipynb" if top in NOTEBOOK_USERS else "*.py")):
             users += [ast.parse(code) for code in _code_of(path)]
     defining = {str(MODULES[m].relative_to(ROOT)): TREES[m] for m in MODULES}
     dead = _dead(defining, users)

@@ -19,7 +19,6 @@ from labkit.controllers import (
     diffik,
     dls_velocity,
     nullspace_projector,
-    velocity_to_position_targets,
 )
 from labkit.errors import InvalidInputError
 from labkit.robot import Arm, Command, site_pose
@@ -251,9 +250,9 @@ def test_position_targets_with_free_joint():
     arm = Arm(m, site="tip")
     assert m.nq == 9 and m.nv == 8
     before = (d.qpos.copy(), d.qvel.copy(), d.ctrl.copy())
-    q = velocity_to_position_targets(arm, d, [0.5, 0.5], 0.1)
+    q = arm.integrated(d.qpos, [0.5, 0.5], 0.1, clip=True)
     np.testing.assert_allclose(q, [0.25, 0.45])
-    q = velocity_to_position_targets(arm, d, [0.5, 5.0], 0.1)  # b would pass its limit
+    q = arm.integrated(d.qpos, [0.5, 5.0], 0.1, clip=True)  # b would pass its limit
     np.testing.assert_allclose(q, [0.25, 0.5])
     for a, b in zip(before, (d.qpos, d.qvel, d.ctrl), strict=True):
         np.testing.assert_array_equal(a, b)
@@ -290,7 +289,7 @@ def test_bad_input_raises_and_leaves_data_untouched():
     with pytest.raises(InvalidInputError):  # a 3-joint gain vector for a 7-joint arm
         diffik(arm, d, pos, quat, DiffIKParams(nullspace_gain=[1.0, 2.0, 3.0]))
     with pytest.raises(InvalidInputError):
-        velocity_to_position_targets(arm, d, np.full(7, np.nan), 0.1)
+        arm.integrated(d.qpos, np.full(7, np.nan), 0.1)
     for a, b in zip(before, (d.qpos, d.qvel, d.ctrl), strict=True):
         np.testing.assert_array_equal(a, b)
 

@@ -24,9 +24,18 @@ class Item:
     judge: Callable[[dict, dict], None]
 
 
+#: Each item's measurement and judgement, by the item's key in :data:`TITLES`.
+_STEPS: dict[str, tuple[Callable[..., dict], Callable[[dict, dict], None]]] = {
+    "pause": (measure.measure_pause, judge.judge_pause),
+    "stiffness": (measure.measure_stiffness, judge.judge_stiffness),
+    "drag": (measure.measure_drag, judge.judge_drag),
+    "rates": (measure.measure_rates, judge.judge_rates),
+    "push": (measure.measure_push, judge.judge_push),
+    "log": (measure.measure_log, judge.judge_log),
+    "replay": (measure.measure_replay, judge.judge_replay),
+}
 ITEMS: dict[str, Item] = {
-    key: Item(n, key, title, getattr(measure, f"measure_{key}"), getattr(judge, f"judge_{key}"))
-    for key, (n, title) in TITLES.items()
+    key: Item(n, key, title, *_STEPS[key]) for key, (n, title) in TITLES.items()
 }
 
 #: The suite's public parameters (the grader draws hidden ones of the same kinds).

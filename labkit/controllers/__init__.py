@@ -25,7 +25,6 @@ from labkit.controllers.diffik import (
     DiffIKParams,
     DiffIKResult,
     diffik,
-    velocity_to_position_targets,
 )
 from labkit.controllers.dls import (
     DLSInfo,
@@ -118,5 +117,4 @@ __all__ = [
     "opspace",
     "repulsion_torque",
     "task_space_inertia",
-    "velocity_to_position_targets",
 ]

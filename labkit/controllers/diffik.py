@@ -200,17 +200,6 @@ class DiffIKResult:
         return self.info.max_joint_speed
 
 
-def velocity_to_position_targets(
-    arm: Arm, data: mujoco.MjData, qdot: ArrayLike, dt: float, *, clip: bool = True
-) -> np.ndarray:
-    """Position-servo targets ``q ⊕ qdot·dt`` for the arm joints, clipped to the ranges.
-
-    :meth:`labkit.robot.Arm.integrated` on ``data.qpos`` (not modified): right
-    when ``nq != nv`` (free or ball joints elsewhere in the model).
-    """
-    return arm.integrated(data.qpos, qdot, dt, clip=clip)
-
-
 def diffik(
     arm: Arm,
     data: mujoco.MjData,

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from labkit.checks import finite_array, positive
 from labkit.errors import InvalidInputError
@@ -34,14 +35,14 @@ from labkit.errors import InvalidInputError
 # the private ones.
 
 
-def _check_jac(jac) -> np.ndarray:
+def _check_jac(jac: ArrayLike) -> np.ndarray:
     j = finite_array("Jacobian", jac)
     if j.ndim != 2:
         raise InvalidInputError(f"Jacobian must be a 2-D (m, n) array, got shape {j.shape}")
     return j
 
 
-def damped_pinv_right(jac, damping: float) -> np.ndarray:
+def damped_pinv_right(jac: ArrayLike, damping: float) -> np.ndarray:
     """Damped right inverse ``J^T (J J^T + damping I)^-1`` (factors an m x m matrix).
 
     ``damping`` is :math:`\\lambda^2`. With ``damping = 0`` this is the
@@ -56,7 +57,7 @@ def _damped_pinv_right(J: np.ndarray, lam2: float) -> np.ndarray:
     return np.linalg.solve(A, J).T
 
 
-def damped_pinv_left(jac, damping: float) -> np.ndarray:
+def damped_pinv_left(jac: ArrayLike, damping: float) -> np.ndarray:
     """Damped left inverse ``(J^T J + damping I)^-1 J^T`` (factors an n x n matrix).
 
     ``damping`` is :math:`\\lambda^2`. Equal to :func:`damped_pinv_right` for
@@ -69,7 +70,7 @@ def _damped_pinv_left(J: np.ndarray, lam2: float) -> np.ndarray:
     return np.linalg.solve(J.T @ J + lam2 * np.eye(J.shape[1]), J.T)
 
 
-def damped_pinv(jac, damping: float) -> np.ndarray:
+def damped_pinv(jac: ArrayLike, damping: float) -> np.ndarray:
     """Damped least-squares inverse of ``J`` (m x n), by the cheaper of the two forms.
 
     For a 6 x 7 arm Jacobian this factors the 6 x 6 ``J J^T + λ² I`` (what
@@ -90,7 +91,7 @@ def _damped_pinv(J: np.ndarray, lam2: float) -> np.ndarray:
     return _damped_pinv_right(J, lam2) if m <= n else _damped_pinv_left(J, lam2)
 
 
-def nullspace_projector(jac, rcond: float = 1e-10) -> np.ndarray:
+def nullspace_projector(jac: ArrayLike, rcond: float = 1e-10) -> np.ndarray:
     """Kinematic nullspace projector ``I - J^+ J`` with the exact pseudoinverse.
 
     The exact (undamped) pseudoinverse makes ``J (I - J^+ J) = 0`` hold to
@@ -180,14 +181,14 @@ class DLSInfo:
 
 
 def dls_velocity(
-    jac,
-    twist,
+    jac: ArrayLike,
+    twist: ArrayLike,
     *,
     damping: float = 1e-4,
     damping_max: float = 0.0,
     sigma_threshold: float = 0.05,
     max_joint_speed: float | None = None,
-    nullspace_velocity=None,
+    nullspace_velocity: ArrayLike | None = None,
 ) -> tuple[np.ndarray, DLSInfo]:
     """Joint velocity for a task twist by damped least squares (the core of :func:`diffik`).
 

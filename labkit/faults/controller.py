@@ -6,6 +6,7 @@ from typing import Any
 
 import mujoco
 import numpy as np
+from numpy.typing import ArrayLike
 
 from labkit.faults.catalogue import (
     DN,
@@ -22,12 +23,12 @@ from labkit.faults.catalogue import (
 from labkit.robot import Arm, orientation_error, site_pose
 
 
-def rotation_error(quat, target_quat) -> np.ndarray:
+def rotation_error(quat: ArrayLike, target_quat: ArrayLike) -> np.ndarray:
     """The correct error stage: the rotation vector of ``q_d q^-1``."""
     return orientation_error(quat, target_quat)
 
 
-def euler_difference(quat, target_quat) -> np.ndarray:
+def euler_difference(quat: ArrayLike, target_quat: ArrayLike) -> np.ndarray:
     """A difference of x-y-z Euler angles (wraps at +-pi; the ``euler_error`` fault)."""
     return euler_xyz(target_quat) - euler_xyz(quat)
 

@@ -182,7 +182,14 @@ def riccati_step(
     return RiccatiStep(Qx, Qu, Qxx, Qux, Quu, k, K, Vx, Vxx, dV)
 
 
-def riccati(A, B, d, mu, U, ctrl_range):
+def riccati(
+    A: np.ndarray,
+    B: np.ndarray,
+    d: CostDerivatives,
+    mu: float,
+    U: np.ndarray,
+    ctrl_range: ArrayLike,
+) -> tuple[np.ndarray, np.ndarray, float, float]:
     """The backward pass by :func:`riccati_step`, from the final cost backwards (the reference).
 
     Same parameters, returns and failure as :func:`backward_pass`; MJPC's
