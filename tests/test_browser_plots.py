@@ -245,3 +245,89 @@ def _check_plots(lab, page, scope, offset=(0.0, 0.0)) -> None:
         if changed:
             diff = sum(int((a["masks"][n] ^ b["masks"][n]).sum()) for n in a["masks"])
             assert diff >= MIN_SERIES_PIXELS, f"{lab.name}: plot {title!r} did not redraw"
+
+
+# One plot of a recorded playback, read in one go: the push it shows and its canvas pixels.
+_PLAYBACK_JS = """() => (window.__labkitPlots ?? []).map((s, i) => {
+  const c = document.querySelectorAll('#labkit-plots canvas')[i], r = c.getBoundingClientRect();
+  const el = document.elementFromPoint(r.x + r.width / 2, r.y + r.height / 2);
+  return {...s, png: c.toDataURL('image/png'), dpr: window.devicePixelRatio || 1,
+          visible: el === c && r.x >= 0 && r.x + r.width <= innerWidth + 1};
+})"""
+
+
+def _playback_state(page) -> list[dict]:
+    """Per plot of a playback page: the push shown, its area, and series masks of its canvas."""
+    import base64
+
+    from PIL import Image
+
+    out = []
+    for s in page.evaluate(_PLAYBACK_JS):
+        png = base64.b64decode(s.pop("png").split(",", 1)[1])
+        img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=int)
+        # The drawing area only (axes and tick labels excluded), in canvas pixels.
+        area = img[int(7 * s["dpr"]) : int(-19 * s["dpr"]), int(45 * s["dpr"]) : int(-7 * s["dpr"])]
+        s["masks"] = [np.abs(area - _rgb(c)).sum(-1) < COLOUR_TOLERANCE for c in s["colours"]]
+        out.append(s)
+    return out
+
+
+def test_playback_draws_the_plots(browser, tmp_path):
+    """The static edition's recorded playback shows every live plot with its curves.
+
+    viser records no GUI, so before the fix a playback showed the scene and no
+    plot. The playback is recorded as ``labkit book`` records it
+    (:meth:`Viewer.record`); in chromium, at two playback times, each plot's
+    canvas holds pixels of every series' colour, its x window is one that
+    Python sent during the recording (inside the sim time recorded), and the
+    window at the later playback time lies further on in sim time.
+    """
+    lab = labs.open("opspace", render_hz=30.0)
+    try:
+        wait_for(lambda: min(p._n for p in lab.plots.values()) >= 60, 60, "samples in every plot")
+        t_start = lab.session.snapshot().time
+        page_html = lab.viewer.record(4.0)
+        t_end = lab.session.snapshot().time
+        titles = {p.handle.title for p in lab.plots.values()}
+    finally:
+        lab.stop()
+    path = tmp_path / "playback.html"
+    path.write_text(page_html, encoding="utf-8")
+    page = browser.new_page(viewport={"width": 1000, "height": 700})
+    try:
+        page.goto(path.as_uri())
+        wait_for(lambda: page.evaluate("() => (window.__labkitPlots ?? []).length"), 60, "plots")
+        shots = []
+        for low, high in ((0.3, 1.6), (2.4, 3.9)):  # early and late in the 4 s playback
+            wait_for(
+                lambda lo=low, hi=high: (
+                    lo <= page.evaluate("() => window.__labkitPlots[0].t") <= hi
+                ),
+                60,
+                f"playback time in {low}..{high} s",
+            )
+            shots.append({s["title"]: s for s in _playback_state(page)})
+    finally:
+        page.close()
+
+    for shot in shots:
+        assert set(shot) == titles, (set(shot), titles)
+        for title, s in shot.items():
+            assert s["visible"], f"playback plot {title!r} is covered or off screen: {s['box']}"
+            for i, mask in enumerate(s["masks"]):
+                assert mask.sum() >= MIN_SERIES_PIXELS, (
+                    f"playback plot {title!r} shows no curve of series {i} "
+                    f"({int(mask.sum())} pixels of {s['colours'][i]}, playback t = {s['t']:.2f} s)"
+                )
+            x0, x1 = s["xr"]
+            assert t_start - MAX_LAG_S <= x1 <= t_end + 0.5, (title, s["xr"], t_start, t_end)
+            assert x1 - x0 > 1.0, (title, s["xr"])
+    for title in titles:
+        early, late = shots[0][title], shots[1][title]
+        assert late["frame"] > early["frame"], (title, early["frame"], late["frame"])
+        # Sim time advanced between the two playback times as it did while recording
+        # (half of it at least: pushes come at 5 Hz and the playback clock is coarse).
+        rate = (t_end - t_start) / 4.0
+        moved, dt = late["xr"][1] - early["xr"][1], late["t"] - early["t"]
+        assert moved > 0 and moved >= 0.5 * rate * dt - 0.4, (title, moved, rate, dt)

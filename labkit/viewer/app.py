@@ -55,6 +55,7 @@ from labkit.viewer.overlays import (
     Traces,
 )
 from labkit.viewer.panels import build_panels
+from labkit.viewer.playback_plots import PlotTrack, inject
 from labkit.viewer.plots import LivePlot
 from labkit.viewer.scene import SceneBridge
 
@@ -162,6 +163,8 @@ class Viewer:
         self._thread: threading.Thread | None = None
         self._recorder: Any = None
         self._rec_last = 0.0
+        self._rec_start = 0.0
+        self._plot_track: PlotTrack | None = None
         self._last_text = 0.0
         self._unbind: Callable[[], None] | None = None
         self._unsubscribe: Callable[[], None] | None = None
@@ -298,6 +301,8 @@ class Viewer:
         self._refresh_text(snap)
         if self._recorder is not None:
             now = time.perf_counter()
+            if self._plot_track is not None:
+                self._plot_track.capture(now - self._rec_start)
             self._recorder.insert_sleep(max(0.0, now - self._rec_last))
             self._rec_last = now
 
@@ -468,16 +473,21 @@ class Viewer:
         """Record what the browser sees from now on, for a static playback."""
         self.server._websock_server._record_handles.clear()  # one recording at a time
         self._recorder = self.server.get_scene_serializer()
-        self._rec_last = time.perf_counter()
+        self._plot_track = PlotTrack(self.plots)  # viser records no GUI: the plots ride along
+        self._rec_start = self._rec_last = time.perf_counter()
+        self._plot_track.capture(0.0)
 
     def stop_recording(self) -> str:
         """Stop recording; return the playback as one self-contained HTML page."""
         rec, self._recorder = self._recorder, None
+        track, self._plot_track = self._plot_track, None
         if rec is None:
             return self.server.scene.as_html()
         # The playback lasts as long as the recording did, not up to its last frame.
-        rec.insert_sleep(max(0.0, time.perf_counter() - self._rec_last))
-        return rec.as_html()
+        now = time.perf_counter()
+        rec.insert_sleep(max(0.0, now - self._rec_last))
+        page = rec.as_html()
+        return page if track is None else inject(page, track.as_json(now - self._rec_start))
 
     def record(self, seconds: float) -> str:
         """Record ``seconds`` of wall time (blocks that long) and return the HTML page."""

@@ -4,7 +4,8 @@ When a notebook runs for the static edition (:mod:`labkit.book`), its kernel
 has ``LABKIT_BOOK_DIR`` set, and :meth:`labkit.viewer.Viewer.show` returns
 :func:`playback_frame` instead of the live frame: :data:`PLAYBACK_SECONDS` of
 the scene, recorded with viser's recorder, saved into that folder and shown
-through a placeholder address that ``labkit book`` rewrites.
+through a placeholder address that ``labkit book`` rewrites. The live plots
+ride along (viser records no GUI): :mod:`labkit.viewer.playback_plots`.
 
 A notebook often stops its lab a moment after showing it (nbmake runs the
 next cells at once); stopping the viewer first completes the recording

@@ -145,6 +145,8 @@ class LivePlot:
         self._lock = threading.Lock()  # append (render thread) vs clear (GUI reset)
         data, self.factor, self.y_range = self._shown(self._data())
         self.x_range = _x_window(data[0])
+        self.sent: dict | None = None
+        self._pushes = 0
         self.handle = gui.add_uplot(
             data=data,
             series=self._series(),
@@ -154,6 +156,7 @@ class LivePlot:
             aspect=2.0,
             height=height,
         )
+        self._remember(data)
 
     def _series(self) -> tuple[dict, ...]:
         suffix = _unit_suffix(self.factor)
@@ -225,7 +228,19 @@ class LivePlot:
             self.x_range, self.y_range = x_range, y_range
             self.handle.scales = self._scales()
         self.handle.data = data
+        self._remember(data)
         return True
+
+    def _remember(self, data: tuple) -> None:
+        # What the browser now shows, for a recorded playback (labkit.viewer.playback_plots).
+        self._pushes += 1
+        self.sent = {
+            "push": self._pushes,
+            "data": data,
+            "x_range": self.x_range,
+            "y_range": self.y_range,
+            "series": self.handle.series,
+        }
 
     def remove(self) -> None:
         """Remove the plot."""
