@@ -508,15 +508,15 @@ def test_a_session_paces_its_steps_with_its_pacer():
     clock = _FakeClock()
     s = Session("cartpole")  # dt = 0.01, speed 1
     s.pacer.clock = clock
-    s._paced_turn()  # anchors
+    s.loop.paced_turn()  # anchors
     for _ in range(50):
         clock.now += 0.02
-        s._paced_turn()
+        s.loop.paced_turn()
         lag = (clock.now - 100.0) - s.data.time
         assert -(PACE_LEAD_S + s.timestep) - 1e-12 <= lag <= 1e-12
     assert s.step_count == round(s.data.time / s.timestep)
     clock.now += 2.0
-    s._paced_turn()
+    s.loop.paced_turn()
     assert 1.9 < s.lost_time < 2.1
 
 
@@ -697,10 +697,11 @@ def test_on_reset_hook_runs_after_every_reset_and_replays_exactly():
 
 # ------------------------------------------------------------- the session's parts alone
 def test_command_queue_ids_follow_the_order_of_application_and_wait_applied_waits_for_release():
-    from labkit.sim import Command, CommandQueue
+    from labkit.sim import CommandQueue
+    from labkit.sim.commands import Pause, Resume, Step
 
     q = CommandQueue()
-    ids = [q.post(Command("pause")), q.post(Command("step", steps=3)), q.post(Command("resume"))]
+    ids = [q.post(Pause()), q.post(Step(steps=3)), q.post(Resume())]
     assert ids == [1, 2, 3] and len(q) == 3 and q.last_id == 3
     taken = q.take()
     assert [c.id for c in taken] == ids and len(q) == 0

@@ -5,6 +5,10 @@ them between two steps (rule 2 of docs/architecture.md). Each command gets
 an id, drawn under the lock that orders the queue, so ids increase in the
 order the loop applies them. :meth:`CommandQueue.wait_applied` blocks until
 a command was applied *and* a snapshot published after it.
+
+Each command is a small dataclass (:class:`Pause`, :class:`Step`,
+:class:`Push`, ...) holding its validated data; the loop calls its
+:meth:`Command.apply` between steps.
 """
 
 from __future__ import annotations
@@ -14,22 +18,181 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, ClassVar
+
+import mujoco
 
 from labkit.errors import InvalidInputError
+from labkit.sim.validate import keyframe_id
+
+if TYPE_CHECKING:
+    from labkit.sim.loop import SimulationLoop
 
 
 @dataclass
 class Command:
-    """One posted input: its kind, an optional name and value, and a callable."""
+    """One posted input, applied by the simulation thread between two steps.
 
-    kind: str
-    name: str | None = None
-    value: Any = None
-    fn: Callable | None = None
+    Each kind is a small dataclass that carries its own data and says what
+    it does in :meth:`apply`; ``kind`` names it in the session's events.
+    """
+
+    kind: ClassVar[str] = "command"
+    id: int = field(default=0, kw_only=True)
+
+    def apply(self, loop: SimulationLoop) -> None:
+        """Act on the session ``loop`` runs (the simulation thread, between steps)."""
+        raise NotImplementedError
+
+
+@dataclass
+class Pause(Command):
+    """Hold the simulation still (commands are still applied)."""
+
+    kind: ClassVar[str] = "pause"
+
+    def apply(self, loop: SimulationLoop) -> None:
+        loop.paused = True
+        loop.event("pause", cid=self.id)
+
+
+@dataclass
+class Resume(Command):
+    """Continue; cancels single steps not yet taken and clears the error."""
+
+    kind: ClassVar[str] = "resume"
+
+    def apply(self, loop: SimulationLoop) -> None:
+        loop.paused = False
+        loop.pending_steps = 0
+        loop.session.commands.steps_finished()
+        loop.session.error = None
+        loop.session.pacer.reanchor()
+        loop.event("resume", cid=self.id)
+
+
+@dataclass
+class Step(Command):
+    """Pause, then take ``steps`` steps (applied once they are taken)."""
+
+    kind: ClassVar[str] = "step"
     steps: int = 1
-    id: int = 0
+
+    def apply(self, loop: SimulationLoop) -> None:
+        loop.paused = True
+        loop.pending_steps += self.steps
+        loop.session.commands.steps_started(self.id)
+        loop.event("step", value=self.steps, cid=self.id)
+
+
+@dataclass
+class Reset(Command):
+    """Reset to ``qpos0`` or to a keyframe (validated when posted)."""
+
+    kind: ClassVar[str] = "reset"
+    keyframe: str | int | None = None
+
+    def apply(self, loop: SimulationLoop) -> None:
+        s = loop.session
+        m, d = s.model, s.data
+        if self.keyframe is None:
+            mujoco.mj_resetData(m, d)
+        else:
+            mujoco.mj_resetDataKeyframe(m, d, keyframe_id(m, self.keyframe))
+        mujoco.mj_forward(m, d)
+        if s.on_reset is not None:
+            s.on_reset(m, d)
+        s.stepper.restart()
+        s.pacer.reanchor()  # sim time jumped back
+        reset_hook = getattr(s.stepper.policy, "reset", None)
+        if callable(reset_hook):
+            reset_hook()
+        loop.event("reset", value=self.keyframe, cid=self.id)
+        loop.jump()
+
+
+@dataclass
+class Push(Command):
+    """Start a force pulse on a body (``pulse``, built and validated when posted)."""
+
+    kind: ClassVar[str] = "push"
+    target: str
+    value: Any
+    pulse: Any
+
+    def apply(self, loop: SimulationLoop) -> None:
+        self.pulse.id = self.id
+        loop.session.stepper.pushes.add(self.pulse)
+        loop.event(self.kind, self.target, self.value, self.id)
+
+
+@dataclass
+class PushJoint(Push):
+    """Start a generalized-force pulse on a joint."""
+
+    kind: ClassVar[str] = "push_joint"
+
+
+@dataclass
+class SetParam(Command):
+    """Change a parameter (validated when posted)."""
+
+    kind: ClassVar[str] = "param"
+    name: str
+    value: Any
+
+    def apply(self, loop: SimulationLoop) -> None:
+        loop.session.params.set(self.name, self.value)
+        loop.event("param", self.name, self.value, self.id)
+
+
+@dataclass
+class SetMocap(Command):
+    """Move mocap body ``mocap_id`` (either part may be ``None``: left as is)."""
+
+    kind: ClassVar[str] = "mocap"
+    body: str
+    value: Any
+    mocap_id: int
+    pos: Any = None
+    quat: Any = None
+
+    def apply(self, loop: SimulationLoop) -> None:
+        d = loop.session.data
+        if self.pos is not None:
+            d.mocap_pos[self.mocap_id] = self.pos
+        if self.quat is not None:
+            d.mocap_quat[self.mocap_id] = self.quat
+        loop.event("mocap", self.body, self.value, self.id)
+
+
+@dataclass
+class Call(Command):
+    """Run ``fn(model, data)``; the state after it is logged as a jump."""
+
+    kind: ClassVar[str] = "call"
+    fn: Callable[[mujoco.MjModel, mujoco.MjData], Any]
+    name: str = "call"
+
+    def apply(self, loop: SimulationLoop) -> None:
+        s = loop.session
+        try:
+            self.fn(s.model, s.data)
+            loop.event("call", self.name, None, self.id)
+        finally:
+            loop.jump()  # even a failed call may have written the state
+
+
+@dataclass
+class Sync(Command):
+    """Internal: run ``fn()`` in the simulation thread (no event; not an input)."""
+
+    kind: ClassVar[str] = "sync"
+    fn: Callable[[], Any]
+
+    def apply(self, loop: SimulationLoop) -> None:
+        self.fn()
 
 
 class CommandQueue:

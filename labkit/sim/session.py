@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import atexit
 import contextlib
-import math
 import threading
 import weakref
 from collections.abc import Callable, Iterator
@@ -30,9 +29,21 @@ import numpy as np
 
 from labkit.errors import InvalidInputError, LabkitError
 from labkit.params import ParamSet
-from labkit.sim.commands import Command, CommandQueue
+from labkit.sim import episode as _episode
+from labkit.sim.commands import (
+    Call,
+    Command,
+    CommandQueue,
+    Pause,
+    Push,
+    PushJoint,
+    Reset,
+    Resume,
+    SetMocap,
+    SetParam,
+    Step,
+)
 from labkit.sim.disturbances import body_pulse, joint_pulse
-from labkit.sim.episode import EpisodeTap
 from labkit.sim.loop import SimulationLoop
 from labkit.sim.pacing import Pacer
 from labkit.sim.snapshot import Snapshot, SnapshotPublisher
@@ -65,7 +76,7 @@ class _Forward:
         setattr(obj.stepper, self.name, value)
 
 
-class Session(SimulationLoop, EpisodeTap):
+class Session:
     """Own an ``MjModel``/``MjData`` pair and run it.
 
     Parameters
@@ -180,18 +191,11 @@ class Session(SimulationLoop, EpisodeTap):
             control_quantities=control_quantities,
             recorder=self,
         )
-        self.stepper.on_warning = self._on_warning
         self.commands = CommandQueue()
         self.pacer = Pacer(self.timestep, check_speed(speed), paced=paced)
         self.publisher = SnapshotPublisher()
-        self._run_lock = threading.RLock()  # held by whoever is stepping
-        self._paused = False
-        self._pending_steps = 0
-        self._thread: threading.Thread | None = None
-        self._stop_flag = threading.Event()
-        self._render_data = mujoco.MjData(model)
-        self._last_publish_wall = -math.inf
-        self._dirty = False
+        self.loop = SimulationLoop(self)
+        self.stepper.on_warning = self.loop.on_warning
 
         mujoco.mj_forward(self.model, self.data)
         if log:
@@ -199,18 +203,19 @@ class Session(SimulationLoop, EpisodeTap):
 
             self.attach_logger(EpisodeLogger())
         _SESSIONS.add(self)
-        self._publish()
+        self.loop.publish()
 
     # -- state ----------------------------------------------------------------
     @property
     def paused(self) -> bool:
         """True while the loop holds still (commands are still applied)."""
-        return self._paused
+        return self.loop.paused
 
     @property
     def running(self) -> bool:
         """True while the background thread is alive."""
-        return self._thread is not None and self._thread.is_alive()
+        t = self.loop.thread
+        return t is not None and t.is_alive()
 
     @property
     def speed(self) -> float:
@@ -240,7 +245,7 @@ class Session(SimulationLoop, EpisodeTap):
 
     def __repr__(self) -> str:
         state = "running" if self.running else "stopped"
-        if self._paused:
+        if self.loop.paused:
             state += ", paused"
         return (
             f"Session({self.model_name!r}, t={self.time:.3f} s, {state}, "
@@ -252,17 +257,18 @@ class Session(SimulationLoop, EpisodeTap):
         """Run the loop in a background thread, paced to wall time. Idempotent."""
         if self.running:
             return self
-        self._stop_flag.clear()
-        self._thread = threading.Thread(target=self._loop, name="labkit-session", daemon=True)
-        self._thread.start()
+        loop = self.loop
+        loop.stop_flag.clear()
+        loop.thread = threading.Thread(target=loop.run, name="labkit-session", daemon=True)
+        loop.thread.start()
         return self
 
     def stop(self, timeout: float = 5.0) -> None:
         """Stop the loop and join its thread (safe to call twice)."""
-        t = self._thread
+        t = self.loop.thread
         if t is None:
             return
-        self._stop_flag.set()
+        self.loop.stop_flag.set()
         self.commands.wake.set()
         if t is not threading.current_thread():
             t.join(timeout)
@@ -271,7 +277,7 @@ class Session(SimulationLoop, EpisodeTap):
                     f"the session thread did not stop within {timeout} s; a policy or "
                     f"callback is probably blocked"
                 )
-        self._thread = None
+        self.loop.thread = None
 
     close = stop
 
@@ -313,8 +319,8 @@ class Session(SimulationLoop, EpisodeTap):
         timeout = None if timeout is None else check_timeout(timeout)
         if self.commands.is_applied(cid):
             return True
-        owns = getattr(self._run_lock, "_is_owned", lambda: False)
-        if threading.current_thread() is self._thread or owns():
+        owns = getattr(self.loop.run_lock, "_is_owned", lambda: False)
+        if threading.current_thread() is self.loop.thread or owns():
             raise LabkitError(
                 "wait_applied was called from the simulation thread (a policy, hook or "
                 "subscriber): the command is applied after it returns; do not wait there"
@@ -327,18 +333,16 @@ class Session(SimulationLoop, EpisodeTap):
 
     def _drain(self) -> None:
         """Apply queued commands in the caller's thread when no loop or step is running."""
-        if (
-            not self.running
-            and not self.stepper.stepping
-            and self._run_lock.acquire(blocking=False)
-        ):
+        lock = self.loop.run_lock
+        if not self.running and not self.stepper.stepping and lock.acquire(blocking=False):
             try:
-                self._apply_commands()
-                self._publish()
+                self.loop.apply_commands()
+                self.loop.publish()
             finally:
-                self._run_lock.release()
+                lock.release()
 
-    def _post(self, cmd: Command) -> int:
+    def post(self, cmd: Command) -> int:
+        """Queue a :class:`~labkit.sim.commands.Command` (validated); return its id."""
         cid = self.commands.post(cmd)
         # No loop is stepping: the caller's thread acts as the simulation thread.
         # A command posted from a callback inside a step waits for the next one.
@@ -347,15 +351,15 @@ class Session(SimulationLoop, EpisodeTap):
 
     def pause(self) -> int:
         """Hold the simulation still (commands are still applied)."""
-        return self._post(Command("pause"))
+        return self.post(Pause())
 
     def resume(self) -> int:
         """Continue after :meth:`pause`."""
-        return self._post(Command("resume"))
+        return self.post(Resume())
 
     def toggle_pause(self) -> int:
         """Pause when running, resume when paused."""
-        return self.resume() if self._paused else self.pause()
+        return self.resume() if self.loop.paused else self.pause()
 
     def step_once(self, n: int = 1) -> int:
         """Advance ``n`` steps: queued while running (the loop pauses), now otherwise."""
@@ -363,19 +367,19 @@ class Session(SimulationLoop, EpisodeTap):
         if n < 1:
             raise InvalidInputError(f"step_once needs n >= 1, got {n}")
         if self.running:
-            return self._post(Command("step", value=n, steps=n))
-        with self._run_lock:
-            self._apply_commands()
+            return self.post(Step(steps=n))
+        with self.loop.run_lock:
+            self.loop.apply_commands()
             for _ in range(n):
                 self.stepper.step()
-            self._publish()
+            self.loop.publish()
         return 0
 
     def reset(self, keyframe: str | int | None = None) -> int:
         """Reset to ``qpos0`` (``mj_resetData``) or to a keyframe by name or index."""
         if keyframe is not None:
             keyframe_id(self.model, keyframe)  # validate now
-        return self._post(Command("reset", value=keyframe))
+        return self.post(Reset(keyframe))
 
     def push(
         self,
@@ -403,22 +407,22 @@ class Session(SimulationLoop, EpisodeTap):
             torque=torque,
             duration=duration,
         )
-        return self._post(Command("push", name=body, value=value, fn=lambda: pulse))
+        return self.post(Push(body, value, pulse))
 
     def push_joint(self, joint: str, torque: float, duration: float = 0.1) -> int:
         """Apply a generalized force to a hinge/slide joint through ``qfrc_applied``."""
         pulse, value = joint_pulse(self.model, joint, torque, duration)
-        return self._post(Command("push_joint", name=joint, value=value, fn=lambda: pulse))
+        return self.post(PushJoint(joint, value, pulse))
 
     def set_param(self, name: str, value: Any) -> int:
         """Change a parameter between steps (validated now; logged when applied)."""
         v = self.params.validate(name, value)
-        return self._post(Command("param", name=name, value=v))
+        return self.post(SetParam(name, v))
 
     def set_mocap(self, body: str, pos: Any = None, quat: Any = None) -> int:
         """Move a mocap body (a target); the quaternion is normalised."""
         mid, p, q, value = mocap_target(self.model, body, pos, quat)
-        return self._post(Command("mocap", name=body, value=value, fn=lambda: (mid, p, q)))
+        return self.post(SetMocap(body, value, mid, p, q))
 
     def call(self, fn: Callable[[mujoco.MjModel, mujoco.MjData], Any], name: str = "call") -> int:
         """Run ``fn(model, data)`` in the simulation thread between steps.
@@ -429,7 +433,7 @@ class Session(SimulationLoop, EpisodeTap):
         """
         if not callable(fn):
             raise InvalidInputError(f"call needs a callable, got {fn!r}")
-        return self._post(Command("call", name=name, fn=fn))
+        return self.post(Call(fn, name))
 
     def set_speed(self, speed: float) -> None:
         """Change the pacing factor (wall time only; physics is unaffected)."""
@@ -474,7 +478,7 @@ class Session(SimulationLoop, EpisodeTap):
             if not self.commands.is_applied(last):
                 self.wait_applied(last, timeout)
                 return self.snapshot()
-            if not self.running or self._paused:
+            if not self.running or self.loop.paused:
                 return self.snapshot()
             after_version = self.snapshot().version
         snap = self.publisher.wait(after_version, timeout)
@@ -484,3 +488,29 @@ class Session(SimulationLoop, EpisodeTap):
     def subscribe(self, fn: Callable[[Snapshot], None]) -> Callable[[], None]:
         """Call ``fn(snapshot)`` (in the sim thread) at each publish; return unsubscribe."""
         return self.publisher.subscribe(fn)
+
+    # -- running and logging (the loop and the episode tap do the work) ----------
+    def run_for(self, seconds: float, *, progress: bool = False) -> Session:
+        """Run ``round(seconds / timestep)`` steps now, unpaced and deterministic.
+
+        Ignores :attr:`paused`. Only while the session is not started.
+
+        Raises
+        ------
+        LabkitError
+            When the background thread is running.
+        """
+        self.loop.run_for(seconds, progress=progress)
+        return self
+
+    def attach_logger(self, logger: Any) -> Any:
+        """Tap ``logger`` (an :class:`labkit.log.EpisodeLogger`) into the loop; return it."""
+        return _episode.attach_logger(self, logger)
+
+    def save_log(self, path: Any) -> Any:
+        """Write the attached logger's episode to ``path`` (.npz); return the path."""
+        return _episode.save_log(self, path)
+
+    def episode(self, timeout: float = 10.0) -> Any:
+        """The episode recorded so far, as copies (see :func:`labkit.sim.episode.episode`)."""
+        return _episode.episode(self, timeout)
