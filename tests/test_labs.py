@@ -394,13 +394,13 @@ def test_headless_mpc_run_with_changed_settings_writes_a_valid_log(tmp_path):
 # ------------------------------------------------- period overrides and the impedance target
 def _count_calls(session, attr):
     calls: list[int] = []
-    inner = getattr(session, attr)
+    inner = getattr(session.stepper, attr)
 
     def counted(m, d):
-        calls.append(session.step_count)
+        calls.append(session.stepper.step_count)
         return inner(m, d)
 
-    setattr(session, attr, counted)
+    setattr(session.stepper, attr, counted)
     return calls
 
 
@@ -409,7 +409,7 @@ def test_open_with_control_dt_runs_the_policy_at_that_rate(control_dt, expected)
     lab = labs.open("joint-pd", serve=False, log=True, control_dt=control_dt)
     try:
         s = lab.session
-        assert s.timestep == 0.002 and s.control_rate.period == control_dt
+        assert s.timestep == 0.002 and s.stepper.control_rate.period == control_dt
         calls = _count_calls(s, "policy")
         lab.run(0.2)
         assert calls == (expected if expected is not None else list(range(100)))
@@ -444,7 +444,7 @@ def test_open_with_slow_dt_runs_the_slow_layer_at_that_rate():
     if "mpc" in labs.names():
         lab = labs.open("mpc", serve=False, task="particle", planner="sampling", slow_dt=0.04)
         try:
-            assert lab.session.slow_rate.period == 0.04 and lab.agent.plan_period == 0.04
+            assert lab.session.stepper.slow_rate.period == 0.04 and lab.agent.plan_period == 0.04
         finally:
             lab.stop()
 
@@ -464,7 +464,7 @@ def test_bad_periods_raise_and_leave_the_open_lab_running(kw):
         with pytest.raises(InvalidInputError, match="control_dt|slow_dt"):
             labs.open("joint-pd", serve=False, **kw)
         assert old.session.running and lab_module._OPEN["joint-pd"] is old
-        assert old.session.control_rate.period == 0.002
+        assert old.session.stepper.control_rate.period == 0.002
     finally:
         old.stop()
 

@@ -120,7 +120,7 @@ def test_log_has_the_contract_keys_and_round_trips(cartpole_log):
 def test_logged_rows_are_copies_not_views():
     s = Session("acrobot", policy=lambda m, d: np.array([np.cos(3 * d.time)]), log=True)
     s.run_for(0.5)
-    lg = s.logger.to_log(s)
+    lg = s.stepper.logger.to_log(s)
     # The chapter's bug: every frame equal to the last one. Here each row differs.
     assert np.all(np.any(np.diff(lg.qpos, axis=0) != 0, axis=1))
     assert np.all(np.any(np.diff(lg.qvel, axis=0) != 0, axis=1))
@@ -128,7 +128,7 @@ def test_logged_rows_are_copies_not_views():
     before = lg.qpos.copy()
     s.data.qpos[:] = 42.0
     s.run_for(0.01)
-    assert np.array_equal(s.logger.to_log(s).qpos[: len(before)], before)
+    assert np.array_equal(s.stepper.logger.to_log(s).qpos[: len(before)], before)
     assert not np.shares_memory(lg.qpos, s.data.qpos)
 
 
@@ -144,7 +144,7 @@ def test_control_replay_is_bit_exact_with_pushes_mocap_gains_reset_and_rng(cartp
 
 def test_control_replay_bit_exact_on_a_7dof_arm_with_pd_gain_change():
     s = _panda_episode()
-    lg = s.logger.to_log(s)
+    lg = s.stepper.logger.to_log(s)
     assert lg.events_of("param")[0]["value"] == 300.0
     res = control_replay(lg)
     assert res.exact, res.message()
@@ -153,11 +153,11 @@ def test_control_replay_bit_exact_on_a_7dof_arm_with_pd_gain_change():
 
 def test_control_replay_bit_exact_with_rk4():
     s = Session("acrobot", policy=lambda m, d: np.array([np.cos(7 * d.time)]), log=True)
-    assert not s.split_step
+    assert not s.stepper.split_step
     s.run_for(0.2)
     s.push("lower_arm" if "lower_arm" in _bodies(s.model) else _bodies(s.model)[-2], (1, 0, 0))
     s.run_for(0.2)
-    res = control_replay(s.logger.to_log(s))
+    res = control_replay(s.stepper.logger.to_log(s))
     assert res.exact, res.message()
 
 
@@ -183,7 +183,7 @@ def test_control_replay_bit_exact_with_a_seeded_sampling_planner():
     s.push("pole", (2, 0, 0), duration=0.03)
     s.run_for(0.2)
     agent.close()
-    res = control_replay(s.logger.to_log(s), agent.model)
+    res = control_replay(s.stepper.logger.to_log(s), agent.model)
     assert res.exact, res.message()
 
 
@@ -300,18 +300,22 @@ def test_episode_metrics_on_a_pd_arm_with_a_push():
     )
     s.data.qpos[arm.qpos_adr] = q_home
     mujoco.mj_forward(model, s.data)
-    s.logger.begin(s)
+    s.stepper.logger.begin(s)
     s.run_for(0.1)
     s.push("link4", (0.0, 80.0, 0.0), duration=0.02)
     s.run_for(0.5)
-    m = episode_metrics(s.logger.to_log(s))
+    m = episode_metrics(s.stepper.logger.to_log(s))
     assert m["error_key"] == "joint_err" and m["pushes"] == 1
     assert m["peak_error"] > 1e-3 and 0 < m["rms_error"] < m["peak_error"]
     assert 0.0 < m["recovery_time"] < 0.5
     assert 0.0 <= m["saturation_rate"] < 1.0
-    table = compare(s.logger.to_log(s), s.logger.to_log(s), names=("before", "after"))
+    table = compare(
+        s.stepper.logger.to_log(s), s.stepper.logger.to_log(s), names=("before", "after")
+    )
     assert "before" in table and "RMS error" in table
-    fig = plot_compare(s.logger.to_log(s), s.logger.to_log(s), names=("before", "after"))
+    fig = plot_compare(
+        s.stepper.logger.to_log(s), s.stepper.logger.to_log(s), names=("before", "after")
+    )
     assert len(fig.axes) == 2 and len(fig.axes[1].lines) == 14
     import matplotlib.pyplot as plt
 
@@ -412,13 +416,13 @@ def test_commands_posted_from_inside_a_callback_wait_for_the_next_step():
         holder["s"].set_mocap("hand", pos=(0.2 * np.sin(5 * d.time), 0.0, 0.5))
 
     def policy(m, d):
-        if holder["s"].step_count % 7 == 3:  # a target move from inside the step
+        if holder["s"].stepper.step_count % 7 == 3:  # a target move from inside the step
             holder["s"].set_mocap("hand", pos=(0.0, d.time, 0.5))
 
     s = Session(mujoco.MjModel.from_xml_string(_DRAGGED), policy=policy, slow=slow, log=True)
     holder["s"] = s
     s.run_for(0.5)
-    lg = s.logger.to_log(s)
+    lg = s.stepper.logger.to_log(s)
     assert len(lg.events_of("mocap")) > 100
     assert np.ptp(lg.qpos[:, 1]) > 1e-3  # the mocap target really moves the ball
     assert control_replay(lg).exact

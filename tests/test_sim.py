@@ -85,10 +85,10 @@ def test_random_commands_from_many_threads_are_each_applied_once_and_logged():
     ids = [e["id"] for e in s.events if e["id"]]
     assert sorted(ids) == sorted(posted + [ids[-1]])  # + the final resume
     assert len(ids) == len(set(ids))
-    logged = [e["id"] for e in s.logger.events if e["id"]]
+    logged = [e["id"] for e in s.stepper.logger.events if e["id"]]
     assert logged == ids
     assert np.all(np.isfinite(s.data.qpos)) and np.all(np.isfinite(s.data.qvel))
-    lg = s.logger.to_log(s)
+    lg = s.stepper.logger.to_log(s)
     assert np.all(np.isfinite(lg.qpos))
     # Commands were applied between steps while the session ran, not in one batch.
     assert len({e["time"] for e in s.events}) > 10
@@ -142,12 +142,12 @@ def test_control_schedule_and_zero_order_hold(control_dt, expect_divider):
     holder = {}
 
     def policy(m, d):
-        calls.append(holder["s"].step_count)
+        calls.append(holder["s"].stepper.step_count)
         return np.array([np.sin(len(calls))])
 
     s = Session("cartpole", policy=policy, control_dt=control_dt, log=True)
     holder["s"] = s
-    assert s.control_rate.divider == expect_divider
+    assert s.stepper.control_rate.divider == expect_divider
     n = 200
     s.run_for(n * s.timestep)
     dt = Fraction(0.01).limit_denominator(10**6)
@@ -158,7 +158,7 @@ def test_control_schedule_and_zero_order_hold(control_dt, expect_divider):
     # Average rate is exact: no drift over the run.
     assert abs(len(calls) - n * 0.01 / control_dt) <= 1
     # Zero-order hold: ctrl changes only at control steps, to the policy's value.
-    ctrl = s.logger.to_log(s).ctrl[:, 0]
+    ctrl = s.stepper.logger.to_log(s).ctrl[:, 0]
     for i, step in enumerate(calls):
         end = calls[i + 1] if i + 1 < len(calls) else n
         assert np.all(ctrl[step:end] == np.sin(i + 1))
@@ -169,7 +169,7 @@ def test_slow_callback_schedule():
     holder = {}
     s = Session(
         "cartpole",
-        slow=lambda m, d: slow_steps.append(holder["s"].step_count),
+        slow=lambda m, d: slow_steps.append(holder["s"].stepper.step_count),
         slow_dt=0.05,
     )
     holder["s"] = s
@@ -223,7 +223,7 @@ def test_push_lasts_exactly_its_duration_and_matches_a_hand_written_loop():
     s.push("pole", (3.0, 0.0, 1.0), duration=0.05)
     s.push_joint("slider", 2.0, duration=0.03)
     s.run_for(0.3)
-    lg = s.logger.to_log(s)
+    lg = s.stepper.logger.to_log(s)
     pole = model.body("pole").id
     x = lg.xfrc_applied
     on = np.flatnonzero(np.any(x[:, pole] != 0, axis=1))
@@ -252,7 +252,7 @@ def test_push_by_magnitude_and_direction():
     s = Session("cartpole", log=True)
     s.push("cart", magnitude=10.0, direction=(0, 3, 4), duration=0.01)
     s.run_for(0.02)
-    x = s.logger.to_log(s).xfrc_applied[0, s.model.body("cart").id]
+    x = s.stepper.logger.to_log(s).xfrc_applied[0, s.model.body("cart").id]
     assert np.allclose(x[:3], [0, 6, 8])
 
 
@@ -288,7 +288,7 @@ def test_nan_policy_output_is_refused_and_the_state_kept():
     with pytest.raises(InvalidInputError, match="NaN"):
         s.run_for(0.1)
     assert np.array_equal(s.data.qpos, q) and np.array_equal(s.data.qvel, v)
-    assert s.data.time == t and s.logger.rows == 0
+    assert s.data.time == t and s.stepper.logger.rows == 0
 
 
 def test_policy_error_in_background_pauses_with_a_message():
@@ -312,7 +312,7 @@ def test_reset_and_keyframe():
     assert s.data.qpos[0] != 0
     s.reset()
     assert s.data.time == 0 and np.array_equal(s.data.qpos, s.model.qpos0)
-    assert s.step_count == 0
+    assert s.stepper.step_count == 0
 
 
 # ---------------------------------------------------------------- snapshots
@@ -341,7 +341,7 @@ def test_quantities_hook_reaches_snapshot_and_log():
     s = Session("cartpole", quantities=lambda m, d: {"err": d.qpos[1] - 0.0}, log=True)
     s.push("pole", (1, 0, 0), duration=0.02)
     s.run_for(0.2)
-    lg = s.logger.to_log(s)
+    lg = s.stepper.logger.to_log(s)
     assert np.array_equal(lg["q_err"], lg.qpos[:, 1])
     assert "err" in s.snapshot().quantities
 
@@ -438,7 +438,7 @@ def test_failing_custom_call_is_reported_and_replay_stays_exact():
     s.call(half_done)
     s.run_for(0.1)
     assert s.events[-1]["kind"] == "error" and "oops" in s.error
-    assert control_replay(s.logger.to_log(s)).exact
+    assert control_replay(s.stepper.logger.to_log(s)).exact
 
 
 class _FakeClock:
@@ -514,7 +514,7 @@ def test_a_session_paces_its_steps_with_its_pacer():
         s.loop.paced_turn()
         lag = (clock.now - 100.0) - s.data.time
         assert -(PACE_LEAD_S + s.timestep) - 1e-12 <= lag <= 1e-12
-    assert s.step_count == round(s.data.time / s.timestep)
+    assert s.stepper.step_count == round(s.data.time / s.timestep)
     clock.now += 2.0
     s.loop.paced_turn()
     assert 1.9 < s.lost_time < 2.1
@@ -527,7 +527,7 @@ def test_a_failed_step_is_retried_with_the_same_schedule():
     holder = {}
 
     def policy(m, d):
-        if holder["s"].step_count == fail["at"]:
+        if holder["s"].stepper.step_count == fail["at"]:
             fail["at"] = -1  # fail once
             raise RuntimeError("transient")
         return np.zeros(m.nu)
@@ -536,7 +536,7 @@ def test_a_failed_step_is_retried_with_the_same_schedule():
         "cartpole",
         policy=policy,
         control_dt=0.025,
-        slow=lambda m, d: calls.append(holder["s"].step_count),
+        slow=lambda m, d: calls.append(holder["s"].stepper.step_count),
         slow_dt=0.025,
     )
     holder["s"] = s
@@ -553,13 +553,13 @@ def test_episode_while_running_is_copied_between_steps_and_replays_exactly():
 
     s = Session("cartpole", policy=lambda m, d: np.array([np.sin(d.time)]), log=True, speed=4.0)
     where: list[tuple[str, bool]] = []
-    to_log = s.logger.to_log
+    to_log = s.stepper.logger.to_log
 
     def spy(session):
         where.append((threading.current_thread().name, session.stepper.stepping))
         return to_log(session)
 
-    s.logger.to_log = spy
+    s.stepper.logger.to_log = spy
     with s.background():
         assert _wait(lambda: s.snapshot().time > 0.1)
         s.push("pole", (1.0, 0.0, 0.0), duration=0.05)

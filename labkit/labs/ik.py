@@ -148,7 +148,7 @@ def mink_ik_lab() -> LabSpec:
         return errors(m, d)
 
     def settle_period(lab: Any) -> None:  # labs.open(..., control_dt=...) may change it
-        policy.dt = lab.session.control_rate.period
+        policy.dt = lab.session.stepper.control_rate.period
 
     return LabSpec(
         SessionSpec(

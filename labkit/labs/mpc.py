@@ -127,7 +127,7 @@ class MPCControl:
         if self.planning != "auto":
             return self.planning == "background"
         s = self.session
-        return s is not None and s.running and s.logger is None
+        return s is not None and s.running and s.stepper.logger is None
 
     def on_param(self, name: str, value: Any) -> None:
         """A parameter changed (in the simulation thread): tell the agent or the task."""
@@ -187,8 +187,10 @@ class MPCControl:
         """Adopt the lab's slow period; after a planner switch, move the sliders."""
         session = lab.session
         self.session = session
-        if abs(session.slow_rate.period - self.agent.plan_period) > 1e-12:
-            self.agent.set(plan_period=session.slow_rate.period)  # labs.open(..., slow_dt=...)
+        if abs(session.stepper.slow_rate.period - self.agent.plan_period) > 1e-12:
+            self.agent.set(
+                plan_period=session.stepper.slow_rate.period
+            )  # labs.open(..., slow_dt=...)
 
         def sync_sliders(_snapshot: Any) -> None:
             # A snapshot is published after the commands of a turn are applied

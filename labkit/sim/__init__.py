@@ -4,7 +4,8 @@
 parts, each usable and testable alone:
 
 ========================  =====================================================
-:mod:`~.commands`         :class:`CommandQueue`: ids, ``wait_applied``
+:mod:`~.commands`         :class:`CommandQueue`: ids, ``wait_applied``; the commands
+:mod:`~.loop`             :class:`SimulationLoop`: apply commands, step, publish
 :mod:`~.stepper`          :class:`Stepper`: the step order
 :mod:`~.pacing`           :class:`Pacer`: wall-clock pacing, real-time factor
 :mod:`~.snapshot`         :class:`Snapshot`, :class:`SnapshotPublisher`
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 from labkit.sim.commands import Command, CommandQueue
 from labkit.sim.disturbances import Pulse, Pushes, body_pulse, joint_pulse
+from labkit.sim.loop import SimulationLoop
 from labkit.sim.pacing import CATCH_UP_RATE, CATCH_UP_S, PACE_BATCH_S, PACE_LEAD_S, Pacer
 from labkit.sim.policy import controller_policy
 from labkit.sim.protocols import LoggedSession, ViewedSession
@@ -41,6 +43,7 @@ __all__ = [
     "Pushes",
     "Rate",
     "Session",
+    "SimulationLoop",
     "Snapshot",
     "SnapshotPublisher",
     "Stepper",

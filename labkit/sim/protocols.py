@@ -60,6 +60,14 @@ class ViewedSession(Protocol):
     def set_mocap(self, body: str, pos: Any = ..., quat: Any = ...) -> int: ...
 
 
+class LoggedStepper(Protocol):
+    """The session's stepper parts that go into the log's metadata."""
+
+    control_rate: Rate
+    slow_rate: Rate
+    split_step: bool
+
+
 @runtime_checkable
 class LoggedSession(Protocol):
     """What :class:`labkit.log.EpisodeLogger` reads from the session it records."""
@@ -70,6 +78,4 @@ class LoggedSession(Protocol):
     lab: str
     model_name: str
     seed: int
-    control_rate: Rate
-    slow_rate: Rate
-    split_step: bool
+    stepper: LoggedStepper

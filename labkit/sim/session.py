@@ -63,19 +63,6 @@ def stop_all() -> None:
 atexit.register(stop_all)
 
 
-class _Forward:
-    """A session attribute that lives on the stepper (read and write through)."""
-
-    def __set_name__(self, owner: type, name: str) -> None:
-        self.name = name
-
-    def __get__(self, obj: Any, owner: type | None = None) -> Any:
-        return self if obj is None else getattr(obj.stepper, self.name)
-
-    def __set__(self, obj: Any, value: Any) -> None:
-        setattr(obj.stepper, self.name, value)
-
-
 class Session:
     """Own an ``MjModel``/``MjData`` pair and run it.
 
@@ -115,6 +102,16 @@ class Session:
         ``on_reset(model, data)`` runs in the simulation thread after every
         :meth:`reset` (after ``mj_forward``, before the new state is logged).
 
+    Attributes
+    ----------
+    stepper
+        The :class:`~labkit.sim.stepper.Stepper`: the callbacks (``policy``,
+        ``slow``, ...), the rates, the step counts and the ``logger``.
+    loop
+        The :class:`~labkit.sim.loop.SimulationLoop` that runs it.
+    commands, pacer, publisher
+        The command queue, the wall-time pacing, the snapshot publisher.
+
     Notes
     -----
     Commands (:meth:`pause`, :meth:`resume`, :meth:`step_once`,
@@ -125,18 +122,6 @@ class Session:
     thread when the session is not started; in the background thread it
     pauses the session and sets :attr:`error`.
     """
-
-    policy = _Forward()
-    slow = _Forward()
-    quantities = _Forward()
-    control_quantities = _Forward()
-    logger = _Forward()
-    last_quantities = _Forward()
-    step_count = _Forward()
-    total_steps = _Forward()
-    control_rate = _Forward()
-    slow_rate = _Forward()
-    split_step = _Forward()
 
     def __init__(
         self,
@@ -249,7 +234,7 @@ class Session:
             state += ", paused"
         return (
             f"Session({self.model_name!r}, t={self.time:.3f} s, {state}, "
-            f"dt={self.timestep:g}, control every {self.control_rate.period:g} s)"
+            f"dt={self.timestep:g}, control every {self.stepper.control_rate.period:g} s)"
         )
 
     # -- lifecycle --------------------------------------------------------------
