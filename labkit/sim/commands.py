@@ -19,15 +19,13 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import Any, ClassVar
 
 import mujoco
 
 from labkit.errors import InvalidInputError
+from labkit.sim.loop import SimulationLoop
 from labkit.sim.validate import keyframe_id
-
-if TYPE_CHECKING:
-    from labkit.sim.loop import SimulationLoop
 
 
 @dataclass

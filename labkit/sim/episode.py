@@ -9,17 +9,14 @@ it holds.
 from __future__ import annotations
 
 import threading
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from labkit.errors import LabkitError
 from labkit.sim.commands import Sync
 from labkit.sim.validate import check_timeout
 
-if TYPE_CHECKING:
-    from labkit.sim.session import Session
 
-
-def attach_logger(session: Session, logger: Any) -> Any:
+def attach_logger(session: Any, logger: Any) -> Any:
     """Tap ``logger`` (an :class:`labkit.log.EpisodeLogger`) into ``session``'s loop.
 
     It starts recording from the current state.
@@ -30,7 +27,7 @@ def attach_logger(session: Session, logger: Any) -> Any:
     return logger
 
 
-def save_log(session: Session, path: Any) -> Any:
+def save_log(session: Any, path: Any) -> Any:
     """Write the attached logger's episode to ``path`` (.npz); return the path."""
     if session.stepper.logger is None:
         raise LabkitError("this session has no logger; create it with log=True")
@@ -40,7 +37,7 @@ def save_log(session: Session, path: Any) -> Any:
     return write(episode(session), path)
 
 
-def episode(session: Session, timeout: float = 10.0) -> Any:
+def episode(session: Any, timeout: float = 10.0) -> Any:
     """The episode recorded so far, as a :class:`labkit.log.EpisodeLog` of copies.
 
     Safe while the session runs: the copy is then taken by the simulation
@@ -51,7 +48,7 @@ def episode(session: Session, timeout: float = 10.0) -> Any:
     Parameters
     ----------
     session
-        The session whose logger holds the episode.
+        The :class:`labkit.sim.Session` whose logger holds the episode.
     timeout
         Wall seconds to wait for a running loop to take the copy.
 

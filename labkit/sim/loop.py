@@ -11,16 +11,13 @@ from __future__ import annotations
 import math
 import threading
 import time
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import mujoco
 
 from labkit.checks import finite_array
 from labkit.errors import LabkitError
 from labkit.sim.snapshot import take_snapshot
-
-if TYPE_CHECKING:
-    from labkit.sim.session import Session
 
 
 class SimulationLoop:
@@ -33,7 +30,8 @@ class SimulationLoop:
     Parameters
     ----------
     session
-        The session it runs.
+        The :class:`labkit.sim.Session` it runs (typed ``Any``: the session
+        module imports this one).
 
     Attributes
     ----------
@@ -47,7 +45,7 @@ class SimulationLoop:
         The background thread, or ``None``.
     """
 
-    def __init__(self, session: Session) -> None:
+    def __init__(self, session: Any) -> None:
         self.session = session
         self.paused = False
         self.pending_steps = 0

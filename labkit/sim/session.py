@@ -478,12 +478,7 @@ class Session:
     def run_for(self, seconds: float, *, progress: bool = False) -> Session:
         """Run ``round(seconds / timestep)`` steps now, unpaced and deterministic.
 
-        Ignores :attr:`paused`. Only while the session is not started.
-
-        Raises
-        ------
-        LabkitError
-            When the background thread is running.
+        Ignores :attr:`paused`; raises :class:`LabkitError` while the session is started.
         """
         self.loop.run_for(seconds, progress=progress)
         return self
