@@ -38,9 +38,10 @@ MAX_LINES = 500
 #: Parts under a rewrite on another branch (issue 12, section 1): their
 #: checks are expected to fail until it lands; strict, so a pass is noticed.
 #: Parts over the 500-line cap after issue 18-20's work (grader.py: sandbox, shards and the
-#: instructor's reports; viewer: docked panel and gizmos). Issue 21 turns the cap into
-#: guidance that warns and splits these where the concepts split; strict xfail until then.
-PENDING: set[str] = {"grading", "viewer"}
+#: instructor's reports). Issue 21 turns the cap into guidance that warns and splits these
+#: where the concepts split; strict xfail until then. (viewer: split into gizmos, overlays
+#: and recording.)
+PENDING: set[str] = {"grading"}
 
 
 def _module_name(path: Path) -> str:

@@ -46,17 +46,11 @@ import viser
 from labkit.i18n.fonts import tl
 from labkit.viewer import embed, playback
 from labkit.viewer.geometry import DEFAULT_GROUPS_VISIBLE, moving_bounds
-from labkit.viewer.overlays import (
-    AppliedForces,
-    Contacts,
-    ParamGizmo,
-    SiteFrames,
-    TargetGizmo,
-    Traces,
-)
+from labkit.viewer.gizmos import ParamGizmo, TargetGizmo
+from labkit.viewer.overlays import AppliedForces, Contacts, SiteFrames, Traces
 from labkit.viewer.panels import build_panels
-from labkit.viewer.playback_plots import PlotTrack, inject
 from labkit.viewer.plots import LivePlot
+from labkit.viewer.recording import Recording
 from labkit.viewer.scene import SceneBridge
 
 FrameHook = Callable[["Viewer", Any], None]
@@ -161,10 +155,7 @@ class Viewer:
         self.controls: dict[str, Any] = {}
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._recorder: Any = None
-        self._rec_last = 0.0
-        self._rec_start = 0.0
-        self._plot_track: PlotTrack | None = None
+        self._recording: Recording | None = None
         self._last_text = 0.0
         self._unbind: Callable[[], None] | None = None
         self._unsubscribe: Callable[[], None] | None = None
@@ -299,12 +290,8 @@ class Viewer:
                 plot.flush()
         self.server.flush()
         self._refresh_text(snap)
-        if self._recorder is not None:
-            now = time.perf_counter()
-            if self._plot_track is not None:
-                self._plot_track.capture(now - self._rec_start)
-            self._recorder.insert_sleep(max(0.0, now - self._rec_last))
-            self._rec_last = now
+        if self._recording is not None:
+            self._recording.frame()
 
     def _refresh_text(self, snap: Any) -> None:
         now = time.perf_counter()
@@ -471,23 +458,12 @@ class Viewer:
 
     def start_recording(self) -> None:
         """Record what the browser sees from now on, for a static playback."""
-        self.server._websock_server._record_handles.clear()  # one recording at a time
-        self._recorder = self.server.get_scene_serializer()
-        self._plot_track = PlotTrack(self.plots)  # viser records no GUI: the plots ride along
-        self._rec_start = self._rec_last = time.perf_counter()
-        self._plot_track.capture(0.0)
+        self._recording = Recording(self.server, self.plots)
 
     def stop_recording(self) -> str:
         """Stop recording; return the playback as one self-contained HTML page."""
-        rec, self._recorder = self._recorder, None
-        track, self._plot_track = self._plot_track, None
-        if rec is None:
-            return self.server.scene.as_html()
-        # The playback lasts as long as the recording did, not up to its last frame.
-        now = time.perf_counter()
-        rec.insert_sleep(max(0.0, now - self._rec_last))
-        page = rec.as_html()
-        return page if track is None else inject(page, track.as_json(now - self._rec_start))
+        rec, self._recording = self._recording, None
+        return self.server.scene.as_html() if rec is None else rec.finish()
 
     def record(self, seconds: float) -> str:
         """Record ``seconds`` of wall time (blocks that long) and return the HTML page."""
@@ -511,7 +487,7 @@ class Viewer:
             return playback.playback_frame(self, height)
         mode = mode or embed.embed_mode()
         if mode == "static":
-            page = self.stop_recording() if self._recorder is not None else None
+            page = self.stop_recording() if self._recording is not None else None
             return embed.static_html(page or self.server.scene.as_html(), height)
         return embed.live_frame(self.host, self.port, mode, height)
 
