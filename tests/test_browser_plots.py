@@ -300,14 +300,18 @@ def test_playback_draws_the_plots(browser, tmp_path):
         wait_for(lambda: page.evaluate("() => (window.__labkitPlots ?? []).length"), 60, "plots")
         shots = []
         for low, high in ((0.3, 1.6), (2.4, 3.9)):  # early and late in the 4 s playback
-            wait_for(
-                lambda lo=low, hi=high: (
-                    lo <= page.evaluate("() => window.__labkitPlots[0].t") <= hi
-                ),
-                60,
-                f"playback time in {low}..{high} s",
-            )
-            shots.append({s["title"]: s for s in _playback_state(page)})
+            for _ in range(10):  # a busy page may answer after the playback looped: retry
+                wait_for(
+                    lambda lo=low, hi=high: (
+                        lo <= page.evaluate("() => window.__labkitPlots[0].t") <= hi
+                    ),
+                    60,
+                    f"playback time in {low}..{high} s",
+                )
+                state = _playback_state(page)
+                if all(low <= s["t"] <= high for s in state):
+                    break
+            shots.append({s["title"]: s for s in state})
     finally:
         page.close()
 

@@ -75,8 +75,23 @@ def test_t_translates_then_fills_fields_and_falls_back_to_english() -> None:
 # --------------------------------------------------------------------------- catalogue
 
 
+def _notebook_code(path: Path) -> list[tuple[str, str]]:
+    """The code cells of an English notebook that parse as Python, with where each is."""
+    cells = json.loads(path.read_text(encoding="utf-8"))["cells"]
+    out = []
+    for i, cell in enumerate(cells):
+        src = "".join(cell["source"]) if cell["cell_type"] == "code" else ""
+        if src and not any(line.lstrip().startswith(("%", "!")) for line in src.splitlines()):
+            out.append((src, f"{path.relative_to(REPO)}[cell {i}]"))
+    return out
+
+
 def _literal_messages() -> dict[str, str]:
-    """Every string literal labkit passes to t() or tl(), with where it is."""
+    """Every string literal labkit or a notebook's code passes to t() or tl(), with where.
+
+    The notebooks' own figure labels and printed lines go through the catalogue
+    too: the twins share their code, so the language decides what they print.
+    """
     found: dict[str, str] = {}
 
     def strings(node: ast.AST) -> list[str]:
@@ -86,9 +101,15 @@ def _literal_messages() -> dict[str, str]:
             return strings(node.body) + strings(node.orelse)
         return []
 
-    for path in sorted((REPO / "labkit").rglob("*.py")):
-        tree = ast.parse(path.read_text(encoding="utf-8"))
-        for node in ast.walk(tree):
+    sources = [
+        (path.read_text(encoding="utf-8"), str(path.relative_to(REPO)))
+        for path in sorted((REPO / "labkit").rglob("*.py"))
+    ]
+    for folder in ("notebooks", "solutions"):
+        for path in sorted((REPO / folder).glob("*.ipynb")):
+            sources += _notebook_code(path)
+    for source, where in sources:
+        for node in ast.walk(ast.parse(source)):
             if (
                 isinstance(node, ast.Call)
                 and isinstance(node.func, ast.Name)
@@ -96,7 +117,7 @@ def _literal_messages() -> dict[str, str]:
                 and node.args
             ):
                 for text in strings(node.args[0]):
-                    found[text] = f"{path.relative_to(REPO)}:{node.lineno}"
+                    found[text] = f"{where}:{node.lineno}"
     return found
 
 
