@@ -275,12 +275,12 @@ def test_nothing_on_the_lab_names_its_fault():
 
     for seed in range(8):
         lab = faults.mystery(seed)
-        text = "\n".join(dump(lab, set()) + dump(lab.session.policy, set()))
+        text = "\n".join(dump(lab, set()) + dump(lab.session.stepper.policy, set()))
         assert not [n for n in bad if re.search(rf"\b{n}\b", text)]
         assert not any(
             isinstance(v, bytes | str) and len(v) in (16, 32, 64) for v in vars(lab).values()
         )  # no salt, no digest
-        for obj in (lab, lab.session.policy):
+        for obj in (lab, lab.session.stepper.policy):
             with pytest.raises(TypeError, match="cannot be pickled"):
                 pickle.dumps(obj)
         # the same seed through the public API draws another scenario: nothing to match
@@ -293,7 +293,9 @@ def test_nothing_on_the_lab_names_its_fault():
     # every lab's controller has the same parameters (only their values differ)
     slots = faults.StageController.__slots__
     kinds = {
-        name: sorted((k, type(getattr(faults.FaultLab(name).session.policy, k))) for k in slots)
+        name: sorted(
+            (k, type(getattr(faults.FaultLab(name).session.stepper.policy, k))) for k in slots
+        )
         for name in ("none", *bad)
     }
     assert len({tuple(v) for v in kinds.values()}) == 1

@@ -31,10 +31,10 @@ def measure_pause(pkg: Any, steps: int) -> dict:
         t1 = s.snapshot().time
         time.sleep(0.05)
         t2 = s.snapshot().time
-        before = int(s.total_steps)
+        before = int(s.stepper.total_steps)
         for _ in range(steps):
             s.wait_applied(tb.key("."), timeout=5.0)
-        stepped = int(s.total_steps) - before
+        stepped = int(s.stepper.total_steps) - before
         t3 = s.snapshot().time
         s.wait_applied(tb.key("r"), timeout=5.0)
         snap = s.snapshot()
@@ -121,7 +121,7 @@ def measure_rates(pkg: Any, control_dt: float, render_dt: list) -> dict:
         log = s.episode()
         runs.append(
             {
-                "control_period": float(s.control_rate.period),
+                "control_period": float(s.stepper.control_rate.period),
                 "render_dt": float(s.render_dt),
                 "timestep": float(s.model.opt.timestep),
                 "ctrl": log.ctrl.tolist(),
@@ -191,7 +191,7 @@ def measure_replay(pkg: Any, offset: list, push_force: float, every: int) -> dic
                 s.set_mocap(tb.target, pos=tool_position(tb, s.data) + np.asarray(value))
             else:
                 tb.key("p")
-        rows.append(int(s.total_steps))  # the snapshot: the state the viewer shows now
+        rows.append(int(s.stepper.total_steps))  # the snapshot: the state the viewer shows now
         seen.append(s.snapshot().site_xpos[s.model.site(tb.tool).id].tolist())
         s.step_once(every)
     log = s.episode()
