@@ -144,8 +144,8 @@ VARIANTS = [
         edit(
             "ex14-mink",
             (
-                "data.mocap_pos[self.mocap], data.mocap_quat[self.mocap]",
-                'model.body("target").pos, model.body("target").quat',
+                "[data.mocap_quat[m], data.mocap_pos[m]]",
+                '[model.body("target").quat, model.body("target").pos]',
             ),
         ),
         "ex14.drag",
