@@ -208,13 +208,13 @@ def generate_main(args: argparse.Namespace) -> int:
             return 1
         print("exercises are up to date")
         return 0
-    for p in done.written:
+    for p in done.written + done.public:
         print(f"wrote {p}")
     for p in done.removed:
         print(f"removed {p} (its solution is gone)")
     for p, why in done.left_alone:
         print(f"left {p} alone: {why}", file=sys.stderr)
-    if not (done.written or done.removed or done.left_alone):
+    if not (done.written or done.public or done.removed or done.left_alone):
         print("no change")
     return (
         1

@@ -47,6 +47,7 @@ import nbformat
 
 from labkit.grading.kernel import cell_error, execute
 from labkit.grading.registry import (
+    INSTALL_INSTRUCTOR,
     GradingError,
     exercise_id_from_path,
     get_check,
@@ -399,7 +400,28 @@ class Generated:
     written: list[Path] = field(default_factory=list)
     removed: list[Path] = field(default_factory=list)
     stale: list[Path] = field(default_factory=list)
+    #: Public results written (``labkit/grading/checks/exNN.json``).
+    public: list[Path] = field(default_factory=list)
     left_alone: list[tuple[Path, str]] = field(default_factory=list)
+
+
+def _store_public(master: Path, out: Generated, check: bool, timeout: float) -> None:
+    """Store a split exercise's public inputs and the worked solution's results on them.
+
+    This needs the instructor's part (the hidden drawers, the worked solution).
+    """
+    ex = get_exercise(exercise_id_from_path(master), hidden=False)
+    if not ex.split:
+        return
+    try:
+        from labkit_instructor.expected import write_public
+    except ImportError:
+        raise GradingError(
+            f"{ex.id}'s public results are written by the instructor's part; " + INSTALL_INSTRUCTOR
+        ) from None
+    changed = write_public(ex.id, master, check=check, timeout=timeout)
+    if changed is not None:
+        (out.stale if check else out.public).append(changed)
 
 
 def generate(
@@ -443,6 +465,7 @@ def generate(
     out = Generated()
     made: dict[Path, set[str]] = {exd: set(), exd / ZH: set()}  # per folder: names generated
     for master in masters:
+        _store_public(master, out, check, timeout)
         twin = sol / ZH / master.name
         targets = [(exd / master.name, None)]
         if twin.is_file():

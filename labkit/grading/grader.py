@@ -54,6 +54,7 @@ from labkit.grading.registry import (
     Probe,
     exercise_id_from_path,
     get_exercise,
+    hidden_exercise,
 )
 from labkit.grading.sandbox import Limits
 from labkit.grading.selfcheck import GRADING_ENV
@@ -647,7 +648,7 @@ def grade(
         ex, note = _exercise_of(path, data, exercise)
         try:
             if ex:
-                get_exercise(ex)
+                hidden_exercise(ex)  # a missing instructor's part stops the batch, clearly
         except UnknownNameError:
             ex = None
         if ex and ex not in handouts:

@@ -5,20 +5,27 @@ the probe was sent) and ``j.output`` (what came back, untrusted JSON data),
 computes its own references and fails with a message the student can act on
 (``j.fail``, or the helpers :meth:`Judge.array`, :meth:`Judge.close`,
 :meth:`Judge.items`, which say *what* is wrong: shape, sign, transposition,
-a scale factor, off by how much). The same judge serves the self-check
-(public inputs, in the student's kernel) and the grade (hidden inputs, in
-the grader), so its messages never print a reference value.
+a scale factor, off by how much). Its messages never print a reference
+value.
+
+A split exercise's self-check does not run the judge (the student's package
+holds none): :func:`compare` runs the check's public comparison, which
+compares the student's output on the public inputs with the worked
+solution's (stored by ``generate``) through the same helpers, and
+:meth:`Judge.same` for whole structures. An exercise not split yet runs its
+judge in the self-check too.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from labkit.grading.registry import Check, CheckFailed
+from labkit.grading.registry import GRADER_ONLY, INSTALL_INSTRUCTOR, Check, CheckFailed
 
 
 @dataclass
@@ -141,6 +148,71 @@ class Judge:
         )
         raise CheckFailed(f"{what} is wrong{at}: off the reference {size}")
 
+    def same(self, what: str, got: Any, want: Any, rtol: float = 1e-6, atol: float = 1e-9) -> None:
+        """Fail unless ``got`` has ``want``'s structure and values (dicts, lists, numbers, text).
+
+        Numbers and rectangular lists of numbers are compared by
+        :meth:`close` (so the message says transposed, sign, factor, where);
+        dicts key by key and other lists item by item, each named in the
+        message (``costs['iLQG'][2]``).
+        """
+        if isinstance(want, dict):
+            if not isinstance(got, dict):
+                raise CheckFailed(f"{what} should be a dict, it is a {type(got).__name__}")
+            missing = [k for k in want if k not in got]
+            if missing:
+                raise CheckFailed(f"{what} has no {', '.join(map(repr, missing))}")
+            for key, value in want.items():
+                self.same(f"{what}[{key!r}]", got[key], value, rtol, atol)
+            return
+        if isinstance(want, str | bool) or want is None:
+            if got != want or type(got) is not type(want):
+                raise CheckFailed(f"{what} should be {want!r}, it is {got!r}")
+            return
+        if isinstance(want, list) and not _numeric(want):
+            if not isinstance(got, list) or len(got) != len(want):
+                n = f"{len(got)} items" if isinstance(got, list) else type(got).__name__
+                raise CheckFailed(f"{what} should be {len(want)} items, it is {n}")
+            for i, (g, w) in enumerate(zip(got, want, strict=True)):
+                self.same(f"{what}[{i}]", g, w, rtol, atol)
+            return
+        self.close(what, got, want, rtol, atol)
+
+
+def each(what: str, rtol: float = 1e-6, atol: float = 1e-9) -> Callable[[Judge, Any], None]:
+    """A public comparison (``compare=``) of a list of numbers or arrays, one per input.
+
+    Item ``i`` is compared by :meth:`Judge.close` and named ``"{what} {i}"``
+    (``each("roughness of sequence")`` says "roughness of sequence 2 is ...").
+    """
+
+    def compare(j: Judge, expected: list[Any]) -> None:
+        outs = j.items(j.output, len(expected), f"the {what} values")
+        for i, (got, want) in enumerate(zip(outs, expected, strict=True)):
+            j.close(f"{what} {i}", got, want, rtol=rtol, atol=atol)
+
+    return compare
+
+
+def whole(
+    what: str = "the result", rtol: float = 1e-6, atol: float = 1e-9
+) -> Callable[[Judge, Any], None]:
+    """A public comparison (``compare=``) of the whole output by :meth:`Judge.same`."""
+
+    def compare(j: Judge, expected: Any) -> None:
+        j.same(what, j.output, expected, rtol=rtol, atol=atol)
+
+    return compare
+
+
+def _numeric(value: Any) -> bool:
+    """A number or a rectangular (nested) list of numbers."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        return False
+    return arr.dtype == float and not any(isinstance(v, bool) for v in np.ravel(value))
+
 
 def judge(check: Check, inputs: dict[str, Any], probed: Any, public: bool = False) -> CheckResult:
     """Judge one probe result (``{"output": ...}`` or ``{"error": ...}``) for ``check``.
@@ -156,6 +228,9 @@ def judge(check: Check, inputs: dict[str, Any], probed: Any, public: bool = Fals
         text = str(probed["error"])[:500]
         status = "fail" if text.startswith("not implemented") else "error"
         message = text
+    elif check.judge is None:
+        status = "error"
+        message = f"the judge of {check.name} is in the instructor's part; {INSTALL_INSTRUCTOR}"
     else:
         try:
             with np.errstate(all="ignore"):
@@ -174,3 +249,39 @@ def judge(check: Check, inputs: dict[str, Any], probed: Any, public: bool = Fals
     return CheckResult(
         check.name, points, check.points, status, message, time.perf_counter() - start
     )
+
+
+def compare(check: Check, inputs: dict[str, Any], probed: Any, expected: Any) -> CheckResult:
+    """The self-check of a split exercise: ``check.compare`` on the public inputs.
+
+    ``expected`` is the worked solution's output on the same inputs (stored
+    by ``generate``). A check whose comparison is :data:`GRADER_ONLY`
+    passes when the code ran, with a message that says the grader alone
+    judges it. Points shown are the check's; nothing here grades.
+    """
+    start = time.perf_counter()
+
+    def result(points: float, status: str, message: str = "") -> CheckResult:
+        seconds = time.perf_counter() - start
+        return CheckResult(check.name, points, check.points, status, message, seconds)
+
+    if not isinstance(probed, dict) or not ("output" in probed or "error" in probed):
+        return result(0.0, "error", "the probe gave no result")
+    if "error" in probed:
+        text = str(probed["error"])[:500]
+        return result(0.0, "fail" if text.startswith("not implemented") else "error", text)
+    if check.compare == GRADER_ONLY:
+        return result(check.points, "pass", GRADER_ONLY)
+    try:
+        with np.errstate(all="ignore"):
+            fraction = check.compare(Judge(inputs, probed["output"], public=True), expected)
+        fraction = 1.0 if fraction is None else float(fraction)
+    except CheckFailed as exc:
+        return result(0.0, "fail", str(exc).strip() or check.doc)
+    except Exception as exc:  # output the comparison did not foresee
+        return result(
+            0.0, "error", f"the output could not be compared ({type(exc).__name__}: {exc})"[:500]
+        )
+    points = round(check.points * min(max(fraction, 0.0), 1.0), 6)
+    status = "pass" if fraction >= 1.0 else ("partial" if fraction > 0 else "fail")
+    return result(points, status, "" if status == "pass" else check.doc)

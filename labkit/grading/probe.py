@@ -136,7 +136,7 @@ def report(
     The grader reads only the last line of this cell's output that starts with
     ``token``, and treats it as untrusted data.
     """
-    found = get_exercise(exercise).probes[probe]
+    found = get_exercise(exercise, hidden=False).probes[probe]
     result = run(found, namespace, json.loads(inputs_json))
     try:
         text = json.dumps(result)

@@ -1,7 +1,24 @@
 """The grader's registry: exercises, their probes, checks and written questions.
 
-An exercise module ``labkit.grading.checks.exNN`` builds one :class:`Exercise`
-and registers on it
+An exercise lives in two parts (``docs/grading.md``, "Two parts"):
+
+* the **public part** ``labkit.grading.checks.exNN`` (the student's package)
+  builds one :class:`Exercise` and registers its probes, its checks (names,
+  points, docs and each check's *public comparison*) and its written
+  questions; its public inputs and the worked solution's results on them are
+  stored beside it in ``exNN.json`` (:data:`PUBLIC_FILE`, written by
+  ``python -m labkit.grading generate``);
+* the **hidden part** ``labkit_instructor.checks.exNN`` (the instructor's
+  distribution) adds to that same object what only the grader may know: the
+  drawers of hidden inputs (:meth:`Exercise.draw`), the judges and their
+  references (:meth:`Exercise.judge`) and the rubrics (:meth:`Exercise.rubric`).
+  :func:`get_exercise` imports it when it is installed and importable (never
+  in a graded kernel: the sandbox does not show it).
+
+An exercise not yet split keeps both parts in one module (``draw=`` on
+:meth:`Exercise.probe`, the judge under :meth:`Exercise.check`, the rubric in
+:meth:`Exercise.written`). The parts are
+
 
 * **probes** (:meth:`Exercise.probe`): code that runs in the student's kernel,
   calls the student's functions on inputs it is sent and returns plain data
@@ -21,6 +38,7 @@ grader computes once per submission.
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import json
 import pkgutil
 import re
@@ -35,6 +53,14 @@ from labkit.errors import LabkitError, UnknownNameError
 
 #: Seed of the public inputs every student sees in the self-checks.
 PUBLIC_SEED = 20260
+#: The public inputs and expected results of exercise ``exNN``, beside its public module.
+PUBLIC_FILE = "{ex}.json"
+#: The package of the instructor's distribution (``instructor/`` in the repository).
+HIDDEN_PACKAGE = "labkit_instructor.checks"
+#: How to install the instructor's part, for error messages.
+INSTALL_INSTRUCTOR = (
+    "install the instructor's part: python -m pip install -e ./instructor (from a labkit checkout)"
+)
 #: Seconds one probe may run in the student's kernel before it fails.
 DEFAULT_PROBE_TIMEOUT = 120.0
 
@@ -55,7 +81,7 @@ Inputs = dict[str, Any]
 ProbeFunc = Callable[..., Any]
 
 
-@dataclass(frozen=True)
+@dataclass(eq=False)
 class Probe:
     """Code run in the student's kernel: ``func(student, **inputs) -> plain data``.
 
@@ -66,11 +92,16 @@ class Probe:
     func
         Called with a :class:`labkit.grading.probe.Student` and the inputs.
     draw
-        ``draw(rng) -> dict`` of JSON-able inputs; ``None``: no inputs.
+        ``draw(rng) -> dict`` of JSON-able inputs; ``None``: no inputs (or, for
+        a split exercise, none yet: the hidden part sets it).
     public
-        The self-check's inputs; by default ``draw`` on the public seed.
+        The self-check's inputs; by default ``draw`` on the public seed (a
+        split exercise: the stored public inputs).
     timeout
         Seconds the probe may run in the kernel.
+    split
+        The public part declares the probe without inputs: its hidden inputs
+        come from the instructor's part, its public ones from ``exNN.json``.
     """
 
     name: str
@@ -78,19 +109,53 @@ class Probe:
     draw: Callable[[np.random.Generator], Inputs] | None = None
     public: Inputs | None = None
     timeout: float = DEFAULT_PROBE_TIMEOUT
+    split: bool = False
 
     def inputs(self, seed: int | None) -> Inputs:
-        """The inputs for ``seed`` (``None``: the public ones), JSON round-tripped."""
+        """The inputs for ``seed`` (``None``: the public ones), JSON round-tripped.
+
+        Raises
+        ------
+        GradingError
+            For hidden inputs of a split probe when the instructor's part is
+            not installed, or public ones not generated yet.
+        """
         if seed is None and self.public is not None:
             raw = self.public
+        elif self.split and seed is None and self.draw is None:
+            raw = stored(self.name)["inputs"]
         elif self.draw is None:
+            if self.split:
+                raise GradingError(
+                    f"the hidden inputs of {self.name} are drawn by the instructor's part; "
+                    + INSTALL_INSTRUCTOR
+                )
             raw = {}
         else:
             raw = self.draw(np.random.default_rng(PUBLIC_SEED if seed is None else seed))
         return json.loads(json.dumps(to_plain(raw)))
 
+    def drawn_public(self) -> Inputs:
+        """The public inputs as the hidden part draws them (``generate`` stores these)."""
+        if self.public is not None:
+            raw = self.public
+        elif self.draw is None:
+            raw = {}
+        else:
+            raw = self.draw(np.random.default_rng(PUBLIC_SEED))
+        return json.loads(json.dumps(to_plain(raw)))
 
-@dataclass(frozen=True)
+
+#: A check's public comparison when its right answers are not unique and the self-check
+#: cannot tell them from the worked solution's: the grader alone judges it.
+GRADER_ONLY = "judged by the grader only"
+
+#: ``compare(j, expected) -> None | float``: a public comparison of ``j.output`` (the
+#: student's, on the public inputs) with ``expected`` (the worked solution's).
+Compare = Callable[..., float | None]
+
+
+@dataclass(eq=False)
 class Check:
     """One graded check: a judge of a probe's output, worth ``points``.
 
@@ -105,18 +170,24 @@ class Check:
     judge
         ``judge(j: Judge) -> None | float``: ``None`` is full points, a
         fraction in [0, 1] partial points; raise :class:`CheckFailed` to fail.
+        ``None`` until the instructor's part of a split exercise sets it.
     doc
         One line saying what it checks.
+    compare
+        The self-check's public comparison with the worked solution's results
+        on the public inputs (a split exercise), or :data:`GRADER_ONLY`; ``None``
+        for an exercise not split yet (its self-check runs the judge).
     """
 
     name: str
     points: float
     probe: Probe
-    judge: Callable[..., float | None]
+    judge: Callable[..., float | None] | None
     doc: str
+    compare: Compare | str | None = None
 
 
-@dataclass(frozen=True)
+@dataclass(eq=False)
 class Written:
     """A written ("explain why") question: collected for manual marking, never scored.
 
@@ -127,7 +198,8 @@ class Written:
     question
         The question as the student reads it.
     rubric
-        What a good answer says, for the instructor.
+        What a good answer says, for the instructor (empty until the
+        instructor's part of a split exercise sets it).
     """
 
     name: str
@@ -145,20 +217,36 @@ class Exercise:
         ``exNN``.
     title
         One line for reports.
+    split
+        The exercise is in two parts: this public one declares its probes
+        without inputs and its checks without judges, each with its public
+        comparison; the instructor's part (``labkit_instructor.checks.exNN``)
+        adds the drawers, judges and rubrics.
 
     Examples
     --------
-    >>> EX = Exercise("ex42", "a toy")  # doctest: +SKIP
-    >>> @EX.probe(draw=lambda rng: {"x": rng.normal()})  # doctest: +SKIP
+    The public part (``labkit/grading/checks/ex42.py``):
+
+    >>> EX = Exercise("ex42", "a toy", split=True)  # doctest: +SKIP
+    >>> @EX.probe()  # doctest: +SKIP
     ... def square_at(student, x):
     ...     return student.call("square", x)
-    >>> @EX.check("square", points=1, probe=square_at)  # doctest: +SKIP
+    >>> EX.check("square", 1, square_at, "square(x) is x squared",
+    ...          compare=lambda j, want: j.close("square(x)", j.output, want))  # doctest: +SKIP
+
+    The hidden part (``instructor/labkit_instructor/checks/ex42.py``):
+
+    >>> @EX.draw(square_at)  # doctest: +SKIP
+    ... def draw_x(rng):
+    ...     return {"x": rng.normal()}
+    >>> @EX.judge("square")  # doctest: +SKIP
     ... def square(j):
     ...     j.close("square(x)", j.output, j.inputs["x"] ** 2)
     """
 
     id: str
     title: str
+    split: bool = False
     probes: dict[str, Probe] = field(default_factory=dict)
     checks: dict[str, Check] = field(default_factory=dict)
     questions: dict[str, Written] = field(default_factory=dict)
@@ -187,27 +275,46 @@ class Exercise:
         Parameters
         ----------
         draw
-            ``draw(rng) -> dict`` of JSON-able inputs (hidden when grading).
+            ``draw(rng) -> dict`` of JSON-able inputs (hidden when grading);
+            never in a split exercise's public part (its hidden part uses
+            :meth:`draw`).
         public
             The self-check's inputs (default: ``draw`` on the public seed).
         timeout
             Seconds it may run in the student's kernel.
         """
+        if self.split and (draw is not None or public is not None):
+            raise GradingError(
+                f"{self.id} is split: its public part declares probes without inputs "
+                "(the hidden part draws them with @EX.draw(probe); generate stores the public ones)"
+            )
 
         def deco(func: ProbeFunc) -> Probe:
             name = self._name(func.__name__, "probe")
             if not timeout > 0:
                 raise GradingError(f"probe {name}: timeout must be > 0 s, got {timeout!r}")
-            made = Probe(name, func, draw, public, float(timeout))
+            made = Probe(name, func, draw, public, float(timeout), split=self.split)
             self.probes[name] = made
             return made
 
         return deco
 
     def check(
-        self, part: str, points: float, probe: Probe, doc: str | None = None
+        self,
+        part: str,
+        points: float,
+        probe: Probe,
+        doc: str | None = None,
+        *,
+        compare: Compare | str | None = None,
     ) -> Callable[[Callable[..., float | None]], Callable[..., float | None]]:
-        """Decorator: register ``judge(j)`` as the check ``exNN.part`` worth ``points``.
+        """Register the check ``exNN.part`` worth ``points``.
+
+        In a split exercise's public part, a call: ``EX.check(part, points,
+        probe, doc, compare=...)`` registers the check with its public
+        comparison (``compare(j, expected)``, or :data:`GRADER_ONLY`); the
+        hidden part gives it its judge with :meth:`judge`. Otherwise a
+        decorator: register ``judge(j)`` as the check.
 
         Parameters
         ----------
@@ -219,6 +326,9 @@ class Exercise:
             The probe (of this exercise) whose output the judge reads.
         doc
             One line for reports; default: the judge's docstring's first line.
+        compare
+            The self-check's comparison with the worked solution's results on
+            the public inputs (split exercises only, and required there).
         """
         name = self._name(part, "check")
         if name in self.checks:
@@ -227,6 +337,26 @@ class Exercise:
             raise GradingError(f"check {name}: points must be > 0, got {points!r}")
         if not isinstance(probe, Probe) or self.probes.get(probe.name) is not probe:
             raise GradingError(f"check {name}: probe= must be a probe of {self.id}")
+        if self.split:
+            if not doc or compare is None:
+                raise GradingError(
+                    f"check {name}: a split exercise's public part gives each check its doc and "
+                    "its public comparison (compare=..., or compare=GRADER_ONLY)"
+                )
+            if not (callable(compare) or compare == GRADER_ONLY):
+                raise GradingError(f"check {name}: compare= must be a function or GRADER_ONLY")
+            made = Check(name, float(points), probe, None, doc, compare)
+            self.checks[name] = made
+
+            def refuse(judge: Callable[..., float | None]) -> Callable[..., float | None]:
+                raise GradingError(
+                    f"check {name}: a split exercise's judge goes in its hidden part, "
+                    f"@EX.judge({part!r})"
+                )
+
+            return refuse
+        if compare is not None:
+            raise GradingError(f"check {name}: compare= is for split exercises (split=True)")
 
         def deco(judge: Callable[..., float | None]) -> Callable[..., float | None]:
             line = doc or (judge.__doc__ or name).strip().splitlines()[0]
@@ -235,12 +365,62 @@ class Exercise:
 
         return deco
 
-    def written(self, part: str, question: str, rubric: str) -> Written:
-        """Register a written question ``exNN.part`` (manual marking, never scored)."""
+    def written(self, part: str, question: str, rubric: str = "") -> Written:
+        """Register a written question ``exNN.part`` (manual marking, never scored).
+
+        A split exercise's public part gives no rubric: its hidden part adds it
+        with :meth:`rubric`.
+        """
         name = self._name(part, "question")
+        if self.split and rubric:
+            raise GradingError(f"{name}: the rubric goes in the hidden part, EX.rubric({part!r})")
         made = Written(name, question.strip(), rubric.strip())
         self.questions[name] = made
         return made
+
+    # ------------------------------------------------------------ the hidden part
+
+    def draw(
+        self, probe: Probe, *, public: Inputs | None = None
+    ) -> Callable[[Callable[[np.random.Generator], Inputs]], Callable]:
+        """Decorator (hidden part): ``draw(rng) -> dict``, the hidden inputs of ``probe``.
+
+        ``public`` gives the self-check's inputs when they are not the public
+        seed's draw. ``generate`` stores those in ``exNN.json``.
+        """
+        if self.probes.get(getattr(probe, "name", None)) is not probe:
+            raise GradingError(f"{self.id}: @EX.draw(probe) needs a probe of {self.id}")
+
+        def deco(func: Callable[[np.random.Generator], Inputs]) -> Callable:
+            probe.draw = func
+            probe.public = public
+            return func
+
+        return deco
+
+    def judge(self, part: str) -> Callable[[Callable[..., float | None]], Callable]:
+        """Decorator (hidden part): ``judge(j)``, the grader's judge of check ``exNN.part``."""
+        name = self._name(part, "check")
+        if name not in self.checks:
+            raise GradingError(f"{name}: no such check in {self.id}'s public part")
+
+        def deco(func: Callable[..., float | None]) -> Callable[..., float | None]:
+            self.checks[name].judge = func
+            return func
+
+        return deco
+
+    def rubric(self, part: str, text: str) -> None:
+        """(Hidden part) What a good answer to ``exNN.part`` says, for the instructor."""
+        name = self._name(part, "question")
+        if name not in self.questions:
+            raise GradingError(f"{name}: no such written question in {self.id}'s public part")
+        self.questions[name].rubric = text.strip()
+
+    @property
+    def hidden_loaded(self) -> bool:
+        """Every check has its judge (the hidden part is loaded, or was never separate)."""
+        return all(c.judge is not None for c in self.checks.values())
 
     @property
     def max_points(self) -> float:
@@ -286,8 +466,25 @@ def exercise_modules() -> list[str]:
     return sorted(m.name for m in pkgutil.iter_modules(checks.__path__) if _ID_RE.match(m.name))
 
 
-def get_exercise(exercise: str) -> Exercise:
-    """The registered exercise ``exNN`` (its checks module imported on demand).
+def instructor_installed() -> bool:
+    """Whether the instructor's part (``labkit_instructor``) can be imported here."""
+    try:
+        return importlib.util.find_spec(HIDDEN_PACKAGE) is not None
+    except ImportError:  # labkit_instructor itself is missing
+        return False
+
+
+def get_exercise(exercise: str, hidden: bool = True) -> Exercise:
+    """The registered exercise ``exNN`` (its checks modules imported on demand).
+
+    Parameters
+    ----------
+    exercise
+        ``exNN``.
+    hidden
+        Also import the exercise's hidden part (drawers, judges, rubrics) when
+        the instructor's part is installed; the student's side (probes,
+        self-checks) passes False, so it never loads it.
 
     Raises
     ------
@@ -300,7 +497,65 @@ def get_exercise(exercise: str) -> Exercise:
     if ex not in _EXERCISES:
         known = ", ".join(exercise_modules()) or "none"
         raise UnknownNameError(f"labkit has no checks for exercise {exercise!r}; it has: {known}")
-    return _EXERCISES[ex]
+    found = _EXERCISES[ex]
+    if hidden and found.split and not found.hidden_loaded and instructor_installed():
+        importlib.import_module(f"{HIDDEN_PACKAGE}.{ex}")
+    return found
+
+
+def hidden_exercise(exercise: str) -> Exercise:
+    """The exercise with its hidden part, for grading; refuses clearly when it is not installed.
+
+    Raises
+    ------
+    GradingError
+        When the exercise is split and the instructor's part is missing.
+    UnknownNameError
+        When labkit has no checks for ``exercise``.
+    """
+    found = get_exercise(exercise)
+    if not found.hidden_loaded:
+        raise GradingError(
+            f"grading {found.id} needs its hidden checks (drawers, judges), which are not in "
+            f"the student's package; {INSTALL_INSTRUCTOR}"
+        )
+    return found
+
+
+def public_file(exercise: str) -> Path:
+    """``labkit/grading/checks/exNN.json``: the exercise's public inputs and expected results."""
+    return Path(__file__).resolve().parent / "checks" / PUBLIC_FILE.format(ex=exercise)
+
+
+_STORED: dict[Path, tuple[int, dict]] = {}
+
+
+def stored(probe: str) -> dict[str, Any]:
+    """``{"inputs": ..., "expected": ...}`` of probe ``exNN.name``, as ``generate`` stored them.
+
+    Raises
+    ------
+    GradingError
+        When the exercise's public file is missing or does not hold the probe.
+    """
+    ex = probe.split(".", 1)[0]
+    path = public_file(ex)
+    try:
+        stamp = path.stat().st_mtime_ns
+    except FileNotFoundError:
+        raise GradingError(
+            f"{path.name} is missing: the self-check of {ex} needs its public inputs and "
+            "expected results; run `python -m labkit.grading generate`"
+        ) from None
+    if _STORED.get(path, (None,))[0] != stamp:
+        _STORED[path] = (stamp, json.loads(path.read_text(encoding="utf-8")))
+    probes = _STORED[path][1].get("probes", {})
+    if probe not in probes:
+        raise GradingError(
+            f"{path.name} holds no public results of {probe}; run `python -m labkit.grading "
+            "generate`"
+        )
+    return probes[probe]
 
 
 def exercises() -> list[str]:
@@ -313,8 +568,8 @@ def checks_for(exercise: str) -> list[Check]:
     return list(get_exercise(exercise).checks.values())
 
 
-def get_check(name: str) -> Check:
-    """The check ``exNN.what``.
+def get_check(name: str, hidden: bool = True) -> Check:
+    """The check ``exNN.what`` (``hidden``: as in :func:`get_exercise`).
 
     Raises
     ------
@@ -323,7 +578,7 @@ def get_check(name: str) -> Check:
     """
     if not isinstance(name, str) or "." not in name:
         raise UnknownNameError(f"check names look like 'ex05.linearize', got {name!r}")
-    ex = get_exercise(name.split(".", 1)[0])
+    ex = get_exercise(name.split(".", 1)[0], hidden)
     if name not in ex.checks:
         raise UnknownNameError(f"unknown check {name!r}; {ex.id} has: {', '.join(ex.checks)}")
     return ex.checks[name]

@@ -120,7 +120,8 @@ def _import_roots(hide: Sequence[Path]) -> list[Path]:
 
     A source checkout on the import path (an editable install) contributes
     only its ``labkit`` package and ``models`` folder: its ``solutions/`` and
-    ``exercises/`` stay outside the sandbox.
+    ``exercises/`` stay outside the sandbox, and so does the instructor's part
+    (``instructor/``, the hidden checks).
     """
     import labkit
 
@@ -137,6 +138,8 @@ def _import_roots(hide: Sequence[Path]) -> list[Path]:
         path = Path(entry).resolve()
         if (path / "pyproject.toml").is_file() and (path / "labkit").is_dir():
             continue  # a labkit checkout: only the package in use (below) and its models
+        if (path / "pyproject.toml").is_file() and (path / "labkit_instructor").is_dir():
+            continue  # the instructor's part (an editable install): hidden checks, never shown
         roots.add(path)
     roots.add(package)
     if (package.parent / "models").is_dir():

@@ -1,9 +1,13 @@
 """Public self-checks: a student runs the graded checks on public inputs, in the notebook.
 
 ``self_check("ex05.linearize")`` runs the check's probe on the public inputs
-in this kernel, then its judge, and prints what passed or raises
-:class:`SelfCheckFailed` saying what is wrong. The grade comes from the same
-checks on hidden inputs, judged in the grader's process (``labkit grade``).
+in this kernel, then compares its output with the worked solution's on the
+same inputs (stored with the exercise by ``generate``) through the check's
+public comparison, and prints what passed or raises :class:`SelfCheckFailed`
+saying what is wrong. Nothing of the grader's is needed or loaded: no hidden
+inputs, judges or references (the student's package holds none). The grade
+comes from the hidden checks on hidden inputs, judged in the grader's process
+(``labkit grade``). (An exercise not split yet runs its judge here.)
 
 The framework's own lines (passed, failed, skipped) speak the notebook's
 language (:func:`labkit.i18n.language`: Chinese in ``exercises/zh/``), through
@@ -34,8 +38,8 @@ from typing import Any
 import labkit
 from labkit.errors import UnknownNameError
 from labkit.grading import probe
-from labkit.grading.judge import CheckResult, judge
-from labkit.grading.registry import Check, get_check, get_exercise
+from labkit.grading.judge import CheckResult, compare, judge
+from labkit.grading.registry import GRADER_ONLY, Check, get_check, get_exercise, stored
 from labkit.i18n import t
 
 #: Set in the kernels the grader starts: self-checks do nothing there (they never score).
@@ -161,7 +165,11 @@ def _run(
         if chk.probe.name not in cache:
             raw = probe.run(chk.probe, namespace, inputs, raised)
             cache[chk.probe.name] = json.loads(json.dumps(raw))  # as the grader would see it
-        results.append(judge(chk, inputs, cache[chk.probe.name], public=True))
+        if chk.compare is None:  # not split yet: the judge is in the public module
+            results.append(judge(chk, inputs, cache[chk.probe.name], public=True))
+        else:
+            expected = stored(chk.probe.name)["expected"]
+            results.append(compare(chk, inputs, cache[chk.probe.name], expected))
     return results
 
 
@@ -203,7 +211,11 @@ def self_check(*names: str, namespace: Mapping[str, Any] | None = None) -> SelfC
     """
     checks: list[Check] = []
     for name in names:
-        found = [get_check(name)] if "." in name else list(get_exercise(name).checks.values())
+        found = (
+            [get_check(name, hidden=False)]
+            if "." in name
+            else list(get_exercise(name, hidden=False).checks.values())
+        )
         checks += [c for c in found if c not in checks]
     if not checks:
         raise UnknownNameError(
@@ -222,4 +234,9 @@ def self_check(*names: str, namespace: Mapping[str, Any] | None = None) -> SelfC
     msg = "PASS {name} on the public inputs ({points:g} points when graded)"
     names_ = ", ".join(r.name for r in results)
     print(t(msg, name=names_, points=sum(r.max_points for r in results)))
+    only = [r.name for r in results if r.message == GRADER_ONLY]
+    if only:
+        note = "{name}: your code ran on the public inputs; its right answers are not unique, "
+        note += "so the grader alone judges it"
+        print(t(note, name=", ".join(only)))
     return results

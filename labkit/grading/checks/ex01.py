@@ -1,11 +1,9 @@
-"""Checks of exercise 1: planner comparison on the cart-pole swing-up (6 points).
+"""Exercise 1, public part: planner comparison on the cart-pole swing-up (6 points).
 
 One probe runs the student's ``compare`` harness on three planners (iLQG,
-predictive sampling and MPPI, with drawn settings, seed and start); the judges
-rerun the same planners with the same settings and seed in the grader
-(:func:`reference_run`, labkit's planners on ``cartpole-swingup``) and compare
-the cost curves and plans. A second probe calls ``roughness`` on drawn control
-sequences, a third ``flicker`` on drawn pairs of successive plans.
+predictive sampling and MPPI, with given settings, seed and start); a second
+calls ``roughness`` on control sequences, a third ``flicker`` on pairs of
+successive plans.
 
 | check | points | probe | what |
 |---|---|---|---|
@@ -14,25 +12,23 @@ sequences, a third ``flicker`` on drawn pairs of successive plans.
 | ``ex01.roughness`` | 1 | ``roughness_at`` | RMS of the step-to-step change |
 | ``ex01.flicker`` | 1 | ``flicker_at`` | RMS of the change between successive plans |
 
-Hidden inputs: a seed, a start near hanging, the sample count and MPPI's
-temperature (0.1 or 0.01); the self-checks use one fixed draw.
-
-The planning times are recorded for the notebook's printout and graded by
-nothing: the grader cannot verify a wall time, so no point depends on it.
+The self-checks compare the student's results on the public inputs with the
+worked solution's (``ex01.json``, written by ``python -m labkit.grading
+generate``); the grade comes from hidden inputs, judged by the instructor's
+part (``labkit_instructor.checks.ex01``). The planning times are recorded
+for the notebook's printout and checked by nothing: a wall time cannot be
+verified, so no point depends on it.
 """
 
 from __future__ import annotations
 
-from functools import lru_cache
-
-import mujoco
 import numpy as np
 
-from labkit.grading.judge import Judge
+from labkit.grading.judge import Judge, each
 from labkit.grading.probe import Student
 from labkit.grading.registry import Exercise
 
-EX = Exercise("ex01", "Planner comparison on the cart-pole swing-up")
+EX = Exercise("ex01", "Planner comparison on the cart-pole swing-up", split=True)
 
 #: Kept small so the probe and the grader's rerun take a few seconds each.
 ITERATIONS = 4
@@ -40,59 +36,10 @@ HORIZON = 1.0
 TASK = "cartpole-swingup"
 
 
-def start_state(angle: float) -> np.ndarray:
-    """The swing-up's full physics state at rest with the pole at ``angle``."""
-    from labkit.mpc import tasks
-
-    task = tasks.make(TASK)
-    d = task.make_data()
-    d.qpos[1] = angle
-    mujoco.mj_forward(task.model, d)
-    full = mujoco.mjtState.mjSTATE_FULLPHYSICS
-    x = np.empty(mujoco.mj_stateSize(task.model, full))
-    mujoco.mj_getState(task.model, d, x, full)
-    return x
-
-
-def reference_run(name: str, settings: dict, x0: np.ndarray, seed: int) -> dict:
-    """The grader's harness: plan costs before each iteration and after the last, final plan
-    (no times: nothing grades them)."""
-    return _reference_run(
-        name, tuple(sorted(settings.items())), tuple(np.asarray(x0).tolist()), seed
-    )
-
-
-@lru_cache(maxsize=96)  # two checks judge one probe, a batch many: run each planner once
-def _reference_run(name: str, settings: tuple, x0: tuple, seed: int) -> dict:
-    from labkit.mpc import planners, tasks
-
-    x0 = np.array(x0)
-    planner = planners.make(name, tasks.make(TASK), seed=seed, horizon=HORIZON, **dict(settings))
-    costs = [planner.iterate(x0).stats.nominal_cost for _ in range(ITERATIONS)]
-    plan = planner.nominal(planner.policy.t0)
-    costs.append(float(planner.evaluate(x0, plan[None]).cost.total[0]))
-    planner.close()
-    return {"costs": np.array(costs), "plan": plan}
-
-
 # ------------------------------------------------------------------ 1. the harness
 
 
-def draw_configs(rng: np.random.Generator) -> dict:
-    """Three planners with drawn settings, a seed and a start near hanging."""
-    n = int(rng.choice([16, 24, 32]))
-    return {
-        "configs": {
-            "iLQG": ["ilqg", {}],
-            "sampling": ["sampling", {"n_samples": n}],
-            "MPPI": ["mppi", {"n_samples": n, "temperature": float(rng.choice([0.1, 0.01]))}],
-        },
-        "x0": start_state(np.pi + rng.uniform(-0.4, 0.4)),
-        "seed": int(rng.integers(0, 10_000)),
-    }
-
-
-@EX.probe(draw_configs, timeout=180)
+@EX.probe(timeout=180)
 def compare_at(student: Student, configs: dict, x0: list, seed: int) -> dict:
     """``compare(configs, x0, ITERATIONS, seed, HORIZON)``."""
     configs = {k: (name, dict(s)) for k, (name, s) in configs.items()}
@@ -100,147 +47,85 @@ def compare_at(student: Student, configs: dict, x0: list, seed: int) -> dict:
     return {label: out[label] for label in configs} if isinstance(out, dict) else out
 
 
-def _runs(j: Judge):
-    """Each config's student result and the grader's reference, in order."""
+def runs(j: Judge, expected: dict | None = None):
+    """``(label, run)`` of each config in the student's ``compare`` result, checked for form.
+
+    ``expected`` (the worked solution's result) is passed through beside each
+    run when given: ``(label, run, expected[label])``.
+    """
     if not isinstance(j.output, dict):
         j.fail("compare should return a dict: label -> run_planner's dict")
-    x0 = np.array(j.inputs["x0"])
-    for label, (name, settings) in j.inputs["configs"].items():
+    for label in j.inputs["configs"]:
         got = j.output.get(label)
         if not isinstance(got, dict) or not {"costs", "plan"} <= set(got):
             j.fail(f"compare(...)[{label!r}] should be a dict with costs, times and plan")
-        yield label, got, reference_run(name, settings, x0, j.inputs["seed"])
+        yield (label, got) if expected is None else (label, got, expected[label])
 
 
-@EX.check("curves", points=3, probe=compare_at)
-def curves(j: Judge) -> None:
-    """Every cost curve equals the grader's run of the same planner, settings and seed."""
-    for label, got, ref in _runs(j):
+def _curves(j: Judge, expected: dict) -> None:
+    for label, got, want in runs(j, expected):
         c = j.array(got["costs"], f"{label} costs", (ITERATIONS + 1,))
-        bad = np.flatnonzero(~np.isclose(c, ref["costs"], rtol=1e-6, atol=1e-9))
-        if len(bad):
-            i = int(bad[0])
-            hint = (
-                "costs[0] should be the initial plan's cost (stats.nominal_cost of the first "
-                "iteration) of a fresh planner made with the given seed and horizon"
-                if i == 0
-                else "record the cost of the plan the planner keeps (stats.nominal_cost of the "
-                "next iteration, or the final plan evaluated from x0), not stats.cost (the best "
-                "sample: for MPPI not the plan); use a fresh planner with the given seed"
-            )
-            j.fail(f"{label}: costs[{i}] differs from the grader's run ({hint})")
+        j.close(f"{label} costs", c, want["costs"], rtol=1e-6, atol=1e-9)
 
 
-@EX.check("plan", points=1, probe=compare_at)
-def plan(j: Judge) -> None:
-    """Every final plan equals the grader's (same planner, settings and seed)."""
-    for label, got, ref in _runs(j):
-        j.close(f"{label} plan", got["plan"], ref["plan"], rtol=1e-6, atol=1e-8)
+def _plan(j: Judge, expected: dict) -> None:
+    for label, got, want in runs(j, expected):
+        j.close(f"{label} plan", got["plan"], want["plan"], rtol=1e-6, atol=1e-8)
+
+
+EX.check(
+    "curves",
+    3,
+    compare_at,
+    "Every cost curve equals the grader's run of the same planner, settings and seed.",
+    compare=_curves,
+)
+EX.check(
+    "plan",
+    1,
+    compare_at,
+    "Every final plan equals the grader's (same planner, settings and seed).",
+    compare=_plan,
+)
 
 
 # ------------------------------------------------------------------ 2. roughness
 
 
-def draw_controls(rng: np.random.Generator) -> dict:
-    """A smooth, a noisy, a constant and a two-control sequence."""
-    t = np.linspace(0, 2, 50)
-    return {
-        "sequences": [
-            np.sin(2 * np.pi * rng.uniform(0.3, 1.5) * t),
-            rng.normal(0, rng.uniform(0.1, 2.0), 80),
-            np.full(30, rng.uniform(-5, 5)),
-            rng.normal(0, 1, (40, 2)).cumsum(axis=0),
-        ]
-    }
-
-
-@EX.probe(draw_controls)
+@EX.probe()
 def roughness_at(student: Student, sequences: list) -> list:
     """``roughness(u)`` of each sequence."""
     f = student.function("roughness")
     return [f(np.array(u)) for u in sequences]
 
 
-@EX.check("roughness", points=1, probe=roughness_at)
-def roughness(j: Judge) -> None:
-    """roughness(u) is the RMS of the step-to-step change (row norm for several controls)."""
-    outs = j.items(j.output, len(j.inputs["sequences"]), "the roughness values")
-    if abs(float(np.asarray(outs[2], float).reshape(-1)[0])) > 1e-12:
-        j.fail("a constant control sequence has roughness 0: use the step-to-step change")
-    for i, (u, got) in enumerate(zip(j.inputs["sequences"], outs, strict=True)):
-        u = np.asarray(u, float).reshape(len(u), -1)
-        sq = np.sum(np.diff(u, axis=0) ** 2, axis=1)
-        want = np.sqrt(np.mean(sq))
-        g = float(j.array(got, f"roughness of sequence {i}", ()))
-        if np.isclose(g, np.sqrt(np.sum(sq) / len(u)), rtol=1e-9) and not np.isclose(g, want):
-            j.fail(f"roughness of sequence {i}: average over the T - 1 changes, not the T steps")
-        j.close(f"roughness of sequence {i}", got, want, rtol=1e-9, atol=1e-12)
+EX.check(
+    "roughness",
+    1,
+    roughness_at,
+    "roughness(u) is the RMS of the step-to-step change (row norm for several controls).",
+    compare=each("roughness of sequence", rtol=1e-9, atol=1e-12),
+)
 
 
 # ------------------------------------------------------------------ 3. flicker
 
 
-def reference_flicker(before: np.ndarray, after: np.ndarray) -> float:
-    """RMS over re-plans and window steps of the norm of the change ``after - before``."""
-    before, after = (np.asarray(a, float) for a in (before, after))
-    d = (after - before).reshape(len(after), after.shape[1], -1)
-    return float(np.sqrt(np.mean(np.sum(d**2, axis=-1))))
-
-
-def draw_plan_pairs(rng: np.random.Generator) -> dict:
-    """Pairs of successive plans on common windows: one control, two controls, no control axis."""
-    pairs = []
-    for shape in ((int(rng.integers(5, 12)), int(rng.integers(6, 15)), 1), (8, 10, 2), (6, 9)):
-        before = np.cumsum(rng.normal(0, 0.3, shape), axis=1)  # smooth-ish plans
-        after = before + rng.normal(0, rng.uniform(0.05, 0.5), shape) * rng.uniform(
-            0.5, 2.0, shape[-1]
-        )
-        pairs.append({"before": before, "after": after})
-    return {"pairs": pairs}
-
-
-@EX.probe(draw_plan_pairs)
+@EX.probe()
 def flicker_at(student: Student, pairs: list) -> list:
     """``flicker(before, after)`` of each pair."""
     f = student.function("flicker")
     return [f(np.array(p["before"]), np.array(p["after"])) for p in pairs]
 
 
-@EX.check("flicker", points=1, probe=flicker_at)
-def flicker(j: Judge) -> None:
-    """flicker(before, after) = sqrt(mean over re-plans k and window steps w of
-    |after[k, w] - before[k, w]|^2)."""
-    pairs = j.inputs["pairs"]
-    outs = j.items(j.output, len(pairs), "the flicker values")
-    for i, (p, got) in enumerate(zip(pairs, outs, strict=True)):
-        b, a = np.array(p["before"]), np.array(p["after"])
-        g = float(j.array(got, f"flicker of pair {i}", ()))
-        want = reference_flicker(b, a)
-        if np.isclose(g, want, rtol=1e-9, atol=1e-12):
-            continue
-        d = (a - b).reshape(len(a), a.shape[1], -1)
-        sq = np.sum(d**2, axis=-1)
-        along = "it measures the change along each plan (np.diff of one plan: its roughness); "
-        along += "flicker compares the new plan with the previous one, after - before"
-        wrong = {
-            along: reference_flicker(a[:, :-1], a[:, 1:]),
-            "it compares successive new plans with each other; compare each new plan with the "
-            "previous plan on the same times (after[k] - before[k])": reference_flicker(
-                a[:-1], a[1:]
-            ),
-            "take the square root of the mean square (RMS)": float(np.mean(sq)),
-            "it averages each re-plan's RMS; take one RMS over all re-plans and steps "
-            "together": float(np.mean(np.sqrt(np.mean(sq, axis=1)))),
-            "it is a mean absolute value; flicker is the root mean square": float(
-                np.mean(np.sqrt(sq))
-            ),
-            "with several controls, use the Euclidean norm of each step's change (sum of squares "
-            "over the controls)": float(np.sqrt(np.mean(np.sum(np.abs(d), axis=-1) ** 2))),
-        }
-        for why, value in wrong.items():
-            if np.isclose(g, value, rtol=1e-9, atol=1e-12):
-                j.fail(f"flicker of pair {i}: {why}")
-        j.close(f"flicker of pair {i}", got, want, rtol=1e-9, atol=1e-12)
+EX.check(
+    "flicker",
+    1,
+    flicker_at,
+    "flicker(before, after) = sqrt(mean over re-plans k and window steps w of "
+    "|after[k, w] - before[k, w]|^2).",
+    compare=each("flicker of pair", rtol=1e-9, atol=1e-12),
+)
 
 
 # ------------------------------------------------------------------ written answers
@@ -249,13 +134,4 @@ EX.written(
     "q1",
     "In closed loop, why do the sampling planners' successive plans flicker more than iLQG's, "
     "and what do 128 samples and lambda = 0.01 change?",
-    "Full marks: (1) sampling redraws noise at every re-plan and keeps the best (or a weighted "
-    "average) of N candidates, so the plan changes from one re-plan to the next although the "
-    "state barely moves; (2) iLQG's step is a deterministic function of the state (Riccati "
-    "gains, line search), so once converged the warm-started plan moves only with the state; "
-    "(3) the student's closed-loop numbers (the worked run's steady state: flicker 0.0451 with "
-    "32 samples, 0.0343 with 128, 0.0044 for iLQG; mean cost 0.035 and 0.012), MPPI at "
-    "lambda = 0.1 flickers least of the sampling planners (0.0106) but costs most (0.065), at "
-    "0.01 it moves towards pick-the-best (0.0149, 0.028); (4) one plan is a smooth spline, "
-    "so its roughness (iLQG's swing-up plan is the roughest) cannot see flicker.",
 )

@@ -1,0 +1,111 @@
+"""The self-checks of split exercises run from the student's side alone.
+
+Each case runs in a fresh Python in which the instructor's part cannot be
+imported (``labkit_instructor`` blocked, and not on the path): the worked
+solution and two of the verdict matrix's correct variants pass the
+self-check on the public inputs; two of its mistakes fail it, on the checks
+they lose and only there, with a message that names what differs. The
+public inputs and the worked solution's results come from ``exNN.json``
+(``python -m labkit.grading generate``), and after the run no judge,
+drawer, rubric or module of the instructor's part is loaded.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+#: exercise -> (correct variants, {mistake variant: {check it loses: what its line says}})
+CASES: dict[str, tuple[tuple[str, ...], dict[str, dict[str, str]]]] = {
+    "ex01": (
+        ("roughness and flicker as Frobenius norms", "flicker by einsum"),
+        {
+            "roughness of the level, not of the change": {"ex01.roughness": "roughness of seq"},
+            "flicker without the square root": {"ex01.flicker": "flicker of pair"},
+            "the seed not passed to the planner": {
+                "ex01.curves": "costs is off by",
+                "ex01.plan": "plan is off by",
+            },
+        },
+    ),
+}
+
+SCRIPT = r"""
+import contextlib, importlib.util, io, json, sys
+sys.modules["labkit_instructor"] = None  # the student's install: no instructor's part
+sys.path.insert(0, {tests!r})
+ex, names = {ex!r}, {names!r}
+import matplotlib
+matplotlib.use("Agg")
+from labkit.grading import SelfCheckFailed, get_exercise, self_check
+from labkit.grading.registry import instructor_installed
+module = __import__(f"test_verdicts_{{ex}}")
+from verdicts import solution
+variants = {{v.name: v for v in module.VARIANTS}}
+out = {{}}
+for name in names:
+    ns = solution(ex)
+    if name != "worked solution":
+        ns.update(variants[name].make(ns))
+    try:
+        with contextlib.redirect_stdout(io.StringIO()) as printed:
+            self_check(ex, namespace=ns)
+        out[name] = ["pass", printed.getvalue()]
+    except SelfCheckFailed as exc:
+        out[name] = ["fail", str(exc)]
+exercise = get_exercise(ex)
+out["_student_side"] = {{
+    "instructor importable": instructor_installed(),
+    "instructor modules": sorted(m for m in sys.modules if m.startswith("labkit_instructor")
+                                 and sys.modules[m] is not None),
+    "judges": sorted(c.name for c in exercise.checks.values() if c.judge is not None),
+    "drawers": sorted(p.name for p in exercise.probes.values() if p.draw is not None),
+    "rubrics": sorted(q.name for q in exercise.questions.values() if q.rubric),
+}}
+print("@@" + json.dumps(out))
+"""
+
+
+def _run(ex: str, names: list[str]) -> dict:
+    env = {**os.environ, "PYTHONPATH": str(REPO), "LABKIT_FAST": "1"}
+    code = SCRIPT.format(tests=str(REPO / "tests"), ex=ex, names=names)
+    done = subprocess.run(
+        [sys.executable, "-c", code], cwd=REPO, env=env, capture_output=True, text=True, timeout=900
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    line = next(ln for ln in reversed(done.stdout.splitlines()) if ln.startswith("@@"))
+    return json.loads(line[2:])
+
+
+@pytest.mark.parametrize("ex", sorted(CASES))
+def test_the_self_check_works_from_the_students_side_alone(ex: str) -> None:
+    good, bad = CASES[ex]
+    out = _run(ex, ["worked solution", *good, *bad])
+    assert out.pop("_student_side") == {
+        "instructor importable": False,
+        "instructor modules": [],
+        "judges": [],
+        "drawers": [],
+        "rubrics": [],
+    }
+    for name in ("worked solution", *good):
+        status, text = out[name]
+        assert status == "pass", f"{name}: {text}"
+        assert f"PASS {ex}." in text
+    sys.path.insert(0, str(REPO / "tests"))
+    variants = {v.name: v for v in __import__(f"test_verdicts_{ex}").VARIANTS}
+    for name, says in bad.items():
+        status, text = out[name]
+        assert status == "fail", f"{name} passed the self-check: {text}"
+        assert set(says) == variants[name].lost  # the grader's verdict, the same checks
+        lines = {ln.split()[1].rstrip(":"): ln for ln in text.splitlines()}
+        assert set(lines) == set(says), f"{name}: {text}"
+        for check, what in says.items():
+            assert lines[check].startswith(f"FAIL {check}: ") and what in lines[check], text
