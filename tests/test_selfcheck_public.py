@@ -35,6 +35,22 @@ CASES: dict[str, tuple[tuple[str, ...], dict[str, dict[str, str]]]] = {
             },
         },
     ),
+    "ex02": (
+        (
+            "sigma_min from the eigenvalues of J J^T, dls_step by inv, track as a while loop",
+            "sigma_min of J^T, dls_step by the SVD gains s / (s^2 + d)",
+        ),
+        {
+            "sigma_min returns the largest singular value": {"ex02.sigma_min": "sigma_min(J) is"},
+            "dls_step squares the damping (reads it as lambda)": {
+                "ex02.dls_step": "dls_step (configuration 0) at damping",
+                "ex02.table": "dls_step at damping",
+            },
+            "track takes half steps (mjctrl's gain read as 0.5)": {
+                "ex02.table": "differs from the grader's run of the same loop",
+            },
+        },
+    ),
 }
 
 SCRIPT = r"""
