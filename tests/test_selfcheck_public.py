@@ -51,6 +51,23 @@ CASES: dict[str, tuple[tuple[str, ...], dict[str, dict[str, str]]]] = {
             },
         },
     ),
+    "ex03": (
+        (
+            "quadprog; speeds with dict(zip(...)) of an array",
+            "speeds by model.joint(i).name; the DLS step by np.linalg.inv",
+        ),
+        {
+            "no ConfigurationLimit in the limits passed to solve_ik": {
+                "ex03.within_limits": "constrained_ik's path (case 1) is off by"
+            },
+            "the speeds divided by velocity_scale": {
+                "ex03.velocity": "constrained_ik(..., velocity_scale=0.5)'s path is off by"
+            },
+            "unconstrained_ik with gain 1 (the full step)": {
+                "ex03.unconstrained": "unconstrained_ik's path (case 1) is off by"
+            },
+        },
+    ),
 }
 
 SCRIPT = r"""
