@@ -68,6 +68,17 @@ CASES: dict[str, tuple[tuple[str, ...], dict[str, dict[str, str]]]] = {
             },
         },
     ),
+    "ex04": (
+        (
+            "the other triangle of the symmetric Q and M",
+            "mu: MJPC's clamp-first NaN (a NaN ratio shrinks)",
+        ),
+        {
+            "k read from G's first column": {"ex04.labkit_map": "k (ndx="},
+            "mu: increase tested first": {"ex04.mu_rule": "update_mu at ratio="},
+            "mu: no compounding rate": {"ex04.mu_rule": "update_mu at ratio="},
+        },
+    ),
 }
 
 SCRIPT = r"""
@@ -78,7 +89,7 @@ ex, names = {ex!r}, {names!r}
 import matplotlib
 matplotlib.use("Agg")
 from labkit.grading import SelfCheckFailed, get_exercise, self_check
-from labkit.grading.registry import instructor_installed
+from labkit.grading.registry import GRADER_ONLY, instructor_installed
 module = __import__(f"test_verdicts_{{ex}}")
 from verdicts import solution
 variants = {{v.name: v for v in module.VARIANTS}}
@@ -102,6 +113,7 @@ out["_student_side"] = {{
     "drawers": sorted(p.name for p in exercise.probes.values() if p.draw is not None),
     "rubrics": sorted(q.name for q in exercise.questions.values() if q.rubric),
 }}
+out["_grader_only"] = [c.name for c in exercise.checks.values() if c.compare == GRADER_ONLY]
 print("@@" + json.dumps(out))
 """
 
@@ -128,10 +140,13 @@ def test_the_self_check_works_from_the_students_side_alone(ex: str) -> None:
         "drawers": [],
         "rubrics": [],
     }
+    grader_only = out.pop("_grader_only")
     for name in ("worked solution", *good):
         status, text = out[name]
         assert status == "pass", f"{name}: {text}"
         assert f"PASS {ex}." in text
+        if grader_only:  # said plainly: those checks are not checked here
+            assert f"{', '.join(grader_only)}: judged by the grader only" in text, text
     sys.path.insert(0, str(REPO / "tests"))
     variants = {v.name: v for v in __import__(f"test_verdicts_{ex}").VARIANTS}
     for name, says in bad.items():

@@ -10,9 +10,16 @@ import numpy as np
 import pytest
 from verdicts import HIDDEN_SEEDS, assert_verdict, correct, mistake, redefine, solution
 
-from labkit.grading.checks import ex04 as checks
-
 EX = "ex04"
+
+
+def hidden_part():
+    """The hidden part (drawers, references), imported only by the tests that read it."""
+    from labkit_instructor.checks import ex04
+
+    return ex04
+
+
 BACKWARD = "mjpc/planners/ilqg/backward_pass.cc"
 PLANNER = "mjpc/planners/ilqg/planner.cc"
 
@@ -233,7 +240,7 @@ def test_the_matrix_has_its_rows() -> None:
 def test_hidden_blocks_are_symmetric_and_one_case_is_not_square() -> None:
     """Either triangle is right only because labkit's Q and M are symmetric; so are the draws."""
     for seed in HIDDEN_SEEDS:
-        cases = checks.EX.probes["ex04.split_at"].inputs(seed)["cases"]
+        cases = hidden_part().EX.probes["ex04.split_at"].inputs(seed)["cases"]
         for c in cases:
             for key in ("Q", "M"):
                 a = np.array(c[key])
@@ -245,15 +252,15 @@ def test_mjpcs_clamp_turns_a_nan_ratio_into_a_shrink() -> None:
     """planner.cc: surprise = mju_min(mju_max(0, ratio), 2); MuJoCo's min/max pass b on NaN."""
     variant = _mjpc_clamp_first({})["update_mu"]
     mu, rate = variant(1.0, 1.0, float("nan"), 1.0)
-    assert (mu, rate) == checks.mjpc_nan_update(1.0, 1.0, 1.0) == (0.5, 0.5)
-    assert checks.reference_update(1.0, 1.0, float("nan"), 1.0) == (4.0, 4.0)  # labkit: f^2
+    assert (mu, rate) == hidden_part().mjpc_nan_update(1.0, 1.0, 1.0) == (0.5, 0.5)
+    assert hidden_part().reference_update(1.0, 1.0, float("nan"), 1.0) == (4.0, 4.0)  # labkit: f^2
 
 
 def test_hidden_mu_messages_carry_no_numbers() -> None:
     """On hidden inputs a wrong mu is described by the kind of point, never its values."""
     from labkit.grading.judge import judge
 
-    check = checks.EX.checks["ex04.mu_rule"]
+    check = hidden_part().EX.checks["ex04.mu_rule"]
     inputs = check.probe.inputs(HIDDEN_SEEDS[0])
     ns = solution(EX)
     ns.update(VARIANTS[-1].make(ns))  # the >= thresholds

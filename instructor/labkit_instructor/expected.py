@@ -5,7 +5,9 @@ the worked solution's; the student's package holds these results, never the
 code that computes them. :func:`public_results` runs the worked solution
 (``solutions/exNN_*.ipynb``, its check cells left out) in a fresh kernel in
 fast mode, then each probe on the public inputs (the hidden drawers' draw on
-:data:`labkit.grading.registry.PUBLIC_SEED`), as the grader runs probes;
+:data:`labkit.grading.registry.PUBLIC_SEED`), as the grader runs probes
+(a probe whose checks are all judged by the grader only keeps its inputs and
+no result: its result would be the answer itself, e.g. ex04's MJPC names);
 :func:`write_public` stores them in ``labkit/grading/checks/exNN.json``.
 ``python -m labkit.grading generate`` calls it for every split exercise.
 """
@@ -25,6 +27,7 @@ from labkit.grading.generate import CHECK_TAG, COMMAND, read_notebook, tags
 from labkit.grading.grader import _PROBE_CELL, _probe_result, probes_of
 from labkit.grading.kernel import cell_error, execute
 from labkit.grading.registry import (
+    GRADER_ONLY,
     PUBLIC_SEED,
     GradingError,
     get_exercise,
@@ -68,7 +71,9 @@ def public_results(exercise: str, solution: Path, timeout: float = 300.0) -> dic
                 f"{solution.name}: the worked solution fails probe {p.name} on the public "
                 f"inputs: {probed.get('error')}"
             )
-        out[p.name] = {"inputs": inputs, "expected": probed["output"]}
+        out[p.name] = {"inputs": inputs}
+        if any(c.compare != GRADER_ONLY for c in ex.checks.values() if c.probe is p):
+            out[p.name]["expected"] = probed["output"]  # (never what only the grader judges)
     return {
         "exercise": ex.id,
         "about": (

@@ -269,6 +269,7 @@ class Exercise:
         *,
         public: Inputs | None = None,
         timeout: float = DEFAULT_PROBE_TIMEOUT,
+        takes_inputs: bool = True,
     ) -> Callable[[ProbeFunc], Probe]:
         """Decorator: register ``func(student, **inputs)`` as a probe (named after it).
 
@@ -282,6 +283,9 @@ class Exercise:
             The self-check's inputs (default: ``draw`` on the public seed).
         timeout
             Seconds it may run in the student's kernel.
+        takes_inputs
+            False: ``func(student)`` reads the notebook only (no inputs to draw,
+            hidden or public).
         """
         if self.split and (draw is not None or public is not None):
             raise GradingError(
@@ -293,7 +297,9 @@ class Exercise:
             name = self._name(func.__name__, "probe")
             if not timeout > 0:
                 raise GradingError(f"probe {name}: timeout must be > 0 s, got {timeout!r}")
-            made = Probe(name, func, draw, public, float(timeout), split=self.split)
+            made = Probe(
+                name, func, draw, public, float(timeout), split=self.split and takes_inputs
+            )
             self.probes[name] = made
             return made
 

@@ -168,7 +168,7 @@ def _run(
         if chk.compare is None:  # not split yet: the judge is in the public module
             results.append(judge(chk, inputs, cache[chk.probe.name], public=True))
         else:
-            expected = stored(chk.probe.name)["expected"]
+            expected = None if chk.compare == GRADER_ONLY else stored(chk.probe.name)["expected"]
             results.append(compare(chk, inputs, cache[chk.probe.name], expected))
     return results
 
@@ -236,7 +236,7 @@ def self_check(*names: str, namespace: Mapping[str, Any] | None = None) -> SelfC
     print(t(msg, name=names_, points=sum(r.max_points for r in results)))
     only = [r.name for r in results if r.message == GRADER_ONLY]
     if only:
-        note = "{name}: your code ran on the public inputs; its right answers are not unique, "
-        note += "so the grader alone judges it"
+        note = "{name}: judged by the grader only; this self-check ran your code on the public "
+        note += "inputs and checked nothing else"
         print(t(note, name=", ".join(only)))
     return results
