@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 import secrets
 import tempfile
 from pathlib import Path
@@ -73,7 +74,8 @@ def public_results(exercise: str, solution: Path, timeout: float = 300.0) -> dic
             )
         out[p.name] = {"inputs": inputs}
         if any(c.compare != GRADER_ONLY for c in ex.checks.values() if c.probe is p):
-            out[p.name]["expected"] = probed["output"]  # (never what only the grader judges)
+            kept = probed["output"] if p.keep is None else p.keep(probed["output"])
+            out[p.name]["expected"] = kept  # (never what only the grader judges)
     return {
         "exercise": ex.id,
         "about": (
@@ -116,6 +118,8 @@ def _same(a: Any, b: Any) -> bool:
         return isinstance(b, list) and len(a) == len(b) and all(map(_same, a, b))
     if isinstance(a, bool) or not isinstance(a, int | float):
         return a == b and type(a) is type(b)
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
     return (
         isinstance(b, int | float)
         and not isinstance(b, bool)

@@ -102,6 +102,9 @@ class Probe:
     split
         The public part declares the probe without inputs: its hidden inputs
         come from the instructor's part, its public ones from ``exNN.json``.
+    keep
+        ``keep(output) -> data``: what of the worked solution's output
+        ``exNN.json`` stores (default: all of it); e.g. without wall times.
     """
 
     name: str
@@ -110,6 +113,7 @@ class Probe:
     public: Inputs | None = None
     timeout: float = DEFAULT_PROBE_TIMEOUT
     split: bool = False
+    keep: Callable[[Any], Any] | None = None
 
     def inputs(self, seed: int | None) -> Inputs:
         """The inputs for ``seed`` (``None``: the public ones), JSON round-tripped.
@@ -270,6 +274,7 @@ class Exercise:
         public: Inputs | None = None,
         timeout: float = DEFAULT_PROBE_TIMEOUT,
         takes_inputs: bool = True,
+        keep: Callable[[Any], Any] | None = None,
     ) -> Callable[[ProbeFunc], Probe]:
         """Decorator: register ``func(student, **inputs)`` as a probe (named after it).
 
@@ -286,6 +291,10 @@ class Exercise:
         takes_inputs
             False: ``func(student)`` reads the notebook only (no inputs to draw,
             hidden or public).
+        keep
+            What of the worked solution's output the public file stores
+            (:class:`Probe`); leave out what no comparison reads and a rerun
+            changes (wall times).
         """
         if self.split and (draw is not None or public is not None):
             raise GradingError(
@@ -298,7 +307,7 @@ class Exercise:
             if not timeout > 0:
                 raise GradingError(f"probe {name}: timeout must be > 0 s, got {timeout!r}")
             made = Probe(
-                name, func, draw, public, float(timeout), split=self.split and takes_inputs
+                name, func, draw, public, float(timeout), self.split and takes_inputs, keep
             )
             self.probes[name] = made
             return made

@@ -39,7 +39,12 @@ TASK = "cartpole-swingup"
 # ------------------------------------------------------------------ 1. the harness
 
 
-@EX.probe(timeout=180)
+def _without_times(out: dict) -> dict:
+    """The stored result: each run's costs and plan (a rerun changes the wall times)."""
+    return {label: {k: run[k] for k in ("costs", "plan")} for label, run in out.items()}
+
+
+@EX.probe(timeout=180, keep=_without_times)
 def compare_at(student: Student, configs: dict, x0: list, seed: int) -> dict:
     """``compare(configs, x0, ITERATIONS, seed, HORIZON)``."""
     configs = {k: (name, dict(s)) for k, (name, s) in configs.items()}
