@@ -169,8 +169,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
             return i18n_main(args)
         if args.command == "grade":
-            from labkit.grading.cli import grade_main
+            from labkit.grading.cli import grade_main, need_instructor
 
+            need_instructor("labkit grade")
             return grade_main(args)
     except LabkitError as exc:
         print(f"labkit: error: {exc}", file=sys.stderr)

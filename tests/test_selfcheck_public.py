@@ -2,7 +2,7 @@
 
 Each case runs in a fresh Python in which the instructor's part cannot be
 imported (``labkit_instructor`` blocked, and not on the path): the worked
-solution and two of the verdict matrix's correct variants pass the
+solution and two or three of the verdict matrix's correct variants pass the
 self-check on the public inputs; two of its mistakes fail it, on the checks
 they lose and only there, with a message that names what differs. The
 public inputs and the worked solution's results come from ``exNN.json``
@@ -77,6 +77,31 @@ CASES: dict[str, tuple[tuple[str, ...], dict[str, dict[str, str]]]] = {
             "k read from G's first column": {"ex04.labkit_map": "k (ndx="},
             "mu: increase tested first": {"ex04.mu_rule": "update_mu at ratio="},
             "mu: no compounding rate": {"ex04.mu_rule": "update_mu at ratio="},
+        },
+    ),
+    "ex05": (
+        (
+            "one-sided differences in linearize",
+            "a backtracking line search (the first step that lowers the cost)",
+            # another of the notebook's conventions: within the self-check's stated 10 %
+            "Schur complement with Quu + mu I, and dV2 with it (the regularised convention)",
+        ),
+        {
+            "dV2 without the 1/2": {"ex05.gains": "dV2 (mu = 0.001)"},
+            "dV1 accumulated with the wrong sign": {"ex05.gains": "dV1 (mu = 0.001)"},
+        },
+    ),
+    "ex06": (
+        (
+            "Cholesky factorisation of the normal equations",
+            "augmented least squares [J; sqrt(lam D)]",
+        ),
+        {
+            "diffIK's lam I instead of Marquardt's lam diag(J^T J)": {
+                "ex06.lm_step": "lm_step at lam ="
+            },
+            "iterations counted one too many": {"ex06.sweep": "iterations is one too many"},
+            "speed in rad per iteration (forgot / DT)": {"ex06.sweep": "max_speed at lam"},
         },
     ),
 }
@@ -157,3 +182,31 @@ def test_the_self_check_works_from_the_students_side_alone(ex: str) -> None:
         assert set(lines) == set(says), f"{name}: {text}"
         for check, what in says.items():
             assert lines[check].startswith(f"FAIL {check}: ") and what in lines[check], text
+
+
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["-m", "labkit.grading", "grade", "."],
+        ["-m", "labkit.grading", "generate", "--check"],
+        ["-m", "labkit", "grade", "."],
+    ],
+    ids=["grade", "generate", "labkit-grade"],
+)
+def test_instructor_commands_say_how_to_install_the_instructors_part(command: list[str]) -> None:
+    """Without the instructor's part, its commands stop with exit 2 and the install line."""
+    block = "import runpy, sys; sys.modules['labkit_instructor'] = None; "
+    block += f"sys.argv = {[command[1], *command[2:]]!r}; "
+    block += f"runpy.run_module({command[1]!r}, run_name='__main__', alter_sys=True)"
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    done = subprocess.run(
+        [sys.executable, "-c", block],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 2, done.stdout + done.stderr
+    assert "is an instructor's command" in done.stderr
+    assert "python -m pip install -e ./instructor" in done.stderr

@@ -16,9 +16,17 @@ import pytest
 from verdicts import HIDDEN_SEEDS, assert_verdict, correct, mistake, notebook, redefine, solution
 
 from labkit.grading import get_exercise
-from labkit.grading.checks import ex05 as checks
 
 EX = "ex05"
+
+
+def hidden_part():
+    """The hidden part (drawers, references), imported only by the tests that read it."""
+    from labkit_instructor.checks import ex05
+
+    return ex05
+
+
 LINEARIZE, BACKWARD, ILQG = "d01b6732", "5cee2239", "89262556"  # the solution's cell ids
 
 VX = "Vx = Qx + KK.T @ Quu @ kk + KK.T @ Qu + Qux.T @ kk"
@@ -132,10 +140,10 @@ def test_the_matrix_has_its_rows() -> None:
 
 def test_the_four_conventions_differ_where_the_checks_compare_them() -> None:
     """At mu = 1 the value-update conventions give different gains: accepting both is a choice."""
-    inputs = checks.EX.probes["ex05.backward_at"].inputs(HIDDEN_SEEDS[0])
+    inputs = hidden_part().EX.probes["ex05.backward_at"].inputs(HIDDEN_SEEDS[0])
     xs, us = np.array(inputs["xs"]), np.array(inputs["us"])
-    refs = checks.reference_gains(xs, us, 1.0)
-    k_plain, k_schur = refs[checks.CONVENTIONS[0]][0], refs[checks.CONVENTIONS[2]][0]
+    refs = hidden_part().reference_gains(xs, us, 1.0)
+    k_plain, k_schur = refs[hidden_part().CONVENTIONS[0]][0], refs[hidden_part().CONVENTIONS[2]][0]
     assert not np.allclose(k_plain, k_schur, rtol=1e-4, atol=1e-6)
     # The regularised convention is the Schur complement written with Quu + mu I.
     ns = solution(EX)

@@ -235,6 +235,23 @@ def export_main(args: argparse.Namespace) -> int:
     return 0
 
 
+def need_instructor(command: str) -> None:
+    """Refuse an instructor's command where the instructor's part is not installed.
+
+    Raises
+    ------
+    GradingError
+        Saying how to install it (the student's package holds no hidden checks).
+    """
+    from labkit.grading.registry import INSTALL_INSTRUCTOR, GradingError, instructor_installed
+
+    if not instructor_installed():
+        raise GradingError(
+            f"`{command}` is an instructor's command: it needs the hidden checks and the worked "
+            f"solutions, which the student's package (labkit) does not hold; {INSTALL_INSTRUCTOR}"
+        )
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m labkit.grading {generate,grade,export-nbgrader} ...``."""
     parser = argparse.ArgumentParser(
@@ -258,6 +275,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     run = {"generate": generate_main, "grade": grade_main, "export-nbgrader": export_main}
     try:
+        need_instructor(args.command)
         return run[args.command](args)
     except LabkitError as exc:
         print(f"labkit: error: {exc}", file=sys.stderr)

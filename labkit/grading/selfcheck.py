@@ -236,7 +236,11 @@ def self_check(*names: str, namespace: Mapping[str, Any] | None = None) -> SelfC
     print(t(msg, name=names_, points=sum(r.max_points for r in results)))
     only = [r.name for r in results if r.message == GRADER_ONLY]
     if only:
-        note = "{name}: judged by the grader only; this self-check ran your code on the public "
-        note += "inputs and checked nothing else"
-        print(t(note, name=", ".join(only)))
+        print(
+            t(
+                "{name}: judged by the grader only; this self-check ran your code on the public "
+                "inputs and checked nothing else",
+                name=", ".join(only),
+            )
+        )
     return results

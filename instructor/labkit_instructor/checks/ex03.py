@@ -1,7 +1,7 @@
 """Exercise 3, hidden part: the drawers, the judges with their references, the rubrics.
 
 The judges compare with the grader's own runs of the same problems
-(:mod:`labkit_instructor.checks.arm_reference`: mink with the exercise's task
+(:mod:`labkit.grading.checks.arm_reference`: mink with the exercise's task
 set, NumPy damped least squares).
 
 A clip to the ranges after the DLS step (mjctrl's ``diffik.py`` does that: ``np.clip(q,
@@ -20,6 +20,16 @@ from functools import lru_cache
 
 import numpy as np
 
+from labkit.grading.checks.arm_reference import (
+    PANDA_SPEEDS,
+    clipped_dls_trajectory,
+    dls_trajectory,
+    limit_excess,
+    mink_track,
+    panda,
+    tool,
+    trajectories,
+)
 from labkit.grading.checks.ex03 import (
     DT,
     EX,
@@ -32,16 +42,6 @@ from labkit.grading.checks.ex03 import (
     speed_limited,
 )
 from labkit.grading.judge import Judge
-from labkit_instructor.checks.arm_reference import (
-    PANDA_SPEEDS,
-    clipped_dls_trajectory,
-    dls_trajectory,
-    limit_excess,
-    mink_track,
-    panda,
-    tool,
-    trajectories,
-)
 
 NEAR_STEPS, FAR_STEPS = 60, 80  # the hidden runs: long enough to show it, cheap to grade
 DLS_GAIN, DLS_DAMPING = 0.5, 1e-4

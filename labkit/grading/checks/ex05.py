@@ -1,12 +1,6 @@
-"""Checks of exercise 5: iLQG from scratch on the analytic cart-pole (10 points).
+"""Exercise 5, public part: iLQG from scratch on the analytic cart-pole (10 points).
 
-Three probes call the student's functions; seven checks judge what comes back
-against references computed in the grader: the Jacobians of
-:class:`labkit.mpc.analytic.CartPoleAnalytic`, labkit's Riccati recursion
-(:func:`labkit.mpc.planners.ilqg.backward_pass`) on the same nominal, and
-labkit's iLQG run to convergence from the same start on
-:func:`labkit.mpc.analytic.cartpole_task` (the same cost; labkit reports the
-mean over the horizon, the chapter the sum, so its cost is multiplied by ``N``).
+Three probes call the student's functions; seven checks judge what comes back.
 
 | check | points | probe | what |
 |---|---|---|---|
@@ -18,178 +12,73 @@ mean over the horizon, the chapter the sum, so its cost is multiplied by ``N``).
 | ``ex05.converges`` | 1 | ``ilqg_from`` | a true rollout that ends near upright |
 | ``ex05.optimal`` | 1 | ``ilqg_from`` | within 5 % of labkit's iLQG optimum (or lower) |
 
-Conventions accepted (the notebook states them): the gains always use
-``Quu + mu I``; the value update ``V_x, V_xx`` may use the unregularised
-``Quu`` (Tassa et al. 2012 eq. 11, MJPC's ``RiccatiStep``, labkit) or
-``Quu + mu I`` (then it is the Schur complement ``V_x = Q_x + K^T Q_u``,
-``V_xx = Q_xx + K^T Q_ux``), and ``dV2`` either ``1/2 sum k^T Quu k`` or with
-``Quu + mu I``: four references, all from labkit's recursion (``Quu + mu I`` in
-the value update is labkit's recursion on ``l_uu + mu I`` with ``mu = 0``).
-The backward pass is judged on its own: its references are computed from the
-exact Jacobians and also from the student's ``linearize`` along the nominal, so
-a wrong ``linearize`` costs ``ex05.linearize`` (and the swing-up it spoils), not
-the gains of a right recursion. ``ex05.regularisation`` checks the refusal
-only; the gains are ``ex05.gains``'s.
-
-Hidden inputs: three random states and forces, a random pumping nominal, and
-a random start near hanging at rest; the public self-checks use one fixed draw
-(the swing-up starts at rest, as in the notebook). Every check compares with a
-reference on those inputs, so output forged without solving the exercise (zeros
-of the right shapes, a plan that is not a rollout) scores nothing. On hidden
-inputs no message holds a number from which a reference could be worked out.
+How the self-checks compare (public inputs, against the worked solution's
+results stored in ``ex05.json``): ``linearize`` to the tolerance of one-sided
+differences. The backward pass has four right answers (the notebook's
+conventions: ``Quu`` or ``Quu + mu I`` in the value update and in ``dV2``),
+which differ by up to 8 % at ``mu = 1e-3`` (``dV2`` by 16 %) and far more at
+``mu = 1``; so the self-check compares ``k``, ``K``, ``dV1`` at ``mu = 1e-3``
+to 10 % of their size and ``dV2`` to 25 %, the shapes at both ``mu``, and
+says so; the grader compares each convention exactly. The swing-up is
+checked by invariants of the student's own run (the cost never rises,
+accepted steps lower it, it ends upright) and its final cost against the
+worked solution's (the grader: against labkit's iLQG optimum). The grade
+comes from hidden inputs, judged by ``labkit_instructor.checks.ex05``.
 """
 
 from __future__ import annotations
-
-from functools import lru_cache
-from types import SimpleNamespace
 
 import numpy as np
 
 from labkit.grading.judge import Judge
 from labkit.grading.probe import Student
 from labkit.grading.registry import CheckFailed, Exercise
-from labkit.mpc.analytic import CartPoleAnalytic, cartpole_task
 
-EX = Exercise("ex05", "iLQG from scratch on the analytic cart-pole")
+EX = Exercise("ex05", "iLQG from scratch on the analytic cart-pole", split=True)
 
-#: The chapter's problem, restated here so that a student's edits cannot move it.
+#: The chapter's problem sizes, restated here so that a student's edits cannot move them.
 N, NX, NU = 100, 4, 1
-GOAL = np.array([0.0, np.pi, 0.0, 0.0])
-Q = np.diag([1.0, 10.0, 0.1, 0.1])
-R = np.array([[0.01]])
-QF = 10.0 * Q
 MUS = (1.0, 1e-3)  # regularisations at which the gains are compared
 BAD_MU = -1e9  # Quu + mu I is negative definite: the backward pass must refuse
-
-
-# ------------------------------------------------------------------ references (grader side)
-
-
-def rollout(x0: np.ndarray, us: np.ndarray) -> np.ndarray:
-    """States ``(N + 1, 4)`` of controls ``us`` from ``x0`` on the reference dynamics."""
-    dyn = CartPoleAnalytic()
-    xs = [np.asarray(x0, float)]
-    for u in us:
-        xs.append(dyn.step(xs[-1], u))
-    return np.array(xs)
-
-
-def cost(xs: np.ndarray, us: np.ndarray) -> float:
-    """The chapter's summed cost of a plan."""
-    e = xs - GOAL
-    run = 0.5 * np.einsum("ti,ij,tj->", e[:-1], Q, e[:-1])
-    run += 0.5 * np.einsum("ti,ij,tj->", us, R, us)
-    return float(run + 0.5 * e[-1] @ QF @ e[-1])
-
-
-#: The accepted conventions: (what V_x, V_xx use, what dV2 uses).
-CONVENTIONS = (
-    ("Quu", "Quu"),
-    ("Quu", "Quu + mu I"),
-    ("Quu + mu I", "Quu + mu I"),
-    ("Quu + mu I", "Quu"),
-)
-
-
-def jacobians(xs: np.ndarray, us: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The reference ``A (N, 4, 4)``, ``B (N, 4, 1)`` along a nominal."""
-    dyn = CartPoleAnalytic()
-    A = np.empty((N, NX, NX))
-    B = np.empty((N, NX, NU))
-    for t in range(N):
-        A[t], B[t] = dyn.derivatives(xs[t], us[t])
-    return A, B
-
-
-def reference_gains(
-    xs: np.ndarray, us: np.ndarray, mu: float, jac: tuple[np.ndarray, np.ndarray] | None = None
-) -> dict[tuple[str, str], tuple]:
-    """``{convention: (k, K, dV1, dV2)}``: labkit's Riccati recursion on the nominal ``(xs, us)``.
-
-    Summed-cost derivatives; ``jac = (A, B)`` replaces the exact Jacobians.
-    """
-    from labkit.mpc.planners.ilqg import backward_pass
-
-    A, B = jacobians(xs, us) if jac is None else jac
-    e = xs - GOAL
-    d = SimpleNamespace(
-        lx=e[:-1] @ Q,
-        lu=us @ R,
-        lxx=np.repeat(Q[None], N, axis=0),
-        lux=np.zeros((N, NU, NX)),
-        luu=np.repeat(R[None], N, axis=0),
-        fx=QF @ e[-1],
-        fxx=QF.copy(),
-    )
-    k, K, dV1, dV2 = backward_pass(A, B, d, mu, us, None)  # Quu in the value update
-    d.luu = d.luu + mu * np.eye(NU)  # Quu + mu I everywhere: the Schur-complement update
-    kr, Kr, dV1r, dV2r = backward_pass(A, B, d, 0.0, us, None)
-    shift, shift_r = 0.5 * mu * float(np.sum(k**2)), 0.5 * mu * float(np.sum(kr**2))
-    return {
-        CONVENTIONS[0]: (k, K, dV1, dV2),
-        CONVENTIONS[1]: (k, K, dV1, dV2 + shift),
-        CONVENTIONS[2]: (kr, Kr, dV1r, dV2r),
-        CONVENTIONS[3]: (kr, Kr, dV1r, dV2r - shift_r),
-    }
-
-
-@lru_cache(maxsize=256)  # every variant of one draw needs the same optimum
-def reference_optimum(x0: tuple[float, ...]) -> float:
-    """The summed cost labkit's iLQG reaches from ``x0`` on the same dynamics and cost."""
-    from labkit.mpc import planners
-
-    lab = planners.make("ilqg", cartpole_task(), dynamics=CartPoleAnalytic(), init_noise=0.0)
-    best = np.inf
-    for _ in range(200):
-        it = lab.iterate(np.asarray(x0, float))
-        best = min(best, it.stats.cost * lab.steps)
-        if not it.stats.extra["accepted"]:
-            break
-    return float(best)
 
 
 # ------------------------------------------------------------------ 1. linearisation
 
 
-def draw_states(rng: np.random.Generator) -> dict:
-    """Three states and forces anywhere in the swing-up's range."""
-    xs = rng.uniform([-1, -np.pi, -2, -4], [1, np.pi, 2, 4], size=(3, NX))
-    return {"points": [[x, rng.uniform(-10, 10, size=NU)] for x in xs]}
-
-
-@EX.probe(draw_states)
+@EX.probe()
 def linearize_at(student: Student, points: list) -> list:
     """``linearize(x, u)`` at each point."""
     f = student.function("linearize")
     return [f(np.array(x), np.array(u)) for x, u in points]
 
 
-@EX.check("linearize", points=2, probe=linearize_at)
-def linearize(j: Judge) -> None:
-    """linearize(x, u) gives A = df/dx (4, 4) and B = df/du (4, 1) of the cart-pole."""
-    dyn = CartPoleAnalytic()
-    for (x, u), out in zip(j.inputs["points"], j.output, strict=True):
+def _linearize(j: Judge, expected: list) -> None:
+    outs = j.items(j.output, len(expected), "linearize at each point")
+    for i, (out, (A_ref, B_ref)) in enumerate(zip(outs, expected, strict=True)):
         A, B = j.items(out, 2, "linearize(x, u)")
-        A_ref, B_ref = dyn.derivatives(np.array(x), np.array(u))
         # Loose enough for one-sided differences (error ~ eps/2 |f''|), tight for real slips.
-        j.close("A", A, A_ref, rtol=1e-4, atol=1e-5)
-        j.close("B", B, B_ref, rtol=1e-4, atol=1e-5)
+        j.close(f"A (point {i})", A, A_ref, rtol=1e-4, atol=1e-5)
+        j.close(f"B (point {i})", B, B_ref, rtol=1e-4, atol=1e-5)
+
+
+EX.check(
+    "linearize",
+    2,
+    linearize_at,
+    "linearize(x, u) gives A = df/dx (4, 4) and B = df/du (4, 1) of the cart-pole.",
+    compare=_linearize,
+)
 
 
 # ------------------------------------------------------------------ 2. backward pass
 
 
-def draw_nominal(rng: np.random.Generator) -> dict:
-    """A non-trivial nominal: a pumping force of random size and rate from a tilted start."""
-    t = 0.02 * np.arange(N)
-    amp, freq = rng.uniform(1.0, 4.0), rng.uniform(0.5, 2.0)
-    us = (amp * np.sin(2.0 * np.pi * freq * t))[:, None]
-    x0 = np.concatenate([rng.uniform(-0.3, 0.3, 2), rng.uniform(-0.5, 0.5, 2)])
-    return {"xs": rollout(x0, us), "us": us}
+def _gains_only(out: dict) -> dict:
+    """The stored result: the gains and the refusal (not the Jacobians along the nominal)."""
+    return {"gains": out["gains"], "refused": out["refused"]}
 
 
-@EX.probe(draw_nominal)
+@EX.probe(keep=_gains_only)
 def backward_at(student: Student, xs: list, us: list) -> dict:
     """``backward_pass(xs, us, mu)`` at the checks' mu and a negative one; ``linearize`` on xs."""
     f = student.function("backward_pass")
@@ -207,7 +96,8 @@ def backward_at(student: Student, xs: list, us: list) -> dict:
     return out
 
 
-def _gains(j: Judge, i: int) -> list:
+def gains_at(j: Judge, i: int) -> list:
+    """``(ks, Ks, dV1, dV2)`` the student returned at ``MUS[i]``; fails on a refusal there."""
     out = j.output["gains"][i]
     if out is None:
         j.fail(
@@ -217,125 +107,75 @@ def _gains(j: Judge, i: int) -> list:
     return j.items(out, 4, "backward_pass")
 
 
-def _references(j: Judge) -> list[list[dict]]:
-    """Per Jacobian source (exact; the student's linearize), per mu, ``{convention: refs}``."""
-    xs, us = np.array(j.inputs["xs"]), np.array(j.inputs["us"])
-    sources = [None]
-    jac = j.output.get("jacobians")
-    if jac is not None:
-        try:
-            A, B = (np.asarray(m, dtype=float) for m in jac)
-        except (TypeError, ValueError):
-            A = B = None
-        if (
-            A is not None
-            and A.shape == (N, NX, NX)
-            and B.shape == (N, NX, NU)
-            and np.all(np.isfinite(A))
-            and np.all(np.isfinite(B))
-        ):
-            sources.append((A, B))
-    return [[reference_gains(xs, us, mu, src) for mu in MUS] for src in sources]
-
-
-def _matches(got: list, refs: tuple) -> bool:
-    for g, w in zip(got, refs, strict=True):
-        w = np.asarray(w, dtype=float)
-        try:
-            g = np.asarray(g, dtype=float)
-        except (TypeError, ValueError):
-            return False
-        if g.shape != w.shape or not np.allclose(g, w, rtol=1e-4, atol=1e-6):
-            return False
-    return True
-
-
-def _distance(got: list, refs: tuple) -> float:
-    """How far ``ks, Ks`` are from ``refs`` (relative; inf when not comparable)."""
-    try:
-        return max(
-            float(np.max(np.abs(np.asarray(g, float) - w))) / max(_size(w), 1e-12)
-            for g, w in zip(got[:2], refs[:2], strict=True)
-        )
-    except (TypeError, ValueError):
-        return np.inf
-
-
-def _cosine(a: np.ndarray, b: np.ndarray) -> float:
+def cosine(a: np.ndarray, b: np.ndarray) -> float:
+    """The cosine similarity of two arrays (0 when either is zero)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
     na, nb = float(np.linalg.norm(a)), float(np.linalg.norm(b))
     return float(np.vdot(a, b)) / (na * nb) if na > 0 and nb > 0 else 0.0
 
 
-@EX.check("gains_shape", points=1, probe=backward_at)
-def gains_shape(j: Judge) -> None:
-    """backward_pass returns k (N, 1) and K (N, 1, 4), finite, that point like a reference's.
+def points_like(j: Judge, refs: list[tuple]) -> None:
+    """Fail unless the gains at mu = 1 have the right shapes and point like one of ``refs``'.
 
-    "Point like": cosine similarity at least 0.5 with some accepted reference
-    (zeros or unrelated values of the right shape do not); how exactly they
-    agree is ``ex05.gains``'s to judge.
+    "Point like": cosine similarity at least 0.5 (zeros or unrelated values of
+    the right shape do not); ``refs`` are ``(ks, Ks, ...)`` references at mu = 1.
     """
-    _points_like_a_backward_pass(j)
-
-
-def _points_like_a_backward_pass(j: Judge) -> None:
-    """Fail unless the gains at mu = 1 have the right shapes and point like a reference's."""
-    ks, Ks, dV1, dV2 = _gains(j, 0)
+    ks, Ks, dV1, dV2 = gains_at(j, 0)
     j.array(dV1, "dV1", ())
     j.array(dV2, "dV2", ())
     ks, Ks = j.array(ks, "ks", (N, NU)), j.array(Ks, "Ks", (N, NU, NX))
-    refs = [r for source in _references(j) for r in source[0].values()]
     for what, got, i in (("ks", ks, 0), ("Ks", Ks, 1)):
-        if max(_cosine(got, r[i]) for r in refs) < 0.5:
+        if max(cosine(got, r[i]) for r in refs) < 0.5:
             j.fail(
                 f"{what} (mu = 1) has the right shape but does not point like a backward "
                 f"pass's gains (zeros, or unrelated values?)"
             )
 
 
-def _size(a: np.ndarray) -> float:
-    return float(np.max(np.abs(a)))
+def _gains_shape(j: Judge, expected: dict) -> None:
+    points_like(j, [expected["gains"][0]])
 
 
-@EX.check("gains", points=2, probe=backward_at)
-def gains(j: Judge) -> None:
-    """k, K, dV1 and dV2 are a Riccati recursion's on the same nominal and mu.
-
-    Any of :data:`CONVENTIONS`, the same at every mu; on the exact Jacobians or
-    on the student's own ``linearize``.
-    """
-    got = [_gains(j, i) for i in range(len(MUS))]
-    sources = _references(j)
-    for per_mu in sources:
-        for conv in CONVENTIONS:
-            if all(_matches(g, refs[conv]) for g, refs in zip(got, per_mu, strict=True)):
-                return
-    # No convention fits: describe the difference from the closest one.
-    conv, per_mu = min(
-        ((c, pm) for pm in sources for c in CONVENTIONS),
-        key=lambda cp: max(_distance(g, r[cp[0]]) for g, r in zip(got, cp[1], strict=True)),
+def _gains(j: Judge, expected: dict) -> None:
+    for i, mu in enumerate(MUS):
+        ks, Ks, dV1, dV2 = gains_at(j, i)
+        j.array(ks, f"ks (mu = {mu:g})", (N, NU))
+        j.array(Ks, f"Ks (mu = {mu:g})", (N, NU, NX))
+    got, want = gains_at(j, 1), expected["gains"][1]
+    note = (
+        " (the self-check compares at mu = 1e-3, to 10 % of the size, with the worked solution's "
+        "Quu convention; the grader compares each convention the notebook allows exactly)"
     )
-    note = f" (compared with {conv[0]} in V_x, V_xx and {conv[1]} in dV2, the closest)"
-    for mu, g, refs in zip(MUS, got, per_mu, strict=True):
-        for what, value, want in zip(("ks", "Ks", "dV1", "dV2"), g, refs[conv], strict=True):
+    tols = (0.1, 0.1, 0.1, 0.25)
+    for what, g, w, tol in zip(("ks", "Ks", "dV1", "dV2"), got, want, tols, strict=True):
+        w = np.asarray(w, float)
+        g = j.array(g, f"{what} (mu = 0.001)", w.shape)
+        scale = max(float(np.max(np.abs(w))), 1e-12)
+        if np.max(np.abs(g - w)) > tol * scale:
             try:
-                j.close(f"{what} (mu = {mu:g})", value, want, rtol=1e-4, atol=1e-6)
-            except CheckFailed as exc:
+                j.close(f"{what} (mu = 0.001)", g, w, rtol=0, atol=tol * scale)
+            except CheckFailed as exc:  # say what was compared
                 j.fail(f"{exc}{note}")
-    j.fail(  # each mu fits some convention, but not the same one
-        "ks, Ks, dV1, dV2 follow a different convention at each mu: one backward pass should "
-        "use one (Quu or Quu + mu I in V_x, V_xx; Quu or Quu + mu I in dV2)"
-    )
 
 
-@EX.check("regularisation", points=1, probe=backward_at)
-def regularisation(j: Judge) -> None:
-    """backward_pass returns None when Quu + mu I is not PD, and not when it is.
+EX.check(
+    "gains_shape",
+    1,
+    backward_at,
+    "backward_pass returns k (N, 1) and K (N, 1, 4), finite, that point like a reference's.",
+    compare=_gains_shape,
+)
+EX.check(
+    "gains",
+    2,
+    backward_at,
+    "k, K, dV1 and dV2 are a Riccati recursion's on the same nominal and mu.",
+    compare=_gains,
+)
 
-    How exactly the gains agree is ``ex05.gains``'s to judge; but a refusal
-    only counts from a function that computes a backward pass at all (gains
-    that point like one, as ``ex05.gains_shape`` asks), so that returning
-    zeros and None for a negative mu earns nothing.
-    """
+
+def refusal(j: Judge) -> None:
+    """Fail unless ``backward_pass`` refuses exactly the negative-definite ``mu``."""
     for i, mu in enumerate(MUS):
         if j.output["gains"][i] is None:
             j.fail(
@@ -347,47 +187,47 @@ def regularisation(j: Judge) -> None:
             f"backward_pass(xs, us, mu={BAD_MU:g}) should return None: Quu + mu I is negative "
             f"definite there, so the quadratic model has no minimum"
         )
-    _points_like_a_backward_pass(j)
+
+
+def _regularisation(j: Judge, expected: dict) -> None:
+    refusal(j)
+    points_like(j, [expected["gains"][0]])
+
+
+EX.check(
+    "regularisation",
+    1,
+    backward_at,
+    "backward_pass returns None when Quu + mu I is not PD, and not when it is.",
+    compare=_regularisation,
+)
 
 
 # ------------------------------------------------------------------ 3. the swing-up
 
 
-def draw_start(rng: np.random.Generator) -> dict:
-    """A start near hanging at rest."""
-    return {"x0": np.concatenate([rng.uniform(-0.3, 0.3, 2), rng.uniform(-0.3, 0.3, 2)])}
+def _history_only(out: dict) -> dict:
+    """The stored result: the cost history (the checks compare nothing else with it)."""
+    return {"history": out["history"]}
 
 
-@EX.probe(draw_start, public={"x0": [0.0, 0.0, 0.0, 0.0]}, timeout=300)
+@EX.probe(timeout=300, keep=_history_only)
 def ilqg_from(student: Student, x0: list) -> dict:
     """``ilqg(x0, zeros)`` with its default settings."""
     xs, us, history, accepted = student.call("ilqg", np.array(x0), np.zeros((N, NU)))
     return {"xs": xs, "us": us, "history": history, "accepted": accepted}
 
 
-def _plan(j: Judge) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The returned plan, checked to be the rollout of its controls; and x0."""
-    x0 = np.array(j.inputs["x0"])
-    xs = j.array(j.output["xs"], "xs", (N + 1, NX))
-    us = j.array(j.output["us"], "us", (N, NU))
-    if not np.allclose(xs, rollout(x0, us), atol=1e-6, rtol=1e-6):
-        j.fail("xs is not the rollout of us from x0 on the cart-pole dynamics")
-    return xs, us, x0
+def history_steps(j: Judge, initial: float) -> np.ndarray:
+    """The cost history, checked: starts at ``initial``, never rises, accepted steps lower it.
 
-
-@EX.check("cost_decreases", points=2, probe=ilqg_from)
-def cost_decreases(j: Judge) -> None:
-    """The cost never rises, accepted iterations lower it (at least 3), the history is the plan's.
-
-    This is the loop's logic; how good the plan is, is ``converges`` and ``optimal``'s (a
-    wrong derivative spoils those, not this).
+    ``initial`` is the cost of the all-zero controls (the grader's own, or the
+    worked solution's on the public start).
     """
-    xs, us, x0 = _plan(j)
     h = j.array(j.output["history"], "history", (-1,))
     if len(h) < 2:
         j.fail("history should hold the initial cost and one entry per iteration")
-    zero = np.zeros((N, NU))
-    if abs(h[0] - cost(rollout(x0, zero), zero)) > 1e-6 * max(1.0, abs(h[0])):
+    if abs(h[0] - initial) > 1e-6 * max(1.0, abs(h[0])):
         j.fail("history[0] should be the cost of the initial controls (all zero)")
     rises = np.flatnonzero(np.diff(h) > 1e-9 * max(1.0, abs(h[0])))
     if len(rises):
@@ -407,14 +247,11 @@ def cost_decreases(j: Judge) -> None:
             f"the run stopped early: {int(acc.sum())} accepted iterations (the loop should "
             f"keep stepping while a step lowers the cost)"
         )
-    if abs(h[-1] - cost(xs, us)) > 1e-6 * max(1.0, abs(h[-1])):
-        j.fail("the last history entry is not the cost of the returned plan")
+    return h
 
 
-@EX.check("converges", points=1, probe=ilqg_from)
-def converges(j: Judge) -> None:
-    """The plan is a true rollout of its controls and ends near upright, nearly at rest."""
-    xs, _, _ = _plan(j)
+def upright(j: Judge, xs: np.ndarray) -> None:
+    """Fail unless the plan ends near upright, nearly at rest."""
     theta, theta_dot = xs[-1, 1], xs[-1, 3]
     if abs(theta - np.pi) > 0.1:
         j.fail(f"the pole ends {abs(theta - np.pi):.3f} rad from upright (want within 0.1)")
@@ -422,30 +259,50 @@ def converges(j: Judge) -> None:
         j.fail(f"the pole ends swinging at {abs(theta_dot):.2f} rad/s (want below 1)")
 
 
-@EX.check("optimal", points=1, probe=ilqg_from)
-def optimal(j: Judge) -> None:
-    """The final cost is within 5 % of labkit's iLQG optimum from the same start (or lower)."""
-    xs, us, x0 = _plan(j)
-    above = cost(xs, us) / reference_optimum(tuple(x0.tolist())) - 1.0
+def _cost_decreases(j: Judge, expected: dict) -> None:
+    j.array(j.output["xs"], "xs", (N + 1, NX))
+    j.array(j.output["us"], "us", (N, NU))
+    history_steps(j, expected["history"][0])
+
+
+def _converges(j: Judge, expected: dict) -> None:
+    upright(j, j.array(j.output["xs"], "xs", (N + 1, NX)))
+
+
+def _optimal(j: Judge, expected: dict) -> None:
+    h = j.array(j.output["history"], "history", (-1,))
+    above = float(h[-1]) / float(expected["history"][-1]) - 1.0
     if above > 0.05:
-        # The student knows their own cost: the margin would give the optimum away.
-        by = f"{100 * above:.1f} %" if j.public else "more than 5 %"
-        j.fail(f"the plan's cost is {by} above labkit's iLQG optimum (want within 5 %)")
+        j.fail(
+            f"the plan's cost is {100 * above:.1f} % above the worked solution's (want within "
+            f"5 %; the grader compares with labkit's iLQG optimum)"
+        )
+
+
+EX.check(
+    "cost_decreases",
+    2,
+    ilqg_from,
+    "The cost never rises, accepted iterations lower it (at least 3), the history is the plan's.",
+    compare=_cost_decreases,
+)
+EX.check(
+    "converges",
+    1,
+    ilqg_from,
+    "The plan is a true rollout of its controls and ends near upright, nearly at rest.",
+    compare=_converges,
+)
+EX.check(
+    "optimal",
+    1,
+    ilqg_from,
+    "The final cost is within 5 % of labkit's iLQG optimum from the same start (or lower).",
+    compare=_optimal,
+)
 
 
 # ------------------------------------------------------------------ written answers
 
-EX.written(
-    "q1",
-    "How many iterations does your solver need?",
-    "The worked solution from rest: 22 iterations run, within 1 % of the final cost after 12 "
-    "(its printout). Full marks for the number read off the student's own run and a word on "
-    "what 'converged' means (within 1 % of the final cost, or no step accepted).",
-)
-EX.written(
-    "q2",
-    "MJPC runs only 1-3 iterations per control period; why does that suffice?",
-    "Warm start: each re-plan starts from the previous plan shifted by one period, already "
-    "near-optimal for the new state; a few Newton-like steps correct the small change, and the "
-    "feedback gains K absorb deviations between re-plans.",
-)
+EX.written("q1", "How many iterations does your solver need?")
+EX.written("q2", "MJPC runs only 1-3 iterations per control period; why does that suffice?")

@@ -35,11 +35,11 @@ import mujoco
 import numpy as np
 
 from labkit.controllers import OSCParams, opspace
+from labkit.grading.checks.arm_reference import panda
 from labkit.grading.judge import Judge
 from labkit.grading.probe import Student
 from labkit.grading.registry import Exercise
 from labkit.robot import site_jacobian, site_pose
-from labkit_instructor.checks.arm_reference import panda
 
 EX = Exercise("ex07", "OSC nullspace: push the elbow away while the hand draws a circle")
 

@@ -2,7 +2,7 @@
 
 Four probes call the student's functions; four checks judge them against the
 grader's own tightened model, mink runs and DLS run
-(:mod:`labkit_instructor.checks.arm_reference`).
+(:mod:`labkit.grading.checks.arm_reference`).
 
 | check | points | probe | what |
 |---|---|---|---|
@@ -34,11 +34,7 @@ import mujoco
 import numpy as np
 
 import labkit.models
-from labkit.grading.judge import Judge
-from labkit.grading.probe import Student
-from labkit.grading.registry import Exercise
-from labkit.robot import joint_id
-from labkit_instructor.checks.arm_reference import (
+from labkit.grading.checks.arm_reference import (
     clipped_dls_trajectory,
     dls_trajectory,
     limit_excess,
@@ -47,6 +43,10 @@ from labkit_instructor.checks.arm_reference import (
     tool,
     trajectories,
 )
+from labkit.grading.judge import Judge
+from labkit.grading.probe import Student
+from labkit.grading.registry import Exercise
+from labkit.robot import joint_id
 
 EX = Exercise("ex08", "mink with a tightened joint4 limit against unconstrained IK")
 
