@@ -409,9 +409,13 @@ def _store_public(master: Path, out: Generated, check: bool, timeout: float) -> 
     """Store a split exercise's public inputs and the worked solution's results on them.
 
     This needs the instructor's part (the hidden drawers, the worked solution).
+    The results are stored with labkit's own exercise (``labkit/grading/checks/``),
+    so only from labkit's own worked solutions (the checkout's ``solutions/``); a
+    copy elsewhere (a test's, a course's fork) leaves them alone.
     """
     ex = get_exercise(exercise_id_from_path(master), hidden=False)
-    if not ex.split:
+    own = Path(__file__).resolve().parents[2] / "solutions"
+    if not ex.split or master.resolve().parent != own:
         return
     try:
         from labkit_instructor.expected import write_public
