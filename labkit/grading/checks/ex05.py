@@ -54,11 +54,11 @@ def linearize_at(student: Student, points: list) -> list:
 
 def _linearize(j: Judge, expected: list) -> None:
     outs = j.items(j.output, len(expected), "linearize at each point")
-    for i, (out, (A_ref, B_ref)) in enumerate(zip(outs, expected, strict=True)):
+    for out, (A_ref, B_ref) in zip(outs, expected, strict=True):
         A, B = j.items(out, 2, "linearize(x, u)")
         # Loose enough for one-sided differences (error ~ eps/2 |f''|), tight for real slips.
-        j.close(f"A (point {i})", A, A_ref, rtol=1e-4, atol=1e-5)
-        j.close(f"B (point {i})", B, B_ref, rtol=1e-4, atol=1e-5)
+        j.close("A", A, A_ref, rtol=1e-4, atol=1e-5)
+        j.close("B", B, B_ref, rtol=1e-4, atol=1e-5)
 
 
 EX.check(
