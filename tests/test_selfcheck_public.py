@@ -114,7 +114,7 @@ ex, names = {ex!r}, {names!r}
 import matplotlib
 matplotlib.use("Agg")
 from labkit.grading import SelfCheckFailed, get_exercise, self_check
-from labkit.grading.registry import GRADER_ONLY, instructor_installed
+from labkit.grading.registry import instructor_installed, judged_by_grader_only
 module = __import__(f"test_verdicts_{{ex}}")
 from verdicts import solution
 variants = {{v.name: v for v in module.VARIANTS}}
@@ -138,7 +138,8 @@ out["_student_side"] = {{
     "drawers": sorted(p.name for p in exercise.probes.values() if p.draw is not None),
     "rubrics": sorted(q.name for q in exercise.questions.values() if q.rubric),
 }}
-out["_grader_only"] = [c.name for c in exercise.checks.values() if c.compare == GRADER_ONLY]
+out["_grader_only"] = [c.name for c in exercise.checks.values()
+                       if judged_by_grader_only(c.compare)]
 print("@@" + json.dumps(out))
 """
 

@@ -28,10 +28,10 @@ from labkit.grading.generate import CHECK_TAG, COMMAND, read_notebook, tags
 from labkit.grading.grader import _PROBE_CELL, _probe_result, probes_of
 from labkit.grading.kernel import cell_error, execute
 from labkit.grading.registry import (
-    GRADER_ONLY,
     PUBLIC_SEED,
     GradingError,
     get_exercise,
+    judged_by_grader_only,
     public_file,
 )
 
@@ -73,7 +73,7 @@ def public_results(exercise: str, solution: Path, timeout: float = 300.0) -> dic
                 f"inputs: {probed.get('error')}"
             )
         out[p.name] = {"inputs": inputs}
-        if any(c.compare != GRADER_ONLY for c in ex.checks.values() if c.probe is p):
+        if any(not judged_by_grader_only(c.compare) for c in ex.checks.values() if c.probe is p):
             kept = probed["output"] if p.keep is None else p.keep(probed["output"])
             out[p.name]["expected"] = kept  # (never what only the grader judges)
     return {

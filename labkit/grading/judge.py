@@ -25,7 +25,14 @@ from typing import Any
 
 import numpy as np
 
-from labkit.grading.registry import GRADER_ONLY, INSTALL_INSTRUCTOR, Check, CheckFailed
+from labkit.grading.registry import (
+    GRADER_ONLY,
+    INSTALL_INSTRUCTOR,
+    Check,
+    CheckFailed,
+    GraderOnly,
+    judged_by_grader_only,
+)
 
 
 @dataclass
@@ -270,7 +277,12 @@ def compare(check: Check, inputs: dict[str, Any], probed: Any, expected: Any) ->
     if "error" in probed:
         text = str(probed["error"])[:500]
         return result(0.0, "fail" if text.startswith("not implemented") else "error", text)
-    if check.compare == GRADER_ONLY:
+    if judged_by_grader_only(check.compare):
+        try:
+            if isinstance(check.compare, GraderOnly):
+                check.compare.form(Judge(inputs, probed["output"], public=True))
+        except CheckFailed as exc:
+            return result(0.0, "fail", str(exc).strip() or check.doc)
         return result(check.points, "pass", GRADER_ONLY)
     try:
         with np.errstate(all="ignore"):

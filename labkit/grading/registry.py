@@ -154,6 +154,28 @@ class Probe:
 #: cannot tell them from the worked solution's: the grader alone judges it.
 GRADER_ONLY = "judged by the grader only"
 
+
+@dataclass(frozen=True)
+class GraderOnly:
+    """A public comparison that checks the output's form only; the grader alone judges the rest.
+
+    ``form(j)`` fails (``j.fail``) when the output is not even of the right
+    form (a dictionary not filled in); its result is never stored.
+    """
+
+    form: Callable[..., None]
+
+
+def grader_only(form: Callable[..., None]) -> GraderOnly:
+    """``compare=grader_only(form)``: :data:`GRADER_ONLY` after a check of the output's form."""
+    return GraderOnly(form)
+
+
+def judged_by_grader_only(compare: Any) -> bool:
+    """Whether a check's public comparison leaves its correctness to the grader alone."""
+    return compare == GRADER_ONLY or isinstance(compare, GraderOnly)
+
+
 #: ``compare(j, expected) -> None | float``: a public comparison of ``j.output`` (the
 #: student's, on the public inputs) with ``expected`` (the worked solution's).
 Compare = Callable[..., float | None]
@@ -358,7 +380,7 @@ class Exercise:
                     f"check {name}: a split exercise's public part gives each check its doc and "
                     "its public comparison (compare=..., or compare=GRADER_ONLY)"
                 )
-            if not (callable(compare) or compare == GRADER_ONLY):
+            if not (callable(compare) or judged_by_grader_only(compare)):
                 raise GradingError(f"check {name}: compare= must be a function or GRADER_ONLY")
             made = Check(name, float(points), probe, None, doc, compare)
             self.checks[name] = made

@@ -39,7 +39,14 @@ import labkit
 from labkit.errors import UnknownNameError
 from labkit.grading import probe
 from labkit.grading.judge import CheckResult, compare, judge
-from labkit.grading.registry import GRADER_ONLY, Check, get_check, get_exercise, stored
+from labkit.grading.registry import (
+    GRADER_ONLY,
+    Check,
+    get_check,
+    get_exercise,
+    judged_by_grader_only,
+    stored,
+)
 from labkit.i18n import t
 
 #: Set in the kernels the grader starts: self-checks do nothing there (they never score).
@@ -168,7 +175,8 @@ def _run(
         if chk.compare is None:  # not split yet: the judge is in the public module
             results.append(judge(chk, inputs, cache[chk.probe.name], public=True))
         else:
-            expected = None if chk.compare == GRADER_ONLY else stored(chk.probe.name)["expected"]
+            grader_only = judged_by_grader_only(chk.compare)
+            expected = None if grader_only else stored(chk.probe.name)["expected"]
             results.append(compare(chk, inputs, cache[chk.probe.name], expected))
     return results
 

@@ -44,7 +44,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from labkit.grading.checks.ex04 import EX, mu_at, split_at
+from labkit.grading.checks.ex04 import EX, FUNCTION_KEYS, SYMBOLS, filled, mu_at, split_at
 from labkit.grading.judge import Judge
 
 FACTOR, MU_MIN, MU_MAX = 2.0, 1e-6, 1e6  # MJPC's defaults (ilqg/settings.h, backward_pass.cc)
@@ -154,22 +154,10 @@ def labkit_map(j: Judge) -> None:
 # ------------------------------------------------------------------ 2. MJPC's names
 
 
-def _dict(j: Judge, key: str, what: str, keys) -> dict:
-    d = j.output.get(key) if isinstance(j.output, dict) else None
-    if not isinstance(d, dict):
-        j.fail(f"{what} should be a dict")
-    missing = [k for k in keys if k not in d]
-    if missing:
-        j.fail(f"{what} lacks {', '.join(missing)}")
-    if not any(str(d[k]).strip() for k in keys):
-        j.fail(f"{what} is not filled in yet")
-    return d
-
-
 @EX.judge("mjpc_names")
 def mjpc_names(j: Judge) -> float | None:
     """Each symbol names the parameter of iLQGBackwardPass::RiccatiStep that holds it."""
-    d = _dict(j, "names", "MJPC_NAMES", MJPC_NAMES)
+    d = filled(j, "names", "MJPC_NAMES", MJPC_NAMES)
     wrong = [s for s, ok in MJPC_NAMES.items() if str(d[s]).strip() not in ok]
     if not wrong:
         return None
@@ -182,7 +170,7 @@ def mjpc_names(j: Judge) -> float | None:
 @EX.judge("mjpc_functions")
 def mjpc_functions(j: Judge) -> None:
     """File and Class::Function of the Riccati step, its caller, the mu update and scaling."""
-    d = _dict(j, "functions", "MJPC_FUNCTIONS", MJPC_FUNCTIONS)
+    d = filled(j, "functions", "MJPC_FUNCTIONS", MJPC_FUNCTIONS)
     for key, accepted in MJPC_FUNCTIONS.items():
         got = str(d[key]).strip().replace(" ", "")
         where, _, name = got.partition(":")  # a path has no colon; "::" is in the name
@@ -331,3 +319,5 @@ EX.rubric(
     "only A, B needed (finite differences), Quu stays PSD for convex costs. Costs: no quadratic "
     "convergence near the optimum; less accurate where the dynamics curve strongly.",
 )
+
+assert tuple(MJPC_NAMES) == SYMBOLS and tuple(MJPC_FUNCTIONS) == FUNCTION_KEYS

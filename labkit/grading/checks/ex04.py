@@ -23,7 +23,7 @@ import numpy as np
 
 from labkit.grading.judge import Judge
 from labkit.grading.probe import Student
-from labkit.grading.registry import GRADER_ONLY, Exercise
+from labkit.grading.registry import Exercise, grader_only
 
 EX = Exercise("ex04", "Reading the iLQG backward pass", split=True)
 
@@ -78,19 +78,37 @@ def mjpc_at(student: Student) -> dict:
     return {"names": student.value("MJPC_NAMES"), "functions": student.value("MJPC_FUNCTIONS")}
 
 
+#: The keys of the two dictionaries (the notebook's; their values are the answers).
+SYMBOLS = ("Q_xx", "Q_ux", "Q_uu", "k", "K", "V_x", "V_xx", "mu")
+FUNCTION_KEYS = ("riccati_step", "called_from", "mu_update", "mu_scale")
+
+
+def filled(j: Judge, key: str, what: str, keys) -> dict:
+    """``j.output[key]``: a dict with every one of ``keys``, not all of them blank."""
+    d = j.output.get(key) if isinstance(j.output, dict) else None
+    if not isinstance(d, dict):
+        j.fail(f"{what} should be a dict")
+    missing = [k for k in keys if k not in d]
+    if missing:
+        j.fail(f"{what} lacks {', '.join(missing)}")
+    if not any(str(d[k]).strip() for k in keys):
+        j.fail(f"{what} is not filled in yet")
+    return d
+
+
 EX.check(
     "mjpc_names",
     2,
     mjpc_at,
     "Each symbol names the parameter of iLQGBackwardPass::RiccatiStep that holds it.",
-    compare=GRADER_ONLY,
+    compare=grader_only(lambda j: filled(j, "names", "MJPC_NAMES", SYMBOLS)),
 )
 EX.check(
     "mjpc_functions",
     1,
     mjpc_at,
     "File and Class::Function of the Riccati step, its caller, the mu update and scaling.",
-    compare=GRADER_ONLY,
+    compare=grader_only(lambda j: filled(j, "functions", "MJPC_FUNCTIONS", FUNCTION_KEYS)),
 )
 
 
