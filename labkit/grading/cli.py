@@ -208,13 +208,13 @@ def generate_main(args: argparse.Namespace) -> int:
             return 1
         print("exercises are up to date")
         return 0
-    for p in done.written:
+    for p in done.written + done.public:
         print(f"wrote {p}")
     for p in done.removed:
         print(f"removed {p} (its solution is gone)")
     for p, why in done.left_alone:
         print(f"left {p} alone: {why}", file=sys.stderr)
-    if not (done.written or done.removed or done.left_alone):
+    if not (done.written or done.public or done.removed or done.left_alone):
         print("no change")
     return (
         1
@@ -233,6 +233,23 @@ def export_main(args: argparse.Namespace) -> int:
     course = export(args.dir, args.solutions)
     print(f"nbgrader course: {course} (run `nbgrader generate_assignment` there)")
     return 0
+
+
+def need_instructor(command: str) -> None:
+    """Refuse an instructor's command where the instructor's part is not installed.
+
+    Raises
+    ------
+    GradingError
+        Saying how to install it (the student's package holds no hidden checks).
+    """
+    from labkit.grading.registry import INSTALL_INSTRUCTOR, GradingError, instructor_installed
+
+    if not instructor_installed():
+        raise GradingError(
+            f"`{command}` is an instructor's command: it needs the hidden checks and the worked "
+            f"solutions, which the student's package (labkit) does not hold; {INSTALL_INSTRUCTOR}"
+        )
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -258,6 +275,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     run = {"generate": generate_main, "grade": grade_main, "export-nbgrader": export_main}
     try:
+        need_instructor(args.command)
         return run[args.command](args)
     except LabkitError as exc:
         print(f"labkit: error: {exc}", file=sys.stderr)
