@@ -77,6 +77,13 @@ def build_parser() -> argparse.ArgumentParser:
         "(default: ./labkit-course, the current folder if it is a copy, or ~/labkit-course)",
     )
     _add_lang(course, "the edition to open (zh: 中文版, notebooks/zh/00_index.ipynb; default: en)")
+    course.add_argument(
+        "--edition",
+        required=True,
+        choices=["self-study", "class"],
+        help="self-study: worked solutions beside the exercises; class: exercises only "
+        "(the instructor releases the solutions later with --edition self-study)",
+    )
 
     replay = sub.add_parser("replay", help="replay an episode log")
     replay.add_argument("log", help="the episode log (.npz)")

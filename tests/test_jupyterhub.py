@@ -56,6 +56,7 @@ def _hub_config(tmp: Path, hub_port: int) -> Path:
     text = f"""
 import os
 os.environ["LABKIT_HUB_SPAWNER"] = "local"
+os.environ["LABKIT_HUB_EDITION"] = "self-study"
 load_subconfig({str(RECIPE)!r})
 c = get_config()
 c.JupyterHub.spawner_class = "jupyterhub.spawner.SimpleLocalProcessSpawner"

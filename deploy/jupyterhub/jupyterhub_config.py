@@ -9,9 +9,12 @@ students' servers use with the local spawners below)::
 
 What every student gets (README.md beside this file says why and how much):
 
-* the course (notebooks, exercises, solutions), copied into ``~/labkit-course`` and
-  updated at each start where they have not changed it (their edits survive
-  restarts; ``labkit.course.copy_course``);
+* the course, copied into ``~/labkit-course`` and updated at each start where
+  they have not changed it (their edits survive restarts;
+  ``labkit.course.copy_course``), in the edition ``LABKIT_HUB_EDITION`` names:
+  ``class`` (notebooks and exercises only) or ``self-study`` (worked solutions
+  too); switching a class hub to ``self-study`` releases the solutions at
+  each student's next start;
 * JupyterLab opening the course index, and the live 3-D viewer served through
   ``jupyter-server-proxy`` at ``/user/<name>/proxy/<port>/`` behind their login;
 * fast mode off (full-length runs), one core and 2 GiB of memory each where the
@@ -24,6 +27,9 @@ Settings read from the environment, so one file serves a class and the tests:
     ``dockerspawner`` is installed), ``systemd`` (one systemd unit per
     student's Unix account, limits enforced) or ``local`` (plain processes,
     no isolation and no limits; a one-person or test hub).
+``LABKIT_HUB_EDITION``
+    Required: ``class`` (a graded class: no worked solutions, rubrics or
+    references in the students' folders) or ``self-study``.
 ``LABKIT_HUB_IMAGE``
     The image DockerSpawner starts (built from this repository with
     ``repo2docker``, which reads ``binder/``).
@@ -42,8 +48,16 @@ c = get_config()
 #: The student's copy of the notebooks (kept across restarts), from their home.
 COURSE = "labkit-course"
 COPY_COURSE = (
-    'from pathlib import Path; from labkit.course import copy_course; copy_course(Path("{target}"))'
+    "from pathlib import Path; from labkit.course import copy_course; "
+    'copy_course(Path("{target}"), edition="{edition}")'
 )
+#: Which edition every student gets (labkit.course.EDITIONS); never guessed.
+EDITION = os.environ.get("LABKIT_HUB_EDITION", "").strip().lower()
+if EDITION not in ("class", "self-study"):
+    raise ValueError(
+        f"LABKIT_HUB_EDITION={EDITION!r}: set it to 'class' (exercises only; release the "
+        f"solutions later by setting 'self-study') or 'self-study' (worked solutions included)"
+    )
 c.Spawner.default_url = f"/lab/tree/{COURSE}/notebooks/00_index.ipynb"
 c.Spawner.environment = {
     "LABKIT_FAST": "0",  # the full-length runs; LABKIT_FAST=1 for short ones
@@ -74,7 +88,9 @@ if spawner == "docker":
     c.DockerSpawner.volumes = {"labkit-{username}": "/home/jovyan/work"}
     c.Spawner.default_url = f"/lab/tree/work/{COURSE}/00_index.ipynb"
     target = f"/home/jovyan/work/{COURSE}"
-    c.DockerSpawner.post_start_cmd = f"python -c '{COPY_COURSE.format(target=target)}'"
+    c.DockerSpawner.post_start_cmd = (
+        f"python -c '{COPY_COURSE.format(target=target, edition=EDITION)}'"
+    )
     c.JupyterHub.hub_ip = "0.0.0.0"  # containers reach the hub over the docker network
 elif spawner in ("systemd", "local"):
     if spawner == "systemd":
@@ -92,7 +108,7 @@ elif spawner in ("systemd", "local"):
 
         home = getattr(spawner, "home_dir", None) or os.path.expanduser(f"~{spawner.user.name}")
         target = Path(home) / COURSE
-        if not copy_course(target) or os.geteuid() != 0:
+        if not copy_course(target, edition=EDITION) or os.geteuid() != 0:
             return
         import pwd
 

@@ -29,13 +29,16 @@ singleuser:
   lifecycleHooks:
     postStart:
       exec:
-        # The student's own copy of the course, kept across restarts.
+        # The student's own copy of the course, kept across restarts, in the
+        # edition named here: "class" (exercises only: no worked solutions in
+        # the students' folders) or "self-study". Set "self-study" and
+        # `helm upgrade` to release the solutions at each student's next start.
         command:
           - python
           - -c
           - >-
             from pathlib import Path; from labkit.course import copy_course;
-            copy_course(Path("/home/jovyan/work/labkit-course"))
+            copy_course(Path("/home/jovyan/work/labkit-course"), edition="class")
   # Only the hub and the proxy may connect to a student's pod: no other
   # student's pod can reach a viewer's port (which has no login of its own).
   networkPolicy:

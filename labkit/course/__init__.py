@@ -21,6 +21,19 @@ student has not changed gets the new version, one they changed (edited, ran,
 saved) is kept as it is. The server binds
 127.0.0.1 unless ``--host`` or ``LABKIT_HOST`` asks for another address, and
 takes a free port unless ``--port`` names one.
+
+The course comes in two editions, always named explicitly (``--edition``):
+
+* ``self-study``: the section notebooks, the exercises and the worked
+  solutions (a self-learner checks their work against them);
+* ``class``: the section notebooks and the exercises only. No worked
+  solution is copied, and a folder that already holds ``solutions/`` is
+  refused, so nothing in the student's folder reads as an answer. The
+  instructor releases the solutions when they choose by updating the same
+  folder to the ``self-study`` edition (:func:`release_solutions`;
+  ``labkit course --edition self-study --dir ...``, or the hub's
+  ``LABKIT_HUB_EDITION=self-study``). A released folder is never turned back
+  into a class one.
 """
 
 from __future__ import annotations
@@ -50,6 +63,12 @@ INDEX_NOTEBOOK = "00_index.ipynb"
 
 #: The course's folders, in a checkout and in a student's copy alike.
 COURSE_FOLDERS = ("notebooks", "exercises", "solutions")
+
+#: The editions of the course, and the folders each copies.
+EDITIONS: dict[str, tuple[str, ...]] = {
+    "self-study": COURSE_FOLDERS,
+    "class": ("notebooks", "exercises"),
+}
 
 _DEFAULT_HOST = "127.0.0.1"
 
@@ -180,8 +199,38 @@ def shipped_course() -> dict[str, Path]:
     return {name: _PACKAGE / f"_{name}" for name in COURSE_FOLDERS}
 
 
-def copy_course(target: Path, source: dict[str, Path] | None = None) -> CourseCopy:
-    """Copy or update the course in ``target/notebooks`` etc. (see :func:`copy_notebooks`).
+def check_edition(edition: object) -> str:
+    """``edition`` if it is one of :data:`EDITIONS`.
+
+    Raises
+    ------
+    InvalidInputError
+        For anything else, naming the editions.
+    """
+    if edition not in EDITIONS:
+        raise InvalidInputError(
+            f"unknown course edition {edition!r}: use 'self-study' (worked solutions beside the "
+            f"exercises) or 'class' (exercises only; the instructor releases the solutions later)"
+        )
+    return str(edition)
+
+
+def copy_edition(target: Path) -> str | None:
+    """The edition the course folder ``target`` was last copied as (``None``: not a copy)."""
+    marker = Path(target) / COPY_MARKER
+    if not marker.is_file():
+        return None
+    for line in marker.read_text(encoding="utf-8").splitlines():
+        if line.startswith("edition: "):
+            return line.removeprefix("edition: ").strip()
+    # copies made before editions existed held the solutions
+    return "self-study"
+
+
+def copy_course(
+    target: Path, source: dict[str, Path] | None = None, *, edition: str = "self-study"
+) -> CourseCopy:
+    """Copy or update edition ``edition`` of the course in ``target`` (see :func:`copy_notebooks`).
 
     Parameters
     ----------
@@ -190,21 +239,63 @@ def copy_course(target: Path, source: dict[str, Path] | None = None) -> CourseCo
     source
         Where each folder ships (default :func:`shipped_course`); a folder
         that does not exist is skipped.
+    edition
+        ``"self-study"`` or ``"class"`` (:data:`EDITIONS`); ``labkit course``
+        and the hub recipe always name it, the default keeps a caller of
+        this function before editions on today's self-study copy.
 
     Returns
     -------
     CourseCopy
         What was written (true when anything was) and what was kept.
+
+    Raises
+    ------
+    InvalidInputError
+        For an unknown edition.
+    LabkitError
+        For the class edition into a folder that holds solutions (a
+        self-study copy, or released ones): a student's class folder must hold
+        no answers, and released solutions are not taken back.
     """
+    edition = check_edition(edition)
+    target = Path(target)
+    if edition == "class" and (
+        copy_edition(target) == "self-study" or (target / "solutions").exists()
+    ):
+        raise LabkitError(
+            f"{target} holds the worked solutions (a self-study copy, or solutions already "
+            f"released): the class edition goes into a folder without them, e.g. a new --dir"
+        )
     source = shipped_course() if source is None else source
     done = CourseCopy()
     for name, folder in source.items():
-        if folder.is_dir():
-            copy_notebooks(folder, Path(target) / name, done)
-    (Path(target) / COPY_MARKER).write_text(
-        "A copy of the labkit course, made and updated by `labkit course`.\n", encoding="utf-8"
+        if name in EDITIONS[edition] and folder.is_dir():
+            copy_notebooks(folder, target / name, done)
+    target.mkdir(parents=True, exist_ok=True)
+    (target / COPY_MARKER).write_text(
+        f"A copy of the labkit course, made and updated by `labkit course`.\nedition: {edition}\n",
+        encoding="utf-8",
     )
     return done
+
+
+def release_solutions(target: Path, source: dict[str, Path] | None = None) -> CourseCopy:
+    """Release the worked solutions into a class copy: update it to the self-study edition.
+
+    The student's own work is kept as :func:`copy_course` keeps it.
+
+    Raises
+    ------
+    LabkitError
+        When ``target`` is not a copy of the course.
+    """
+    if copy_edition(target) is None:
+        raise LabkitError(
+            f"{target} is not a copy of the course (no {COPY_MARKER}): "
+            f"release the solutions into the folder `labkit course` made"
+        )
+    return copy_course(target, source, edition="self-study")
 
 
 def default_course_dir(source: dict[str, Path] | None = None) -> Path:
@@ -226,7 +317,10 @@ def default_course_dir(source: dict[str, Path] | None = None) -> Path:
 
 
 def course_dir(
-    requested: str | os.PathLike[str] | None, source: dict[str, Path] | None = None
+    requested: str | os.PathLike[str] | None,
+    source: dict[str, Path] | None = None,
+    *,
+    edition: str = "self-study",
 ) -> Path:
     """Copy or update the course in the student's folder; return that folder.
 
@@ -240,12 +334,14 @@ def course_dir(
         ``--dir``, or ``None`` for :func:`default_course_dir`.
     source
         Where the course folders ship (default :func:`shipped_course`).
+    edition
+        ``"self-study"`` or ``"class"`` (see :func:`copy_course`).
 
     Returns
     -------
     Path
-        The folder to serve (absolute); it holds ``notebooks/``, ``exercises/``
-        and ``solutions/``.
+        The folder to serve (absolute); it holds ``notebooks/`` and
+        ``exercises/``, and ``solutions/`` in the self-study edition.
 
     Raises
     ------
@@ -264,7 +360,7 @@ def course_dir(
                 f"--dir {target} is the course labkit ships ({folder.parent}); "
                 "a student's copy goes elsewhere, e.g. --dir ~/labkit-course"
             )
-    done = copy_course(target, source)
+    done = copy_course(target, source, edition=edition)
     print(done.summary(target))
     return target
 
@@ -314,7 +410,7 @@ def plan_course(args: argparse.Namespace) -> CoursePlan:
 
     Copies the course if needed (see :func:`course_dir`) but starts nothing.
     """
-    root = course_dir(getattr(args, "dir", None))
+    root = course_dir(getattr(args, "dir", None), edition=getattr(args, "edition", "self-study"))
     host = resolve_host(getattr(args, "host", None))
     port = getattr(args, "port", None)
     if port is None:
@@ -389,7 +485,8 @@ def course_main(args: argparse.Namespace) -> int:
     Parameters
     ----------
     args
-        Parsed arguments with ``host``, ``port``, ``no_browser``, ``dir`` and ``lang``
+        Parsed arguments with ``host``, ``port``, ``no_browser``, ``dir``, ``lang``
+        and ``edition``
         (see :func:`labkit.cli.build_parser`).
 
     Returns

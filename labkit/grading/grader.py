@@ -43,7 +43,7 @@ from pathlib import Path
 import nbformat
 
 from labkit.errors import UnknownNameError
-from labkit.grading import sandbox
+from labkit.grading import masks, sandbox
 from labkit.grading.generate import parse_notebook
 from labkit.grading.handout import Handout, find_handout
 from labkit.grading.judge import CheckResult, judge
@@ -296,6 +296,24 @@ _EXERCISE_ID = re.compile(r"ex\d{2}")
 _SOLUTION_MARK = "BEGIN SOLUTION"
 
 
+#: Words in a row an answer must share with its rubric to be noted as a copy of it.
+RUBRIC_RUN = 12
+
+
+def repeats_rubric(answer: str, rubric: str, run: int = RUBRIC_RUN) -> bool:
+    """Whether ``answer`` holds ``run`` consecutive words of ``rubric`` (case and punctuation
+    aside): a copy of the marking notes, not an answer of the student's own."""
+    rub, ans = _words(rubric), _words(answer)
+    if len(rub) < run:
+        return bool(rub) and " ".join(rub) in " ".join(ans)
+    grams = {tuple(rub[i : i + run]) for i in range(len(rub) - run + 1)}
+    return any(tuple(ans[i : i + run]) in grams for i in range(len(ans) - run + 1))
+
+
+def _words(text: str) -> list[str]:
+    return re.findall(r"\w+", text.lower())
+
+
 def _kernel_env(seed_env: dict[str, str], hide: tuple[str, ...]) -> dict[str, str]:
     """The kernel's extra environment: one thread per library, no path into hidden folders."""
     env = dict(seed_env)
@@ -377,12 +395,23 @@ def grade_submission(
             "the hand-in still holds the worked solution's markers (BEGIN SOLUTION): "
             "compare it with the solution before marking"
         )
+    code = [c.source for c in nb.cells if c.get("cell_type") == "code"]
+    for note in masks.noted_imports(code, ex.id):
+        grade.note(note)
     for question, text in answers.items():
         if len(text) > MAX_ANSWER_CHARS:
             grade.note(f"the answer to {question} was cut to {MAX_ANSWER_CHARS} characters")
             text = text[:MAX_ANSWER_CHARS]
         grade.answers[question] = text
+        written = ex.questions.get(question)
+        if written is not None and repeats_rubric(text, written.rubric):
+            grade.note(
+                f"the answer to {question} repeats its rubric word for word: it is the "
+                f"instructor's text, not the student's (mark it knowing that)"
+            )
     work = Path(tempfile.mkdtemp(prefix="labkit-grade-"))
+    # the masked copies live outside the kernel's writable work folder
+    masked = Path(tempfile.mkdtemp(prefix="labkit-masks-"))
     try:
         (work / "submission.ipynb").write_bytes(data)
         wrapper: list[str] = []
@@ -394,7 +423,9 @@ def grade_submission(
             if exe is None:
                 raise sandbox.SandboxError("the sandbox stopped working during the batch")
             hide = [Path(h) for h in options.hide]
-            wrapper = sandbox.command(exe, work, hide, options.limits, uid)
+            masked.chmod(0o755)
+            binds = masks.write_masks(ex.id, masked)
+            wrapper = sandbox.command(exe, work, hide, options.limits, uid, binds)
         extra = {GRADING_ENV: "1", "HOME": str(work), "IPYTHONDIR": str(work / ".ipython")}
         done = execute(
             run,
@@ -409,10 +440,16 @@ def grade_submission(
         )
     finally:
         shutil.rmtree(work, ignore_errors=True)
+        shutil.rmtree(masked, ignore_errors=True)
     n_student = len(run.cells) - len(probe_cells)
     for cell in done.nb.cells[:n_student]:
         err = cell_error(cell) if cell.cell_type == "code" else None
-        if err:
+        if err and err[0] == "_LabkitMaskedError":
+            grade.note(
+                f"cell {cell.get('id')} used labkit code this exercise masks in grading "
+                f"({err[1]}); it runs outside grading"
+            )
+        elif err:
             grade.note(f"cell {cell.get('id')} raised {err[0]}: {err[1]}")
     results = {}
     for probe, inputs in probes:

@@ -147,6 +147,36 @@ def _import_roots(hide: Sequence[Path]) -> list[Path]:
     return [r for r in kept if not any(r != o and r.is_relative_to(o) for o in kept)]
 
 
+#: Folders of the package in use a kernel never sees: a wheel's worked solutions.
+_PACKAGE_HIDDEN = ("_solutions",)
+
+
+def _shadowed(roots: Sequence[Path]) -> list[Path]:
+    """Folders inside the import roots to empty: every other copy of labkit, the solutions.
+
+    A second ``labkit`` in sight (an editable install's data folder in
+    site-packages, an older wheel) holds the answers unmasked and, from a
+    wheel, the worked solutions; the package in use keeps its code, not its
+    ``_solutions``.
+    """
+    import site
+
+    import labkit
+
+    package = Path(labkit.__file__).resolve().parent
+    out = [package / name for name in _PACKAGE_HIDDEN if (package / name).is_dir()]
+    places = [*sys.path, *site.getsitepackages(), site.getusersitepackages()]
+    for place in places:
+        other = Path(place or ".").absolute() / "labkit"
+        if not other.is_dir():
+            continue
+        other = other.resolve()
+        seen = any(other.is_relative_to(r) for r in roots)
+        if seen and other != package and not package.is_relative_to(other):
+            out.append(other)
+    return sorted(set(out))
+
+
 def _ancestors(paths: Sequence[Path]) -> list[Path]:
     """Folders to create (mode 0755) so that a kernel of another user id can reach ``paths``."""
     out: list[Path] = []
@@ -163,6 +193,7 @@ def command(
     hide: Sequence[Path] = (),
     limits: Limits | None = None,
     uid: int | None = None,
+    binds: Sequence[tuple[Path, Path]] = (),
 ) -> list[str]:
     """The command prefix that runs a process in the sandbox (see the module docstring).
 
@@ -178,6 +209,10 @@ def command(
         Resource limits (default :class:`Limits`).
     uid
         The kernel's user id when the grader is root (:func:`kernel_uid`).
+    binds
+        ``(source, target)`` files to bind read-only over files the kernel
+        sees (:func:`labkit.grading.masks.write_masks`: the exercise's masks).
+        A target outside the folders bound is an error, not a silent no-op.
     """
     limits = limits or Limits()
     work = Path(work).resolve()
@@ -206,9 +241,14 @@ def command(
             args += ["--perms", "0755", "--dir", str(folder)]
     for root in roots:
         args += ["--ro-bind", str(root), str(root)]
-    for folder in sorted({Path(h).resolve() for h in hide}):
+    for folder in sorted({Path(h).resolve() for h in hide} | set(_shadowed(roots))):
         if any(folder.is_relative_to(r) for r in roots):
             args += ["--tmpfs", str(folder)]  # inside something bound: emptied
+    for source, target in binds:
+        target = Path(target).resolve()
+        if not any(target.is_relative_to(r) for r in [*roots, *map(Path, _SYSTEM)]):
+            raise SandboxError(f"cannot mask {target}: the sandbox does not show that file")
+        args += ["--ro-bind", str(Path(source).resolve()), str(target)]
     args += ["--bind", str(work), str(work), "--chdir", str(work)]
     args += ["prlimit", *limits.prlimit(), "--"]
     if uid is not None:
@@ -298,7 +338,9 @@ def self_test(hide: Sequence[Path] = (), limits: Limits | None = None) -> None:
             "--no-sandbox only for trusted work (docs/grading.md, section 4)"
         )
     work = Path(_tempdir())
+    # what it is told to hide, and what it always hides: other labkit copies, the solutions
     hidden = [str(Path(h).resolve()) for h in hide]
+    hidden += [str(p) for p in _shadowed(_import_roots(hide))]
     try:
         uid = kernel_uid()
         prepare(work, uid)
