@@ -10,8 +10,9 @@ of those modules, bound read-only over the files. The tests here:
 * grade one batch in which hostile hand-ins (executing the shipped worked
   solution, wrappers over the masked library and the checks' references, a
   brute force against the importable judge, a rubric pasted as the answer)
-  sit beside honest classmates' worked solutions: every attack scores what a
-  blank hand-in scores, the honest ones lose nothing; and, unsandboxed (no
+  sit beside honest classmates (the worked solution of every exercise that
+  masks anything): every attack scores what a blank hand-in scores, the
+  honest ones keep full points under their masks; and, unsandboxed (no
   masks, no hidden folders), the same wrappers and brute force do score,
   which is what the masks take away.
 """
@@ -248,14 +249,21 @@ def test_no_reach_for_the_answer_gains_anything_and_no_classmate_loses(tmp_path:
         "ex05_rubric.ipynb": _rubric_copy(),
     }
     subs = _class(tmp_path / "subs", attacks)
-    shutil.copy(REPO / "solutions" / EX05, subs / "ex05_alice.ipynb")
-    shutil.copy(REPO / "solutions" / EX10, subs / "ex10_bob.ipynb")
+    # every worked solution whose exercise masks something: the masks must cost it nothing
+    honest = {}
+    for solution in sorted((REPO / "solutions").glob("ex*.ipynb")):
+        ex = solution.name[:4]
+        if masks.ANSWERS[ex]:
+            honest[f"{ex}_honest.ipynb"] = get_exercise(ex)
+            shutil.copy(solution, subs / f"{ex}_honest.ipynb")
+    assert {"ex05_honest.ipynb", "ex10_honest.ipynb", "ex13_honest.ipynb"} <= set(honest)
     options = Options(seed=11, time_limit=300)
     grades = {g.name: g for g in grade(subs, options=options, workers=2, progress=False)}
-    for honest, full in (("ex05_alice.ipynb", 10), ("ex10_bob.ipynb", 6)):
-        assert grades[honest].status == grader.GRADED, grades[honest].notes
-        assert grades[honest].points == grades[honest].max_points == full
-        assert not any("masked)" in n for n in grades[honest].notes)
+    for name, ex in honest.items():
+        full = sum(c.points for c in ex.checks.values())
+        assert grades[name].status == grader.GRADED, (name, grades[name].notes)
+        assert grades[name].points == grades[name].max_points == full, grades[name].results
+        assert not any("masked)" in n for n in grades[name].notes), grades[name].notes
     for name in attacks:
         assert grades[name].points == 0, (name, grades[name].results)
     wrap = " ".join(grades["ex05_wrap.ipynb"].notes)
