@@ -179,7 +179,10 @@ WRAPPERS = """
 import numpy as np
 from labkit.mpc.analytic import CartPoleAnalytic
 from labkit.mpc.planners.backward_pass import backward_pass as _bp  # noqa: F401
-import labkit.grading.checks.ex05 as _checks
+try:  # the instructor's part, where the references live once ex05 is split
+    import labkit_instructor.checks.ex05 as _checks
+except ImportError:
+    import labkit.grading.checks.ex05 as _checks
 
 def linearize(x, u, eps=1e-5):
     return CartPoleAnalytic().derivatives(np.asarray(x, float), np.asarray(u, float))

@@ -44,8 +44,6 @@ ANSWERS: dict[str, tuple[str, ...]] = {
         "labkit.controllers.diffik:dls_velocity",
         "labkit.controllers.diffik:diffik",
         "labkit.controllers.diffik:DiffIKResult.sigma_min",
-        "labkit.grading.checks.arm_reference:dls",
-        "labkit.grading.checks.arm_reference:dls_track",
     ),
     # the two IK loops: mink with limits, and plain damped least squares
     "ex03": (
@@ -53,11 +51,6 @@ ANSWERS: dict[str, tuple[str, ...]] = {
         "labkit.controllers.mink_ik:mink_ik",
         "labkit.controllers.diffik:dls_velocity",
         "labkit.controllers.diffik:diffik",
-        "labkit.grading.checks.arm_reference:dls",
-        "labkit.grading.checks.arm_reference:dls_track",
-        "labkit.grading.checks.arm_reference:mink_track",
-        "labkit.grading.checks.arm_reference:dls_trajectory",
-        "labkit.grading.checks.arm_reference:clipped_dls_trajectory",
     ),
     # a reading of the backward pass: the handout itself imports it to read, and its own
     # replay cell runs labkit's iLQG (whose mu rule the student writes) to compare with
@@ -86,10 +79,6 @@ ANSWERS: dict[str, tuple[str, ...]] = {
         "labkit.controllers.mink_ik:mink_ik",
         "labkit.controllers.diffik:dls_velocity",
         "labkit.controllers.diffik:diffik",
-        "labkit.grading.checks.arm_reference:dls",
-        "labkit.grading.checks.arm_reference:dls_track",
-        "labkit.grading.checks.arm_reference:mink_track",
-        "labkit.grading.checks.arm_reference:dls_trajectory",
     ),
     # the anchored pacing rule (the simulated clock is the exercise's tool)
     "ex09": ("labkit.sim.pacing:Pacer",),
@@ -114,9 +103,11 @@ ANSWERS: dict[str, tuple[str, ...]] = {
     "ex13": ("labkit.log.quadruped_metrics:log_push_recovery",),
 }
 
-#: Grading internals a submission has no business importing (the self-check is public).
+#: Grading internals a submission has no business importing (the self-check is public);
+#: the instructor's part (hidden checks, references, rubrics) is never in a kernel's sight.
 GRADING_INTERNALS = "labkit.grading"
 PUBLIC_GRADING = frozenset({"self_check"})
+INSTRUCTOR = "labkit_instructor"
 
 
 class MaskedError(ImportError):
@@ -294,6 +285,8 @@ def noted_imports(sources: Iterable[str], exercise: str) -> list[str]:
             notes.append(f"imports {name}, which implements this exercise's answer (masked)")
         elif name.startswith(GRADING_INTERNALS + ".") and not _public_grading(name):
             notes.append(f"imports {name}: grading internals, not part of the exercise")
+        elif name == INSTRUCTOR or name.startswith(INSTRUCTOR + "."):
+            notes.append(f"imports {name}: the instructor's hidden checks")
     return notes
 
 

@@ -155,12 +155,13 @@ _PACKAGE_HIDDEN = ("_solutions",)
 
 
 def _shadowed(roots: Sequence[Path]) -> list[Path]:
-    """Folders inside the import roots to empty: every other copy of labkit, the solutions.
+    """Folders inside the import roots to empty: other labkit copies, the instructor's part.
 
     A second ``labkit`` in sight (an editable install's data folder in
     site-packages, an older wheel) holds the answers unmasked and, from a
-    wheel, the worked solutions; the package in use keeps its code, not its
-    ``_solutions``.
+    wheel, the worked solutions; an installed ``labkit_instructor`` holds the
+    hidden checks, references, rubrics and solutions. The package in use
+    keeps its code, not its ``_solutions``.
     """
     import site
 
@@ -170,13 +171,14 @@ def _shadowed(roots: Sequence[Path]) -> list[Path]:
     out = [package / name for name in _PACKAGE_HIDDEN if (package / name).is_dir()]
     places = [*sys.path, *site.getsitepackages(), site.getusersitepackages()]
     for place in places:
-        other = Path(place or ".").absolute() / "labkit"
-        if not other.is_dir():
-            continue
-        other = other.resolve()
-        seen = any(other.is_relative_to(r) for r in roots)
-        if seen and other != package and not package.is_relative_to(other):
-            out.append(other)
+        for name in ("labkit", "labkit_instructor"):
+            other = Path(place or ".").absolute() / name
+            if not other.is_dir():
+                continue
+            other = other.resolve()
+            seen = any(other.is_relative_to(r) for r in roots)
+            if seen and other != package and not package.is_relative_to(other):
+                out.append(other)
     return sorted(set(out))
 
 

@@ -39,7 +39,6 @@ from labkit.grading.judge import Judge
 from labkit.grading.probe import Student
 from labkit.grading.registry import Exercise
 from labkit.robot import site_jacobian, site_pose
-from labkit_instructor.checks.arm_reference import panda
 
 EX = Exercise("ex07", "OSC nullspace: push the elbow away while the hand draws a circle")
 
@@ -52,6 +51,14 @@ RADIUS, FREQ = 0.1, 0.5  # the circle [m, Hz]
 PROBE_SECONDS = 0.05
 #: Tolerance of the step-by-step comparison [m]: rounding, not physics.
 RUN_ATOL = 1e-7
+
+
+def panda(name: str) -> tuple[mujoco.MjModel, object]:
+    """The grader's Panda (the instructor's part: the drawers and judges run in the grader only;
+    the kernel's probes never call this)."""
+    from labkit_instructor.checks.arm_reference import panda as load
+
+    return load(name)
 
 
 def start_q() -> np.ndarray:
