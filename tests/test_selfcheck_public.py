@@ -68,6 +68,23 @@ CASES: dict[str, tuple[tuple[str, ...], dict[str, dict[str, str]]]] = {
             },
         },
     ),
+    "ex08": (
+        (
+            "tighten by mj_name2id and np.clip; no limits= without a speed cap (mink's default)",
+            "tighten through the joint's range view; quadprog; speeds by model.joint(i).name",
+        ),
+        {
+            "the ConfigurationLimit built on the untightened model": {
+                "ex08.respects_limit": "limited_ik's path (target 1) is off by"
+            },
+            "unconstrained_ik with gain 1 (the full step)": {
+                "ex08.unconstrained_violates": "unconstrained_ik's path (target 1) is off by"
+            },
+            "the VelocityLimit in degrees per second (np.deg2rad of rad/s)": {
+                "ex08.velocity": "limited_ik(..., max_speed=0.5)'s path (target 1) is off by"
+            },
+        },
+    ),
 }
 
 SCRIPT = r"""

@@ -13,8 +13,8 @@ then installs it with pip into a fresh virtual environment (no system
 site-packages, no dependencies) and asks that interpreter's import system:
 ``importlib.util.find_spec`` of the instructor's modules is ``None`` there.
 
-Exercises not split yet still carry their rubrics in the public module;
-:data:`NOT_YET_SPLIT` names them, and a test keeps that list exact.
+Exercises not split yet still carry their rubrics in the public module: the
+rubric scan covers the split ones (``Exercise.split``), which grow to all.
 """
 
 from __future__ import annotations
@@ -36,10 +36,6 @@ REPO = Path(__file__).resolve().parents[1]
 MARKER = re.compile(r"^\s*(#|<!--)\s*BEGIN SOLUTION", re.MULTILINE)
 #: The instructor's modules a student's interpreter must not find.
 HIDDEN_MODULES = ("labkit_instructor", "labkit_instructor.checks", "labkit_instructor.expected")
-#: Exercises whose checks are not split yet (their rubric is still public). Shrinks to empty.
-NOT_YET_SPLIT = frozenset(
-    {"ex04", "ex05", "ex06", "ex07", "ex08", "ex09", "ex10", "ex11", "ex12", "ex13"}
-)
 
 hatchling = pytest.importorskip("hatchling.builders.wheel", reason="hatchling builds the wheel")
 
@@ -51,19 +47,14 @@ def wheel(tmp_path_factory) -> Path:
     return Path(next(iter(built)))
 
 
-def _unsplit() -> set[str]:
-    return {ex for ex in exercises() if not getattr(get_exercise(ex, hidden=False), "split", False)}
-
-
-def test_the_list_of_exercises_not_yet_split_is_exact() -> None:
-    assert _unsplit() == set(NOT_YET_SPLIT), "update NOT_YET_SPLIT: it names the unsplit ones"
+def _split() -> list[str]:
+    return [ex for ex in exercises() if get_exercise(ex, hidden=False).split]
 
 
 def test_the_wheel_holds_no_solution_instructor_module_or_rubric(wheel: Path) -> None:
     rubrics = {
         (ex, q.name): q.rubric.strip()[:80]
-        for ex in exercises()
-        if ex not in NOT_YET_SPLIT
+        for ex in _split()
         for q in get_exercise(ex).questions.values()
         if len(q.rubric.strip()) >= 30
     }
