@@ -79,10 +79,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_lang(course, "the edition to open (zh: 中文版, notebooks/zh/00_index.ipynb; default: en)")
     course.add_argument(
         "--edition",
-        required=True,
+        default=None,
         choices=["self-study", "class"],
         help="self-study: worked solutions beside the exercises; class: exercises only "
-        "(the instructor releases the solutions later with --edition self-study)",
+        "(the instructor releases the solutions later with --edition self-study). Required "
+        "for a new course folder; an existing copy keeps the edition it was made with",
     )
 
     replay = sub.add_parser("replay", help="replay an episode log")

@@ -98,24 +98,21 @@ def test_releasing_the_solutions_keeps_the_students_work(tmp_path: Path) -> None
         course.release_solutions(tmp_path / "nobody", _shipped())
 
 
-def test_labkit_course_takes_the_edition_explicitly(capsys) -> None:
+def test_labkit_course_takes_the_edition_explicitly(tmp_path: Path, capsys) -> None:
     parser = cli.build_parser()
     with pytest.raises(SystemExit):
-        parser.parse_args(["course", "--no-browser"])
-    assert "--edition" in capsys.readouterr().err
-    args = parser.parse_args(["course", "--edition", "class", "--no-browser"])
-    assert args.edition == "class"
-    with pytest.raises(SystemExit):
         parser.parse_args(["course", "--edition", "answers"])
-
-
-def test_labkit_course_serves_the_class_edition_it_is_told(tmp_path: Path) -> None:
-    args = cli.build_parser().parse_args(
-        ["course", "--edition", "class", "--no-browser", "--dir", str(tmp_path / "c")]
-    )
-    plan = course.plan_course(args)
+    assert "--edition" in capsys.readouterr().err
+    new = ["course", "--no-browser", "--dir", str(tmp_path / "c")]
+    with pytest.raises(LabkitError, match="name its edition"):  # a new folder: never guessed
+        course.plan_course(parser.parse_args(new))
+    assert not (tmp_path / "c" / "exercises").exists()
+    plan = course.plan_course(parser.parse_args([*new, "--edition", "class"]))
     assert (plan.root / "exercises" / EX09).is_file()
     assert not (plan.root / "solutions").exists()
+    # the copy keeps its edition: `labkit course --dir c` later serves it as a class copy
+    again = course.plan_course(parser.parse_args(new))
+    assert again.root == plan.root and not (plan.root / "solutions").exists()
 
 
 def _load_recipe(monkeypatch, edition: str | None) -> Config:
@@ -152,3 +149,15 @@ def test_the_hub_gives_a_class_no_solutions_and_releases_them_later(
     _load_recipe(monkeypatch, "self-study").Spawner.pre_spawn_hook(spawner)
     assert (folder / "solutions" / EX09).is_file()
     assert os.environ["LABKIT_HUB_EDITION"] == "self-study"
+
+
+def test_self_study_without_the_solutions_installed_says_what_to_install(
+    tmp_path: Path, monkeypatch
+) -> None:
+    """The student's wheel ships the class edition: self-study needs solutions from elsewhere."""
+    wheel_like = {**_shipped(), "solutions": tmp_path / "labkit_instructor" / "_solutions"}
+    monkeypatch.setattr(course, "shipped_course", lambda: wheel_like)
+    with pytest.raises(LabkitError, match="pip install labkit-instructor"):
+        course.copy_course(tmp_path / "mine", edition="self-study")
+    course.copy_course(tmp_path / "mine", edition="class")
+    assert (tmp_path / "mine" / "exercises" / EX09).is_file()

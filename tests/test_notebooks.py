@@ -232,9 +232,11 @@ def test_the_wheel_ships_what_the_course_copies() -> None:
     tomllib = pytest.importorskip("tomllib", reason="tomllib needs Python 3.11")
     config = tomllib.loads((REPO / "pyproject.toml").read_text(encoding="utf-8"))
     force = config["tool"]["hatch"]["build"]["targets"]["wheel"]["force-include"]
-    assert {force[name] for name in course.COURSE_FOLDERS} == {
-        f"labkit/_{name}" for name in course.COURSE_FOLDERS
+    # the student's wheel holds the class edition; the solutions ship with the instructor's part
+    assert {force[name] for name in course.EDITIONS["class"]} == {
+        f"labkit/_{name}" for name in course.EDITIONS["class"]
     }
+    assert "solutions" not in force
 
 
 def test_plan_binds_loopback_and_prints_a_clickable_url(tmp_path, monkeypatch) -> None:

@@ -196,7 +196,21 @@ def shipped_course() -> dict[str, Path]:
     notebooks = source_notebooks_dir()
     if notebooks.name == "notebooks":  # a checkout: its siblings
         return {name: notebooks.parent / name for name in COURSE_FOLDERS}
-    return {name: _PACKAGE / f"_{name}" for name in COURSE_FOLDERS}
+    # the student's wheel ships the class edition; the worked solutions ship with the
+    # instructor's part (labkit-instructor), when it is installed
+    shipped = {name: _PACKAGE / f"_{name}" for name in EDITIONS["class"]}
+    shipped["solutions"] = _instructor_solutions()
+    return shipped
+
+
+def _instructor_solutions() -> Path:
+    """Where an installed instructor's part keeps the worked solutions (may not exist)."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("labkit_instructor")
+    if spec is None or not spec.origin:
+        return _PACKAGE / "_solutions"  # not there: copy_course says what to install
+    return Path(spec.origin).parent / "_solutions"
 
 
 def check_edition(edition: object) -> str:
@@ -238,7 +252,7 @@ def copy_course(
         The student's course folder.
     source
         Where each folder ships (default :func:`shipped_course`); a folder
-        that does not exist is skipped.
+        given that does not exist is skipped.
     edition
         ``"self-study"`` or ``"class"`` (:data:`EDITIONS`); ``labkit course``
         and the hub recipe always name it, the default keeps a caller of
@@ -256,7 +270,9 @@ def copy_course(
     LabkitError
         For the class edition into a folder that holds solutions (a
         self-study copy, or released ones): a student's class folder must hold
-        no answers, and released solutions are not taken back.
+        no answers, and released solutions are not taken back. For the
+        self-study edition from an install without the worked solutions (the
+        student's wheel without the instructor's part).
     """
     edition = check_edition(edition)
     target = Path(target)
@@ -267,7 +283,15 @@ def copy_course(
             f"{target} holds the worked solutions (a self-study copy, or solutions already "
             f"released): the class edition goes into a folder without them, e.g. a new --dir"
         )
+    shipped = source is None  # what this install ships (a given source may lack a folder)
     source = shipped_course() if source is None else source
+    solutions = source.get("solutions")
+    if shipped and edition == "self-study" and (solutions is None or not solutions.is_dir()):
+        raise LabkitError(
+            "the worked solutions are not installed (the student's package ships the class "
+            "edition only): use a checkout of the course, install the instructor's part "
+            "(python -m pip install labkit-instructor), or --edition class"
+        )
     done = CourseCopy()
     for name, folder in source.items():
         if name in EDITIONS[edition] and folder.is_dir():
@@ -320,7 +344,7 @@ def course_dir(
     requested: str | os.PathLike[str] | None,
     source: dict[str, Path] | None = None,
     *,
-    edition: str = "self-study",
+    edition: str | None = "self-study",
 ) -> Path:
     """Copy or update the course in the student's folder; return that folder.
 
@@ -335,7 +359,9 @@ def course_dir(
     source
         Where the course folders ship (default :func:`shipped_course`).
     edition
-        ``"self-study"`` or ``"class"`` (see :func:`copy_course`).
+        ``"self-study"`` or ``"class"`` (see :func:`copy_course`); ``None``: the
+        edition the existing copy was made with (``labkit course`` without
+        ``--edition``), and an error for a new folder.
 
     Returns
     -------
@@ -359,6 +385,13 @@ def course_dir(
             raise LabkitError(
                 f"--dir {target} is the course labkit ships ({folder.parent}); "
                 "a student's copy goes elsewhere, e.g. --dir ~/labkit-course"
+            )
+    if edition is None:
+        edition = copy_edition(target)
+        if edition is None:
+            raise LabkitError(
+                f"{target} is a new course folder: name its edition, --edition self-study "
+                f"(worked solutions beside the exercises) or --edition class (exercises only)"
             )
     done = copy_course(target, source, edition=edition)
     print(done.summary(target))
