@@ -405,7 +405,8 @@ def test_a_grader_that_is_not_root_grades_in_its_own_user_namespace() -> None:
                     if parent.is_relative_to("/root") and parent != Path("/root"):
                         outer += ["--perms", "0755", "--dir", str(parent)]
                 outer += ["--ro-bind", str(path), str(path)]
-    outer += ["--setenv", "HOME", str(home), "--setenv", "PYTHONPATH", str(REPO)]
+    path = os.pathsep.join([str(REPO), str(REPO / "instructor")])  # the instructor's part too
+    outer += ["--setenv", "HOME", str(home), "--setenv", "PYTHONPATH", path]
     outer += ["setpriv", f"--reuid={uid}", f"--regid={uid}", "--clear-groups"]
     outer += ["--inh-caps=-all", "--bounding-set=-all", "--no-new-privs", "--"]
     csv_path = home / "g.csv"

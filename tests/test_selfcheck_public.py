@@ -85,6 +85,14 @@ CASES: dict[str, tuple[tuple[str, ...], dict[str, dict[str, str]]]] = {
             },
         },
     ),
+    "ex09": (
+        ("target wall time, lists", "rule on sim time, sleep until caught up"),
+        {
+            "rule not clamped at 0": {"ex09.sleep": "pacing_sleep of case"},
+            "chapter's per-step sleep": {"ex09.no_drift": "sim time falls behind"},
+            "loop forgets speed": {"ex09.no_drift": "the loop runs at speed 1"},
+        },
+    ),
 }
 
 SCRIPT = r"""

@@ -174,7 +174,7 @@ def test_verdict(variant) -> None:
 
 def test_every_draw_exercises_speed_anchors_and_the_clamp() -> None:
     """Hidden draws: no speed 1, anchors and clock start away from 0, states ahead and behind."""
-    from labkit.grading.checks.ex09 import draw_clock, draw_states, reference_sleep
+    from labkit_instructor.checks.ex09 import draw_clock, draw_states, reference_sleep
 
     for seed in HIDDEN_SEEDS:
         cases = draw_states(np.random.default_rng(seed))["cases"]

@@ -1,11 +1,11 @@
-"""Checks of exercise 9: pacing a loop to wall time (chapter-end exercise 1, S2.4) (5 points).
+"""Exercise 9, public part: pacing a loop to wall time (chapter-end exercise 1, S2.4) (5 points).
 
 Wall time is made deterministic: the loop runs on a
 :class:`labkit.sim.pacing.SimulatedClock`
 whose physics steps cost drawn wall time and whose sleeps wake drawn amounts
 late, so the pacing error is a property of the student's pacing rule alone.
 The probe hands the student's loop a clock that also notes every call the
-loop makes (each ``sleep`` and ``work``); the judge replays those calls on
+loop makes (each ``sleep`` and ``work``); the check replays those calls on
 its own clock with the same costs, so it knows when each step really began
 and what the clock showed, and judges that, not the returned arrays alone.
 
@@ -15,96 +15,43 @@ and what the clock showed, and judges that, not the returned arrays alone.
 | ``ex09.no_drift`` | 3 | ``paced_run`` on a hidden clock: one ``work`` per step, the \
 returned times are the clock's, the error stays bounded, no drift |
 
-Hidden draws use speeds other than 1 (0.25, 0.5, 2, 4 for the rule; 0.5, 2 for
-the loop), anchors and a clock start away from zero, and loop states both ahead
-of and behind wall time, so ignoring ``speed`` or the anchors shows on every draw.
+The self-checks compare ``pacing_sleep`` on the public states with the worked solution's
+(``ex09.json``) and judge ``paced_run`` on the public clock by the same invariant the grader
+uses (:func:`drift_problems`: it needs no reference run). The hidden states and clocks, the
+rule's reference and the diagnosis of the usual slips are in ``labkit_instructor.checks.ex09``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from labkit.grading.judge import Judge
+from labkit.grading.judge import Judge, each
 from labkit.grading.probe import Student
 from labkit.grading.registry import Exercise
 from labkit.sim.pacing import SimulatedClock
 
-EX = Exercise("ex09", "Pacing a loop: sim time vs wall time")
+EX = Exercise("ex09", "Pacing a loop: sim time vs wall time", split=True)
 
 TIMESTEP = 0.002
-
-
-def reference_sleep(sim, sim_anchor, wall, wall_anchor, speed) -> float:
-    """Sleep until wall time has caught up with sim time (from the anchors, at ``speed``)."""
-    return max(0.0, (sim - sim_anchor) / speed - (wall - wall_anchor))
 
 
 # ------------------------------------------------------------------ 1. the rule
 
 
-def draw_states(rng: np.random.Generator) -> dict:
-    """Loop states ahead of and behind wall time, at speeds other than 1, anchors away from 0."""
-    cases = []
-    for i in range(8):
-        speed = float(rng.choice([0.25, 0.5, 2.0, 4.0]))
-        sim_anchor, wall_anchor = float(rng.uniform(1, 5)), float(rng.uniform(10, 100))
-        sim = sim_anchor + float(rng.uniform(0.2, 2))
-        # Even cases ahead of wall time (a sleep is due), odd ones behind (sleep 0).
-        lag = float(rng.uniform(0.005, 0.05)) * (1 if i % 2 else -1)
-        cases.append(
-            [sim, sim_anchor, wall_anchor + (sim - sim_anchor) / speed + lag, wall_anchor, speed]
-        )
-    order = rng.permutation(len(cases))
-    return {"cases": [cases[i] for i in order]}
-
-
-@EX.probe(draw_states)
+@EX.probe()
 def sleep_at(student: Student, cases: list) -> list:
     """``pacing_sleep(sim, sim_anchor, wall, wall_anchor, speed)`` for each case."""
     f = student.function("pacing_sleep")
     return [f(*c) for c in cases]
 
 
-def _sleep_diagnosis(cases: list, got: np.ndarray) -> str:
-    """What the wrong sleeps are, named by the rule they match (no formula, no number)."""
-
-    def rule(f) -> np.ndarray:
-        return np.array([max(0.0, f(*c)) for c in cases])
-
-    wrong = {
-        "pacing_sleep ignores speed: at a speed other than 1 it sleeps as if the speed were 1": (
-            lambda s, sa, w, wa, v: (s - sa) - (w - wa)
-        ),
-        "pacing_sleep applies speed the wrong way round: at speed 2 sim time runs twice as fast "
-        "as wall time, so a sim interval takes half as long in wall time": (
-            lambda s, sa, w, wa, v: (s - sa) * v - (w - wa)
-        ),
-        "pacing_sleep should measure both times from their anchors (sim_anchor, wall_anchor), "
-        "not from zero": lambda s, sa, w, wa, v: s / v - w,
-    }
-    for message, f in wrong.items():
-        if np.allclose(got, rule(f), rtol=1e-9, atol=1e-12):
-            return message
-    want = np.array([reference_sleep(*c) for c in cases])
-    behind = want == 0
-    if np.allclose(got[behind], 0.0, atol=1e-12):
-        return "pacing_sleep is wrong when the loop is ahead of wall time (a sleep is due)"
-    if np.allclose(got[~behind], want[~behind], rtol=1e-9, atol=1e-12):
-        return "pacing_sleep should be 0 when the loop is behind wall time"
-    return "pacing_sleep is wrong both when the loop is ahead of and behind wall time"
-
-
-@EX.check("sleep", points=2, probe=sleep_at)
-def sleep(j: Judge) -> None:
-    """pacing_sleep: how long until wall time catches up with sim time, never negative."""
-    cases = j.inputs["cases"]
-    outs = j.items(j.output, len(cases), "the cases")
-    got = np.array([float(j.array(g, "pacing_sleep", ())) for g in outs])
-    if np.any(got < 0):
-        j.fail("pacing_sleep returned a negative time: when the loop is behind, sleep 0")
-    want = np.array([reference_sleep(*c) for c in cases])
-    if not np.allclose(got, want, rtol=1e-9, atol=1e-12):
-        j.fail(_sleep_diagnosis(cases, got))
+EX.check(
+    "sleep",
+    2,
+    sleep_at,
+    "pacing_sleep: how long until wall time catches up with sim time, never negative.",
+    compare=each("pacing_sleep of case", rtol=1e-9, atol=1e-12),
+)
 
 
 # ------------------------------------------------------------------ 2. the loop
@@ -158,18 +105,7 @@ def replay_clock(step_cost: list, late: list, start: float, calls: list) -> tupl
     return np.array(begin), np.array(end), np.array(until)
 
 
-def draw_clock(rng: np.random.Generator) -> dict:
-    """A clock (step costs, sleep lateness, start time), a speed other than 1, a length."""
-    return {
-        "step_cost": rng.uniform(0.0001, 0.0006, 7).round(6).tolist(),
-        "late": rng.uniform(0.00005, 0.0008, 5).round(6).tolist(),
-        "start": round(float(rng.uniform(10.0, 1000.0)), 3),
-        "speed": float(rng.choice([0.5, 2.0])),
-        "steps": int(rng.integers(1500, 2500)),
-    }
-
-
-@EX.probe(draw_clock)
+@EX.probe()
 def run_on_clock(
     student: Student, step_cost: list, late: list, start: float, speed: float, steps: int
 ) -> dict:
@@ -184,9 +120,13 @@ def _bound(inputs: dict) -> float:
     return TIMESTEP + inputs["speed"] * (max(inputs["late"]) + max(inputs["step_cost"]))
 
 
-@EX.check("no_drift", points=3, probe=run_on_clock)
-def no_drift(j: Judge) -> None:
-    """paced_run takes each step on the clock and keeps sim time within a step of speed x wall."""
+def drift_problems(j: Judge) -> None:
+    """Fail unless paced_run took each step on the clock, returned what the clock showed and
+    kept sim time within a step of speed x wall time (the error an anchored loop can have).
+
+    An invariant of every right loop, not a reference run: the grader's judge and the
+    self-check both call it (the self-check on the public clock).
+    """
     inp = j.inputs
     speed, steps = inp["speed"], inp["steps"]
     wall = j.array(j.output["wall"], "wall", (steps,))
@@ -232,14 +172,20 @@ def no_drift(j: Judge) -> None:
         )
 
 
-EX.written(
-    "q1",
-    "Where does the error between data.time and wall time come from, in each mode?",
-    "Paused: sim stops, wall runs on; on resume the loop re-anchors instead of catching up. "
-    "Single step: sim jumps by n * timestep per command, independent of wall time. Real time: "
-    "the step's own compute time, sleeps that wake late (scheduler granularity), the snapshot "
-    "being published only every render period, and descheduling / the GIL on a shared CPU; with "
-    "anchored pacing this error stays bounded (a few ms), with per-step sleeps it accumulates "
-    "(drift). Full marks: the three modes and at least two real-time sources, and bounded vs "
-    "accumulating.",
+def _no_drift(j: Judge, expected: dict) -> None:
+    """The public comparison: the invariant itself (any right loop, whatever its sleeps)."""
+    drift_problems(j)
+
+
+EX.check(
+    "no_drift",
+    3,
+    run_on_clock,
+    "paced_run takes each step on the clock and keeps sim time within a step of speed x wall.",
+    compare=_no_drift,
 )
+
+
+# ------------------------------------------------------------------ written answers
+
+EX.written("q1", "Where does the error between data.time and wall time come from, in each mode?")
