@@ -104,6 +104,31 @@ CASES: dict[str, tuple[tuple[str, ...], dict[str, dict[str, str]]]] = {
             "speed in rad per iteration (forgot / DT)": {"ex06.sweep": "max_speed at lam"},
         },
     ),
+    "ex08": (
+        (
+            "tighten by mj_name2id and np.clip; no limits= without a speed cap (mink's default)",
+            "tighten through the joint's range view; quadprog; speeds by model.joint(i).name",
+        ),
+        {
+            "the ConfigurationLimit built on the untightened model": {
+                "ex08.respects_limit": "limited_ik's path (target 1) is off by"
+            },
+            "unconstrained_ik with gain 1 (the full step)": {
+                "ex08.unconstrained_violates": "unconstrained_ik's path (target 1) is off by"
+            },
+            "the VelocityLimit in degrees per second (np.deg2rad of rad/s)": {
+                "ex08.velocity": "limited_ik(..., max_speed=0.5)'s path (target 1) is off by"
+            },
+        },
+    ),
+    "ex09": (
+        ("target wall time, lists", "rule on sim time, sleep until caught up"),
+        {
+            "rule not clamped at 0": {"ex09.sleep": "pacing_sleep of case"},
+            "chapter's per-step sleep": {"ex09.no_drift": "sim time falls behind"},
+            "loop forgets speed": {"ex09.no_drift": "the loop runs at speed 1"},
+        },
+    ),
 }
 
 SCRIPT = r"""

@@ -1,6 +1,6 @@
 """Exercise 2, hidden part: the drawers, the judges with their references, the rubrics.
 
-The references are :mod:`labkit.grading.checks.arm_reference`'s (SVD,
+The references are :mod:`labkit_instructor.checks.arm_reference`'s (SVD,
 damped least squares and the same full-step tracking loop on labkit's Panda).
 
 Hidden inputs: Jacobians at random configurations within 0.05 rad of the
@@ -20,7 +20,7 @@ from functools import lru_cache
 import mujoco
 import numpy as np
 
-from labkit.grading.checks.arm_reference import dls, dls_track, panda, tool
+from labkit_instructor.checks.arm_reference import dls, dls_track, panda, tool
 from labkit.grading.checks.ex02 import (
     DAMPINGS,
     EX,

@@ -1,7 +1,7 @@
 """Exercise 3, hidden part: the drawers, the judges with their references, the rubrics.
 
 The judges compare with the grader's own runs of the same problems
-(:mod:`labkit.grading.checks.arm_reference`: mink with the exercise's task
+(:mod:`labkit_instructor.checks.arm_reference`: mink with the exercise's task
 set, NumPy damped least squares).
 
 A clip to the ranges after the DLS step (mjctrl's ``diffik.py`` does that: ``np.clip(q,
@@ -20,7 +20,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from labkit.grading.checks.arm_reference import (
+from labkit_instructor.checks.arm_reference import (
     PANDA_SPEEDS,
     clipped_dls_trajectory,
     dls_trajectory,

@@ -36,7 +36,6 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from labkit.controllers import OSCParams, opspace
-from labkit.grading.checks.arm_reference import panda
 from labkit.grading.judge import Judge
 from labkit.grading.probe import Student
 from labkit.grading.registry import Exercise
@@ -53,6 +52,14 @@ RADIUS, FREQ = 0.1, 0.5  # the circle [m, Hz]
 PROBE_SECONDS = 0.05
 #: Tolerance of the step-by-step comparison [m]: rounding, not physics.
 RUN_ATOL = 1e-7
+
+
+def panda(name: str) -> tuple[mujoco.MjModel, object]:
+    """The grader's Panda (the instructor's part: the drawers and judges run in the grader only;
+    the kernel's probes never call this)."""
+    from labkit_instructor.checks.arm_reference import panda as load
+
+    return load(name)
 
 
 def start_q() -> np.ndarray:
