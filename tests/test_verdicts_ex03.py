@@ -160,8 +160,8 @@ def test_the_matrix_is_big_enough() -> None:
 
 def test_every_draw_has_a_target_beyond_each_end() -> None:
     """One target past a lower end, one past an upper end, and DLS leaves past that end."""
-    from labkit_instructor.checks.arm_reference import dls_trajectory, panda
     from labkit_instructor.checks import ex03  # the hidden part: its drawer and NEAR_STEPS
+    from labkit_instructor.checks.arm_reference import dls_trajectory, panda
 
     _, arm = panda()
     lo, hi = arm.joint_range.T

@@ -20,7 +20,6 @@ from functools import lru_cache
 import mujoco
 import numpy as np
 
-from labkit_instructor.checks.arm_reference import dls, dls_track, panda, tool
 from labkit.grading.checks.ex02 import (
     DAMPINGS,
     EX,
@@ -34,6 +33,7 @@ from labkit.grading.checks.ex02 import (
 from labkit.grading.judge import Judge
 from labkit.grading.registry import CheckFailed
 from labkit.robot import pose_error
+from labkit_instructor.checks.arm_reference import dls, dls_track, panda, tool
 
 Q_STRETCHED = np.array([0.0, 0.8, 0.0, -0.467, 0.0, 1.2, 0.785])  # shoulder-elbow-wrist aligned
 JOINT4 = 3  # index of "joint4" (the elbow) in the arm's joint order joint1..joint7

@@ -20,16 +20,6 @@ from functools import lru_cache
 
 import numpy as np
 
-from labkit_instructor.checks.arm_reference import (
-    PANDA_SPEEDS,
-    clipped_dls_trajectory,
-    dls_trajectory,
-    limit_excess,
-    mink_track,
-    panda,
-    tool,
-    trajectories,
-)
 from labkit.grading.checks.ex03 import (
     DT,
     EX,
@@ -42,6 +32,16 @@ from labkit.grading.checks.ex03 import (
     speed_limited,
 )
 from labkit.grading.judge import Judge
+from labkit_instructor.checks.arm_reference import (
+    PANDA_SPEEDS,
+    clipped_dls_trajectory,
+    dls_trajectory,
+    limit_excess,
+    mink_track,
+    panda,
+    tool,
+    trajectories,
+)
 
 NEAR_STEPS, FAR_STEPS = 60, 80  # the hidden runs: long enough to show it, cheap to grade
 DLS_GAIN, DLS_DAMPING = 0.5, 1e-4
