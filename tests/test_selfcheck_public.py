@@ -129,6 +129,21 @@ CASES: dict[str, tuple[tuple[str, ...], dict[str, dict[str, str]]]] = {
             "loop forgets speed": {"ex09.no_drift": "the loop runs at speed 1"},
         },
     ),
+    "ex10": (
+        (
+            "isclose divider, mj_forward + mj_step",
+            "rounded ratio, countdown hold",
+            "metrics with norms",
+        ),
+        {
+            "floor-division divider": {
+                "ex10.divider": "rate_divider truncates (control_dt = 0.043 s on a 0.001 s step)"
+            },
+            "signed peak": {"ex10.metrics": "tracking_metrics['peak'] of log"},
+            "textbook mj_step loop": {"ex10.loop": "the PD ran on stale quantities"},
+            "logs the previous command": {"ex10.loop": "tau is logged one step late"},
+        },
+    ),
 }
 
 SCRIPT = r"""

@@ -211,7 +211,7 @@ def test_verdict(variant) -> None:
 
 def test_every_draw_holds_the_float_traps() -> None:
     """Each hidden draw: a multiple that int() truncates, one that // misses, one no multiple."""
-    from labkit.grading.checks.ex10 import draw_periods, reference_divider
+    from labkit_instructor.checks.ex10 import draw_periods, reference_divider
 
     for seed in HIDDEN_SEEDS:
         cases = draw_periods(np.random.default_rng(seed))["cases"]
