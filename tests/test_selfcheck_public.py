@@ -144,6 +144,21 @@ CASES: dict[str, tuple[tuple[str, ...], dict[str, dict[str, str]]]] = {
             "logs the previous command": {"ex10.loop": "tau is logged one step late"},
         },
     ),
+    "ex11": (
+        (
+            "recovery at the last sample outside",
+            "backward scan, mean baseline, clipped overshoot",
+            "y from mj_kinematics of the logged qpos",
+        ),
+        {
+            "first entry, not for good": {
+                "ex11.recovery": "recovery_time of the log at zeta = 0.35 (got"
+            },
+            "overshoot in per cent": {"ex11.overshoot": "is too large: the largest swing"},
+            "push along -y": {"ex11.trend": "differs from the grader's run of the exercise's push"},
+            "push at the wrong time": {"ex11.trend": "the push starts at the wrong time"},
+        },
+    ),
 }
 
 SCRIPT = r"""

@@ -17,9 +17,14 @@ import pytest
 import verdicts
 from verdicts import assert_verdict, correct, mistake, notebook, redefine
 
-from labkit.grading.checks import ex11
-
 EX = "ex11"
+
+
+def hidden_part():
+    """The instructor's part of ex11 (imported lazily: VARIANTS stay importable without it)."""
+    from labkit_instructor.checks import ex11
+
+    return ex11
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -269,6 +274,7 @@ def test_worked_answer_states_the_sweep():
     text = next(c.source for c in cells if c.id == "ex11-answer-q1")
     sweep_cell = next(c.source for c in cells if c.id == "ex11-sweep")
     sweep = tuple(float(z) for z in re.search(r"pick\(\[([^\]]*)\]", sweep_cell)[1].split(","))
+    ex11 = hidden_part()
     rec = {z: ex11.reference_metrics(ex11.reference_response(z))["recovery"] for z in sweep}
     quoted = {
         float(z): float(s) for z, s in re.findall(r"\$\\zeta = (\d\.\d+)\$ \((\d\.\d+) s\)", text)
