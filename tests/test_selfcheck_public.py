@@ -159,6 +159,17 @@ CASES: dict[str, tuple[tuple[str, ...], dict[str, dict[str, str]]]] = {
             "push at the wrong time": {"ex11.trend": "the push starts at the wrong time"},
         },
     ),
+    "ex12": (
+        ("split step, mj_kinematics on qpos", "copies, site(name).xpos"),
+        {
+            "qpos logged after the step": {"ex12.control": "the replay is one step off"},
+            "starts from the keyframe": {"ex12.control": "departs from the log at row 0"},
+            "loads its own model": {
+                "ex12.control_changed": "does not simulate on the model it is given"
+            },
+            "rows as views (state)": {"ex12.state": "views of data.site_xpos"},
+        },
+    ),
 }
 
 SCRIPT = r"""

@@ -172,7 +172,7 @@ def test_verdict(variant) -> None:
 
 def test_every_draw_starts_off_the_keyframe_and_moving() -> None:
     """Every joint of every hidden drag's start is away from the keyframe and moving."""
-    from labkit.grading.checks.ex12 import draw_drag
+    from labkit_instructor.checks.ex12 import draw_drag
 
     for seed in HIDDEN_SEEDS:
         _, _, _, dq, dqd = draw_drag(np.random.default_rng(seed))["drag"]

@@ -1,12 +1,9 @@
-"""Checks of exercise 12: state replay vs control replay (chapter-end exercise 4, S2.7) (6 points).
+"""Exercise 12, public part: state replay vs control replay (exercise 4 of S2.7) (6 points).
 
 The grader records a drag-the-target episode of labkit's ``diffik`` lab (a
 figure-eight of drawn size and speed, one mocap move every 40 ms, as a mouse
 would) from a drawn start away from the keyframe (the arm's joints offset and
-moving), sends its fields to the student's two replays and compares with
-:func:`labkit.log.control_replay` and :class:`labkit.log.StateReplay`. A replay
-that starts from the keyframe, restores only ``qpos``, or stores its rows as
-views of ``MjData`` fails on every draw, and the message says which.
+moving), and sends its fields to the student's two replays.
 
 | check | points | what |
 |---|---|---|
@@ -14,13 +11,20 @@ views of ``MjData`` fails on every draw, and the message says which.
 | ``ex12.control_changed`` | 1 | servo gains +10 %: it re-simulates on the model it is given \
 (= labkit's control replay when the replay on the recorded model is exact) |
 | ``ex12.state`` | 2 | the state replay's tool position = labkit's, frame by frame |
+
+The self-checks run on the public drag (``ex12.json``): the control replay against the
+log's own qpos (:func:`control_problems`: views of ``MjData``, one step off), the replay
+on the changed model against the worked solution's (:func:`control_changed_problems`),
+and the tool positions against the worked solution's, frame by frame
+(:func:`state_problems`). The grader runs the same comparisons against labkit's
+:func:`labkit.log.control_replay` and :class:`labkit.log.StateReplay` on hidden drags,
+and also names a replay that starts from the keyframe or restores only ``qpos``; the
+recorder, those references and the rubric are in ``labkit_instructor.checks.ex12``.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from functools import lru_cache
-from typing import Any
+from collections.abc import Callable
 
 import mujoco
 import numpy as np
@@ -29,7 +33,7 @@ from labkit.grading.judge import Judge
 from labkit.grading.probe import Student
 from labkit.grading.registry import Exercise
 
-EX = Exercise("ex12", "State replay vs control replay of a dragged-target IK run")
+EX = Exercise("ex12", "State replay vs control replay of a dragged-target IK run", split=True)
 
 MODEL, SITE, GAIN = "panda_position_scene", "attachment_site", 1.1
 MOVE_DT, TAIL = 0.04, 0.2
@@ -45,101 +49,11 @@ def changed_model() -> mujoco.MjModel:
     return m
 
 
-@lru_cache(maxsize=32)
-def record_drag(moves: int, amp_y: float, amp_z: float, dq: tuple = (), dqd: tuple = ()):
-    """The diffik lab's episode while its target is dragged along a figure-eight.
-
-    The episode starts at the lab's keyframe with the arm's joints moved by
-    ``dq`` and moving at ``dqd`` (empty: at rest on the keyframe). Cached: every
-    judge of a draw reads the same log (do not modify it).
-    """
-    import labkit.labs
-    from labkit.labs.lab import Lab
-    from labkit.robot import Arm
-
-    spec = labkit.labs.entry("diffik").build()
-    arm = Arm(spec.session.model)
-
-    def start(m: mujoco.MjModel, d: mujoco.MjData) -> None:
-        if dq:
-            d.qpos[arm.qpos_adr] += np.asarray(dq)
-            d.qvel[arm.dof_adr] = np.asarray(dqd)
-            mujoco.mj_forward(m, d)
-
-    spec.session.on_reset = start
-    lab = Lab("diffik", spec, log=True)
-    try:
-        centre = lab.session.data.mocap_pos[0].copy()
-        for k in range(moves):
-            phase = 2 * np.pi * k / moves
-            pos = centre + [0.0, amp_y * np.sin(phase), amp_z * np.sin(2 * phase)]
-            lab.session.set_mocap("target", pos=pos)
-            lab.run(MOVE_DT)
-        lab.run(TAIL)
-        return lab.session.episode()
-    finally:
-        lab.stop()
-
-
-def log_fields(log: Mapping[str, Any]) -> dict:
-    """What the student's replays get: the log's fields (JSON round-trips floats exactly)."""
-    return {
-        "initial_state": log["initial_state"],
-        "ctrl": log.ctrl,
-        "mocap_pos": log.mocap_pos,
-        "mocap_quat": log.mocap_quat,
-        "qpos": log.qpos,
-        "qvel": log.qvel,
-        "time": log.time,
-    }
-
-
-def draw_drag(rng: np.random.Generator) -> dict:
-    """A drag of random size and speed from a start off the keyframe, recorded by the grader."""
-    drag = [int(rng.integers(20, 36))]
-    drag += [round(float(rng.uniform(0.05, 0.12)), 3), round(float(rng.uniform(0.03, 0.06)), 3)]
-    # Every joint off the keyframe and moving, so a replay must restore the whole state.
-    sign = rng.choice([-1.0, 1.0], 7)
-    drag.append((sign * rng.uniform(0.05, 0.15, 7)).round(4).tolist())
-    drag.append((rng.choice([-1.0, 1.0], 7) * rng.uniform(0.1, 0.3, 7)).round(4).tolist())
-    return {"drag": drag, "log": log_fields(_log(drag))}
-
-
-def _key(drag: list) -> tuple:
-    """A drawn drag as :func:`record_drag`'s arguments (its JSON lists made hashable)."""
-    moves, amp_y, amp_z, *start = drag
-    return (int(moves), float(amp_y), float(amp_z), *(tuple(x) for x in start))
-
-
-def _log(drag: list):
-    """The recorded log of a drawn drag."""
-    return record_drag(*_key(drag))
-
-
-@lru_cache(maxsize=32)
-def _changed_reference(key: tuple) -> np.ndarray:
-    """labkit's control replay of the drag on the changed model (cached per drag)."""
-    from labkit.log import control_replay
-
-    return control_replay(record_drag(*key), changed_model(), allow_mismatch=True).qpos
-
-
-@lru_cache(maxsize=32)
-def _state_reference(key: tuple) -> np.ndarray:
-    """labkit's state replay's tool position at every frame (cached per drag)."""
-    from labkit.log import StateReplay
-
-    log = record_drag(*key)
-    replay = StateReplay(log)
-    site = replay.model.site(SITE).id
-    return np.array([replay.seek(i).site_xpos[site].copy() for i in range(log.T)])
-
-
 def _arrays(fields: dict) -> dict:
     return {k: np.array(v, dtype=float) for k, v in fields.items()}
 
 
-@EX.probe(draw_drag, timeout=240)
+@EX.probe(timeout=240)
 def replays_of(student: Student, drag: list, log: dict) -> dict:
     """Both replays of the grader's log; the control replay also on a changed model."""
     import labkit.models
@@ -156,66 +70,31 @@ def replays_of(student: Student, drag: list, log: dict) -> dict:
     }
 
 
-def _replay_from(log, start: str) -> np.ndarray:
-    """The control replay of ``log`` from a wrong start: ``"keyframe"``, ``"qpos0"``, ``"qpos"``.
-
-    ``"qpos"`` restores the initial state's qpos only (qvel and the rest left at
-    zero): what a student who copies only qpos out of the state gets.
-    """
-    import labkit.models
-
-    m = labkit.models.load(MODEL)
-    d = mujoco.MjData(m)
-    if start == "keyframe":
-        mujoco.mj_resetDataKeyframe(m, d, 0)
-    elif start == "qpos":
-        full = mujoco.MjData(m)
-        mujoco.mj_setState(m, full, log["initial_state"], mujoco.mjtState.mjSTATE_INTEGRATION)
-        d.qpos[:] = full.qpos
-    out = np.empty_like(log.qpos)
-    for i in range(log.T):
-        out[i] = d.qpos
-        d.mocap_pos[:], d.mocap_quat[:], d.ctrl[:] = (
-            log.mocap_pos[i],
-            log.mocap_quat[i],
-            log.ctrl[i],
-        )
-        mujoco.mj_step(m, d)
-    return out
-
-
 def _views(got: np.ndarray, want: np.ndarray) -> bool:
     """Every row the same (the last state), where the log's rows differ: views of MjData."""
     return bool(np.all(got == got[-1]) and not np.all(want == want[-1]))
 
 
-@EX.check("control", points=3, probe=replays_of)
-def control(j: Judge) -> None:
-    """control_replay_qpos re-simulates the logged qpos bit-exactly on the recorded model."""
-    log = _log(j.inputs["drag"])
-    got = j.array(j.output["control"], "control_replay_qpos", log.qpos.shape)
-    if np.array_equal(got, log.qpos):
+def control_problems(
+    j: Judge, qpos: np.ndarray, diagnose: Callable[[Judge, np.ndarray], None] | None = None
+) -> None:
+    """Fail unless control_replay_qpos re-simulates the logged ``qpos`` bit-exactly.
+
+    ``diagnose(j, got)`` (the grader's) may fail first with the wrong start it recognises.
+    """
+    got = j.array(j.output["control"], "control_replay_qpos", qpos.shape)
+    if np.array_equal(got, qpos):
         return
-    if _views(got, log.qpos):
+    if _views(got, qpos):
         j.fail(
             "every row holds the same state, the last one: the rows were stored as views of "
             "data.qpos, which the next steps overwrite; store a copy of each row"
         )
-    if np.array_equal(got[1:], log.qpos[:-1]) or np.allclose(got[:-1], log.qpos[1:], atol=1e-12):
+    if np.array_equal(got[1:], qpos[:-1]) or np.allclose(got[:-1], qpos[1:], atol=1e-12):
         j.fail("the replay is one step off: row i must hold the state before step i")
-    for start in ("keyframe", "qpos0"):
-        if np.allclose(got, _replay_from(log, start), rtol=0, atol=1e-12):
-            j.fail(
-                f"the replay does not start from the logged initial state (it starts from "
-                f"{'the keyframe' if start == 'keyframe' else 'the default qpos0'}): the initial "
-                f"state was not restored; use mj_setState(..., mjSTATE_INTEGRATION)"
-            )
-    if np.allclose(got, _replay_from(log, "qpos"), rtol=0, atol=1e-12):
-        j.fail(
-            "only qpos of the initial state was restored: qvel (and the rest of "
-            "mjSTATE_INTEGRATION: act, warm start, ...) must be restored too (mj_setState)"
-        )
-    bad = np.flatnonzero(np.any(got != log.qpos, axis=1))
+    if diagnose is not None:
+        diagnose(j, got)
+    bad = np.flatnonzero(np.any(got != qpos, axis=1))
     j.fail(
         f"the control replay departs from the log at row {int(bad[0])} (of {len(got)}); restore "
         f"the full initial state (mj_setState, mjSTATE_INTEGRATION), write each row's mocap "
@@ -223,32 +102,61 @@ def control(j: Judge) -> None:
     )
 
 
-@EX.check("control_changed", points=1, probe=replays_of)
-def control_changed(j: Judge) -> None:
-    """On a changed model the control replay re-simulates (it departs as labkit's does).
+def _logged_qpos(j: Judge) -> np.ndarray:
+    return np.asarray(j.inputs["log"]["qpos"], dtype=float)
+
+
+def _control(j: Judge, expected: dict) -> None:
+    """The public comparison: the public log's own qpos, bit-exactly."""
+    control_problems(j, _logged_qpos(j))
+
+
+EX.check(
+    "control",
+    3,
+    replays_of,
+    "control_replay_qpos re-simulates the logged qpos bit-exactly on the recorded model.",
+    compare=_control,
+)
+
+
+def control_changed_problems(j: Judge, qpos: np.ndarray, want: Callable[[], np.ndarray]) -> None:
+    """Fail unless the replay on the changed model re-simulates (it departs as ``want()`` does).
 
     This check is about using the model it is given: when the replay on the
     recorded model is already wrong (``ex12.control`` says how), it only
     asks that the changed model changes the replay.
     """
-    log = _log(j.inputs["drag"])
     what = "control_replay_qpos (changed model)"
-    got = j.array(j.output["control_changed"], what, log.qpos.shape)
+    got = j.array(j.output["control_changed"], what, qpos.shape)
     own = np.asarray(j.output["control"], dtype=float)
-    if np.array_equal(got, log.qpos) or (own.shape == got.shape and np.array_equal(got, own)):
+    if np.array_equal(got, qpos) or (own.shape == got.shape and np.array_equal(got, own)):
         j.fail(
             "on a model with stiffer servos the replay is unchanged: it does not simulate on the "
             "model it is given (it copies states, or loads its own model)"
         )
-    if own.shape == log.qpos.shape and np.array_equal(own, log.qpos):
-        want = _changed_reference(_key(j.inputs["drag"]))
-        j.close("control_replay_qpos on the changed model", got, want, rtol=1e-9, atol=1e-12)
+    if own.shape == qpos.shape and np.array_equal(own, qpos):
+        j.close("control_replay_qpos on the changed model", got, want(), rtol=1e-9, atol=1e-12)
 
 
-@EX.check("state", points=2, probe=replays_of)
-def state(j: Judge) -> None:
-    """state_replay_tool gives the tool position of every logged frame."""
-    want = _state_reference(_key(j.inputs["drag"]))
+def _control_changed(j: Judge, expected: dict) -> None:
+    """The public comparison: the worked solution's replay on the changed model."""
+    control_changed_problems(
+        j, _logged_qpos(j), lambda: np.asarray(expected["control_changed"], dtype=float)
+    )
+
+
+EX.check(
+    "control_changed",
+    1,
+    replays_of,
+    "On a changed model the control replay re-simulates (it departs as labkit's does).",
+    compare=_control_changed,
+)
+
+
+def state_problems(j: Judge, want: np.ndarray) -> None:
+    """Fail unless state_replay_tool gives ``want``'s tool position at every frame."""
     got = j.array(j.output["state"], "state_replay_tool", want.shape)
     bad = np.flatnonzero(np.any(np.abs(got - want) > 1e-12, axis=1))
     if not len(bad):
@@ -270,14 +178,18 @@ def state(j: Judge) -> None:
     )
 
 
-EX.written(
-    "q1",
-    "Why do the two replays differ when the model changes (servo gains +10 %)?",
-    "A state replay writes the logged states and only runs kinematics (mj_forward): it shows the "
-    "recorded motion on any model with the same kinematic tree, so it cannot notice a change in "
-    "dynamics. A control replay integrates the physics from the initial state with the logged "
-    "inputs: on the recorded model it is bit-exact, on a changed model it departs from the first "
-    "step (and grows), because the same ctrl now produces other torques. Full marks for kinematics "
-    "vs dynamics and what each can prove (state: a video; control: a test of the log and the "
-    "physics; neither re-runs the controller).",
+def _state(j: Judge, expected: dict) -> None:
+    """The public comparison: the worked solution's tool positions, frame by frame."""
+    state_problems(j, np.asarray(expected["state"], dtype=float))
+
+
+EX.check(
+    "state",
+    2,
+    replays_of,
+    "state_replay_tool gives the tool position of every logged frame.",
+    compare=_state,
 )
+
+
+EX.written("q1", "Why do the two replays differ when the model changes (servo gains +10 %)?")
