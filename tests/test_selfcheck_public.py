@@ -170,6 +170,19 @@ CASES: dict[str, tuple[tuple[str, ...], dict[str, dict[str, str]]]] = {
             "rows as views (state)": {"ex12.state": "views of data.site_xpos"},
         },
     ),
+    "ex13": (
+        (
+            "fallen by cosine, negated height",
+            "success by a loop, feet > 2",
+            "recovery scanned backwards (last sample outside)",
+        ),
+        {
+            "no body contact": {"ex13.fallen": "differs from the worked solution's at"},
+            "fallen at the last sample only": {"ex13.success": "got up again"},
+            "feet rule left out": {"ex13.success": "fewer than 3 feet"},
+            "height-only recovery": {"ex13.recovery": "recovery_time of the log pushed at t ="},
+        },
+    ),
 }
 
 SCRIPT = r"""

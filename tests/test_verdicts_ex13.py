@@ -11,9 +11,25 @@ import numpy as np
 import pytest
 from verdicts import assert_verdict, correct, mistake, notebook, redefine
 
-from labkit.grading.checks import ex13
-
 EX = "ex13"
+
+
+def hidden_part():
+    """The instructor's part of ex13 (imported lazily: VARIANTS stay importable without it)."""
+    from labkit_instructor.checks import ex13
+
+    return ex13
+
+
+#: The kinds of push of the hidden draws (``ex13.KINDS``, asserted below).
+KIND_NAMES = (
+    "falls",
+    "falls and gets up",
+    "fewer than three feet",
+    "recovers, height last",
+    "recovers, tilt last",
+    "three feet",
+)
 
 
 def _in(ns: dict, new: dict) -> dict:
@@ -170,6 +186,7 @@ def _kind(lg: dict) -> set[str]:
     """The kinds (ex13.KINDS) one log is of, decided from the log with labkit's metrics."""
     from labkit.log import recovery_time
 
+    ex13 = hidden_part()
     t, pt = np.asarray(lg["time"]), lg["push_time"]
     after = t >= pt
     ref = ex13.reference(lg)
@@ -197,14 +214,17 @@ def _kind(lg: dict) -> set[str]:
     return out
 
 
-@pytest.mark.parametrize("kind", sorted(ex13.KINDS))
+@pytest.mark.parametrize("kind", KIND_NAMES)
 def test_every_push_of_a_kind_is_of_that_kind(kind: str) -> None:
     """Each draw takes one push per kind, so every rule decides a log on every draw."""
+    ex13 = hidden_part()
+    assert sorted(ex13.KINDS) == list(KIND_NAMES)
     for force, push_time in ex13.KINDS[kind]:
         assert kind in _kind(ex13.record_push(force, push_time)), (kind, force, push_time)
 
 
 def test_drawn_samples_fire_each_rule_alone():
+    ex13 = hidden_part()
     s = ex13.draw_samples(np.random.default_rng(101))
     h, a, b = s["height"] < 0.15, s["tilt"] > math.radians(45), s["body_contact"] > 0
     assert (h & ~a & ~b).sum() >= 20 and (a & ~h & ~b).sum() >= 20 and (b & ~h & ~a).sum() >= 20
@@ -213,6 +233,7 @@ def test_drawn_samples_fire_each_rule_alone():
 
 def test_worked_design_states_the_table():
     """Q1's worked answer: the pushes it names recover, stand on too few feet or fall, as stated."""
+    ex13 = hidden_part()
     cells = nbformat.read(notebook(EX), as_version=4).cells
     text = next(c.source for c in cells if c.id == "ex13-answer-q1")
     rec = re.search(r"(\d+) N recovers in (\d\.\d+) s", text)
