@@ -98,9 +98,10 @@ ANSWERS: dict[str, tuple[str, ...]] = {
         "labkit.log.replay:control_replay",
         "labkit.log.replay:StateReplay",
     ),
-    # the success criterion and the recovery metric; the probe hands the kernel labkit's
-    # fallen and push_recovery (to judge push_success on its own rule): those stay
-    "ex13": ("labkit.log.quadruped_metrics:log_push_recovery",),
+    # nothing: the probe hands the kernel labkit's fallen and push_recovery (to judge each
+    # function on its own rule), and push_recovery needs every other quadruped metric and
+    # labkit.log.recovery_time (log_push_recovery, masked before, is no longer in labkit)
+    "ex13": (),
 }
 
 #: Grading internals a submission has no business importing (the self-check is public);
