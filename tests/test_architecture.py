@@ -386,7 +386,8 @@ def test_the_docs_parameter_tables_are_the_declarations():
 # ---------------------------------------------------------------- dead code, type hints
 
 #: Where a public function may have its users (tests are not users).
-USERS = ("labkit", "notebooks", "exercises", "solutions", "bench")  # bench/: real callers too
+#: bench/ and the instructor's part (instructor/) are real callers too.
+USERS = ("labkit", "notebooks", "exercises", "solutions", "bench", "instructor")
 NOTEBOOK_USERS = {"notebooks", "exercises", "solutions"}
 #: Public functions nothing in USERS calls by name, and why they stay.
 CALLED_FROM_OUTSIDE = {
@@ -398,6 +399,7 @@ CALLED_FROM_OUTSIDE = {
     "labkit/grading/nbgrader.py:hidden_check": "code generated into nbgrader notebooks",
     # Public API documented in docs/ (architecture.md's session commands, decisions.md's preset).
     "labkit/sim/session.py:push_joint": "docs/architecture.md, session commands",
+    "labkit/course/__init__.py:release_solutions": "docs/grading.md, the instructor's release",
     "labkit/controllers/diffik.py:mjctrl_diffik": "docs/decisions.md, mjctrl's plain diffik.py",
     # The checked, public form of the law diffik runs unchecked (labkit.controllers.dls's doc).
     "labkit/controllers/dls.py:dls_velocity": "the chapter's DLS law with its input checks",

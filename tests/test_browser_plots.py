@@ -295,8 +295,8 @@ def test_playback_draws_the_plots(browser, tmp_path):
 
     viser records no GUI, so before the fix a playback showed the scene and no
     plot. The playback is recorded as ``labkit book`` records it
-    (:meth:`Viewer.record`); in chromium, at two playback times, each plot's
-    canvas holds pixels of every series' colour, its x window is one that
+    (``Viewer.start_recording`` / ``stop_recording``); in chromium, at two
+    playback times, each plot's canvas holds pixels of every series' colour, its x window is one that
     Python sent during the recording (inside the sim time recorded), and the
     window at the later playback time lies further on in sim time.
     """
@@ -304,7 +304,9 @@ def test_playback_draws_the_plots(browser, tmp_path):
     try:
         wait_for(lambda: min(p._n for p in lab.plots.values()) >= 60, 60, "samples in every plot")
         t_start = lab.session.snapshot().time
-        page_html = lab.viewer.record(4.0)
+        lab.viewer.start_recording()
+        wait_for(lambda: lab.session.snapshot().time > t_start + 4.0, 60, "4 s of sim time")
+        page_html = lab.viewer.stop_recording()
         t_end = lab.session.snapshot().time
         titles = {p.handle.title for p in lab.plots.values()}
     finally:

@@ -259,7 +259,7 @@ def test_no_reach_for_the_answer_gains_anything_and_no_classmate_loses(tmp_path:
         if masks.ANSWERS[ex]:
             honest[f"{ex}_honest.ipynb"] = get_exercise(ex)
             shutil.copy(solution, subs / f"{ex}_honest.ipynb")
-    assert {"ex05_honest.ipynb", "ex10_honest.ipynb", "ex13_honest.ipynb"} <= set(honest)
+    assert {"ex05_honest.ipynb", "ex10_honest.ipynb", "ex12_honest.ipynb"} <= set(honest)
     options = Options(seed=11, time_limit=300)
     grades = {g.name: g for g in grade(subs, options=options, workers=2, progress=False)}
     for name, ex in honest.items():

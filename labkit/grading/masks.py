@@ -31,27 +31,28 @@ from pathlib import Path
 
 from labkit.grading.registry import GradingError
 
+#: labkit's damped least squares (the checked and unchecked forms) and the diffik controller.
+DLS = (
+    "labkit.controllers.dls:damped_pinv",
+    "labkit.controllers.dls:damped_pinv_right",
+    "labkit.controllers.dls:damped_pinv_left",
+    "labkit.controllers.dls:_damped_pinv",
+    "labkit.controllers.dls:_damped_pinv_right",
+    "labkit.controllers.dls:_damped_pinv_left",
+    "labkit.controllers.dls:dls_velocity",
+    "labkit.controllers.dls:damped_least_squares",
+    "labkit.controllers.diffik:diffik",
+)
+
 #: The labkit definitions each exercise asks the student to write, masked in its kernels.
 #: An empty tuple says that labkit holds nothing the exercise's answers could call.
 ANSWERS: dict[str, tuple[str, ...]] = {
     # ex01 compares labkit's own planners (legitimately); roughness and flicker are not in labkit
     "ex01": (),
     # the singular values, the damped least-squares step and the tracking loop
-    "ex02": (
-        "labkit.controllers.diffik:damped_pinv",
-        "labkit.controllers.diffik:damped_pinv_right",
-        "labkit.controllers.diffik:damped_pinv_left",
-        "labkit.controllers.diffik:dls_velocity",
-        "labkit.controllers.diffik:diffik",
-        "labkit.controllers.diffik:DiffIKResult.sigma_min",
-    ),
+    "ex02": (*DLS, "labkit.controllers.diffik:DiffIKResult.sigma_min"),
     # the two IK loops: mink with limits, and plain damped least squares
-    "ex03": (
-        "labkit.controllers.mink_ik:MinkIK.solve",
-        "labkit.controllers.mink_ik:mink_ik",
-        "labkit.controllers.diffik:dls_velocity",
-        "labkit.controllers.diffik:diffik",
-    ),
+    "ex03": ("labkit.controllers.qp_ik:QPIK.solve", *DLS),
     # a reading of the backward pass: the handout itself imports it to read, and its own
     # replay cell runs labkit's iLQG (whose mu rule the student writes) to compare with
     "ex04": (),
@@ -66,20 +67,15 @@ ANSWERS: dict[str, tuple[str, ...]] = {
         "labkit.controllers.iterative_ik:solve_ik",
         "labkit.controllers.iterative_ik:iterate",
         "labkit.controllers.iterative_ik:lm_update",
-        "labkit.controllers.iterative_ik:ik_levenberg_marquardt",
     ),
     # the elbow repulsion and its nullspace projection (labkit's opspace itself is the tool)
     "ex07": (
         "labkit.controllers.opspace:repulsion_torque",
-        "labkit.controllers.diffik:nullspace_projector",
+        "labkit.controllers.dls:nullspace_projector",
+        "labkit.controllers.dls:_nullspace_projector",
     ),
     # mink with the tightened limit, and the unconstrained loop
-    "ex08": (
-        "labkit.controllers.mink_ik:MinkIK.solve",
-        "labkit.controllers.mink_ik:mink_ik",
-        "labkit.controllers.diffik:dls_velocity",
-        "labkit.controllers.diffik:diffik",
-    ),
+    "ex08": ("labkit.controllers.qp_ik:QPIK.solve", *DLS),
     # the anchored pacing rule (the simulated clock is the exercise's tool)
     "ex09": ("labkit.sim.pacing:Pacer",),
     # the rate divider and the three metrics
@@ -102,6 +98,12 @@ ANSWERS: dict[str, tuple[str, ...]] = {
     # function on its own rule), and push_recovery needs every other quadruped metric and
     # labkit.log.recovery_time (log_push_recovery, masked before, is no longer in labkit)
     "ex13": (),
+    # nothing: the testbed is assembled on labkit's session, viewer and log (the shell the
+    # exercise names); what is graded is the assembly, through the acceptance suite
+    "ex14": (),
+    # nothing: the fault lab's evidence tools are the exercise's tools; the probe refuses
+    # lab.check, faults.mystery and FaultLab while the student's diagnose runs
+    "ex15": (),
 }
 
 #: Grading internals a submission has no business importing (the self-check is public);

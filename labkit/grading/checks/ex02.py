@@ -18,6 +18,8 @@ largest step at 1e-4 to 5 %, and that it grows below 1e-4), as the grader does.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from labkit.grading.judge import Judge
@@ -109,7 +111,7 @@ def same(got: float, want: float, rtol: float) -> bool:
     return abs(got - want) <= rtol * abs(want) + 1e-8
 
 
-def table_problems(j: Judge, run) -> list[str]:
+def table_problems(j: Judge, run: Callable[[str, float], tuple[float, float]]) -> list[str]:
     """What differs in the student's damping table from ``run(name, damping) -> (err, peak)``.
 
     On the stretched (reachable) target every run is compared to 0.1 %; beyond

@@ -19,6 +19,8 @@ The grade comes from hidden inputs, judged by ``labkit_instructor.checks.ex04``.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from labkit.grading.judge import Judge
@@ -83,7 +85,7 @@ SYMBOLS = ("Q_xx", "Q_ux", "Q_uu", "k", "K", "V_x", "V_xx", "mu")
 FUNCTION_KEYS = ("riccati_step", "called_from", "mu_update", "mu_scale")
 
 
-def filled(j: Judge, key: str, what: str, keys) -> dict:
+def filled(j: Judge, key: str, what: str, keys: Sequence[str]) -> dict:
     """``j.output[key]``: a dict with every one of ``keys``, not all of them blank."""
     d = j.output.get(key) if isinstance(j.output, dict) else None
     if not isinstance(d, dict):
