@@ -296,8 +296,8 @@ def test_playback_draws_the_plots(browser, tmp_path):
     viser records no GUI, so before the fix a playback showed the scene and no
     plot. The playback is recorded as ``labkit book`` records it
     (``Viewer.start_recording`` / ``stop_recording``); in chromium, at two
-    playback times, each plot's canvas holds pixels of every series' colour, its x window is one that
-    Python sent during the recording (inside the sim time recorded), and the
+    playback times, each plot's canvas holds pixels of every series' colour,
+    its x window is one that Python sent during the recording (inside the sim time recorded), and the
     window at the later playback time lies further on in sim time.
     """
     lab = labs.open("opspace", render_hz=30.0)
