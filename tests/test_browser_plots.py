@@ -297,8 +297,9 @@ def test_playback_draws_the_plots(browser, tmp_path):
     plot. The playback is recorded as ``labkit book`` records it
     (``Viewer.start_recording`` / ``stop_recording``); in chromium, at two
     playback times, each plot's canvas holds pixels of every series' colour,
-    its x window is one that Python sent during the recording (inside the sim time recorded), and the
-    window at the later playback time lies further on in sim time.
+    its x window is one that Python sent during the recording (inside the sim
+    time recorded), and the window at the later playback time lies further on
+    in sim time.
     """
     lab = labs.open("opspace", render_hz=30.0)
     try:
