@@ -112,7 +112,11 @@ def test_book_pages_show_outputs_and_play_their_labs(site, browser):  # noqa: F8
         assert book.PLACEHOLDER not in text
     # Figures that do not depend on fast mode are kept.
     assert list((root / "_images").glob("*.png")), "no figure in the whole site"
-    for path in with_playback[:2]:
+    # Two English lessons (an exercise such as ex15 plays a lab too, but prints nothing
+    # that fast mode shortens).
+    lessons = [p for p in with_playback if p.relative_to(root).parts[:1] == ("notebooks",)]
+    assert len(lessons) >= 2, [p.relative_to(root).as_posix() for p in with_playback]
+    for path in lessons[:2]:
         page = browser.new_page(viewport={"width": 420, "height": 860})  # a phone
         try:
             page.goto(f"{url}/{path.relative_to(root).as_posix()}")
