@@ -17,7 +17,7 @@ from labkit.mpc.planners.backward_pass import (
 )
 
 
-def _problem(nu: int, H: int = 25, ndx: int = 4, seed: int = 3):
+def random_lq_problem(nu: int, H: int = 25, ndx: int = 4, seed: int = 3):
     """Random time-varying LQ data with positive definite cost Hessians."""
     rng = np.random.default_rng(seed)
     A = np.eye(ndx) + 0.05 * rng.standard_normal((H, ndx, ndx))
@@ -72,7 +72,7 @@ def _batch_optimum(A, B, d):
 @pytest.mark.parametrize("nu", [1, 3])
 def test_backward_pass_solves_the_lq_problem(form, nu):
     """mu = 0 on an LQ problem: k, K rolled out from x = 0 give the batch optimum, dV its value."""
-    A, B, d = _problem(nu)
+    A, B, d = random_lq_problem(nu)
     H = len(B)
     k, K, dV1, dV2 = FORMS[form](A, B, d, 0.0, np.zeros((H, nu)), None)
     x, u = np.zeros(A.shape[1]), np.empty((H, nu))
@@ -90,7 +90,7 @@ def test_backward_pass_solves_the_lq_problem(form, nu):
 def test_the_augmented_form_equals_the_reference(nu, mu, bounded):
     """The one switch (ILQG.backward_form) changes no number: both forms, with and without
     clamped controls."""
-    A, B, d = _problem(nu, seed=5)
+    A, B, d = random_lq_problem(nu, seed=5)
     H = len(B)
     U = np.random.default_rng(1).uniform(-0.5, 0.5, (H, nu))
     box = np.tile([-0.6, 0.6], (nu, 1)) if bounded else None
@@ -107,7 +107,7 @@ def test_the_augmented_form_equals_the_reference(nu, mu, bounded):
 
 def test_riccati_step_uses_the_unregularised_quu_in_the_value():
     """MJPC's convention: the gains invert Quu + mu I, V and dV use Quu itself."""
-    A, B, d = _problem(2, H=1)
+    A, B, d = random_lq_problem(2, H=1)
     Vx, Vxx, mu = d.fx, d.fxx, 0.7
     s = riccati_step(Vx, Vxx, A[0], B[0], d.lx[0], d.lu[0], d.lxx[0], d.lux[0], d.luu[0], mu, 0)
     np.testing.assert_allclose(s.Quu, d.luu[0] + B[0].T @ Vxx @ B[0])
@@ -123,7 +123,7 @@ def test_riccati_step_uses_the_unregularised_quu_in_the_value():
 
 
 def test_a_non_positive_definite_model_fails_in_both_forms():
-    A, B, d = _problem(2, H=5)
+    A, B, d = random_lq_problem(2, H=5)
     for form in FORMS.values():
         with pytest.raises(BackwardPassFailure):
             form(A, B, d, -1e6, np.zeros((5, 2)), None)

@@ -482,28 +482,12 @@ def _textbook_backward(A, B, d, mu):
 @pytest.mark.parametrize("nu", [1, 3])
 def test_backward_pass_matches_textbook_riccati(nu):
     """The augmented, vectorised backward pass == the textbook recursion (no bounds)."""
-    from labkit.mpc.derivatives import CostDerivatives
+    from test_mpc_backward_pass import random_lq_problem
+
     from labkit.mpc.planners.ilqg import backward_pass
 
-    rng = np.random.default_rng(3)
-    H, ndx = 30, 4
-    A = np.eye(ndx) + 0.05 * rng.standard_normal((H, ndx, ndx))
-    B = 0.1 * rng.standard_normal((H, ndx, nu))
-
-    def psd(n):
-        R = rng.standard_normal((H, n, n))
-        return R @ np.swapaxes(R, 1, 2) / n + 0.1 * np.eye(n)
-
-    Wf = rng.standard_normal((ndx, ndx))
-    d = CostDerivatives(
-        lx=rng.standard_normal((H, ndx)),
-        lu=rng.standard_normal((H, nu)),
-        lxx=psd(ndx),
-        lux=0.05 * rng.standard_normal((H, nu, ndx)),
-        luu=psd(nu),
-        fx=rng.standard_normal(ndx),
-        fxx=Wf @ Wf.T,
-    )
+    H = 30
+    A, B, d = random_lq_problem(nu, H=H)
     U = np.zeros((H, nu))
     got = backward_pass(A, B, d, 0.3, U, None)
     want = _textbook_backward(A, B, d, 0.3)

@@ -26,11 +26,11 @@ from labkit.grading.checks.ex03 import (
     SAME_PATH,
     SCALES,
     STEPS,
-    ik_args,
     near_dls,
     near_mink,
     speed_limited,
 )
+from labkit.grading.checks.ik_cases import ik_args
 from labkit.grading.judge import Judge
 from labkit_instructor.checks.arm_reference import (
     PANDA_SPEEDS,

@@ -17,8 +17,7 @@ ranges, judged by ``labkit_instructor.checks.ex03``.
 
 from __future__ import annotations
 
-import numpy as np
-
+from labkit.grading.checks.ik_cases import ik_args, paths
 from labkit.grading.judge import Judge
 from labkit.grading.probe import Student
 from labkit.grading.registry import Exercise
@@ -32,26 +31,6 @@ DT = 0.01  # control period [s]
 STEPS = 150  # 1.5 s (the public runs)
 SCALES = (1.0, 0.5)  # velocity limits: 100 % and 50 % of the datasheet speeds
 SAME_PATH = 1e-3  # rad: any exact QP solver gives the grader's mink run to this
-
-
-def ik_args(case: dict, steps: int) -> tuple:
-    return (
-        np.array(case["q0"]),
-        np.array(case["target_pos"]),
-        np.array(case["target_quat"]),
-        steps,
-    )
-
-
-def paths(what: str, atol: float, rtol: float = 0.0):
-    """A public comparison of one joint path per case (``what`` names the function)."""
-
-    def compare(j: Judge, expected: list) -> None:
-        outs = j.items(j.output, len(expected), "the probe")
-        for k, (qs, want) in enumerate(zip(outs, expected, strict=True)):
-            j.close(f"{what}'s path (case {k + 1})", qs, want, rtol=rtol, atol=atol)
-
-    return compare
 
 
 # ------------------------------------------------------------------ 1.-2. near the limits

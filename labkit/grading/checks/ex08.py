@@ -23,10 +23,9 @@ clipped DLS loop, limits built but not passed).
 
 from __future__ import annotations
 
-import numpy as np
-
 import labkit.models
-from labkit.grading.judge import Judge, whole
+from labkit.grading.checks.ik_cases import ik_args, paths
+from labkit.grading.judge import whole
 from labkit.grading.probe import Student
 from labkit.grading.registry import Exercise
 
@@ -38,27 +37,6 @@ DT, STEPS = 0.01, 150
 JOINT4 = 3  # index of joint4 in the arm's joint order joint1..joint7
 MAX_SPEED = 0.5  # rad/s, every joint: the chapter's VelocityLimit question
 SAME_PATH = 1e-3  # rad: any exact QP solver gives the grader's mink run to this
-
-
-def ik_args(case: dict, steps: int) -> tuple:
-    """``(q0, target_pos, target_quat, steps)`` of one case, as arrays."""
-    return (
-        np.array(case["q0"]),
-        np.array(case["target_pos"]),
-        np.array(case["target_quat"]),
-        steps,
-    )
-
-
-def paths(what: str, atol: float, rtol: float = 0.0):
-    """A public comparison of one joint path per case (``what`` names the function)."""
-
-    def compare(j: Judge, expected: list) -> None:
-        outs = j.items(j.output, len(expected), "the probe")
-        for k, (qs, want) in enumerate(zip(outs, expected, strict=True)):
-            j.close(f"{what}'s path (target {k + 1})", qs, want, rtol=rtol, atol=atol)
-
-    return compare
 
 
 # ------------------------------------------------------------------ 1. the model
@@ -104,14 +82,14 @@ EX.check(
     bent_mink,
     "limited_ik keeps joint4 >= -1 (and every joint in range) and is the grader's mink run on "
     "the tightened model.",
-    compare=paths("limited_ik", atol=SAME_PATH),
+    compare=paths("limited_ik", atol=SAME_PATH, item="target"),
 )
 EX.check(
     "unconstrained_violates",
     2,
     bent_dls,
     "unconstrained_ik is the DLS loop (gain 0.5, damping 1e-4), and it bends joint4 past -1.",
-    compare=paths("unconstrained_ik", atol=1e-4, rtol=1e-4),
+    compare=paths("unconstrained_ik", atol=1e-4, rtol=1e-4, item="target"),
 )
 
 
@@ -131,7 +109,7 @@ EX.check(
     capped,
     "With max_speed=0.5 no joint moves faster than 0.5 rad/s, and the run is the grader's mink "
     "run with that VelocityLimit on every joint.",
-    compare=paths("limited_ik(..., max_speed=0.5)", atol=SAME_PATH),
+    compare=paths("limited_ik(..., max_speed=0.5)", atol=SAME_PATH, item="target"),
 )
 
 
